@@ -1,0 +1,67 @@
+//! Benchmarks of the gaze controller: one update (a perception sample — spring torque and
+//! penalties over all features — plus one RK4 step) at 25, 100 and 1000 features, and a
+//! whole 30 s study at 1 kHz (the patched wall with δ, 100 features, every penalty on).
+//! Targets on the project machine: ≤ 2 µs per update at 25 features, ≤ 50 µs at 1000,
+//! ≤ 50 ms for the 30 s study.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use gaze::controller::{Controller, FeatureInCamera};
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+
+fn study(name: &str) -> gaze::study::Study {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/seed")
+        .join(name);
+    gaze::config::load_experiment(&path).expect("seed experiment loads")
+}
+
+fn update(c: &mut Criterion) {
+    let s = study("motion-wall-delta.toml");
+    let mut group = c.benchmark_group("controller_update");
+    for n in [25usize, 100, 1000] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
+        // Features spread over the view and a little beyond it, 0.5–30 m away.
+        let features: Vec<FeatureInCamera> = (0..n)
+            .map(|i| {
+                let d = rng.random_range(0.5..30.0);
+                let dir = Vector3::new(
+                    rng.random_range(-1.4..1.4),
+                    rng.random_range(-0.9..0.9),
+                    1.0,
+                )
+                .normalize();
+                FeatureInCamera {
+                    id: i as u64,
+                    position: dir * d,
+                }
+            })
+            .collect();
+        let mut cfg = s.controller.clone();
+        cfg.max_features = n;
+        let mut controller = Controller::new(cfg, s.pan_tilt.clone(), s.inertia_kg_m2).unwrap();
+        group.bench_with_input(BenchmarkId::from_parameter(n), &features, |b, f| {
+            b.iter(|| {
+                controller.perceive(black_box(f), None);
+                black_box(controller.step())
+            })
+        });
+    }
+    group.finish();
+}
+
+fn whole_study(c: &mut Criterion) {
+    let s = study("motion-wall-delta.toml");
+    let scene = s.scene.generate(s.seed);
+    let speed = s.motion.speeds()[0];
+    assert!((s.motion.duration_s(speed) - 30.0).abs() < 1e-9 && s.controller.step_s == 1e-3);
+    c.bench_function("study_30s_at_1khz", |b| {
+        b.iter(|| gaze::study::run_one(black_box(&s), &scene, speed, &mut |_| {}).unwrap())
+    });
+}
+
+criterion_group!(benches, update, whole_study);
+criterion_main!(benches);

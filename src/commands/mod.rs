@@ -1,0 +1,71 @@
+//! Subcommands, one file each, every one a `run(ctx, args) -> anyhow::Result<Outcome>`.
+//! This is the only room that uses `anyhow`, prints, or looks at the process (terminal,
+//! environment); the library below it is pure.
+
+pub mod run;
+
+use std::io::IsTerminal;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Perception-aware visual odometry experiments with a pan-tilt stereo camera.
+#[derive(Debug, Parser)]
+#[command(name = "gaze", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run an experiment file (the report's chapter-4 studies for now).
+    Run(run::Args),
+}
+
+/// What a command may know about the process it runs in.
+#[derive(Clone, Debug)]
+pub struct Context {
+    /// Whether stderr is a terminal (progress output only then).
+    pub stderr_is_terminal: bool,
+}
+
+impl Context {
+    pub fn from_process() -> Self {
+        Self {
+            stderr_is_terminal: std::io::stderr().is_terminal(),
+        }
+    }
+}
+
+/// How a command that did not fail ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    Success,
+    /// Completed, but data was lost (exit code 3).
+    DataLost,
+}
+
+impl Outcome {
+    pub fn exit_code(self) -> ExitCode {
+        match self {
+            Outcome::Success => ExitCode::SUCCESS,
+            Outcome::DataLost => ExitCode::from(3),
+        }
+    }
+}
+
+pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
+    match command {
+        Command::Run(args) => run::run(ctx, args),
+    }
+}
+
+/// Bad input (a configuration error anywhere in the chain) is exit code 2; anything else 1.
+pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {
+    if error.chain().any(|e| e.is::<crate::config::ConfigError>()) {
+        ExitCode::from(2)
+    } else {
+        ExitCode::FAILURE
+    }
+}

@@ -1,0 +1,541 @@
+//! Experiment files (`experiments/**/*.toml`) for the chapter-4 studies: the study's name
+//! and seed, the rig profile (a path relative to the experiment file), the controller
+//! (timing, tuning, penalties, field of view), the scene and the base motion.
+//!
+//! Every controller field has the report's value as its default, so that a file only needs
+//! to say what its study changes; the seed studies nevertheless spell out every setting
+//! they depend on. Study coordinates: `coordinates = "neutral-camera"` says the world frame
+//! is the camera's frame at zero joint angles (optical: x right, y down, z along the
+//! optical axis), the frame the report's chapter 4 uses; the profile's camera mount must
+//! then be the identity.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+use super::profile::{RigProfile, load_profile};
+use super::{Checker, ConfigError, parse_toml, read, relative_to};
+use crate::controller::{
+    Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
+};
+use crate::scene::{SceneSpec, Sphere, Torus, Wall};
+use crate::study::{Motion, Study};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawExperiment {
+    study: RawStudy,
+    rig: RawRig,
+    #[serde(default)]
+    controller: RawController,
+    #[serde(default)]
+    scene: RawScene,
+    motion: RawMotion,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStudy {
+    name: String,
+    #[serde(default)]
+    description: String,
+    #[serde(default)]
+    seed: u64,
+    coordinates: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRig {
+    profile: String,
+    #[serde(default)]
+    neglect_link_lengths: bool,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawController {
+    gaze: Option<String>,
+    timing: Option<String>,
+    perception_rate_hz: Option<f64>,
+    delay_periods: Option<usize>,
+    step_s: Option<f64>,
+    damping_compensation: Option<[f64; 2]>,
+    max_features: Option<usize>,
+    field_of_view: Option<bool>,
+    spring_onset_s: Option<f64>,
+    initial_angles_rad: Option<RawAngles>,
+    #[serde(default)]
+    tuning: RawTuning,
+    alpha: Option<RawAlpha>,
+    beta: Option<RawBeta>,
+    gamma: Option<RawGamma>,
+    delta: Option<RawDelta>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAngles {
+    pan: f64,
+    tilt: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTuning {
+    max_displacement_rad: Option<f64>,
+    max_speed_rad_s: Option<f64>,
+    stiffness_n_m_rad: Option<[f64; 2]>,
+    damping_n_m_s_rad: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAlpha {
+    enabled: bool,
+    breakpoints_m: [f64; 3],
+    floor: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBeta {
+    enabled: bool,
+    limit_rad: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGamma {
+    enabled: bool,
+    maturation_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDelta {
+    enabled: bool,
+    max_distance_m: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    #[serde(default)]
+    points: Vec<[f64; 3]>,
+    #[serde(default)]
+    spheres: Vec<RawSphere>,
+    #[serde(default)]
+    tori: Vec<RawTorus>,
+    #[serde(default)]
+    walls: Vec<RawWall>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSphere {
+    count: usize,
+    radius_m: f64,
+    center_m: [f64; 3],
+    #[serde(default)]
+    shift_count: usize,
+    #[serde(default)]
+    shift_m: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTorus {
+    count: usize,
+    r1_m: f64,
+    r2_max_m: f64,
+    offset_m: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWall {
+    center_m: [f64; 3],
+    u_axis: [f64; 3],
+    v_axis: [f64; 3],
+    patch_size_m: [f64; 2],
+    patch_counts: Vec<usize>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMotion {
+    kind: String,
+    position_m: Option<[f64; 3]>,
+    duration_s: Option<f64>,
+    start_m: Option<[f64; 3]>,
+    end_m: Option<[f64; 3]>,
+    start_s: Option<f64>,
+    speeds_m_s: Option<Vec<f64>>,
+    after_s: Option<f64>,
+}
+
+/// Reads and validates an experiment file and the rig profile it names.
+pub fn load_experiment(path: &Path) -> Result<Study, ConfigError> {
+    let text = read(path)?;
+    parse_experiment(path, &text)
+}
+
+/// Validates an experiment given as text; `path` names it in errors and anchors the
+/// profile path.
+pub fn parse_experiment(path: &Path, text: &str) -> Result<Study, ConfigError> {
+    let raw: RawExperiment = parse_toml(path, text)?;
+    let c = Checker { file: path };
+    if raw.study.coordinates != "neutral-camera" {
+        return Err(c.invalid(
+            "study.coordinates",
+            format!("{:?}", raw.study.coordinates),
+            "the studies support \"neutral-camera\"",
+        ));
+    }
+    let profile = load_profile(&relative_to(path, &raw.rig.profile))?;
+    if profile
+        .pan_tilt
+        .chain
+        .base_from_camera_zero
+        .rotation
+        .angle()
+        > 1e-9
+    {
+        return Err(c.invalid(
+            "rig.profile",
+            format!("{:?}", raw.rig.profile),
+            "study.coordinates = \"neutral-camera\" needs a profile whose camera mount is the identity (camera.z_axis = [0, 0, 1], camera.x_axis = [1, 0, 0])",
+        ));
+    }
+    let pan_tilt = if raw.rig.neglect_link_lengths {
+        profile.pan_tilt_without_links()
+    } else {
+        profile.pan_tilt.clone()
+    };
+    let inertia = profile.body.inertia_kg_m2();
+    let controller = controller(&c, &raw.controller, &profile, inertia)?;
+    Ok(Study {
+        name: raw.study.name,
+        description: raw.study.description,
+        seed: raw.study.seed,
+        pan_tilt,
+        inertia_kg_m2: inertia,
+        controller,
+        scene: scene(&c, &raw.scene)?,
+        motion: motion(&c, &raw.motion)?,
+    })
+}
+
+fn controller(
+    c: &Checker,
+    raw: &RawController,
+    profile: &RigProfile,
+    inertia: [f64; 3],
+) -> Result<ControllerConfig, ConfigError> {
+    let gaze_on = match raw.gaze.as_deref().unwrap_or("on") {
+        "on" => true,
+        "off" => false,
+        other => {
+            return Err(c.invalid(
+                "controller.gaze",
+                format!("{other:?}"),
+                "must be \"on\" or \"off\"",
+            ));
+        }
+    };
+    let step_s = c.positive("controller.step_s", raw.step_s.unwrap_or(1e-3))?;
+    let timing = match raw.timing.as_deref().unwrap_or("sample-and-hold") {
+        "continuous" => Timing::Continuous,
+        "sample-and-hold" => {
+            let rate_hz = c.positive(
+                "controller.perception_rate_hz",
+                raw.perception_rate_hz.unwrap_or(20.0),
+            )?;
+            let steps = 1.0 / (rate_hz * step_s);
+            if (steps - steps.round()).abs() > 1e-6 || steps.round() < 1.0 {
+                return Err(c.invalid(
+                    "controller.perception_rate_hz",
+                    rate_hz,
+                    "the perception period must be a whole number of controller.step_s",
+                ));
+            }
+            Timing::SampleAndHold {
+                rate_hz,
+                delay_periods: raw.delay_periods.unwrap_or(1),
+            }
+        }
+        other => {
+            return Err(c.invalid(
+                "controller.timing",
+                format!("{other:?}"),
+                "must be \"continuous\" or \"sample-and-hold\"",
+            ));
+        }
+    };
+    let compensation = c.positive_each(
+        "controller.damping_compensation",
+        raw.damping_compensation.unwrap_or([3.0, 2.3]),
+    )?;
+    let max_features = raw.max_features.unwrap_or(25);
+    if max_features == 0 {
+        return Err(c.invalid(
+            "controller.max_features",
+            0,
+            "must be at least 1 (it divides the stiffness, eq. 4.12)",
+        ));
+    }
+    let max_speed = c.positive(
+        "controller.tuning.max_speed_rad_s",
+        raw.tuning
+            .max_speed_rad_s
+            .unwrap_or(profile.servo_max_speed_rad_s),
+    )?;
+    let x0 = c.positive(
+        "controller.tuning.max_displacement_rad",
+        raw.tuning
+            .max_displacement_rad
+            .unwrap_or(std::f64::consts::FRAC_PI_2),
+    )?;
+    let mut tuning = Tuning::from_inertia(inertia, max_speed, x0);
+    if let Some(k) = raw.tuning.stiffness_n_m_rad {
+        tuning.stiffness_n_m_rad = c.positive_each("controller.tuning.stiffness_n_m_rad", k)?;
+    }
+    if let Some(d) = raw.tuning.damping_n_m_s_rad {
+        tuning.damping_n_m_s_rad = c.positive_each("controller.tuning.damping_n_m_s_rad", d)?;
+    }
+    let alpha = match &raw.alpha {
+        None => (true, Alpha::REPORT),
+        Some(a) => {
+            let [near, start, end] =
+                c.positive_each("controller.alpha.breakpoints_m", a.breakpoints_m)?;
+            if !(near <= start && start < end) {
+                return Err(c.invalid(
+                    "controller.alpha.breakpoints_m",
+                    format!("{:?}", a.breakpoints_m),
+                    "must be increasing: [near, far start, far end]",
+                ));
+            }
+            if !(a.floor > 0.0 && a.floor <= 1.0) {
+                return Err(c.invalid("controller.alpha.floor", a.floor, "must be in (0, 1]"));
+            }
+            (
+                a.enabled,
+                Alpha {
+                    near_m: near,
+                    far_start_m: start,
+                    far_end_m: end,
+                    floor: a.floor,
+                },
+            )
+        }
+    };
+    let beta = match &raw.beta {
+        None => Some(Beta {
+            limit_rad: std::f64::consts::FRAC_PI_2,
+        }),
+        Some(b) => {
+            let limit_rad = c.positive("controller.beta.limit_rad", b.limit_rad)?;
+            b.enabled.then_some(Beta { limit_rad })
+        }
+    };
+    let gamma = match &raw.gamma {
+        None => Some(Gamma { maturation_s: 1.0 }),
+        Some(g) => {
+            let maturation_s = c.positive("controller.gamma.maturation_s", g.maturation_s)?;
+            g.enabled.then_some(Gamma { maturation_s })
+        }
+    };
+    let delta = match &raw.delta {
+        None => None,
+        Some(d) => {
+            let max_distance_m = c.positive("controller.delta.max_distance_m", d.max_distance_m)?;
+            d.enabled.then_some(Delta { max_distance_m })
+        }
+    };
+    let mut initial = [0.0; 2];
+    if let Some(a) = &raw.initial_angles_rad {
+        for (j, spec) in profile.pan_tilt.joints.iter().enumerate() {
+            let (name, v) = match spec.role {
+                JointRole::Pan => ("controller.initial_angles_rad.pan", a.pan),
+                JointRole::Tilt => ("controller.initial_angles_rad.tilt", a.tilt),
+            };
+            let v = c.finite(name, v)?;
+            if v < spec.limits_rad[0] || v > spec.limits_rad[1] {
+                return Err(c.invalid(name, v, "is outside the joint limits of the profile"));
+            }
+            initial[j] = v;
+        }
+    }
+    Ok(ControllerConfig {
+        gaze_on,
+        timing,
+        step_s,
+        max_features,
+        use_field_of_view: raw.field_of_view.unwrap_or(true),
+        field_of_view_rad: profile.fov_rad,
+        spring_onset_s: c.non_negative(
+            "controller.spring_onset_s",
+            raw.spring_onset_s.unwrap_or(0.0),
+        )?,
+        penalties: Penalties {
+            alpha: alpha.0.then_some(alpha.1),
+            beta,
+            gamma,
+            delta,
+        },
+        score_alpha: alpha.1,
+        tuning,
+        damping_compensation: compensation,
+        initial_angles_rad: initial,
+    })
+}
+
+fn vector(c: &Checker, field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> {
+    Ok(Vector3::from(c.finite_each(field, v)?))
+}
+
+fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigError> {
+    let mut spec = SceneSpec::default();
+    for (i, p) in raw.points.iter().enumerate() {
+        spec.points
+            .push(vector(c, &format!("scene.points[{i}]"), *p)?);
+    }
+    for (i, s) in raw.spheres.iter().enumerate() {
+        let f = |n: &str| format!("scene.spheres[{i}].{n}");
+        if s.shift_count > s.count {
+            return Err(c.invalid(&f("shift_count"), s.shift_count, "is more than count"));
+        }
+        spec.spheres.push(Sphere {
+            count: s.count,
+            radius_m: c.positive(&f("radius_m"), s.radius_m)?,
+            center_m: vector(c, &f("center_m"), s.center_m)?,
+            shift_count: s.shift_count,
+            shift_m: vector(c, &f("shift_m"), s.shift_m)?,
+        });
+    }
+    for (i, t) in raw.tori.iter().enumerate() {
+        let f = |n: &str| format!("scene.tori[{i}].{n}");
+        let r1 = c.positive(&f("r1_m"), t.r1_m)?;
+        let r2 = c.non_negative(&f("r2_max_m"), t.r2_max_m)?;
+        if r2 >= r1 {
+            return Err(c.invalid(&f("r2_max_m"), r2, "must be smaller than r1_m"));
+        }
+        spec.tori.push(Torus {
+            count: t.count,
+            r1_m: r1,
+            r2_max_m: r2,
+            offset_m: vector(c, &f("offset_m"), t.offset_m)?,
+        });
+    }
+    for (i, w) in raw.walls.iter().enumerate() {
+        let f = |n: &str| format!("scene.walls[{i}].{n}");
+        let u = c.direction(&f("u_axis"), w.u_axis)?;
+        let v = c.direction(&f("v_axis"), w.v_axis)?;
+        if u.dot(&v).abs() > 1e-6 {
+            return Err(c.invalid(
+                &f("v_axis"),
+                format!("{:?}", w.v_axis),
+                "must be perpendicular to u_axis",
+            ));
+        }
+        if w.patch_counts.is_empty() {
+            return Err(c.missing(&f("patch_counts"), "a wall needs at least one patch"));
+        }
+        spec.walls.push(Wall {
+            center_m: vector(c, &f("center_m"), w.center_m)?,
+            u_axis: u,
+            v_axis: v,
+            patch_size_m: c.positive_each(&f("patch_size_m"), w.patch_size_m)?,
+            patch_counts: w.patch_counts.clone(),
+        });
+    }
+    if spec.feature_count() == 0 {
+        return Err(c.missing("scene", "the scene has no features"));
+    }
+    Ok(spec)
+}
+
+fn motion(c: &Checker, raw: &RawMotion) -> Result<Motion, ConfigError> {
+    let not_for = |field: &str, present: bool, kind: &str| {
+        if present {
+            Err(c.invalid(
+                field,
+                "(set)",
+                &format!("does not apply to motion.kind = {kind:?}"),
+            ))
+        } else {
+            Ok(())
+        }
+    };
+    match raw.kind.as_str() {
+        "static" => {
+            not_for("motion.start_m", raw.start_m.is_some(), "static")?;
+            not_for("motion.end_m", raw.end_m.is_some(), "static")?;
+            not_for("motion.speeds_m_s", raw.speeds_m_s.is_some(), "static")?;
+            not_for("motion.after_s", raw.after_s.is_some(), "static")?;
+            let duration = raw.duration_s.ok_or_else(|| {
+                c.missing("motion.duration_s", "a static study needs its duration")
+            })?;
+            Ok(Motion::Static {
+                position_m: vector(c, "motion.position_m", raw.position_m.unwrap_or([0.0; 3]))?,
+                duration_s: c.positive("motion.duration_s", duration)?,
+            })
+        }
+        "line" => {
+            not_for("motion.position_m", raw.position_m.is_some(), "line")?;
+            not_for(
+                "motion.duration_s",
+                raw.duration_s.is_some(),
+                "line (the duration follows from start_s, the stroke, the speed and after_s)",
+            )?;
+            let start = vector(
+                c,
+                "motion.start_m",
+                raw.start_m
+                    .ok_or_else(|| c.missing("motion.start_m", "a line motion needs its start"))?,
+            )?;
+            let end = vector(
+                c,
+                "motion.end_m",
+                raw.end_m
+                    .ok_or_else(|| c.missing("motion.end_m", "a line motion needs its end"))?,
+            )?;
+            if (end - start).norm() < 1e-9 {
+                return Err(c.invalid(
+                    "motion.end_m",
+                    format!("{:?}", raw.end_m.unwrap_or_default()),
+                    "must differ from motion.start_m",
+                ));
+            }
+            let speeds = raw.speeds_m_s.clone().ok_or_else(|| {
+                c.missing(
+                    "motion.speeds_m_s",
+                    "a line motion needs at least one average speed",
+                )
+            })?;
+            if speeds.is_empty() {
+                return Err(c.missing(
+                    "motion.speeds_m_s",
+                    "a line motion needs at least one average speed",
+                ));
+            }
+            for (i, v) in speeds.iter().enumerate() {
+                c.positive(&format!("motion.speeds_m_s[{i}]"), *v)?;
+            }
+            Ok(Motion::Line {
+                start_m: start,
+                end_m: end,
+                start_s: c.non_negative("motion.start_s", raw.start_s.unwrap_or(0.0))?,
+                speeds_m_s: speeds,
+                after_s: c.non_negative("motion.after_s", raw.after_s.unwrap_or(0.0))?,
+            })
+        }
+        other => Err(c.invalid(
+            "motion.kind",
+            format!("{other:?}"),
+            "must be \"static\" or \"line\"",
+        )),
+    }
+}

@@ -1,0 +1,315 @@
+//! Rig profiles (`profiles/*.toml`): the pan-tilt geometry (joints in physical order with
+//! their axes at zero configuration, link lengths l1, l2, l3 along the link direction, the
+//! camera mount), joint limits, the camera body (cuboid size and mass, parallel-axis
+//! offsets) and field of view, and the servo speed the controller is tuned to.
+//!
+//! Geometry follows report eq. 3.26: joint 1 passes through `l1 · dir`, joint 2 through
+//! `(l1 + l2) · dir`, and the camera sits at `(l1 + l2 + l3) · dir`, all in the base frame.
+//! The camera mount gives the camera's optical (z) and image-right (x) axes in the base
+//! frame at zero configuration; each joint's role must match the camera axis it turns about
+//! (tilt: x, pan: y), which is checked here.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+
+use super::{Checker, ConfigError, parse_toml, read};
+use crate::controller::{CameraBody, JointRole, JointSpec, PanTilt};
+use crate::geometry::{Joint, TwoAxisChain};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawProfile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    joints: Vec<RawJoint>,
+    links: RawLinks,
+    camera: RawCamera,
+    servos: RawServos,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJoint {
+    role: String,
+    axis: [f64; 3],
+    limits_rad: [f64; 2],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLinks {
+    lengths_m: [f64; 3],
+    direction: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCamera {
+    z_axis: [f64; 3],
+    x_axis: [f64; 3],
+    fov_deg: [f64; 2],
+    body: RawBody,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBody {
+    size_m: [f64; 3],
+    mass_kg: f64,
+    pivot_offset_m: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawServos {
+    max_speed_rad_s: f64,
+}
+
+/// A validated rig profile.
+#[derive(Clone, Debug)]
+pub struct RigProfile {
+    pub path: PathBuf,
+    /// The file as read, for recording verbatim.
+    pub text: String,
+    pub name: String,
+    pub description: String,
+    pub pan_tilt: PanTilt,
+    pub link_lengths_m: [f64; 3],
+    pub fov_rad: [f64; 2],
+    pub body: CameraBody,
+    /// No-load speed of the pan/tilt servos, rad/s (v_max of report eq. 4.10).
+    pub servo_max_speed_rad_s: f64,
+}
+
+impl RigProfile {
+    /// The same unit with all link lengths zero: the camera turns about one point, as in
+    /// the report's virtual model and studies (§3.1, "l_j = 0").
+    pub fn pan_tilt_without_links(&self) -> PanTilt {
+        let mut p = self.pan_tilt.clone();
+        for j in &mut p.chain.joints {
+            j.point = Vector3::zeros();
+        }
+        p.chain.base_from_camera_zero.translation = Translation3::identity();
+        p
+    }
+}
+
+/// Reads and validates a rig profile.
+pub fn load_profile(path: &Path) -> Result<RigProfile, ConfigError> {
+    let text = read(path)?;
+    parse_profile(path, &text)
+}
+
+/// Validates a rig profile given as text (`path` names it in errors).
+pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError> {
+    let raw: RawProfile = parse_toml(path, text)?;
+    let c = Checker { file: path };
+    if raw.joints.len() != 2 {
+        return Err(c.invalid(
+            "joints",
+            format!("{} entries", raw.joints.len()),
+            "a pan-tilt unit has exactly two joints",
+        ));
+    }
+    let z = c.direction("camera.z_axis", raw.camera.z_axis)?;
+    let x = c.direction("camera.x_axis", raw.camera.x_axis)?;
+    if z.dot(&x).abs() > 1e-6 {
+        return Err(c.invalid(
+            "camera.x_axis",
+            format!("{:?}", raw.camera.x_axis),
+            "must be perpendicular to camera.z_axis",
+        ));
+    }
+    let y = z.cross(&x);
+    let base_from_camera_rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+        x.into_inner(),
+        y,
+        z.into_inner(),
+    ]));
+    let lengths = c.finite_each("links.lengths_m", raw.links.lengths_m)?;
+    for (i, l) in lengths.iter().enumerate() {
+        c.non_negative(&format!("links.lengths_m[{i}]"), *l)?;
+    }
+    let dir = c.direction("links.direction", raw.links.direction)?;
+    let mut joints = Vec::new();
+    let mut specs = Vec::new();
+    for (i, rj) in raw.joints.iter().enumerate() {
+        let field = |f: &str| format!("joints[{i}].{f}");
+        let role = match rj.role.as_str() {
+            "pan" => JointRole::Pan,
+            "tilt" => JointRole::Tilt,
+            other => {
+                return Err(c.invalid(
+                    &field("role"),
+                    format!("{other:?}"),
+                    "must be \"pan\" or \"tilt\"",
+                ));
+            }
+        };
+        let axis = c.direction(&field("axis"), rj.axis)?;
+        // The joint turns the camera about this axis; in the camera frame at zero it must be
+        // the camera axis the role names.
+        let in_camera = base_from_camera_rotation.inverse() * axis.into_inner();
+        let along = in_camera[role.camera_axis()];
+        if along.abs() < 1.0 - 1e-6 {
+            return Err(c.invalid(
+                &field("axis"),
+                format!("{:?}", rj.axis),
+                &format!(
+                    "a {} joint must turn about the camera's {} axis at zero configuration; with this camera mount the axis is {:.3?} in the camera frame",
+                    role.name(),
+                    if role == JointRole::Tilt { "x" } else { "y" },
+                    in_camera.as_slice()
+                ),
+            ));
+        }
+        let [lo, hi] = c.finite_each(&field("limits_rad"), rj.limits_rad)?;
+        if !(lo < 0.0 && hi > 0.0) {
+            return Err(c.invalid(
+                &field("limits_rad"),
+                format!("[{lo}, {hi}]"),
+                "must be [lower, upper] around zero",
+            ));
+        }
+        let offset = if i == 0 {
+            lengths[0]
+        } else {
+            lengths[0] + lengths[1]
+        };
+        joints.push(Joint {
+            name: role.name().to_string(),
+            axis,
+            point: dir.into_inner() * offset,
+        });
+        specs.push(JointSpec {
+            role,
+            sign: along.signum(),
+            limits_rad: [lo, hi],
+        });
+    }
+    if specs[0].role == specs[1].role {
+        return Err(c.invalid(
+            "joints[1].role",
+            format!("{:?}", raw.joints[1].role),
+            "the two joints must be one pan and one tilt",
+        ));
+    }
+    let camera_offset = dir.into_inner() * lengths.iter().sum::<f64>();
+    let base_from_camera_zero = Isometry3::from_parts(
+        Translation3::from(camera_offset),
+        UnitQuaternion::from_rotation_matrix(&base_from_camera_rotation),
+    );
+    let fov = c.positive_each("camera.fov_deg", raw.camera.fov_deg)?;
+    for (i, f) in fov.iter().enumerate() {
+        if *f >= 180.0 {
+            return Err(c.invalid(&format!("camera.fov_deg[{i}]"), f, "must be below 180°"));
+        }
+    }
+    let body = CameraBody {
+        size_m: c.positive_each("camera.body.size_m", raw.camera.body.size_m)?,
+        mass_kg: c.positive("camera.body.mass_kg", raw.camera.body.mass_kg)?,
+        pivot_offset_m: c
+            .finite_each("camera.body.pivot_offset_m", raw.camera.body.pivot_offset_m)?,
+    };
+    Ok(RigProfile {
+        path: path.to_path_buf(),
+        text: text.to_string(),
+        name: raw.name,
+        description: raw.description,
+        pan_tilt: PanTilt {
+            chain: TwoAxisChain {
+                joints: [joints[0].clone(), joints[1].clone()],
+                base_from_camera_zero,
+            },
+            joints: [specs[0], specs[1]],
+        },
+        link_lengths_m: lengths,
+        fov_rad: [fov[0].to_radians(), fov[1].to_radians()],
+        body,
+        servo_max_speed_rad_s: c.positive("servos.max_speed_rad_s", raw.servos.max_speed_rad_s)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PROFILE: &str = r#"
+name = "t"
+[[joints]]
+role = "tilt"
+axis = [1.0, 0.0, 0.0]
+limits_rad = [-1.5, 1.5]
+[[joints]]
+role = "pan"
+axis = [0.0, 1.0, 0.0]
+limits_rad = [-1.5, 1.5]
+[links]
+lengths_m = [0.052, 0.0645, 0.03]
+direction = [0.0, 0.0, 1.0]
+[camera]
+z_axis = [0.0, 0.0, 1.0]
+x_axis = [1.0, 0.0, 0.0]
+fov_deg = [98.0, 73.0]
+[camera.body]
+size_m = [0.145, 0.065, 0.06]
+mass_kg = 0.253
+pivot_offset_m = [0.1165, 0.052, 0.0]
+[servos]
+max_speed_rad_s = 6.18
+"#;
+
+    #[test]
+    fn parses_the_report_chain() {
+        let p = parse_profile(Path::new("p.toml"), PROFILE).unwrap();
+        assert_eq!(p.pan_tilt.joints[0].role, JointRole::Tilt);
+        assert!((p.pan_tilt.chain.joints[1].point.z - 0.1165).abs() < 1e-12);
+        assert!((p.pan_tilt.chain.base_from_camera_zero.translation.z - 0.1465).abs() < 1e-12);
+        let flat = p.pan_tilt_without_links();
+        assert_eq!(
+            flat.chain.base_from_camera(&[0.3, 0.2]).translation.vector,
+            Vector3::zeros()
+        );
+    }
+
+    #[test]
+    fn rejects_a_mount_that_breaks_the_convention() {
+        // A camera mounted with its optical axis along base x: the tilt joint about base x
+        // would roll the camera instead (the report's §5.2.1 mistake).
+        let text = PROFILE.replace(
+            "z_axis = [0.0, 0.0, 1.0]\nx_axis = [1.0, 0.0, 0.0]",
+            "z_axis = [1.0, 0.0, 0.0]\nx_axis = [0.0, 0.0, -1.0]",
+        );
+        let err = parse_profile(Path::new("p.toml"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("p.toml: joints[0].axis = [1.0, 0.0, 0.0]"),
+            "{err}"
+        );
+        assert!(
+            err.contains("tilt joint must turn about the camera's x axis"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_pan_first_unit_with_reversed_axis_is_accepted_with_its_sign() {
+        let text = PROFILE
+            .replace(
+                "role = \"tilt\"\naxis = [1.0, 0.0, 0.0]",
+                "role = \"PAN\"\naxis = [0.0, -1.0, 0.0]",
+            )
+            .replace(
+                "role = \"pan\"\naxis = [0.0, 1.0, 0.0]",
+                "role = \"tilt\"\naxis = [1.0, 0.0, 0.0]",
+            )
+            .replace("PAN", "pan");
+        let p = parse_profile(Path::new("p.toml"), &text).unwrap();
+        assert_eq!(p.pan_tilt.joints[0].role, JointRole::Pan);
+        assert_eq!(p.pan_tilt.joints[0].sign, -1.0);
+    }
+}

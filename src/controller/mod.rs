@@ -1,0 +1,597 @@
+//! The gaze controller: a virtual mass-spring-damper model pulled by the features the VO
+//! tracks (report §3.1–3.3, §4.2; DESIGN.md §3). Its virtual joint angles are the servo
+//! setpoints.
+//!
+//! Per visible feature at `p` in the camera frame: angular errors `ε_x = atan2(−y, z)`,
+//! `ε_y = atan2(x, z)` (eq. 3.10), torsional spring torque `K_f ε` about the camera x and y
+//! axes with `K_f = diag(α β_x γ δ k_x, α β_y γ δ k_y) / n` (eq. 3.11–3.12, 4.12, 4.17).
+//! The torque drives the joint-space dynamics of [`model::Dynamics`], integrated by RK4.
+//!
+//! Timing: with `Timing::SampleAndHold` the spring torque is computed at the perception
+//! rate and applied after `delay_periods` periods, held in between (§4.2.1); with
+//! `Timing::Continuous` it is computed at every integration step and applied at once
+//! (a 1 ms zero-order hold, the report's "decent approximation of continuous time").
+//! With gaze control off the setpoints hold their initial value; the spring torque and S
+//! are still computed, so that baseline and active runs record the same quantities.
+//!
+//! Time is passed in (seconds since the start of the run); nothing here reads a clock.
+
+pub mod model;
+pub mod penalties;
+
+use std::collections::{HashMap, VecDeque};
+use std::hash::{BuildHasherDefault, Hasher};
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+pub use model::{CameraBody, Dynamics, JointRole, JointSpec, JointState, PanTilt, Tuning};
+pub use penalties::{Alpha, Beta, Delta, Gamma, Penalties};
+
+/// Controller errors (construction only: the update itself cannot fail).
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error("controller: {field} = {value}: {reason}")]
+    Parameter {
+        field: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+}
+
+/// When the spring torque is computed and applied.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Timing {
+    /// Every integration step, no delay.
+    Continuous,
+    /// At `rate_hz`, applied `delay_periods` perception periods later and held.
+    SampleAndHold { rate_hz: f64, delay_periods: usize },
+}
+
+/// The validated parameters of the gaze controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControllerConfig {
+    pub gaze_on: bool,
+    pub timing: Timing,
+    pub step_s: f64,
+    /// n of eq. 4.12: the maximum number of features that can act on the camera.
+    pub max_features: usize,
+    /// Whether features outside the field of view are ignored (§4.3).
+    pub use_field_of_view: bool,
+    /// Full field of view (horizontal, vertical), radians.
+    pub field_of_view_rad: [f64; 2],
+    /// The spring torque is multiplied by a unit step at this time (§4.2.1 uses 0.2 s).
+    pub spring_onset_s: f64,
+    pub penalties: Penalties,
+    /// α used for the score S (eq. 4.1), whether or not α acts on the torque.
+    pub score_alpha: Alpha,
+    pub tuning: Tuning,
+    /// c_comp of eq. 4.14 per camera axis (x, y); 1 for none.
+    pub damping_compensation: [f64; 2],
+    pub initial_angles_rad: [f64; 2],
+}
+
+/// A feature as the controller receives it: an id (stable while tracked) and its position
+/// in the camera frame (`cam0`, optical), metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FeatureInCamera {
+    pub id: u64,
+    pub position: Vector3<f64>,
+}
+
+/// What one feature contributed at a perception sample (for recording and tests).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct FeatureTerm {
+    pub id: u64,
+    /// Inside the camera's field of view (v_f of eq. 4.1).
+    pub visible: bool,
+    /// Acted on the camera (visible, or the field of view is not used).
+    pub active: bool,
+    pub distance_m: f64,
+    pub error_rad: [f64; 2],
+    pub age_s: f64,
+    pub alpha: f64,
+    pub beta: [f64; 2],
+    pub gamma: f64,
+    pub delta: f64,
+    /// Torque of this feature about the camera x and y axes, N·m.
+    pub torque_n_m: [f64; 2],
+}
+
+/// The result of one perception sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sample {
+    pub t_s: f64,
+    /// Spring torque computed at this sample (before delay), camera x and y, N·m.
+    pub torque_n_m: Vector2<f64>,
+    /// S of eq. 4.1.
+    pub score: f64,
+    pub visible: usize,
+}
+
+/// The controller's state after a step: what goes to the servos and the recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GazeState {
+    pub t_s: f64,
+    pub joints: JointState,
+    pub acceleration_rad_s2: [f64; 2],
+    /// The servo setpoints (the virtual angles, inside the joint limits).
+    pub setpoints_rad: [f64; 2],
+    /// Torque currently applied to the virtual body (after hold and delay), N·m.
+    pub applied_torque_n_m: Vector2<f64>,
+    pub last_sample: Sample,
+}
+
+/// Angular errors of eq. 3.10 for a feature at `p` in the camera frame.
+pub fn angular_error(p: &Vector3<f64>) -> [f64; 2] {
+    [f64::atan2(-p.y, p.z), f64::atan2(p.x, p.z)]
+}
+
+/// A rectangular field of view (a pinhole camera's image rectangle), kept as the tangents
+/// of its half angles so that the test per feature needs no trigonometry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FieldOfView {
+    half_tan: [f64; 2],
+}
+
+impl FieldOfView {
+    /// From the full horizontal and vertical angles, radians (each below π).
+    pub fn new(full_rad: [f64; 2]) -> Self {
+        Self {
+            half_tan: [(full_rad[0] / 2.0).tan(), (full_rad[1] / 2.0).tan()],
+        }
+    }
+
+    /// Whether `p` (camera frame) is in view: in front of the camera, inside both angles.
+    pub fn contains(&self, p: &Vector3<f64>) -> bool {
+        p.z > 0.0 && p.x.abs() <= p.z * self.half_tan[0] && p.y.abs() <= p.z * self.half_tan[1]
+    }
+}
+
+/// Whether `p` (camera frame) lies inside a rectangular field of view of full angles `fov`.
+pub fn in_field_of_view(p: &Vector3<f64>, fov_rad: &[f64; 2]) -> bool {
+    FieldOfView::new(*fov_rad).contains(p)
+}
+
+/// Feature ids are small integers handed out in order; hashing them with SipHash would
+/// dominate the update at 1000 features. Fibonacci hashing spreads them well enough.
+#[derive(Default)]
+struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(*b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u64(&mut self, n: u64) {
+        self.0 = n.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+type IdMap<V> = HashMap<u64, V, BuildHasherDefault<IdHasher>>;
+
+/// The gaze controller.
+pub struct Controller {
+    config: ControllerConfig,
+    field_of_view: FieldOfView,
+    dynamics: Dynamics,
+    state: JointState,
+    acceleration: [f64; 2],
+    t_s: f64,
+    steps_per_sample: u64,
+    step_index: u64,
+    /// When each active feature was first seen, and the sample it was last seen at.
+    first_seen: IdMap<(f64, u64)>,
+    sample_index: u64,
+    delay_line: VecDeque<Vector2<f64>>,
+    applied: Vector2<f64>,
+    last_sample: Sample,
+}
+
+impl Controller {
+    /// Builds the controller for `pan_tilt` with the camera inertia `inertia_kg_m2` (about
+    /// the camera axes through the joint centre).
+    pub fn new(
+        config: ControllerConfig,
+        pan_tilt: PanTilt,
+        inertia_kg_m2: [f64; 3],
+    ) -> Result<Self, ControllerError> {
+        let check = |field, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ControllerError::Parameter {
+                    field,
+                    value,
+                    reason: "must be positive",
+                })
+            }
+        };
+        check("step_s", config.step_s)?;
+        check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
+        check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
+        check("max_features", config.max_features as f64)?;
+        let steps_per_sample = match config.timing {
+            Timing::Continuous => 1,
+            Timing::SampleAndHold { rate_hz, .. } => {
+                check("perception_rate_hz", rate_hz)?;
+                let steps = 1.0 / (rate_hz * config.step_s);
+                if (steps - steps.round()).abs() > 1e-6 || steps.round() < 1.0 {
+                    return Err(ControllerError::Parameter {
+                        field: "perception_rate_hz",
+                        value: rate_hz,
+                        reason: "the perception period must be a whole number of integration steps",
+                    });
+                }
+                steps.round() as u64
+            }
+        };
+        let mut joint_damping = [0.0; 2];
+        for (j, spec) in pan_tilt.joints.iter().enumerate() {
+            let axis = spec.role.camera_axis();
+            joint_damping[j] =
+                config.tuning.damping_n_m_s_rad[axis] * config.damping_compensation[axis];
+        }
+        let delay = match config.timing {
+            Timing::Continuous => 0,
+            Timing::SampleAndHold { delay_periods, .. } => delay_periods,
+        };
+        let state = JointState {
+            q: config.initial_angles_rad,
+            qd: [0.0; 2],
+        };
+        Ok(Self {
+            dynamics: Dynamics {
+                pan_tilt,
+                inertia: Matrix3::from_diagonal(&Vector3::from(inertia_kg_m2)),
+                joint_damping,
+            },
+            state,
+            acceleration: [0.0; 2],
+            t_s: 0.0,
+            steps_per_sample,
+            step_index: 0,
+            first_seen: IdMap::default(),
+            sample_index: 0,
+            delay_line: std::iter::repeat_n(Vector2::zeros(), delay).collect(),
+            applied: Vector2::zeros(),
+            last_sample: Sample::default(),
+            field_of_view: FieldOfView::new(config.field_of_view_rad),
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    pub fn pan_tilt(&self) -> &PanTilt {
+        &self.dynamics.pan_tilt
+    }
+
+    /// Joint damping actually used (compensation included), per joint.
+    pub fn joint_damping(&self) -> [f64; 2] {
+        self.dynamics.joint_damping
+    }
+
+    /// Time of the controller, seconds since the start of the run.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// The current servo setpoints.
+    pub fn setpoints(&self) -> [f64; 2] {
+        self.state.q
+    }
+
+    /// Whether a perception sample is due before the next step.
+    pub fn sample_due(&self) -> bool {
+        self.step_index % self.steps_per_sample == 0
+    }
+
+    /// The spring torque, S and per-feature terms for features at the current setpoints.
+    /// `terms`, when given, is cleared and filled with one entry per input feature.
+    pub fn perceive(
+        &mut self,
+        features: &[FeatureInCamera],
+        mut terms: Option<&mut Vec<FeatureTerm>>,
+    ) -> Sample {
+        let cfg = &self.config;
+        let n = cfg.max_features as f64;
+        let k = [
+            cfg.tuning.stiffness_n_m_rad[0] / n,
+            cfg.tuning.stiffness_n_m_rad[1] / n,
+        ];
+        let q = self.state.q;
+        // Compound angle η of a feature per camera axis: the joint angle plus the error in
+        // that joint's coordinates (eq. 3.14, generalised to any joint order and sign).
+        let mut joint_of_axis = [(0.0, 1.0); 2];
+        for (j, spec) in self.dynamics.pan_tilt.joints.iter().enumerate() {
+            joint_of_axis[spec.role.camera_axis()] = (q[j], spec.sign);
+        }
+        self.sample_index += 1;
+        let tick = self.sample_index;
+        let onset = if self.t_s + 1e-12 >= cfg.spring_onset_s {
+            1.0
+        } else {
+            0.0
+        };
+        let mut torque = Vector2::zeros();
+        let mut score = 0.0;
+        let mut visible_count = 0;
+        if let Some(t) = terms.as_deref_mut() {
+            t.clear();
+        }
+        for f in features {
+            let p = &f.position;
+            let distance = p.norm();
+            let visible = self.field_of_view.contains(p);
+            let active = visible || !cfg.use_field_of_view;
+            if visible {
+                visible_count += 1;
+                score += cfg.score_alpha.weight(distance);
+            }
+            if !active {
+                if let Some(t) = terms.as_deref_mut() {
+                    t.push(FeatureTerm {
+                        id: f.id,
+                        visible,
+                        active,
+                        distance_m: distance,
+                        error_rad: angular_error(p),
+                        age_s: 0.0,
+                        alpha: 0.0,
+                        beta: [0.0; 2],
+                        gamma: 0.0,
+                        delta: 0.0,
+                        torque_n_m: [0.0; 2],
+                    });
+                }
+                continue;
+            }
+            let first = self.first_seen.entry(f.id).or_insert((self.t_s, tick));
+            first.1 = tick;
+            let age = self.t_s - first.0;
+            let error = angular_error(p);
+            let pen = &cfg.penalties;
+            let alpha = pen.alpha.map_or(1.0, |a| a.weight(distance));
+            let gamma = pen.gamma.map_or(1.0, |g| g.weight(age));
+            let delta = pen.delta.map_or(1.0, |d| d.weight(distance));
+            let mut beta = [1.0; 2];
+            if let Some(b) = pen.beta {
+                for axis in 0..2 {
+                    let (q_j, sign) = joint_of_axis[axis];
+                    beta[axis] = b.weight(q_j + sign * error[axis]);
+                }
+            }
+            let common = alpha * gamma * delta * onset;
+            let tx = common * beta[0] * k[0] * error[0];
+            let ty = common * beta[1] * k[1] * error[1];
+            torque.x += tx;
+            torque.y += ty;
+            if let Some(t) = terms.as_deref_mut() {
+                t.push(FeatureTerm {
+                    id: f.id,
+                    visible,
+                    active,
+                    distance_m: distance,
+                    error_rad: error,
+                    age_s: age,
+                    alpha,
+                    beta,
+                    gamma,
+                    delta,
+                    torque_n_m: [tx, ty],
+                });
+            }
+        }
+        // A feature's age resets when it leaves the field of view.
+        self.first_seen.retain(|_, (_, last)| *last == tick);
+        self.delay_line.push_back(torque);
+        self.applied = self.delay_line.pop_front().unwrap_or(torque);
+        self.last_sample = Sample {
+            t_s: self.t_s,
+            torque_n_m: torque,
+            score,
+            visible: visible_count,
+        };
+        self.last_sample
+    }
+
+    /// Advances the virtual model by one integration step.
+    pub fn step(&mut self) -> GazeState {
+        let dt = self.config.step_s;
+        if self.config.gaze_on {
+            let torque = Vector3::new(self.applied.x, self.applied.y, 0.0);
+            self.acceleration = self.dynamics.rk4_step(&mut self.state, &torque, dt);
+        }
+        self.step_index += 1;
+        self.t_s = self.step_index as f64 * dt;
+        self.gaze_state()
+    }
+
+    pub fn gaze_state(&self) -> GazeState {
+        GazeState {
+            t_s: self.t_s,
+            joints: self.state,
+            acceleration_rad_s2: self.acceleration,
+            setpoints_rad: self.state.q,
+            applied_torque_n_m: if self.config.gaze_on {
+                self.applied
+            } else {
+                Vector2::zeros()
+            },
+            last_sample: self.last_sample,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::model::tests::{report_body, tilt_first_pan_tilt};
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    fn config(timing: Timing) -> ControllerConfig {
+        let inertia = report_body().inertia_kg_m2();
+        ControllerConfig {
+            gaze_on: true,
+            timing,
+            step_s: 1e-3,
+            max_features: 1,
+            use_field_of_view: false,
+            field_of_view_rad: [98f64.to_radians(), 73f64.to_radians()],
+            spring_onset_s: 0.0,
+            penalties: Penalties::NONE,
+            score_alpha: Alpha::REPORT,
+            tuning: Tuning::from_inertia(inertia, 6.18, FRAC_PI_2),
+            damping_compensation: [1.0, 1.0],
+            initial_angles_rad: [0.0, 0.0],
+        }
+    }
+
+    fn controller(cfg: ControllerConfig) -> Controller {
+        Controller::new(
+            cfg,
+            tilt_first_pan_tilt(FRAC_PI_2),
+            report_body().inertia_kg_m2(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn angular_error_signs_follow_eq_3_10() {
+        let e = angular_error(&Vector3::new(1.0, 1.0, 1.0));
+        assert!((e[0] + FRAC_PI_2 / 2.0).abs() < 1e-12 && (e[1] - FRAC_PI_2 / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn field_of_view_corner_is_the_reports_single_feature() {
+        // (4.02, 2.58, 3.5) is "just within" 98° × 73° (report §4.2.1).
+        let fov = [98f64.to_radians(), 73f64.to_radians()];
+        assert!(in_field_of_view(&Vector3::new(4.02, 2.58, 3.5), &fov));
+        assert!(!in_field_of_view(&Vector3::new(4.1, 2.58, 3.5), &fov));
+        assert!(!in_field_of_view(&Vector3::new(0.0, 0.0, -1.0), &fov));
+    }
+
+    #[test]
+    fn torque_is_normalised_by_n() {
+        let mut cfg = config(Timing::Continuous);
+        cfg.max_features = 4;
+        let k = cfg.tuning.stiffness_n_m_rad;
+        let mut c = controller(cfg);
+        let f = FeatureInCamera {
+            id: 7,
+            position: Vector3::new(1.0, 0.0, 1.0),
+        };
+        let s = c.perceive(&[f], None);
+        assert!((s.torque_n_m.y - k[1] / 4.0 * FRAC_PI_2 / 2.0).abs() < 1e-12);
+        assert_eq!(s.torque_n_m.x, 0.0);
+    }
+
+    #[test]
+    fn sample_and_hold_delays_by_one_period() {
+        let mut c = controller(config(Timing::SampleAndHold {
+            rate_hz: 20.0,
+            delay_periods: 1,
+        }));
+        let f = [FeatureInCamera {
+            id: 1,
+            position: Vector3::new(1.0, 0.0, 1.0),
+        }];
+        let mut samples = 0;
+        for step in 0..120 {
+            if c.sample_due() {
+                c.perceive(&f, None);
+                samples += 1;
+            }
+            let g = c.step();
+            // The first 50 steps apply the torque of "before the run" (zero); then the
+            // torque sampled at t = 0 is applied.
+            if step < 50 {
+                assert_eq!(g.applied_torque_n_m, Vector2::zeros(), "step {step}");
+            } else {
+                assert!(g.applied_torque_n_m.y > 0.0, "step {step}");
+            }
+        }
+        assert_eq!(samples, 3);
+    }
+
+    #[test]
+    fn gamma_age_resets_when_feature_leaves_view() {
+        let mut cfg = config(Timing::Continuous);
+        cfg.use_field_of_view = true;
+        cfg.penalties.gamma = Some(Gamma { maturation_s: 1.0 });
+        cfg.gaze_on = false;
+        let mut c = controller(cfg);
+        let inside = [FeatureInCamera {
+            id: 3,
+            position: Vector3::new(0.1, 0.0, 2.0),
+        }];
+        let outside = [FeatureInCamera {
+            id: 3,
+            position: Vector3::new(0.0, 0.0, -2.0),
+        }];
+        let mut terms = Vec::new();
+        for _ in 0..500 {
+            c.perceive(&inside, Some(&mut terms));
+            c.step();
+        }
+        assert!((terms[0].age_s - 0.499).abs() < 1e-9 && (terms[0].gamma - 0.499).abs() < 1e-9);
+        c.perceive(&outside, Some(&mut terms));
+        c.step();
+        c.perceive(&inside, Some(&mut terms));
+        assert_eq!(terms[0].age_s, 0.0);
+    }
+
+    #[test]
+    fn gaze_off_holds_the_initial_setpoints() {
+        let mut cfg = config(Timing::Continuous);
+        cfg.gaze_on = false;
+        cfg.initial_angles_rad = [0.2, 0.2];
+        let mut c = controller(cfg);
+        let f = [FeatureInCamera {
+            id: 1,
+            position: Vector3::new(1.0, 1.0, 1.0),
+        }];
+        for _ in 0..100 {
+            c.perceive(&f, None);
+            c.step();
+        }
+        assert_eq!(c.setpoints(), [0.2, 0.2]);
+    }
+
+    #[test]
+    fn beta_uses_compound_angle() {
+        let mut cfg = config(Timing::Continuous);
+        cfg.penalties.beta = Some(Beta {
+            limit_rad: FRAC_PI_2,
+        });
+        cfg.initial_angles_rad = [0.0, 1.0];
+        let mut c = controller(cfg);
+        // A feature 0.6 rad further along pan: η = 1.6 > π/2, so β_y = 0.
+        let f = FeatureInCamera {
+            id: 1,
+            position: Vector3::new(0.6f64.sin(), 0.0, 0.6f64.cos()),
+        };
+        let mut terms = Vec::new();
+        c.perceive(&[f], Some(&mut terms));
+        assert_eq!(terms[0].beta[1], 0.0);
+        assert_eq!(terms[0].beta[0], 1.0);
+    }
+
+    #[test]
+    fn rejects_a_period_that_is_not_whole_steps() {
+        let mut cfg = config(Timing::SampleAndHold {
+            rate_hz: 30.0,
+            delay_periods: 1,
+        });
+        cfg.step_s = 1e-3;
+        assert!(
+            Controller::new(cfg, tilt_first_pan_tilt(1.0), report_body().inertia_kg_m2()).is_err()
+        );
+    }
+}

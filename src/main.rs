@@ -1,0 +1,20 @@
+//! The `gaze` binary: parse the command line, dispatch to `commands::<name>::run`, and map
+//! the outcome to an exit code (0 success, 1 failure, 2 bad usage or input, 3 completed
+//! with data lost; DESIGN.md §6).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use gaze::commands::{self, Cli, Context};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let ctx = Context::from_process();
+    match commands::dispatch(&ctx, cli.command) {
+        Ok(outcome) => outcome.exit_code(),
+        Err(error) => {
+            eprintln!("gaze: error: {error:#}");
+            commands::exit_code_for(&error)
+        }
+    }
+}
