@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 /// A configuration error: which file, which field, what value, and why.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read")]
     Read {
         file: PathBuf,
         #[source]

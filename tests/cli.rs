@@ -1,0 +1,273 @@
+//! The `gaze` binary at its process boundary: exit codes, stdout/stderr discipline, and
+//! the errors for bad experiment files (file, field and value named; exit code 2).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn gaze(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(args)
+        .output()
+        .expect("gaze runs")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn seed(name: &str) -> String {
+    root()
+        .join("experiments/seed")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+/// A copy of a seed experiment in a temporary directory, edited by `edit`, with its profile
+/// path made absolute.
+fn edited(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
+    let text = std::fs::read_to_string(seed(name)).unwrap();
+    let profile = root().join("profiles/report-tilt-first.toml");
+    let text = text.replace(
+        "\"../../profiles/report-tilt-first.toml\"",
+        &format!("{:?}", profile.display().to_string()),
+    );
+    let path = dir.join(name);
+    std::fs::write(&path, edit(text)).unwrap();
+    path.display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn json_summary_is_the_only_thing_on_stdout() {
+    let o = gaze(&["run", &seed("single-feature-continuous.toml"), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("stdout is one JSON document");
+    for key in [
+        "/final/pan_rad",
+        "/final/tilt_rad",
+        "/max_speed_rad_s/pan",
+        "/max_speed_rad_s/tilt",
+        "/settling_time_s/pan",
+        "/overshoot_frac/tilt",
+        "/score/final",
+        "/score/mean",
+    ] {
+        assert!(
+            doc.pointer(key).is_some_and(|v| v.is_number()),
+            "missing {key} in {doc}"
+        );
+    }
+    assert_eq!(doc["gaze"], "on");
+}
+
+#[test]
+fn sweeps_give_one_entry_per_speed_and_flags_override_the_file() {
+    let o = gaze(&[
+        "run",
+        &seed("motion-wall-delta-sweep.toml"),
+        "--json",
+        "--gaze",
+        "off",
+        "--seed",
+        "7",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let sweep = doc["sweep"].as_array().expect("sweep array");
+    let speeds: Vec<f64> = sweep
+        .iter()
+        .map(|e| e["base_speed_m_s"].as_f64().unwrap())
+        .collect();
+    assert_eq!(speeds, [0.2, 0.4, 0.8, 2.0, 4.0, 8.0]);
+    assert_eq!(doc["gaze"], "off");
+    assert_eq!(doc["seed"], 7);
+    // Gaze off: the camera never moves.
+    assert!(
+        sweep
+            .iter()
+            .all(|e| e["max_speed_rad_s"]["pan"] == 0.0 && e["final"]["pan_rad"] == 0.0)
+    );
+}
+
+#[test]
+fn same_seed_same_summary() {
+    let a = gaze(&[
+        "run",
+        &seed("torus-fov-offset.toml"),
+        "--json",
+        "--seed",
+        "3",
+    ]);
+    let b = gaze(&[
+        "run",
+        &seed("torus-fov-offset.toml"),
+        "--json",
+        "--seed",
+        "3",
+    ]);
+    let c = gaze(&[
+        "run",
+        &seed("torus-fov-offset.toml"),
+        "--json",
+        "--seed",
+        "4",
+    ]);
+    assert_eq!(a.stdout, b.stdout);
+    assert_ne!(a.stdout, c.stdout);
+}
+
+#[test]
+fn csv_time_series_has_one_row_per_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = gaze(&[
+        "run",
+        &seed("single-feature-discrete.toml"),
+        "--csv",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text =
+        std::fs::read_to_string(dir.path().join("single-feature-discrete-gaze-on.csv")).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("t_s,"));
+    assert_eq!(lines.count(), 3000);
+}
+
+#[test]
+fn unknown_field_is_named_with_its_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = edited(dir.path(), "single-feature-continuous.toml", |t| {
+        t.replace("max_features = 1", "max_featurez = 1")
+    });
+    let o = gaze(&["run", &path]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains(&path) && e.contains("unknown field `max_featurez`") && e.contains("line 21"),
+        "{e}"
+    );
+    assert!(o.stdout.is_empty());
+}
+
+#[test]
+fn negative_stiffness_is_named_with_its_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = edited(dir.path(), "single-feature-continuous.toml", |t| {
+        t.replace(
+            "[controller.alpha]",
+            "[controller.tuning]\nstiffness_n_m_rad = [-0.4, 0.1]\n\n[controller.alpha]",
+        )
+    });
+    let o = gaze(&["run", &path]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains(&format!(
+            "{path}: controller.tuning.stiffness_n_m_rad[0] = -0.4: must be a positive number"
+        )),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_file_is_named() {
+    let o = gaze(&["run", "/no/such/experiment.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("/no/such/experiment.toml: cannot read") && e.contains("No such file"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_profile_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("e.toml");
+    let text = std::fs::read_to_string(seed("beta-on.toml")).unwrap();
+    std::fs::write(&path, text).unwrap();
+    let o = gaze(&["run", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("profiles/report-tilt-first.toml: cannot read"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn bad_toml_is_located() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[study\nname = 1\n").unwrap();
+    let o = gaze(&["run", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains(path.to_str().unwrap()) && e.contains("line 1, column 7"),
+        "{e}"
+    );
+}
+
+#[test]
+fn bad_values_name_field_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            "motion-wall-delta.toml",
+            "speeds_m_s = [0.4]",
+            "speeds_m_s = [0.4, -1.0]",
+            "motion.speeds_m_s[1] = -1: must be a positive number",
+        ),
+        (
+            "motion-wall-delta.toml",
+            "gaze = \"on\"",
+            "gaze = \"sideways\"",
+            "controller.gaze = \"sideways\": must be \"on\" or \"off\"",
+        ),
+        (
+            "motion-wall-delta.toml",
+            "perception_rate_hz = 20.0",
+            "perception_rate_hz = 30.0",
+            "controller.perception_rate_hz = 30: the perception period must be a whole number",
+        ),
+        (
+            "motion-sphere.toml",
+            "radius_m = 5.0",
+            "radius_m = 5.0\nr1_m = 1.0",
+            "unknown field `r1_m`",
+        ),
+        (
+            "torus-fov.toml",
+            "r2_max_m = 0.4",
+            "r2_max_m = 7.0",
+            "scene.tori[0].r2_max_m = 7: must be smaller than r1_m",
+        ),
+    ];
+    for (file, from, to, expected) in cases {
+        let path = edited(dir.path(), file, |t| {
+            assert!(t.contains(from), "{file}: {from}");
+            t.replacen(from, to, 1)
+        });
+        let o = gaze(&["run", &path]);
+        assert_eq!(o.status.code(), Some(2), "{to}");
+        assert!(stderr(&o).contains(expected), "{to}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    assert_eq!(gaze(&["run"]).status.code(), Some(2));
+    assert_eq!(
+        gaze(&["run", &seed("beta-on.toml"), "--gaze", "maybe"])
+            .status
+            .code(),
+        Some(2)
+    );
+    assert_eq!(gaze(&["frobnicate"]).status.code(), Some(2));
+}
