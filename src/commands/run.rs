@@ -62,12 +62,11 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     let mut write_error = None;
     let summaries = study::run(&study, &mut |i, row| {
-        if let Some((path, w)) = writers.get_mut(i) {
-            if write_error.is_none() {
-                if let Err(e) = write_row(w, &study, row) {
-                    write_error = Some((path.clone(), e));
-                }
-            }
+        if let Some((path, w)) = writers.get_mut(i)
+            && write_error.is_none()
+            && let Err(e) = write_row(w, &study, row)
+        {
+            write_error = Some((path.clone(), e));
         }
     })
     .context("cannot run the study")?;

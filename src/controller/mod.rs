@@ -97,6 +97,25 @@ pub struct FeatureTerm {
     pub torque_n_m: [f64; 2],
 }
 
+impl FeatureTerm {
+    /// A feature that does not act on the camera (outside the field of view).
+    fn inactive(id: u64, visible: bool, distance_m: f64, error_rad: [f64; 2]) -> Self {
+        FeatureTerm {
+            id,
+            visible,
+            active: false,
+            distance_m,
+            error_rad,
+            age_s: 0.0,
+            alpha: 0.0,
+            beta: [0.0; 2],
+            gamma: 0.0,
+            delta: 0.0,
+            torque_n_m: [0.0; 2],
+        }
+    }
+}
+
 /// The result of one perception sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Sample {
@@ -289,7 +308,7 @@ impl Controller {
 
     /// Whether a perception sample is due before the next step.
     pub fn sample_due(&self) -> bool {
-        self.step_index % self.steps_per_sample == 0
+        self.step_index.is_multiple_of(self.steps_per_sample)
     }
 
     /// The spring torque, S and per-feature terms for features at the current setpoints.
@@ -336,19 +355,12 @@ impl Controller {
             }
             if !active {
                 if let Some(t) = terms.as_deref_mut() {
-                    t.push(FeatureTerm {
-                        id: f.id,
+                    t.push(FeatureTerm::inactive(
+                        f.id,
                         visible,
-                        active,
-                        distance_m: distance,
-                        error_rad: angular_error(p),
-                        age_s: 0.0,
-                        alpha: 0.0,
-                        beta: [0.0; 2],
-                        gamma: 0.0,
-                        delta: 0.0,
-                        torque_n_m: [0.0; 2],
-                    });
+                        distance,
+                        angular_error(p),
+                    ));
                 }
                 continue;
             }
@@ -368,10 +380,12 @@ impl Controller {
                 }
             }
             let common = alpha * gamma * delta * onset;
-            let tx = common * beta[0] * k[0] * error[0];
-            let ty = common * beta[1] * k[1] * error[1];
-            torque.x += tx;
-            torque.y += ty;
+            let feature_torque = [
+                common * beta[0] * k[0] * error[0],
+                common * beta[1] * k[1] * error[1],
+            ];
+            torque.x += feature_torque[0];
+            torque.y += feature_torque[1];
             if let Some(t) = terms.as_deref_mut() {
                 t.push(FeatureTerm {
                     id: f.id,
@@ -384,7 +398,7 @@ impl Controller {
                     beta,
                     gamma,
                     delta,
-                    torque_n_m: [tx, ty],
+                    torque_n_m: feature_torque,
                 });
             }
         }

@@ -271,8 +271,8 @@ pub(crate) mod tests {
         assert!((t.stiffness_n_m_rad[0] - 0.4116031).abs() < 1e-6, "{t:?}");
         assert!((t.stiffness_n_m_rad[1] - 0.1376246).abs() < 1e-6, "{t:?}");
         // The decay rate c/(2I) = v_max e / x₀ = 10.695 1/s is the same for both axes.
-        for i in 0..2 {
-            let rate = t.damping_n_m_s_rad[i] / (2.0 * inertia[i]);
+        for (c, i) in t.damping_n_m_s_rad.iter().zip(inertia) {
+            let rate = c / (2.0 * i);
             assert!((rate - 6.18 * std::f64::consts::E / std::f64::consts::FRAC_PI_2).abs() < 1e-9);
         }
     }
