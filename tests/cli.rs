@@ -135,7 +135,7 @@ fn csv_time_series_has_one_row_per_step() {
         std::fs::read_to_string(dir.path().join("single-feature-discrete-gaze-on.csv")).unwrap();
     let mut lines = text.lines();
     assert!(lines.next().unwrap().starts_with("t_s,"));
-    assert_eq!(lines.count(), 3000);
+    assert_eq!(lines.count(), 5000);
 }
 
 #[test]
