@@ -136,6 +136,22 @@ fn csv_time_series_has_one_row_per_step() {
     let mut lines = text.lines();
     assert!(lines.next().unwrap().starts_with("t_s,"));
     assert_eq!(lines.count(), 5000);
+    // A second run into the same directory refuses to overwrite the first.
+    let again = gaze(&[
+        "run",
+        &seed("single-feature-discrete.toml"),
+        "--csv",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        stderr(&again).contains("already exists"),
+        "{}",
+        stderr(&again)
+    );
+    let after =
+        std::fs::read_to_string(dir.path().join("single-feature-discrete-gaze-on.csv")).unwrap();
+    assert_eq!(after, text);
 }
 
 #[test]

@@ -61,9 +61,18 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     }
 }
 
-/// Bad input (a configuration error anywhere in the chain) is exit code 2; anything else 1.
+/// A command-line request that cannot be honoured as given (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// Bad input (a configuration or usage error anywhere in the chain) is exit code 2;
+/// anything else 1.
 pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {
-    if error.chain().any(|e| e.is::<crate::config::ConfigError>()) {
+    if error
+        .chain()
+        .any(|e| e.is::<crate::config::ConfigError>() || e.is::<UsageError>())
+    {
         ExitCode::from(2)
     } else {
         ExitCode::FAILURE

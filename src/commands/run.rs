@@ -1,6 +1,7 @@
 //! `gaze run EXPERIMENT`: runs a study (one run per base speed) and prints its summary —
 //! a table, or with `--json` one JSON document on stdout. `--csv DIR` writes the time
-//! series, one row per integration step, one file per run (until the recording lands).
+//! series, one row per integration step, one file per run (until the recording lands);
+//! it refuses to overwrite an existing file.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -9,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use serde_json::json;
 
-use super::{Context, Outcome};
+use super::{Context, Outcome, UsageError};
 use crate::controller::{JointRole, Timing};
 use crate::study::{self, Row, RunSummary, Study};
 
@@ -53,7 +54,15 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
         for speed in &speeds {
             let path = csv_path(dir, &study, *speed);
-            let file = File::create(&path)
+            // Never overwrite an earlier run's output.
+            if path.exists() {
+                let message = format!(
+                    "{}: already exists; remove it or choose another --csv directory",
+                    path.display()
+                );
+                return Err(UsageError(message).into());
+            }
+            let file = File::create_new(&path)
                 .with_context(|| format!("{}: cannot create", path.display()))?;
             let mut w = BufWriter::new(file);
             writeln!(w, "{}", CSV_HEADER)?;
