@@ -202,9 +202,11 @@ pub fn run_one(
     let steps = (duration / study.controller.step_s).round() as u64;
     let mut features = Vec::with_capacity(scene.features.len());
     let mut metrics = Metrics::new(study.controller.spring_onset_s, controller.setpoints());
+    // The base where the step starts: the previous step's end (the motion is evaluated
+    // once per step).
+    let (mut base, mut stroke) = study.motion.base_at(0.0, speed);
+    let mut moving = study.motion.moving(0.0, speed);
     for _ in 0..steps {
-        let t = controller.time_s();
-        let (base, stroke) = study.motion.base_at(t, speed);
         if controller.sample_due() {
             let camera_from_world =
                 world_from_camera(&study.pan_tilt, &base, &controller.setpoints()).inverse();
@@ -218,14 +220,15 @@ pub fn run_one(
                 }
             }));
             let sample = controller.perceive(&features, None);
-            metrics.sample(sample.score, stroke, study.motion.moving(t, speed));
+            metrics.sample(sample.score, stroke, moving);
         }
         let gaze = controller.step();
-        let (base_after, stroke_after) = study.motion.base_at(gaze.t_s, speed);
+        (base, stroke) = study.motion.base_at(gaze.t_s, speed);
+        moving = study.motion.moving(gaze.t_s, speed);
         let row = Row {
-            base_m: base_after,
-            stroke_m: stroke_after,
-            moving: study.motion.moving(gaze.t_s, speed),
+            base_m: base,
+            stroke_m: stroke,
+            moving,
             gaze,
         };
         metrics.row(&row);

@@ -154,8 +154,7 @@ pub fn document(experiment: &Path, study: &Study, summaries: &[RunSummary]) -> s
             json!({"kind": "sample-and-hold", "rate_hz": rate_hz, "delay_periods": delay_periods})
         }
     };
-    let damping_by_axis =
-        |axis: usize| c.tuning.damping_n_m_s_rad[axis] * c.damping_compensation[axis];
+    let joint_damping = c.joint_damping(&study.pan_tilt);
     let mut doc = json!({
         "experiment": experiment.display().to_string(),
         "study": study.name,
@@ -173,8 +172,8 @@ pub fn document(experiment: &Path, study: &Study, summaries: &[RunSummary]) -> s
             "damping_n_m_s_rad": c.tuning.damping_n_m_s_rad,
             "damping_compensation": c.damping_compensation,
             "joint_damping_n_m_s_rad": {
-                "pan": damping_by_axis(study.pan_tilt.joints[pan].role.camera_axis()),
-                "tilt": damping_by_axis(study.pan_tilt.joints[tilt].role.camera_axis()),
+                "pan": joint_damping[pan],
+                "tilt": joint_damping[tilt],
             },
             "penalties": {
                 "alpha": c.penalties.alpha.is_some(),

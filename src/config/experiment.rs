@@ -253,18 +253,18 @@ fn controller(
                 "controller.perception_rate_hz",
                 raw.perception_rate_hz.unwrap_or(20.0),
             )?;
-            let steps = 1.0 / (rate_hz * step_s);
-            if (steps - steps.round()).abs() > 1e-6 || steps.round() < 1.0 {
+            let timing = Timing::SampleAndHold {
+                rate_hz,
+                delay_periods: raw.delay_periods.unwrap_or(1),
+            };
+            if timing.steps_per_sample(step_s).is_none() {
                 return Err(c.invalid(
                     "controller.perception_rate_hz",
                     rate_hz,
                     "the perception period must be a whole number of controller.step_s",
                 ));
             }
-            Timing::SampleAndHold {
-                rate_hz,
-                delay_periods: raw.delay_periods.unwrap_or(1),
-            }
+            timing
         }
         other => {
             return Err(c.invalid(

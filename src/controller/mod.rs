@@ -47,6 +47,21 @@ pub enum Timing {
     SampleAndHold { rate_hz: f64, delay_periods: usize },
 }
 
+impl Timing {
+    /// Integration steps of `step_s` per perception sample: `None` unless the perception
+    /// period is a whole number (≥ 1) of steps.
+    pub fn steps_per_sample(&self, step_s: f64) -> Option<u64> {
+        match *self {
+            Timing::Continuous => Some(1),
+            Timing::SampleAndHold { rate_hz, .. } => {
+                let steps = 1.0 / (rate_hz * step_s);
+                let whole = (steps - steps.round()).abs() <= 1e-6 && steps.round() >= 1.0;
+                whole.then_some(steps.round() as u64)
+            }
+        }
+    }
+}
+
 /// The validated parameters of the gaze controller.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControllerConfig {
@@ -68,6 +83,17 @@ pub struct ControllerConfig {
     /// c_comp of eq. 4.14 per camera axis (x, y); 1 for none.
     pub damping_compensation: [f64; 2],
     pub initial_angles_rad: [f64; 2],
+}
+
+impl ControllerConfig {
+    /// Viscous damping per joint of `pan_tilt`: the damping of the camera axis the joint
+    /// turns about, times its compensation factor.
+    pub fn joint_damping(&self, pan_tilt: &PanTilt) -> [f64; 2] {
+        pan_tilt.joints.map(|spec| {
+            let axis = spec.role.camera_axis();
+            self.tuning.damping_n_m_s_rad[axis] * self.damping_compensation[axis]
+        })
+    }
 }
 
 /// A feature as the controller receives it: an id (stable while tracked) and its position
@@ -233,27 +259,19 @@ impl Controller {
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;
-        let steps_per_sample = match config.timing {
-            Timing::Continuous => 1,
-            Timing::SampleAndHold { rate_hz, .. } => {
-                check("perception_rate_hz", rate_hz)?;
-                let steps = 1.0 / (rate_hz * config.step_s);
-                if (steps - steps.round()).abs() > 1e-6 || steps.round() < 1.0 {
-                    return Err(ControllerError::Parameter {
-                        field: "perception_rate_hz",
-                        value: rate_hz,
-                        reason: "the perception period must be a whole number of integration steps",
-                    });
-                }
-                steps.round() as u64
-            }
-        };
-        let mut joint_damping = [0.0; 2];
-        for (j, spec) in pan_tilt.joints.iter().enumerate() {
-            let axis = spec.role.camera_axis();
-            joint_damping[j] =
-                config.tuning.damping_n_m_s_rad[axis] * config.damping_compensation[axis];
+        if let Timing::SampleAndHold { rate_hz, .. } = config.timing {
+            check("perception_rate_hz", rate_hz)?;
         }
+        let steps_per_sample =
+            config
+                .timing
+                .steps_per_sample(config.step_s)
+                .ok_or(ControllerError::Parameter {
+                    field: "perception_rate_hz",
+                    value: config.step_s,
+                    reason: "the perception period must be a whole number of integration steps",
+                })?;
+        let joint_damping = config.joint_damping(&pan_tilt);
         let delay = match config.timing {
             Timing::Continuous => 0,
             Timing::SampleAndHold { delay_periods, .. } => delay_periods,
