@@ -59,7 +59,10 @@ fn whole_study(c: &mut Criterion) {
     let speed = s.motion.speeds()[0];
     assert!((s.motion.duration_s(speed) - 30.0).abs() < 1e-9 && s.controller.step_s == 1e-3);
     c.bench_function("study_30s_at_1khz", |b| {
-        b.iter(|| gaze::study::run_one(black_box(&s), &scene, speed, &mut |_| {}).unwrap())
+        b.iter(|| {
+            gaze::study::run_one(black_box(&s), &scene, speed, &mut |_: &gaze::study::Row| {})
+                .unwrap()
+        })
     });
 }
 

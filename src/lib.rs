@@ -12,5 +12,6 @@ pub mod commands;
 pub mod config;
 pub mod controller;
 pub mod geometry;
+pub mod record;
 pub mod scene;
 pub mod study;

@@ -18,7 +18,7 @@ pub struct Feature {
 }
 
 /// Uniformly random points inside a ball.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Sphere {
     pub count: usize,
     pub radius_m: f64,
@@ -31,7 +31,7 @@ pub struct Sphere {
 
 /// Random points in a torus about the z axis: `r1` the central radius, the tube radius
 /// uniform by area up to `r2_max`, translated by `offset_m`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Torus {
     pub count: usize,
     pub r1_m: f64,
@@ -41,7 +41,7 @@ pub struct Torus {
 
 /// A plane of adjacent `patch_size_m` rectangles laid out along `u_axis`, centred on
 /// `center_m`; patch i holds `patch_counts[i]` uniformly random features.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Wall {
     pub center_m: Vector3<f64>,
     pub u_axis: Unit<Vector3<f64>>,
@@ -51,7 +51,7 @@ pub struct Wall {
 }
 
 /// What a scene is made of.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SceneSpec {
     pub points: Vec<Vector3<f64>>,
     pub spheres: Vec<Sphere>,

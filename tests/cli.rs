@@ -4,11 +4,22 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// Runs `gaze` in a fresh temporary directory, so that recordings made without `--out`
+/// (into `runs/`) go nowhere that lasts.
 fn gaze(args: &[&str]) -> Output {
+    let cwd = tempfile::tempdir().unwrap();
     Command::new(env!("CARGO_BIN_EXE_gaze"))
         .args(args)
+        .current_dir(cwd.path())
         .output()
         .expect("gaze runs")
+}
+
+/// The JSON document of a run without its `recordings` (their paths carry the start time).
+fn summary(o: &Output) -> serde_json::Value {
+    let mut doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    doc.as_object_mut().unwrap().remove("recordings");
+    doc
 }
 
 fn root() -> PathBuf {
@@ -117,41 +128,84 @@ fn same_seed_same_summary() {
         "--seed",
         "4",
     ]);
-    assert_eq!(a.stdout, b.stdout);
-    assert_ne!(a.stdout, c.stdout);
+    assert_eq!(summary(&a), summary(&b));
+    assert_ne!(summary(&a), summary(&c));
 }
 
 #[test]
-fn csv_time_series_has_one_row_per_step() {
+fn recordings_are_never_overwritten_without_force() {
     let dir = tempfile::tempdir().unwrap();
-    let o = gaze(&[
-        "run",
-        &seed("single-feature-discrete.toml"),
-        "--csv",
-        dir.path().to_str().unwrap(),
-    ]);
+    let path = dir.path().join("discrete.mcap");
+    let experiment = seed("single-feature-discrete.toml");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["run", &experiment, "--out", path.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        gaze(&args)
+    };
+    let o = run(&["--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let text =
-        std::fs::read_to_string(dir.path().join("single-feature-discrete-gaze-on.csv")).unwrap();
-    let mut lines = text.lines();
-    assert!(lines.next().unwrap().starts_with("t_s,"));
-    assert_eq!(lines.count(), 5000);
-    // A second run into the same directory refuses to overwrite the first.
-    let again = gaze(&[
-        "run",
-        &seed("single-feature-discrete.toml"),
-        "--csv",
-        dir.path().to_str().unwrap(),
-    ]);
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["recordings"][0]["path"], path.to_str().unwrap());
+    assert_eq!(doc["recordings"][0]["messages"]["/gaze/state"], 5000);
+    let first = std::fs::read(&path).unwrap();
+    // A second run refuses and leaves the first recording as it was.
+    let again = run(&[]);
     assert_eq!(again.status.code(), Some(2));
     assert!(
         stderr(&again).contains("already exists"),
         "{}",
         stderr(&again)
     );
-    let after =
-        std::fs::read_to_string(dir.path().join("single-feature-discrete-gaze-on.csv")).unwrap();
-    assert_eq!(after, text);
+    assert_eq!(std::fs::read(&path).unwrap(), first);
+    // --force replaces it.
+    let forced = run(&["--force"]);
+    assert!(forced.status.success(), "{}", stderr(&forced));
+    // Without --out, runs go to runs/ with the start time in the name.
+    let cwd = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args([
+            "run",
+            &seed("single-feature-discrete.toml"),
+            "--gaze",
+            "off",
+        ])
+        .current_dir(cwd.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names: Vec<String> = std::fs::read_dir(cwd.path().join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 1);
+    assert!(
+        names[0].starts_with("single-feature-discrete-baseline-") && names[0].ends_with("Z.mcap"),
+        "{names:?}"
+    );
+}
+
+#[test]
+fn sweeps_record_one_file_per_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = gaze(&[
+        "run",
+        &seed("motion-wall-delta-sweep.toml"),
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert!(names.len() > 1, "{names:?}");
+    assert!(
+        names
+            .iter()
+            .all(|n| n.starts_with("motion-wall-delta-sweep-active-v") && n.ends_with(".mcap")),
+        "{names:?}"
+    );
 }
 
 #[test]

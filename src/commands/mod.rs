@@ -2,6 +2,8 @@
 //! This is the only room that uses `anyhow`, prints, or looks at the process (terminal,
 //! environment); the library below it is pure.
 
+pub mod info;
+pub mod recover;
 pub mod run;
 
 use std::io::IsTerminal;
@@ -19,8 +21,12 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run an experiment file (the report's chapter-4 studies for now).
+    /// Run an experiment file (the report's chapter-4 studies for now) and record it.
     Run(run::Args),
+    /// Show what a recording holds.
+    Info(info::Args),
+    /// Rewrite a truncated recording with a full index.
+    Recover(recover::Args),
 }
 
 /// What a command may know about the process it runs in.
@@ -58,6 +64,8 @@ impl Outcome {
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
         Command::Run(args) => run::run(ctx, args),
+        Command::Info(args) => info::run(ctx, args),
+        Command::Recover(args) => recover::run(ctx, args),
     }
 }
 
@@ -69,10 +77,13 @@ pub struct UsageError(pub String);
 /// Bad input (a configuration or usage error anywhere in the chain) is exit code 2;
 /// anything else 1.
 pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {
-    if error
-        .chain()
-        .any(|e| e.is::<crate::config::ConfigError>() || e.is::<UsageError>())
-    {
+    let bad_input = |e: &(dyn std::error::Error + 'static)| {
+        e.is::<crate::config::ConfigError>()
+            || e.is::<UsageError>()
+            || e.downcast_ref::<crate::record::RecordError>()
+                .is_some_and(crate::record::RecordError::is_bad_input)
+    };
+    if error.chain().any(bad_input) {
         ExitCode::from(2)
     } else {
         ExitCode::FAILURE

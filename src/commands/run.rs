@@ -1,18 +1,24 @@
-//! `gaze run EXPERIMENT`: runs a study (one run per base speed) and prints its summary —
-//! a table, or with `--json` one JSON document on stdout. `--csv DIR` writes the time
-//! series, one row per integration step, one file per run (until the recording lands);
-//! it refuses to overwrite an existing file.
+//! `gaze run EXPERIMENT`: runs a study (one run per base speed), records each run to MCAP
+//! and prints its summary — a table, or with `--json` one JSON document on stdout.
+//!
+//! Output files: `--out FILE.mcap` names the file (a sweep inserts `-v<speed>` before the
+//! extension); `--out DIR` (or the default `runs/`) names files after the study and the gaze
+//! switch. Without `--out` the names also carry the UTC start time, so that running the same
+//! command twice never collides; with `--out` the names are fixed and an existing file is
+//! refused (exit 2) unless `--force` is given. `--pace F` runs no faster than F × real time
+//! (for watching a run live, and for the crash test).
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime};
 
 use anyhow::Context as _;
 use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
-use crate::controller::{JointRole, Timing};
-use crate::study::{self, Row, RunSummary, Study};
+use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
+use crate::record::{RecordError, RecorderOptions};
+use crate::study::recording::{RunInfo, StudyRecorder};
+use crate::study::{self, Row, RunSummary, Sink, Study};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -27,9 +33,16 @@ pub struct Args {
     /// Print one JSON document on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Write the time series as CSV files into this directory.
-    #[arg(long, value_name = "DIR")]
-    pub csv: Option<PathBuf>,
+    /// The recording: a file ending in `.mcap`, or a directory [default: runs/, with the
+    /// start time in the file names].
+    #[arg(long, value_name = "PATH")]
+    pub out: Option<PathBuf>,
+    /// Replace existing output files instead of refusing them.
+    #[arg(long)]
+    pub force: bool,
+    /// Run no faster than this multiple of real time (1 = real time).
+    #[arg(long, value_name = "FACTOR")]
+    pub pace: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -47,96 +60,172 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if let Some(seed) = args.seed {
         study.seed = seed;
     }
+    if let Some(pace) = args.pace
+        && !(pace.is_finite() && pace > 0.0)
+    {
+        return Err(UsageError(format!("--pace {pace}: must be a positive number")).into());
+    }
+    let started = SystemTime::now();
     let speeds = study.motion.speeds();
-    let mut writers = Vec::new();
-    if let Some(dir) = &args.csv {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
-        for speed in &speeds {
-            let path = csv_path(dir, &study, *speed);
-            // Never overwrite an earlier run's output.
-            if path.exists() {
-                let message = format!(
-                    "{}: already exists; remove it or choose another --csv directory",
-                    path.display()
-                );
-                return Err(UsageError(message).into());
+    let paths = output_paths(args.out.as_deref(), &study, &speeds, started);
+    prepare_outputs(&paths, args.force)?;
+    let info = RunInfo {
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
+        backend: "sim-study".to_string(),
+        start_wall_time: humantime::format_rfc3339_seconds(started).to_string(),
+    };
+    let scene = study.scene.generate(study.seed);
+    let mut summaries = Vec::new();
+    let mut reports = Vec::new();
+    for (speed, path) in speeds.iter().zip(&paths) {
+        let mut recorder =
+            StudyRecorder::create(path, RecorderOptions::default(), &study, *speed, &info)
+                .map_err(usage_if_exists)
+                .context("cannot start the recording")?;
+        eprintln!("gaze: recording to {}", path.display());
+        let summary = match args.pace {
+            Some(factor) => {
+                let mut paced = Paced {
+                    inner: &mut recorder,
+                    factor,
+                    start: Instant::now(),
+                };
+                study::run_one(&study, &scene, *speed, &mut paced)
             }
-            let file = File::create_new(&path)
-                .with_context(|| format!("{}: cannot create", path.display()))?;
-            let mut w = BufWriter::new(file);
-            writeln!(w, "{}", CSV_HEADER)?;
-            writers.push((path, w));
+            None => study::run_one(&study, &scene, *speed, &mut recorder),
         }
-    }
-    let mut write_error = None;
-    let summaries = study::run(&study, &mut |i, row| {
-        if let Some((path, w)) = writers.get_mut(i)
-            && write_error.is_none()
-            && let Err(e) = write_row(w, &study, row)
-        {
-            write_error = Some((path.clone(), e));
-        }
-    })
-    .context("cannot run the study")?;
-    if let Some((path, e)) = write_error {
-        return Err(e).with_context(|| format!("{}: cannot write", path.display()));
-    }
-    for (path, mut w) in writers {
-        w.flush()
-            .with_context(|| format!("{}: cannot write", path.display()))?;
+        .context("cannot run the study")?;
+        let report = recorder
+            .finish()
+            .with_context(|| format!("{}: cannot finish the recording", path.display()))?;
+        let messages: u64 = report.messages.values().sum();
+        eprintln!("gaze: recorded {} ({messages} messages)", path.display());
+        summaries.push(summary);
+        reports.push(report);
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&document(&args.experiment, &study, &summaries))?
-        );
+        let mut doc = document(&args.experiment, &study, &summaries);
+        doc["recordings"] = json!(reports);
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         print_table(&args.experiment, &study, &summaries);
+    }
+    let lost: u64 = reports.iter().map(|r| r.images_dropped).sum();
+    if lost > 0 {
+        eprintln!("gaze: {lost} images were dropped (the disk did not keep up)");
+        return Ok(Outcome::DataLost);
     }
     Ok(Outcome::Success)
 }
 
-const CSV_HEADER: &str = "t_s,base_x_m,base_y_m,base_z_m,stroke_m,moving,pan_rad,tilt_rad,pan_rate_rad_s,tilt_rate_rad_s,pan_accel_rad_s2,tilt_accel_rad_s2,applied_torque_x_n_m,applied_torque_y_n_m,sampled_torque_x_n_m,sampled_torque_y_n_m,score,visible";
-
-fn csv_path(dir: &Path, study: &Study, speed: Option<f64>) -> PathBuf {
+/// One output file per base speed.
+fn output_paths(
+    out: Option<&Path>,
+    study: &Study,
+    speeds: &[Option<f64>],
+    started: SystemTime,
+) -> Vec<PathBuf> {
     let gaze = if study.controller.gaze_on {
-        "on"
+        "active"
     } else {
-        "off"
+        "baseline"
     };
-    match speed {
-        Some(v) => dir.join(format!("{}-v{v}-gaze-{gaze}.csv", study.name)),
-        None => dir.join(format!("{}-gaze-{gaze}.csv", study.name)),
+    let suffix = |speed: &Option<f64>| match (speed, speeds.len()) {
+        (Some(v), n) if n > 1 => format!("-v{v}"),
+        _ => String::new(),
+    };
+    match out {
+        Some(file) if file.extension().is_some_and(|e| e == "mcap") => {
+            let stem = file.file_stem().unwrap_or_default().to_string_lossy();
+            speeds
+                .iter()
+                .map(|v| file.with_file_name(format!("{stem}{}.mcap", suffix(v))))
+                .collect()
+        }
+        Some(dir) => speeds
+            .iter()
+            .map(|v| dir.join(format!("{}-{gaze}{}.mcap", study.name, suffix(v))))
+            .collect(),
+        None => {
+            let stamp: String = humantime::format_rfc3339_seconds(started)
+                .to_string()
+                .chars()
+                .filter(|c| !matches!(c, '-' | ':'))
+                .collect();
+            speeds
+                .iter()
+                .map(|v| {
+                    PathBuf::from("runs").join(format!(
+                        "{}-{gaze}-{stamp}{}.mcap",
+                        study.name,
+                        suffix(v)
+                    ))
+                })
+                .collect()
+        }
     }
 }
 
-fn write_row(w: &mut impl Write, study: &Study, row: &Row) -> std::io::Result<()> {
-    let g = &row.gaze;
-    let pan = study.pan_tilt.joint(JointRole::Pan);
-    let tilt = study.pan_tilt.joint(JointRole::Tilt);
-    writeln!(
-        w,
-        "{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-        g.t_s,
-        row.base_m.x,
-        row.base_m.y,
-        row.base_m.z,
-        row.stroke_m,
-        u8::from(row.moving),
-        g.setpoints_rad[pan],
-        g.setpoints_rad[tilt],
-        g.joints.qd[pan],
-        g.joints.qd[tilt],
-        g.acceleration_rad_s2[pan],
-        g.acceleration_rad_s2[tilt],
-        g.applied_torque_n_m.x,
-        g.applied_torque_n_m.y,
-        g.last_sample.torque_n_m.x,
-        g.last_sample.torque_n_m.y,
-        g.last_sample.score,
-        g.last_sample.visible
-    )
+/// Creates the directories and refuses (or with `force`, removes) existing files, all
+/// before anything runs.
+fn prepare_outputs(paths: &[PathBuf], force: bool) -> anyhow::Result<()> {
+    for path in paths {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
+        }
+        if path.exists() {
+            if !force {
+                let message = format!(
+                    "{}: already exists; a recording is never overwritten without --force",
+                    path.display()
+                );
+                return Err(UsageError(message).into());
+            }
+            std::fs::remove_file(path)
+                .with_context(|| format!("{}: cannot replace", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// An existing file found at creation (a race with another run) is bad usage too.
+fn usage_if_exists(e: RecordError) -> anyhow::Error {
+    match e {
+        RecordError::Exists { .. } => UsageError(e.to_string()).into(),
+        other => other.into(),
+    }
+}
+
+/// Holds the study back to `factor` × real time.
+struct Paced<'a> {
+    inner: &'a mut StudyRecorder,
+    factor: f64,
+    start: Instant,
+}
+
+impl Sink for Paced<'_> {
+    fn wants_features(&mut self, t_s: f64) -> bool {
+        self.inner.wants_features(t_s)
+    }
+
+    fn features(
+        &mut self,
+        t_s: f64,
+        features: &[FeatureInCamera],
+        terms: &[FeatureTerm],
+    ) -> Result<(), RecordError> {
+        self.inner.features(t_s, features, terms)
+    }
+
+    fn row(&mut self, row: &Row) -> Result<(), RecordError> {
+        let due = Duration::from_secs_f64(row.gaze.t_s / self.factor);
+        if let Some(wait) = due.checked_sub(self.start.elapsed()) {
+            std::thread::sleep(wait);
+        }
+        self.inner.row(row)
+    }
 }
 
 /// The JSON summary: study identity, the controller as tuned, and the run's response (at

@@ -20,7 +20,7 @@ use crate::controller::{
     Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
 use crate::scene::{SceneSpec, Sphere, Torus, Wall};
-use crate::study::{Motion, Study};
+use crate::study::{Motion, SourceFile, Study};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -225,6 +225,16 @@ pub fn parse_experiment(path: &Path, text: &str) -> Result<Study, ConfigError> {
         controller,
         scene: scene(&c, &raw.scene)?,
         motion: motion(&c, &raw.motion)?,
+        sources: vec![
+            SourceFile {
+                path: path.to_path_buf(),
+                text: text.to_string(),
+            },
+            SourceFile {
+                path: profile.path.clone(),
+                text: profile.text.clone(),
+            },
+        ],
     })
 }
 

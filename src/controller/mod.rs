@@ -39,7 +39,7 @@ pub enum ControllerError {
 }
 
 /// When the spring torque is computed and applied.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub enum Timing {
     /// Every integration step, no delay.
     Continuous,
@@ -63,7 +63,7 @@ impl Timing {
 }
 
 /// The validated parameters of the gaze controller.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ControllerConfig {
     pub gaze_on: bool,
     pub timing: Timing,
@@ -173,7 +173,7 @@ pub fn angular_error(p: &Vector3<f64>) -> [f64; 2] {
 
 /// A rectangular field of view (a pinhole camera's image rectangle), kept as the tangents
 /// of its half angles so that the test per feature needs no trigonometry.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct FieldOfView {
     half_tan: [f64; 2],
 }

@@ -46,7 +46,7 @@ impl JointRole {
 }
 
 /// One joint of the pan-tilt unit as the controller sees it.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct JointSpec {
     pub role: JointRole,
     /// +1 when the joint axis is the camera axis, −1 when it is its opposite.
@@ -55,7 +55,7 @@ pub struct JointSpec {
 }
 
 /// The pan-tilt unit: the kinematic chain and what each of its joints is.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PanTilt {
     pub chain: TwoAxisChain,
     pub joints: [JointSpec; 2],

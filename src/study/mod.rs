@@ -8,17 +8,61 @@
 //! and a summary of the response (final angles, peak speeds, settling time in a 2 % band,
 //! overshoot, the score S of eq. 4.1). Time is the run's own, in seconds from zero; units
 //! SI and radians.
+//!
+//! Rows and perception samples go to a [`Sink`]; [`recording::StudyRecorder`] is the sink
+//! that writes them to MCAP.
+
+pub mod recording;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::controller::{
-    Controller, ControllerConfig, ControllerError, FeatureInCamera, GazeState, JointRole, PanTilt,
+    Controller, ControllerConfig, ControllerError, FeatureInCamera, FeatureTerm, GazeState,
+    JointRole, PanTilt,
 };
+use crate::record::RecordError;
 use crate::scene::{Scene, SceneSpec};
 
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+}
+
+/// Where a study's output goes. A closure over rows is a sink that wants no features.
+pub trait Sink {
+    /// Whether the per-feature terms of the perception sample at `t_s` are wanted (they
+    /// cost a little per feature, so a sink that records them at a lower rate says when).
+    fn wants_features(&mut self, _t_s: f64) -> bool {
+        false
+    }
+
+    /// The features of a perception sample (camera frame) and their terms, one per feature.
+    fn features(
+        &mut self,
+        _t_s: f64,
+        _features: &[FeatureInCamera],
+        _terms: &[FeatureTerm],
+    ) -> Result<(), RecordError> {
+        Ok(())
+    }
+
+    /// One integration step.
+    fn row(&mut self, row: &Row) -> Result<(), RecordError>;
+}
+
+impl<F: FnMut(&Row)> Sink for F {
+    fn row(&mut self, row: &Row) -> Result<(), RecordError> {
+        self(row);
+        Ok(())
+    }
+}
+
 /// How the base moves.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub enum Motion {
     /// The base stands at `position_m` for `duration_s`.
     Static {
@@ -104,8 +148,16 @@ impl Motion {
     }
 }
 
+/// A file a study was read from, kept verbatim for the recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SourceFile {
+    /// The path as it was given (or resolved relative to the experiment).
+    pub path: std::path::PathBuf,
+    pub text: String,
+}
+
 /// A fully specified study.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct Study {
     pub name: String,
     pub description: String,
@@ -115,6 +167,9 @@ pub struct Study {
     pub controller: ControllerConfig,
     pub scene: SceneSpec,
     pub motion: Motion,
+    /// The experiment file and the profile it names (attached to recordings).
+    #[serde(skip)]
+    pub sources: Vec<SourceFile>,
 }
 
 /// One row of the time series.
@@ -175,14 +230,14 @@ pub struct RunSummary {
 pub fn run(
     study: &Study,
     sink: &mut dyn FnMut(usize, &Row),
-) -> Result<Vec<RunSummary>, ControllerError> {
+) -> Result<Vec<RunSummary>, StudyError> {
     let scene = study.scene.generate(study.seed);
     study
         .motion
         .speeds()
         .into_iter()
         .enumerate()
-        .map(|(i, speed)| run_one(study, &scene, speed, &mut |row| sink(i, row)))
+        .map(|(i, speed)| run_one(study, &scene, speed, &mut |row: &Row| sink(i, row)))
         .collect()
 }
 
@@ -191,8 +246,8 @@ pub fn run_one(
     study: &Study,
     scene: &Scene,
     speed: Option<f64>,
-    sink: &mut dyn FnMut(&Row),
-) -> Result<RunSummary, ControllerError> {
+    sink: &mut dyn Sink,
+) -> Result<RunSummary, StudyError> {
     let mut controller = Controller::new(
         study.controller.clone(),
         study.pan_tilt.clone(),
@@ -201,6 +256,7 @@ pub fn run_one(
     let duration = study.motion.duration_s(speed);
     let steps = (duration / study.controller.step_s).round() as u64;
     let mut features = Vec::with_capacity(scene.features.len());
+    let mut terms = Vec::new();
     let mut metrics = Metrics::new(study.controller.spring_onset_s, controller.setpoints());
     // The base where the step starts: the previous step's end (the motion is evaluated
     // once per step).
@@ -219,7 +275,12 @@ pub fn run_one(
                         .coords,
                 }
             }));
-            let sample = controller.perceive(&features, None);
+            let t_s = controller.time_s();
+            let wanted = sink.wants_features(t_s);
+            let sample = controller.perceive(&features, wanted.then_some(&mut terms));
+            if wanted {
+                sink.features(t_s, &features, &terms)?;
+            }
             metrics.sample(sample.score, stroke, moving);
         }
         let gaze = controller.step();
@@ -232,7 +293,7 @@ pub fn run_one(
             gaze,
         };
         metrics.row(&row);
-        sink(&row);
+        sink.row(&row)?;
     }
     Ok(metrics.summary(&study.pan_tilt, speed, duration, &study.motion))
 }

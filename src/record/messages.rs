@@ -1,0 +1,487 @@
+//! The messages of a recording and their schemas (DESIGN.md §5).
+//!
+//! Images, calibration, poses and transforms are Foxglove's protobuf messages (re-exported
+//! from the `foxglove` crate, which also supplies their schemas as file descriptor sets).
+//! Everything else is JSON with a JSON Schema derived from the Rust type by `schemars`
+//! (draft 7, sub-schemas inlined: Foxglove and Python's `jsonschema` both read that).
+//!
+//! Units are SI and in the field names; `stamp_ns` is the run's clock (ns since the start
+//! of the run, the same as the MCAP log time). JSON cannot hold NaN: fields that may be
+//! unknown are `Option`s (`null`), never NaN.
+
+use std::sync::OnceLock;
+
+use nalgebra::Isometry3;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+pub use foxglove::schemas::{
+    CameraCalibration, FrameTransform, FrameTransforms, Pose, PoseInFrame, Quaternion, RawImage,
+    Timestamp, Vector3,
+};
+
+/// A schema as it goes into the file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SchemaDef {
+    pub name: String,
+    pub encoding: &'static str,
+    pub data: Vec<u8>,
+}
+
+/// A message type that can be written to and read from a recording.
+pub trait RecordMessage: Sized {
+    /// The MCAP message encoding: `json` or `protobuf`.
+    const ENCODING: &'static str;
+    fn schema() -> SchemaDef;
+    fn encode(&self, buf: &mut Vec<u8>) -> Result<(), String>;
+    fn decode(data: &[u8]) -> Result<Self, String>;
+}
+
+/// Our JSON messages: a schema name, serde and a derived JSON Schema.
+pub trait JsonMessage: Serialize + for<'de> Deserialize<'de> + JsonSchema {
+    /// The schema name, `gaze.<Type>`.
+    const SCHEMA_NAME: &'static str;
+}
+
+impl<T: JsonMessage> RecordMessage for T {
+    const ENCODING: &'static str = "json";
+
+    fn schema() -> SchemaDef {
+        SchemaDef {
+            name: T::SCHEMA_NAME.to_string(),
+            encoding: "jsonschema",
+            data: json_schema::<T>().into_bytes(),
+        }
+    }
+
+    fn encode(&self, buf: &mut Vec<u8>) -> Result<(), String> {
+        serde_json::to_writer(buf, self).map_err(|e| e.to_string())
+    }
+
+    fn decode(data: &[u8]) -> Result<Self, String> {
+        serde_json::from_slice(data).map_err(|e| e.to_string())
+    }
+}
+
+/// The JSON Schema of `T` as text: draft 7 with every sub-schema inlined (no `$ref`).
+pub fn json_schema<T: JsonSchema>() -> String {
+    let settings = schemars::generate::SchemaSettings::draft07().with(|s| {
+        s.inline_subschemas = true;
+    });
+    let schema = settings.into_generator().into_root_schema_for::<T>();
+    serde_json::to_string(&schema).expect("a schema serialises")
+}
+
+macro_rules! foxglove_message {
+    ($($t:ty),*) => {$(
+        impl RecordMessage for $t {
+            const ENCODING: &'static str = "protobuf";
+
+            fn schema() -> SchemaDef {
+                let s = <$t as foxglove::Encode>::get_schema().expect("foxglove messages have schemas");
+                SchemaDef { name: s.name, encoding: "protobuf", data: s.data.into_owned() }
+            }
+
+            fn encode(&self, buf: &mut Vec<u8>) -> Result<(), String> {
+                if let Some(n) = foxglove::Encode::encoded_len(self) {
+                    buf.reserve(n);
+                }
+                foxglove::Encode::encode(self, buf).map_err(|e| e.to_string())
+            }
+
+            fn decode(data: &[u8]) -> Result<Self, String> {
+                <$t as foxglove::Decode>::decode(data).map_err(|e| e.to_string())
+            }
+        }
+    )*};
+}
+
+foxglove_message!(RawImage, CameraCalibration, PoseInFrame, FrameTransforms);
+
+/// A Foxglove timestamp from the run's clock. Run clocks start at zero, and 2³² s is 136
+/// years, so the seconds always fit.
+pub fn timestamp(stamp_ns: u64) -> Timestamp {
+    debug_assert!(stamp_ns / 1_000_000_000 <= u64::from(u32::MAX));
+    Timestamp::new(
+        (stamp_ns / 1_000_000_000) as u32,
+        (stamp_ns % 1_000_000_000) as u32,
+    )
+}
+
+/// Nanoseconds of the run's clock from seconds (rounded to the nearest ns).
+pub fn stamp_ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round().max(0.0) as u64
+}
+
+/// A Foxglove transform: the child's pose in the parent (`parent_from_child`).
+pub fn frame_transform(
+    stamp: u64,
+    parent: &str,
+    child: &str,
+    parent_from_child: &Isometry3<f64>,
+) -> FrameTransform {
+    let t = parent_from_child.translation.vector;
+    let r = parent_from_child.rotation;
+    FrameTransform {
+        timestamp: Some(timestamp(stamp)),
+        parent_frame_id: parent.to_string(),
+        child_frame_id: child.to_string(),
+        translation: Some(Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        }),
+        rotation: Some(Quaternion {
+            x: r.i,
+            y: r.j,
+            z: r.k,
+            w: r.w,
+        }),
+    }
+}
+
+/// A Foxglove pose of `pose` in `frame`.
+pub fn pose_in_frame(t: u64, frame: &str, pose: &Isometry3<f64>) -> PoseInFrame {
+    let (p, q) = (pose.translation.vector, pose.rotation);
+    PoseInFrame {
+        timestamp: Some(timestamp(t)),
+        frame_id: frame.into(),
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+            }),
+            orientation: Some(Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            }),
+        }),
+    }
+}
+
+/// A ROS-style time: seconds and nanoseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Time {
+    pub sec: u32,
+    pub nsec: u32,
+}
+
+impl Time {
+    pub fn from_ns(stamp_ns: u64) -> Self {
+        let t = timestamp(stamp_ns);
+        Time {
+            sec: t.sec(),
+            nsec: t.nsec(),
+        }
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Xyz {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Xyzw {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+/// A value per pan-tilt joint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PanTiltValue {
+    pub pan: f64,
+    pub tilt: f64,
+}
+
+/// `/imu0`: the fields of `sensor_msgs/Imu`. Angular velocity in rad/s, linear acceleration
+/// (specific force) in m/s², both in the `imu0` frame. `orientation_covariance[0] = -1`
+/// says that the orientation is not estimated (the ROS convention).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Imu {
+    pub header: Header,
+    pub orientation: Xyzw,
+    pub orientation_covariance: [f64; 9],
+    pub angular_velocity: Xyz,
+    pub angular_velocity_covariance: [f64; 9],
+    pub linear_acceleration: Xyz,
+    pub linear_acceleration_covariance: [f64; 9],
+}
+
+impl JsonMessage for Imu {
+    const SCHEMA_NAME: &'static str = "gaze.Imu";
+}
+
+/// `/servo/{pan,tilt,belt}`: the fields of `dynamixel_msgs/JointState` (name, motor id,
+/// temperature, goal, present, error, velocity, load, moving) plus the hardware error
+/// status and the input voltage. Positions are joint angles in radians (for the belt: the
+/// multi-turn pulley angle); `present_position_ticks` is the raw multi-turn encoder count
+/// that the ground truth is computed from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ServoStatus {
+    pub stamp_ns: u64,
+    pub name: String,
+    pub motor_id: u8,
+    pub temperature_c: f64,
+    /// Goal position (position mode); `null` in velocity mode.
+    pub goal_position_rad: Option<f64>,
+    /// Goal velocity (velocity mode); `null` in position mode.
+    pub goal_velocity_rad_s: Option<f64>,
+    pub present_position_rad: f64,
+    pub present_position_ticks: i64,
+    /// Goal minus present (position mode), or goal minus present velocity (velocity mode).
+    pub error: f64,
+    pub velocity_rad_s: f64,
+    /// Load as a fraction of the maximum torque, −1 … 1.
+    pub load: f64,
+    pub moving: bool,
+    /// The Dynamixel Hardware Error Status byte (0: no error).
+    pub hardware_error_status: u8,
+    pub input_voltage_v: f64,
+}
+
+impl JsonMessage for ServoStatus {
+    const SCHEMA_NAME: &'static str = "gaze.ServoStatus";
+}
+
+/// One feature at a perception sample, as the gaze controller saw it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FeatureRecord {
+    pub id: u64,
+    pub position_in_camera_m: [f64; 3],
+    pub distance_m: f64,
+    /// ε_x, ε_y of report eq. 3.10.
+    pub error_rad: [f64; 2],
+    pub age_s: f64,
+    pub alpha: f64,
+    pub beta: [f64; 2],
+    pub gamma: f64,
+    pub delta: f64,
+    /// Inside the camera's field of view (v_f of eq. 4.1).
+    pub visible: bool,
+    /// Pulled on the camera (visible, or the field of view is not used).
+    pub active: bool,
+    /// Torque of this feature about the camera x and y axes, N·m.
+    pub torque_n_m: [f64; 2],
+}
+
+/// `/gaze/features`: the features at one perception sample (those that acted on the
+/// camera or were visible; features behind or far outside the view are left out).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Features {
+    pub stamp_ns: u64,
+    pub frame_id: String,
+    /// Features in the scene or tracker at this sample (recorded or not).
+    pub total: usize,
+    pub features: Vec<FeatureRecord>,
+}
+
+impl JsonMessage for Features {
+    const SCHEMA_NAME: &'static str = "gaze.Features";
+}
+
+/// `/gaze/state`: the virtual model after an integration step.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct GazeState {
+    pub stamp_ns: u64,
+    pub gaze_on: bool,
+    /// Virtual joint angles, rates and accelerations.
+    pub angle_rad: PanTiltValue,
+    pub rate_rad_s: PanTiltValue,
+    pub acceleration_rad_s2: PanTiltValue,
+    /// What goes to the servos (the virtual angles inside the joint limits).
+    pub setpoint_rad: PanTiltValue,
+    /// Spring torque applied to the virtual body (after hold and delay), camera x and y.
+    pub applied_torque_n_m: [f64; 2],
+    /// Spring torque of the last perception sample (before delay).
+    pub sampled_torque_n_m: [f64; 2],
+    /// S of report eq. 4.1 at the last perception sample.
+    pub score: f64,
+    pub visible: usize,
+}
+
+impl JsonMessage for GazeState {
+    const SCHEMA_NAME: &'static str = "gaze.GazeState";
+}
+
+/// `/study/base`: the base motion of a chapter-4 study.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StudyBase {
+    pub stamp_ns: u64,
+    pub position_m: [f64; 3],
+    /// Distance along the stroke, m.
+    pub stroke_m: f64,
+    pub moving: bool,
+    /// The sweep's base speed; `null` for a static base.
+    pub speed_m_s: Option<f64>,
+}
+
+impl JsonMessage for StudyBase {
+    const SCHEMA_NAME: &'static str = "gaze.StudyBase";
+}
+
+/// `/rail/command`: what the belt is told and where the profile says the base is.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RailCommand {
+    pub stamp_ns: u64,
+    pub velocity_m_s: f64,
+    pub position_m: f64,
+    /// Profile phase: `accelerate`, `cruise`, `decelerate`, `dwell`, `done`.
+    pub phase: String,
+}
+
+impl JsonMessage for RailCommand {
+    const SCHEMA_NAME: &'static str = "gaze.RailCommand";
+}
+
+/// `/vo/status`: the estimator's tracking state.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VoStatus {
+    pub stamp_ns: u64,
+    /// `initialising`, `tracking` or `lost`.
+    pub state: String,
+    pub tracked: usize,
+    pub inliers: usize,
+    /// RMS reprojection error of the inliers, px; `null` when nothing was estimated.
+    pub reprojection_rms_px: Option<f64>,
+}
+
+impl JsonMessage for VoStatus {
+    const SCHEMA_NAME: &'static str = "gaze.VoStatus";
+}
+
+/// What an `/events` entry is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    RunStarted,
+    RunFinished,
+    Phase,
+    Fault,
+    TrackingLost,
+    TrackingRegained,
+    /// Images dropped because the disk could not keep up; `count` is the total so far.
+    ImagesDropped,
+    /// The state queue was full and the control loop had to wait for the disk.
+    WriterStalled,
+}
+
+/// `/events`: phases, faults, tracking lost/regained, drops.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Event {
+    pub stamp_ns: u64,
+    pub kind: EventKind,
+    pub message: String,
+    /// A count that goes with the event (dropped images so far), or `null`.
+    pub count: Option<u64>,
+}
+
+impl JsonMessage for Event {
+    const SCHEMA_NAME: &'static str = "gaze.Event";
+}
+
+/// The schemas of every JSON message, for documentation and tests.
+pub fn json_schemas() -> &'static [(&'static str, String)] {
+    static SCHEMAS: OnceLock<Vec<(&'static str, String)>> = OnceLock::new();
+    SCHEMAS.get_or_init(|| {
+        vec![
+            (Imu::SCHEMA_NAME, json_schema::<Imu>()),
+            (ServoStatus::SCHEMA_NAME, json_schema::<ServoStatus>()),
+            (Features::SCHEMA_NAME, json_schema::<Features>()),
+            (GazeState::SCHEMA_NAME, json_schema::<GazeState>()),
+            (StudyBase::SCHEMA_NAME, json_schema::<StudyBase>()),
+            (RailCommand::SCHEMA_NAME, json_schema::<RailCommand>()),
+            (VoStatus::SCHEMA_NAME, json_schema::<VoStatus>()),
+            (Event::SCHEMA_NAME, json_schema::<Event>()),
+        ]
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_schemas_are_self_contained_draft_7() {
+        for (name, text) in json_schemas() {
+            let v: serde_json::Value = serde_json::from_str(text).unwrap();
+            assert_eq!(
+                v["$schema"], "http://json-schema.org/draft-07/schema#",
+                "{name}"
+            );
+            assert!(!text.contains("$ref"), "{name} has a $ref: {text}");
+            assert_eq!(v["type"], "object", "{name}");
+        }
+    }
+
+    #[test]
+    fn servo_status_schema_names_every_joint_state_field() {
+        let v: serde_json::Value = serde_json::from_str(&json_schema::<ServoStatus>()).unwrap();
+        for field in [
+            "name",
+            "motor_id",
+            "temperature_c",
+            "goal_position_rad",
+            "present_position_rad",
+            "error",
+            "velocity_rad_s",
+            "load",
+            "moving",
+            "hardware_error_status",
+            "input_voltage_v",
+        ] {
+            assert!(v["properties"].get(field).is_some(), "missing {field}");
+        }
+    }
+
+    #[test]
+    fn json_and_protobuf_messages_round_trip() {
+        let event = Event {
+            stamp_ns: 12,
+            kind: EventKind::ImagesDropped,
+            message: "dropped".into(),
+            count: Some(3),
+        };
+        let mut buf = Vec::new();
+        event.encode(&mut buf).unwrap();
+        assert!(String::from_utf8_lossy(&buf).contains("\"images_dropped\""));
+        assert_eq!(Event::decode(&buf).unwrap(), event);
+
+        let image = RawImage {
+            timestamp: Some(timestamp(1_500_000_000)),
+            frame_id: "cam0".into(),
+            width: 4,
+            height: 2,
+            encoding: "mono8".into(),
+            step: 4,
+            data: vec![1, 2, 3, 4, 5, 6, 7, 8].into(),
+        };
+        let mut buf = Vec::new();
+        image.encode(&mut buf).unwrap();
+        let back = RawImage::decode(&buf).unwrap();
+        assert_eq!(back, image);
+        assert_eq!(back.timestamp.unwrap().sec(), 1);
+        assert_eq!(RawImage::schema().name, "foxglove.RawImage");
+    }
+
+    #[test]
+    fn stamps_round_to_nanoseconds() {
+        assert_eq!(stamp_ns(0.05), 50_000_000);
+        assert_eq!(stamp_ns(1.0 + 1e-10), 1_000_000_000);
+        assert_eq!(Time::from_ns(2_000_000_007), Time { sec: 2, nsec: 7 });
+    }
+}

@@ -1,0 +1,874 @@
+//! Reading recordings back: one reader for the analysis, `gaze info` and `gaze recover`.
+//!
+//! A complete file is read through its summary: the chunk index lets a reader of the state
+//! topics skip every image chunk, and a time range skips chunks outside it. A file with no
+//! usable summary (the run was killed, the disk filled, the file was cut) is read by a
+//! linear scan that validates each chunk's CRC before using it and stops at the first
+//! incomplete or corrupt record; every complete chunk before it is recovered, and the
+//! [`Recording::warning`] says how much. Nothing here panics on bad input: an empty file,
+//! a file that is not MCAP, a truncated chunk or an unknown schema is an error or a warning.
+//!
+//! All I/O is through `std::fs::File` with seeks, so memory use depends on the chunk size,
+//! not on the file size.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use mcap::records::{MessageHeader, Record};
+use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+use serde::Serialize;
+
+use super::messages::{Event, EventKind, RecordMessage};
+use super::writer::{ChunkGrouper, Pending, RecorderOptions, mcap_error};
+use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// A channel as the reader knows it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+    /// `None` when the channel names no schema or one the file does not hold.
+    pub schema_name: Option<String>,
+    pub schema_encoding: Option<String>,
+    #[serde(skip)]
+    pub schema_data: Option<Vec<u8>>,
+    pub family: Family,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// An attachment's name, type and size.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AttachmentInfo {
+    pub name: String,
+    pub media_type: String,
+    pub size_bytes: u64,
+}
+
+/// How the file was indexed.
+#[derive(Clone, Debug)]
+enum Index {
+    /// The file's own summary.
+    Summary(Box<mcap::Summary>),
+    /// Built by a linear scan (no usable summary).
+    Scanned,
+}
+
+/// An open recording.
+pub struct Recording {
+    path: PathBuf,
+    file: File,
+    index: Index,
+    channels: BTreeMap<u16, ChannelInfo>,
+    counts: BTreeMap<u16, u64>,
+    time_range_ns: Option<(u64, u64)>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    attachments: Vec<AttachmentInfo>,
+    chunk_count: Option<u64>,
+    warning: Option<String>,
+    last_read: ReadStats,
+}
+
+/// What the last [`Recording::for_each`] had to load from disk.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ReadStats {
+    /// Chunks loaded through the index (0 for a linear scan, which reads them all).
+    pub chunks: u64,
+    /// Compressed bytes of those chunks.
+    pub bytes: u64,
+}
+
+/// A message read from a recording, with its channel.
+pub struct RawMessage<'a> {
+    pub channel: &'a ChannelInfo,
+    pub header: MessageHeader,
+    pub data: &'a [u8],
+}
+
+/// A decoded message with its log time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stamped<T> {
+    pub log_time_ns: u64,
+    pub message: T,
+}
+
+impl Recording {
+    /// Opens a recording: through its summary if it has one, else by a linear scan (with a
+    /// warning).
+    pub fn open(path: &Path) -> Result<Recording, RecordError> {
+        let mut file = File::open(path).map_err(|source| RecordError::Open {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let io = |source| RecordError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let size = file.metadata().map_err(io)?.len();
+        if size == 0 {
+            return Err(RecordError::Empty {
+                path: path.to_path_buf(),
+            });
+        }
+        let mut magic = [0u8; 8];
+        let n = read_up_to(&mut file, &mut magic).map_err(io)?;
+        if magic[..n] != MAGIC[..n] || n < MAGIC.len() {
+            return Err(RecordError::NotMcap {
+                path: path.to_path_buf(),
+            });
+        }
+        let mut recording = Recording {
+            path: path.to_path_buf(),
+            file,
+            index: Index::Scanned,
+            channels: BTreeMap::new(),
+            counts: BTreeMap::new(),
+            time_range_ns: None,
+            metadata: BTreeMap::new(),
+            attachments: Vec::new(),
+            chunk_count: None,
+            warning: None,
+            last_read: ReadStats::default(),
+        };
+        let why_scan = match read_summary(&mut recording.file, size) {
+            Ok(Some(summary)) if summary.stats.is_some() => {
+                recording.load_summary(summary)?;
+                return Ok(recording);
+            }
+            Ok(_) => "it has no summary".to_string(),
+            Err(e) => format!("its summary cannot be read ({e})"),
+        };
+        let scan = recording.scan(&BTreeSet::new(), 0..u64::MAX, &mut |_| Ok(()))?;
+        recording.counts = scan.counts;
+        recording.time_range_ns = scan.time_range_ns;
+        recording.metadata = scan.metadata;
+        recording.attachments = scan.attachments;
+        let recovered: u64 = recording.counts.values().sum();
+        let ending = match &scan.stopped {
+            Some(reason) => format!("the scan stopped at byte {}: {reason}", scan.stopped_at),
+            None => "the data section is complete".to_string(),
+        };
+        recording.warning = Some(format!(
+            "{}: {why_scan}, so it was read by a linear scan: recovered {recovered} messages on {} channels; {ending}",
+            path.display(),
+            recording.channels.len(),
+        ));
+        if recording.channels.is_empty() && recovered == 0 && scan.stopped.is_some() {
+            return Err(RecordError::NothingRecovered {
+                path: path.to_path_buf(),
+            });
+        }
+        Ok(recording)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Set when the file had to be scanned: what was recovered and where the scan stopped.
+    pub fn warning(&self) -> Option<&str> {
+        self.warning.as_deref()
+    }
+
+    /// What the last read loaded.
+    pub fn last_read_stats(&self) -> ReadStats {
+        self.last_read
+    }
+
+    /// Whether the file has its own summary (index).
+    pub fn indexed(&self) -> bool {
+        matches!(self.index, Index::Summary(_))
+    }
+
+    pub fn channels(&self) -> impl Iterator<Item = &ChannelInfo> {
+        self.channels.values()
+    }
+
+    pub fn channel(&self, topic: &str) -> Option<&ChannelInfo> {
+        self.channels.values().find(|c| c.topic == topic)
+    }
+
+    pub fn message_count(&self, channel_id: u16) -> u64 {
+        self.counts.get(&channel_id).copied().unwrap_or(0)
+    }
+
+    /// First and last log time, ns.
+    pub fn time_range_ns(&self) -> Option<(u64, u64)> {
+        self.time_range_ns
+    }
+
+    pub fn metadata(&self) -> &BTreeMap<String, BTreeMap<String, String>> {
+        &self.metadata
+    }
+
+    pub fn attachments(&self) -> &[AttachmentInfo] {
+        &self.attachments
+    }
+
+    /// Reads an attachment's bytes by name.
+    pub fn attachment(&mut self, name: &str) -> Result<Option<Vec<u8>>, RecordError> {
+        match &self.index {
+            Index::Summary(summary) => {
+                let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else {
+                    return Ok(None);
+                };
+                let (offset, length) = (index.offset, index.length);
+                match self.read_record(offset, length)? {
+                    Record::Attachment { data, .. } => Ok(Some(data.into_owned())),
+                    _ => Err(self.corrupt("an attachment index points at another record")),
+                }
+            }
+            Index::Scanned => {
+                let mut found = None;
+                self.scan_records(&mut |record| {
+                    if let Record::Attachment { header, data, .. } = record
+                        && header.name == name
+                        && found.is_none()
+                    {
+                        found = Some(data.into_owned());
+                    }
+                    Ok(())
+                })?;
+                Ok(found)
+            }
+        }
+    }
+
+    /// Calls `f` for every message on `topics` (all topics if empty) with a log time in
+    /// `range`, in log-time order when indexed and file order when scanned.
+    pub fn for_each(
+        &mut self,
+        topics: &[&str],
+        range: Range<u64>,
+        f: &mut dyn FnMut(RawMessage<'_>) -> Result<(), RecordError>,
+    ) -> Result<(), RecordError> {
+        let wanted: BTreeSet<u16> = self
+            .channels
+            .values()
+            .filter(|c| topics.is_empty() || topics.contains(&c.topic.as_str()))
+            .map(|c| c.id)
+            .collect();
+        match &self.index {
+            Index::Summary(summary) => {
+                let mut options = IndexedReaderOptions::new()
+                    .starting_at(range.start)
+                    .ending_before(range.end);
+                if !topics.is_empty() {
+                    options = options.include_topics(topics.iter().map(|t| t.to_string()));
+                }
+                let mut reader = IndexedReader::new_with_options(summary, options)
+                    .map_err(|source| mcap_error(&self.path, source))?;
+                let mut buffer = Vec::new();
+                self.last_read = ReadStats::default();
+                while let Some(event) = reader.next_event() {
+                    match event.map_err(|source| mcap_error(&self.path, source))? {
+                        IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                            self.last_read.chunks += 1;
+                            self.last_read.bytes += length as u64;
+                            buffer.resize(length, 0);
+                            self.file
+                                .seek(SeekFrom::Start(offset))
+                                .and_then(|_| self.file.read_exact(&mut buffer))
+                                .map_err(|source| RecordError::Io {
+                                    path: self.path.clone(),
+                                    source,
+                                })?;
+                            reader
+                                .insert_chunk_record_data(offset, &buffer)
+                                .map_err(|source| mcap_error(&self.path, source))?;
+                        }
+                        IndexedReadEvent::Message { header, data } => {
+                            let Some(channel) = self.channels.get(&header.channel_id) else {
+                                return Err(self.corrupt(&format!(
+                                    "a message on unknown channel {}",
+                                    header.channel_id
+                                )));
+                            };
+                            f(RawMessage {
+                                channel,
+                                header,
+                                data,
+                            })?;
+                        }
+                    }
+                }
+                Ok(())
+            }
+            Index::Scanned => {
+                let channels = self.channels.clone();
+                self.scan(&wanted, range, &mut |m| {
+                    let channel = &channels[&m.header.channel_id];
+                    f(RawMessage {
+                        channel,
+                        header: m.header,
+                        data: m.data,
+                    })
+                })
+                .map(|_| ())
+            }
+        }
+    }
+
+    /// Decodes every message on `topic` in `range`. The channel's schema must be `T`'s.
+    pub fn read<T: RecordMessage>(
+        &mut self,
+        topic: &str,
+        range: Range<u64>,
+    ) -> Result<Vec<Stamped<T>>, RecordError> {
+        let Some(channel) = self.channel(topic) else {
+            return Ok(Vec::new());
+        };
+        let expected = T::schema();
+        if channel.schema_name.as_deref() != Some(expected.name.as_str())
+            || channel.message_encoding != T::ENCODING
+        {
+            return Err(RecordError::Topic {
+                path: self.path.clone(),
+                topic: topic.to_string(),
+                reason: format!(
+                    "schema {:?} with {:?} messages, expected {:?} with {:?}",
+                    channel.schema_name.as_deref().unwrap_or("(none)"),
+                    channel.message_encoding,
+                    expected.name,
+                    T::ENCODING
+                ),
+            });
+        }
+        let path = self.path.clone();
+        let mut out = Vec::new();
+        self.for_each(&[topic], range, &mut |m| {
+            let message = T::decode(m.data).map_err(|reason| RecordError::Decode {
+                path: path.clone(),
+                topic: topic.to_string(),
+                log_time_ns: m.header.log_time,
+                reason,
+            })?;
+            out.push(Stamped {
+                log_time_ns: m.header.log_time,
+                message,
+            });
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// Images dropped during the run: from the recorder's closing metadata, or, if the run
+    /// did not close the file, from the last `/events` drop entry.
+    pub fn images_dropped(&mut self) -> Result<Option<u64>, RecordError> {
+        if let Some(m) = self.metadata.get(SUMMARY_METADATA)
+            && let Some(n) = m.get("images_dropped").and_then(|s| s.parse().ok())
+        {
+            return Ok(Some(n));
+        }
+        if self.channel("/events").is_none() {
+            return Ok(None);
+        }
+        let events = self.read::<Event>("/events", 0..u64::MAX)?;
+        Ok(Some(
+            events
+                .iter()
+                .filter(|e| e.message.kind == EventKind::ImagesDropped)
+                .filter_map(|e| e.message.count)
+                .max()
+                .unwrap_or(0),
+        ))
+    }
+
+    /// Whether the recorder closed the file normally (its closing metadata is there).
+    pub fn complete(&self) -> bool {
+        self.metadata.contains_key(SUMMARY_METADATA)
+    }
+
+    /// Everything `gaze info` shows.
+    pub fn info(&mut self) -> Result<RecordingInfo, RecordError> {
+        let (start, end) = self.time_range_ns.unwrap_or((0, 0));
+        let duration_s = (end - start) as f64 * 1e-9;
+        let channels = self
+            .channels
+            .values()
+            .map(|c| {
+                let count = self.message_count(c.id);
+                TopicInfo {
+                    topic: c.topic.clone(),
+                    schema: c.schema_name.clone(),
+                    message_encoding: c.message_encoding.clone(),
+                    family: c.family,
+                    messages: count,
+                    rate_hz: (duration_s > 0.0 && count > 1)
+                        .then(|| (count - 1) as f64 / duration_s),
+                }
+            })
+            .collect();
+        Ok(RecordingInfo {
+            path: self.path.clone(),
+            indexed: self.indexed(),
+            complete: self.complete(),
+            warning: self.warning.clone(),
+            messages: self.counts.values().sum(),
+            chunks: self.chunk_count,
+            start_ns: start,
+            end_ns: end,
+            duration_s,
+            images_dropped: self.images_dropped()?,
+            topics: channels,
+            metadata: self.metadata.clone(),
+            attachments: self.attachments.clone(),
+        })
+    }
+
+    fn load_summary(&mut self, summary: mcap::Summary) -> Result<(), RecordError> {
+        for (id, channel) in &summary.channels {
+            self.channels.insert(*id, channel_info(channel));
+        }
+        if let Some(stats) = &summary.stats {
+            self.counts = stats.channel_message_counts.clone();
+            self.time_range_ns = (stats.message_count > 0)
+                .then_some((stats.message_start_time, stats.message_end_time));
+            self.chunk_count = Some(u64::from(stats.chunk_count));
+        }
+        for index in &summary.metadata_indexes {
+            if let Record::Metadata(m) = self.read_record(index.offset, index.length)? {
+                self.metadata.insert(m.name, m.metadata);
+            } else {
+                return Err(self.corrupt("a metadata index points at another record"));
+            }
+        }
+        self.attachments = summary
+            .attachment_indexes
+            .iter()
+            .map(|a| AttachmentInfo {
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                size_bytes: a.data_size,
+            })
+            .collect();
+        self.index = Index::Summary(Box::new(summary));
+        Ok(())
+    }
+
+    /// Reads one record (opcode, length, body) at `offset`.
+    fn read_record(&mut self, offset: u64, length: u64) -> Result<Record<'static>, RecordError> {
+        let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX).min(1 << 30)];
+        self.file
+            .seek(SeekFrom::Start(offset))
+            .and_then(|_| self.file.read_exact(&mut buf))
+            .map_err(|source| RecordError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+        if buf.len() < 9 {
+            return Err(self.corrupt("an index points at a record shorter than its header"));
+        }
+        mcap::parse_record(buf[0], &buf[9..])
+            .map(|r| r.into_owned())
+            .map_err(|source| mcap_error(&self.path, source))
+    }
+
+    fn corrupt(&self, what: &str) -> RecordError {
+        RecordError::Topic {
+            path: self.path.clone(),
+            topic: "(index)".to_string(),
+            reason: what.to_string(),
+        }
+    }
+
+    /// Linear scan: every record in file order, chunks opened after their CRC checks.
+    /// Stops (without an error) at the first record that is incomplete or corrupt and says
+    /// why in the result.
+    fn scan_records(
+        &mut self,
+        f: &mut dyn FnMut(Record<'_>) -> Result<(), RecordError>,
+    ) -> Result<ScanEnd, RecordError> {
+        self.file
+            .seek(SeekFrom::Start(0))
+            .map_err(|source| RecordError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+        let mut reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_prevalidate_chunk_crcs(true)
+                .with_validate_data_section_crc(true),
+        );
+        let mut position = 0u64;
+        let mut good_up_to = 0u64;
+        while let Some(event) = reader.next_event() {
+            let event = match event {
+                Ok(e) => e,
+                Err(e) => {
+                    return Ok(ScanEnd {
+                        stopped: Some(describe_stop(&e)),
+                        stopped_at: good_up_to,
+                    });
+                }
+            };
+            match event {
+                LinearReadEvent::ReadRequest(n) => {
+                    let buf = reader.insert(n.max(1 << 16));
+                    let read = self.file.read(buf).map_err(|source| RecordError::Io {
+                        path: self.path.clone(),
+                        source,
+                    })?;
+                    reader.notify_read(read);
+                    position += read as u64;
+                }
+                LinearReadEvent::Record { data, opcode } => {
+                    good_up_to = position;
+                    match mcap::parse_record(opcode, data) {
+                        Ok(record) => f(record)?,
+                        Err(e) => {
+                            return Ok(ScanEnd {
+                                stopped: Some(describe_stop(&e)),
+                                stopped_at: good_up_to,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        Ok(ScanEnd {
+            stopped: None,
+            stopped_at: position,
+        })
+    }
+
+    /// Linear scan for messages; also (re)builds the channel table.
+    fn scan(
+        &mut self,
+        wanted: &BTreeSet<u16>,
+        range: Range<u64>,
+        f: &mut dyn FnMut(RawMessage<'_>) -> Result<(), RecordError>,
+    ) -> Result<Scan, RecordError> {
+        let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
+        let mut channels = std::mem::take(&mut self.channels);
+        let mut scan = Scan::default();
+        let end = self.scan_records(&mut |record| {
+            match record {
+                Record::Schema { header, data } => {
+                    schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+                }
+                Record::Channel(c) => {
+                    let schema = schemas.get(&c.schema_id);
+                    let family = c
+                        .metadata
+                        .get(FAMILY_KEY)
+                        .and_then(|s| Family::parse(s))
+                        .unwrap_or(Family::State);
+                    channels.insert(
+                        c.id,
+                        ChannelInfo {
+                            id: c.id,
+                            topic: c.topic,
+                            message_encoding: c.message_encoding,
+                            schema_name: schema.map(|s| s.0.clone()),
+                            schema_encoding: schema.map(|s| s.1.clone()),
+                            schema_data: schema.map(|s| s.2.clone()),
+                            family,
+                            metadata: c.metadata,
+                        },
+                    );
+                }
+                Record::Message { header, data } => {
+                    let Some(channel) = channels.get(&header.channel_id) else {
+                        // A message before its channel breaks the format; skip it but count.
+                        scan.orphans += 1;
+                        return Ok(());
+                    };
+                    *scan.counts.entry(header.channel_id).or_insert(0) += 1;
+                    let t = header.log_time;
+                    scan.time_range_ns = Some(match scan.time_range_ns {
+                        None => (t, t),
+                        Some((a, b)) => (a.min(t), b.max(t)),
+                    });
+                    if (wanted.is_empty() || wanted.contains(&header.channel_id))
+                        && range.contains(&t)
+                    {
+                        f(RawMessage {
+                            channel,
+                            header,
+                            data: &data,
+                        })?;
+                    }
+                }
+                Record::Metadata(m) => {
+                    scan.metadata.insert(m.name, m.metadata);
+                }
+                Record::Attachment { header, data, .. } => {
+                    scan.attachments.push(AttachmentInfo {
+                        name: header.name,
+                        media_type: header.media_type,
+                        size_bytes: data.len() as u64,
+                    });
+                }
+                _ => {}
+            }
+            Ok(())
+        });
+        self.channels = channels;
+        let end = end?;
+        scan.stopped = end.stopped;
+        scan.stopped_at = end.stopped_at;
+        Ok(scan)
+    }
+}
+
+struct ScanEnd {
+    stopped: Option<String>,
+    stopped_at: u64,
+}
+
+#[derive(Default)]
+struct Scan {
+    counts: BTreeMap<u16, u64>,
+    time_range_ns: Option<(u64, u64)>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    attachments: Vec<AttachmentInfo>,
+    orphans: u64,
+    stopped: Option<String>,
+    stopped_at: u64,
+}
+
+fn describe_stop(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::UnexpectedEof => {
+            "the file ends inside a record (truncated); the rest is lost".to_string()
+        }
+        other => format!("{other}; nothing after it is read"),
+    }
+}
+
+fn channel_info(channel: &mcap::Channel<'_>) -> ChannelInfo {
+    let schema = channel.schema.as_ref();
+    ChannelInfo {
+        id: channel.id,
+        topic: channel.topic.clone(),
+        message_encoding: channel.message_encoding.clone(),
+        schema_name: schema.map(|s| s.name.clone()),
+        schema_encoding: schema.map(|s| s.encoding.clone()),
+        schema_data: schema.map(|s| s.data.to_vec()),
+        family: channel
+            .metadata
+            .get(FAMILY_KEY)
+            .and_then(|s| Family::parse(s))
+            .unwrap_or(Family::State),
+        metadata: channel.metadata.clone(),
+    }
+}
+
+fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
+    let mut reader = SummaryReader::new_with_options(
+        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(size),
+    );
+    while let Some(event) = reader.next_event() {
+        match event? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = file.read(reader.insert(n))?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to)?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+fn read_up_to(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match file.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
+
+/// One topic in `gaze info`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub schema: Option<String>,
+    pub message_encoding: String,
+    pub family: Family,
+    pub messages: u64,
+    /// (messages − 1) / duration, Hz; `null` for fewer than two messages.
+    pub rate_hz: Option<f64>,
+}
+
+/// What `gaze info` prints.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordingInfo {
+    pub path: PathBuf,
+    /// The file has its own summary (index).
+    pub indexed: bool,
+    /// The recorder closed the file (its closing metadata record is there).
+    pub complete: bool,
+    pub warning: Option<String>,
+    pub messages: u64,
+    pub chunks: Option<u64>,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub duration_s: f64,
+    pub images_dropped: Option<u64>,
+    pub topics: Vec<TopicInfo>,
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    pub attachments: Vec<AttachmentInfo>,
+}
+
+/// What `recover` wrote.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecoverReport {
+    pub input: PathBuf,
+    pub output: PathBuf,
+    pub messages: u64,
+    pub channels: usize,
+    pub metadata: usize,
+    pub attachments: usize,
+    /// Why the scan of the input stopped early, if it did.
+    pub stopped: Option<String>,
+}
+
+/// Rewrites `input` (typically truncated) into `output` (which must not exist) with every
+/// recoverable record and a full summary. Channel ids, schemas, sequence numbers and chunk
+/// grouping by family are kept; a `gaze.recovered` metadata record says where it came from.
+pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError> {
+    let mut source = Recording::open(input)?;
+    let options = RecorderOptions::default();
+    let file = File::create_new(output).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists {
+            RecordError::Exists {
+                path: output.to_path_buf(),
+            }
+        } else {
+            RecordError::Create {
+                path: output.to_path_buf(),
+                source: e,
+            }
+        }
+    })?;
+    let mut writer = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(options.compression_level)
+        .compression_threads(0)
+        .chunk_size(None)
+        .create(std::io::BufWriter::new(file))
+        .map_err(|e| mcap_error(output, e))?;
+    let mut grouper = ChunkGrouper::new(&options);
+    let mut report = RecoverReport {
+        input: input.to_path_buf(),
+        output: output.to_path_buf(),
+        messages: 0,
+        channels: 0,
+        metadata: 0,
+        attachments: 0,
+        stopped: None,
+    };
+    let mut failure: Option<mcap::McapError> = None;
+    let mut families: HashMap<u16, Family> = HashMap::new();
+    let mut known_schemas: BTreeSet<u16> = BTreeSet::new();
+    let end = source.scan_records(&mut |record| {
+        if failure.is_some() {
+            return Ok(());
+        }
+        let step = (|| -> Result<(), mcap::McapError> {
+            match record {
+                Record::Schema { header, data } => {
+                    writer.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
+                    known_schemas.insert(header.id);
+                }
+                Record::Channel(c) => {
+                    // A channel whose schema is missing keeps its topic, without a schema.
+                    let schema_id = if known_schemas.contains(&c.schema_id) {
+                        c.schema_id
+                    } else {
+                        0
+                    };
+                    writer.add_channel_with_id(
+                        c.id,
+                        schema_id,
+                        &c.topic,
+                        &c.message_encoding,
+                        &c.metadata,
+                    )?;
+                    let family = c
+                        .metadata
+                        .get(FAMILY_KEY)
+                        .and_then(|s| Family::parse(s))
+                        .unwrap_or(Family::State);
+                    families.insert(c.id, family);
+                    report.channels += 1;
+                }
+                Record::Message { header, data } => {
+                    let Some(family) = families.get(&header.channel_id).copied() else {
+                        return Ok(());
+                    };
+                    grouper.push(
+                        family,
+                        Pending {
+                            channel_id: header.channel_id,
+                            sequence: header.sequence,
+                            log_time: header.log_time,
+                            data: data.into_owned(),
+                            budget_bytes: 0,
+                        },
+                        &mut writer,
+                    )?;
+                    report.messages += 1;
+                }
+                Record::Metadata(m) => {
+                    grouper.flush_all(&mut writer)?;
+                    writer.write_metadata(&m)?;
+                    report.metadata += 1;
+                }
+                Record::Attachment { header, data, .. } => {
+                    grouper.flush_all(&mut writer)?;
+                    writer.attach(&mcap::Attachment {
+                        log_time: header.log_time,
+                        create_time: header.create_time,
+                        name: header.name,
+                        media_type: header.media_type,
+                        data,
+                    })?;
+                    report.attachments += 1;
+                }
+                _ => {}
+            }
+            Ok(())
+        })();
+        if let Err(e) = step {
+            failure = Some(e);
+        }
+        Ok(())
+    })?;
+    if let Some(e) = failure {
+        return Err(mcap_error(output, e));
+    }
+    report.stopped = end.stopped;
+    let finish = (|| -> Result<(), mcap::McapError> {
+        grouper.flush_all(&mut writer)?;
+        let mut note = BTreeMap::from([
+            ("source".to_string(), input.display().to_string()),
+            ("messages".to_string(), report.messages.to_string()),
+        ]);
+        if let Some(reason) = &report.stopped {
+            note.insert("stopped".to_string(), reason.clone());
+        }
+        writer.write_metadata(&mcap::records::Metadata {
+            name: "gaze.recovered".to_string(),
+            metadata: note,
+        })?;
+        writer.finish()?;
+        Ok(())
+    })();
+    finish.map_err(|e| mcap_error(output, e))?;
+    Ok(report)
+}

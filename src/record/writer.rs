@@ -1,0 +1,708 @@
+//! The recorder: a writer thread behind a bounded queue, so that the control loop never
+//! waits for the disk.
+//!
+//! Set-up happens on the caller's thread ([`RecorderBuilder`]): the file is created (never
+//! over an existing one), channels, metadata and attachments are written and flushed, so a
+//! file that exists has its header and set-up on disk. [`RecorderBuilder::start`] hands the
+//! MCAP writer to the writer thread; from then on [`Recorder::log`] encodes a message on
+//! the caller's thread and queues the bytes.
+//!
+//! Drop policy: images count against a byte budget (queued plus buffered, not yet on disk);
+//! an image that would exceed it is dropped, counted, and announced on `/events` (at most
+//! once per second of log time). State messages are never dropped: their queue holds
+//! [`RecorderOptions::state_queue_messages`] entries, and only if the writer falls that far
+//! behind does the control loop wait (counted as a stall).
+//!
+//! Chunks: the writer thread buffers each [`Family`] separately and writes a group as one
+//! chunk when it reaches its size target or when its oldest message is
+//! [`RecorderOptions::flush_interval_ns`] older than the newest message seen (log time), or
+//! when no message has arrived for [`RecorderOptions::idle_flush`] (wall time, for a loop
+//! that stalls). Each chunk write ends with a flush to the OS, so a crash of the process
+//! loses at most the last interval.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::marker::PhantomData;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use mcap::records::{MessageHeader, Metadata};
+
+use super::messages::{Event, EventKind, RecordMessage};
+use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
+
+pub type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Tuning of the recorder. The defaults suit 752 × 480 stereo at 20 Hz.
+#[derive(Clone, Debug)]
+pub struct RecorderOptions {
+    /// zstd compression (level below); `false` writes uncompressed chunks.
+    pub compress: bool,
+    /// zstd level; 0 is zstd's default (3). 1 is the fastest.
+    pub compression_level: u32,
+    /// A group is written at least this often, in log time (ns). A crash loses at most
+    /// this much (plus what is in the queue).
+    pub flush_interval_ns: u64,
+    /// Uncompressed size at which a state chunk is written, bytes.
+    pub state_chunk_bytes: usize,
+    /// Uncompressed size at which an image chunk is written, bytes.
+    pub image_chunk_bytes: usize,
+    /// Images queued or buffered but not yet on disk may take at most this much, bytes.
+    pub image_budget_bytes: usize,
+    /// Capacity of the queue, messages.
+    pub state_queue_messages: usize,
+    /// With no message for this long (wall time), the writer writes what it holds.
+    pub idle_flush: Duration,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions {
+            compress: true,
+            compression_level: 1,
+            // Half the promised second: the bound then holds with the queue's latency and
+            // the last step's messages on top.
+            flush_interval_ns: 500_000_000,
+            state_chunk_bytes: 1 << 20,
+            image_chunk_bytes: 8 << 20,
+            image_budget_bytes: 64 << 20,
+            state_queue_messages: 1 << 16,
+            idle_flush: Duration::from_millis(250),
+        }
+    }
+}
+
+impl RecorderOptions {
+    fn write_options(&self) -> mcap::WriteOptions {
+        let compression = self.compress.then_some(mcap::Compression::Zstd);
+        mcap::WriteOptions::new()
+            .compression(compression)
+            .compression_level(self.compression_level)
+            // One core: compression runs on the writer thread alone.
+            .compression_threads(0)
+            // Chunks end where the groups say, never in the middle of a group.
+            .chunk_size(None)
+            .profile("")
+            .library(concat!("gaze ", env!("CARGO_PKG_VERSION")))
+    }
+}
+
+/// A typed handle to a channel of the recording.
+#[derive(Debug)]
+pub struct Channel<T> {
+    id: u16,
+    index: usize,
+    family: Family,
+    _message: PhantomData<fn(&T)>,
+}
+
+impl<T> Clone for Channel<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Channel<T> {}
+
+/// Where channels, metadata and attachments are added before the run starts.
+pub struct RecorderBuilder {
+    path: PathBuf,
+    writer: McapWriter,
+    topics: Vec<(String, Family)>,
+    options: RecorderOptions,
+    events: Channel<Event>,
+}
+
+impl RecorderBuilder {
+    /// Creates the file (refusing an existing one) and the `/events` channel.
+    pub fn create(path: &Path, options: RecorderOptions) -> Result<Self, RecordError> {
+        let file = File::create_new(path).map_err(|source| {
+            if source.kind() == std::io::ErrorKind::AlreadyExists {
+                RecordError::Exists {
+                    path: path.to_path_buf(),
+                }
+            } else {
+                RecordError::Create {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            }
+        })?;
+        let writer = options
+            .write_options()
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| mcap_error(path, source))?;
+        let mut builder = RecorderBuilder {
+            path: path.to_path_buf(),
+            writer,
+            topics: Vec::new(),
+            options,
+            events: Channel {
+                id: 0,
+                index: 0,
+                family: Family::State,
+                _message: PhantomData,
+            },
+        };
+        builder.events = builder.channel::<Event>("/events", Family::State)?;
+        Ok(builder)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Adds a channel for messages of type `T` on `topic`.
+    pub fn channel<T: RecordMessage>(
+        &mut self,
+        topic: &str,
+        family: Family,
+    ) -> Result<Channel<T>, RecordError> {
+        let schema = T::schema();
+        let schema_id = self
+            .writer
+            .add_schema(&schema.name, schema.encoding, &schema.data)
+            .map_err(|source| mcap_error(&self.path, source))?;
+        let metadata = BTreeMap::from([(FAMILY_KEY.to_string(), family.as_str().to_string())]);
+        let id = self
+            .writer
+            .add_channel(schema_id, topic, T::ENCODING, &metadata)
+            .map_err(|source| mcap_error(&self.path, source))?;
+        self.topics.push((topic.to_string(), family));
+        Ok(Channel {
+            id,
+            index: self.topics.len() - 1,
+            family,
+            _message: PhantomData,
+        })
+    }
+
+    /// Writes a metadata record (a name and string pairs).
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        self.writer
+            .write_metadata(&Metadata {
+                name: name.to_string(),
+                metadata: entries,
+            })
+            .map_err(|source| mcap_error(&self.path, source))
+    }
+
+    /// Attaches a file verbatim.
+    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<(), RecordError> {
+        self.writer
+            .attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: name.to_string(),
+                media_type: media_type.to_string(),
+                data: data.into(),
+            })
+            .map_err(|source| mcap_error(&self.path, source))
+    }
+
+    /// Puts the set-up on disk and starts the writer thread.
+    pub fn start(mut self) -> Result<Recorder, RecordError> {
+        self.writer
+            .flush()
+            .map_err(|source| mcap_error(&self.path, source))?;
+        let (tx, rx) = mpsc::sync_channel::<Job>(self.options.state_queue_messages);
+        let image_bytes = Arc::new(AtomicUsize::new(0));
+        let mut grouper = ChunkGrouper::new(&self.options);
+        let path = self.path.clone();
+        let thread_image_bytes = Arc::clone(&image_bytes);
+        let idle_flush = self.options.idle_flush;
+        let mut writer = self.writer;
+        let thread = std::thread::Builder::new()
+            .name("gaze-recorder".into())
+            .spawn(move || -> Result<(), RecordError> {
+                let result = (|| loop {
+                    match rx.recv_timeout(idle_flush) {
+                        Ok(Job::Message(family, message)) => {
+                            let released = grouper.push(family, message, &mut writer)?;
+                            thread_image_bytes.fetch_sub(released, Ordering::AcqRel);
+                        }
+                        Ok(Job::Finish(metadata)) => {
+                            grouper.flush_all(&mut writer)?;
+                            writer.write_metadata(&metadata)?;
+                            writer.finish()?;
+                            return Ok(());
+                        }
+                        Err(RecvTimeoutError::Timeout) => {
+                            let released = grouper.flush_all(&mut writer)?;
+                            thread_image_bytes.fetch_sub(released, Ordering::AcqRel);
+                        }
+                        // The recorder was dropped without `finish` (an error or a panic
+                        // upstream): keep what came, with an index.
+                        Err(RecvTimeoutError::Disconnected) => {
+                            grouper.flush_all(&mut writer)?;
+                            writer.finish()?;
+                            return Ok(());
+                        }
+                    }
+                })();
+                result.map_err(|source: mcap::McapError| mcap_error(&path, source))
+            })
+            .map_err(|source| RecordError::Create {
+                path: self.path.clone(),
+                source,
+            })?;
+        Ok(Recorder {
+            path: self.path,
+            tx: Some(tx),
+            thread: Some(thread),
+            image_bytes,
+            image_budget_bytes: self.options.image_budget_bytes,
+            flush_interval_ns: self.options.flush_interval_ns,
+            sequences: vec![0; self.topics.len()],
+            counts: vec![0; self.topics.len()],
+            topics: self.topics,
+            events: self.events,
+            images_dropped: 0,
+            last_drop_event_ns: None,
+            stalls: 0,
+        })
+    }
+}
+
+/// The control loop's side of the recording.
+pub struct Recorder {
+    path: PathBuf,
+    tx: Option<SyncSender<Job>>,
+    thread: Option<JoinHandle<Result<(), RecordError>>>,
+    image_bytes: Arc<AtomicUsize>,
+    image_budget_bytes: usize,
+    flush_interval_ns: u64,
+    sequences: Vec<u32>,
+    counts: Vec<u64>,
+    topics: Vec<(String, Family)>,
+    events: Channel<Event>,
+    images_dropped: u64,
+    last_drop_event_ns: Option<u64>,
+    stalls: u64,
+}
+
+/// What a finished recording holds and lost.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RecorderReport {
+    pub path: PathBuf,
+    /// Messages queued per topic (all of them are in the file after `finish`).
+    pub messages: BTreeMap<String, u64>,
+    pub images_dropped: u64,
+    /// Times the control loop had to wait for the writer.
+    pub stalls: u64,
+}
+
+impl RecorderReport {
+    pub fn data_lost(&self) -> bool {
+        self.images_dropped > 0
+    }
+}
+
+impl Recorder {
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Encodes and queues a message. Returns `false` if it was an image and was dropped.
+    pub fn log<T: RecordMessage>(
+        &mut self,
+        channel: &Channel<T>,
+        stamp_ns: u64,
+        message: &T,
+    ) -> Result<bool, RecordError> {
+        let mut data = Vec::new();
+        message
+            .encode(&mut data)
+            .map_err(|reason| RecordError::Encode {
+                topic: self.topics[channel.index].0.clone(),
+                reason,
+            })?;
+        self.log_encoded(channel.index, channel.id, channel.family, stamp_ns, data)
+    }
+
+    /// Writes an `/events` entry.
+    pub fn event(
+        &mut self,
+        stamp_ns: u64,
+        kind: EventKind,
+        message: impl Into<String>,
+        count: Option<u64>,
+    ) -> Result<(), RecordError> {
+        let event = Event {
+            stamp_ns,
+            kind,
+            message: message.into(),
+            count,
+        };
+        let channel = self.events;
+        self.log(&channel, stamp_ns, &event).map(|_| ())
+    }
+
+    pub fn images_dropped(&self) -> u64 {
+        self.images_dropped
+    }
+
+    fn log_encoded(
+        &mut self,
+        index: usize,
+        channel_id: u16,
+        family: Family,
+        stamp_ns: u64,
+        data: Vec<u8>,
+    ) -> Result<bool, RecordError> {
+        let sequence = self.sequences[index];
+        self.sequences[index] = sequence.wrapping_add(1);
+        let budget_bytes = match family {
+            Family::State => 0,
+            Family::Image => data.len(),
+        };
+        if family == Family::Image {
+            let in_flight = self.image_bytes.load(Ordering::Acquire);
+            if in_flight + budget_bytes > self.image_budget_bytes {
+                return self.drop_image(index, stamp_ns);
+            }
+        }
+        let message = Pending {
+            channel_id,
+            sequence,
+            log_time: stamp_ns,
+            data,
+            budget_bytes,
+        };
+        self.image_bytes.fetch_add(budget_bytes, Ordering::AcqRel);
+        let tx = self.tx.as_ref().expect("the sender lives until finish");
+        let job = Job::Message(family, message);
+        let sent = match tx.try_send(job) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(job)) if family == Family::Image => {
+                // The queue is full of state messages: the image goes, not the state.
+                drop(job);
+                self.image_bytes.fetch_sub(budget_bytes, Ordering::AcqRel);
+                return self.drop_image(index, stamp_ns);
+            }
+            Err(TrySendError::Full(job)) => {
+                self.stalls += 1;
+                tx.send(job).map_err(|_| ())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(()),
+        };
+        if sent.is_err() {
+            return Err(self.writer_stopped());
+        }
+        self.counts[index] += 1;
+        Ok(true)
+    }
+
+    fn drop_image(&mut self, index: usize, stamp_ns: u64) -> Result<bool, RecordError> {
+        self.images_dropped += 1;
+        let due = self
+            .last_drop_event_ns
+            .is_none_or(|last| stamp_ns >= last + self.flush_interval_ns);
+        if due {
+            self.last_drop_event_ns = Some(stamp_ns);
+            let message = format!(
+                "{}: image dropped: the disk is not keeping up",
+                self.topics[index].0
+            );
+            self.event(
+                stamp_ns,
+                EventKind::ImagesDropped,
+                message,
+                Some(self.images_dropped),
+            )?;
+        }
+        Ok(false)
+    }
+
+    /// The writer thread has gone: join it to learn why.
+    fn writer_stopped(&mut self) -> RecordError {
+        self.tx = None;
+        let reason = match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => return e,
+            Some(Ok(Ok(()))) => "it finished early".to_string(),
+            Some(Err(_)) => "it panicked".to_string(),
+            None => "it was already stopped".to_string(),
+        };
+        RecordError::WriterStopped {
+            path: self.path.clone(),
+            reason,
+        }
+    }
+
+    /// Writes what is queued, the drop counts as a metadata record, and the summary.
+    pub fn finish(mut self) -> Result<RecorderReport, RecordError> {
+        let report = RecorderReport {
+            path: self.path.clone(),
+            messages: self
+                .topics
+                .iter()
+                .zip(&self.counts)
+                .map(|((topic, _), n)| (topic.clone(), *n))
+                .collect(),
+            images_dropped: self.images_dropped,
+            stalls: self.stalls,
+        };
+        let metadata = Metadata {
+            name: SUMMARY_METADATA.to_string(),
+            metadata: BTreeMap::from([
+                ("complete".to_string(), "true".to_string()),
+                (
+                    "images_dropped".to_string(),
+                    self.images_dropped.to_string(),
+                ),
+                ("stalls".to_string(), self.stalls.to_string()),
+            ]),
+        };
+        let tx = self.tx.take().expect("the sender lives until finish");
+        if tx.send(Job::Finish(metadata)).is_err() {
+            return Err(self.writer_stopped());
+        }
+        drop(tx);
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result.map(|()| report),
+            _ => Err(RecordError::WriterStopped {
+                path: self.path.clone(),
+                reason: "it panicked".to_string(),
+            }),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    /// Without `finish` (an error or a panic upstream) the writer still writes what it has
+    /// and an index; wait for it so that the process does not exit first.
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+enum Job {
+    Message(Family, Pending),
+    Finish(Metadata),
+}
+
+/// An encoded message on its way to disk.
+pub struct Pending {
+    pub channel_id: u16,
+    pub sequence: u32,
+    pub log_time: u64,
+    pub data: Vec<u8>,
+    /// Bytes this message holds of the image budget (0 for state).
+    pub budget_bytes: usize,
+}
+
+#[derive(Default)]
+struct Group {
+    messages: Vec<Pending>,
+    bytes: usize,
+    oldest_ns: u64,
+}
+
+/// Buffers messages per [`Family`] and writes each group as its own chunk. Shared by the
+/// recorder and `recover`, so that a recovered file keeps images apart from state.
+pub struct ChunkGrouper {
+    groups: [Group; 2],
+    targets: [usize; 2],
+    interval_ns: u64,
+    newest_ns: u64,
+}
+
+impl ChunkGrouper {
+    pub fn new(options: &RecorderOptions) -> Self {
+        ChunkGrouper {
+            groups: Default::default(),
+            targets: [options.state_chunk_bytes, options.image_chunk_bytes],
+            interval_ns: options.flush_interval_ns,
+            newest_ns: 0,
+        }
+    }
+
+    /// Buffers a message and writes whatever groups are due. Returns the image-budget bytes
+    /// that reached the file.
+    pub fn push(
+        &mut self,
+        family: Family,
+        message: Pending,
+        writer: &mut McapWriter,
+    ) -> Result<usize, mcap::McapError> {
+        self.newest_ns = self.newest_ns.max(message.log_time);
+        let group = &mut self.groups[family.index()];
+        if group.messages.is_empty() {
+            group.oldest_ns = message.log_time;
+        }
+        group.oldest_ns = group.oldest_ns.min(message.log_time);
+        group.bytes += message.data.len();
+        group.messages.push(message);
+        let mut released = 0;
+        for f in Family::ALL {
+            let g = &self.groups[f.index()];
+            let full = g.bytes >= self.targets[f.index()];
+            let old = !g.messages.is_empty() && self.newest_ns >= g.oldest_ns + self.interval_ns;
+            if full || old {
+                released += self.flush(f, writer)?;
+            }
+        }
+        Ok(released)
+    }
+
+    /// Writes one group as a chunk and flushes the file.
+    fn flush(&mut self, family: Family, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
+        let group = std::mem::take(&mut self.groups[family.index()]);
+        if group.messages.is_empty() {
+            return Ok(0);
+        }
+        let mut released = 0;
+        for m in &group.messages {
+            let header = MessageHeader {
+                channel_id: m.channel_id,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.log_time,
+            };
+            writer.write_to_known_channel(&header, &m.data)?;
+            released += m.budget_bytes;
+        }
+        writer.flush()?;
+        Ok(released)
+    }
+
+    pub fn flush_all(&mut self, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
+        let mut released = 0;
+        for f in Family::ALL {
+            released += self.flush(f, writer)?;
+        }
+        Ok(released)
+    }
+}
+
+pub(crate) fn mcap_error(path: &Path, source: mcap::McapError) -> RecordError {
+    RecordError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Instant;
+
+    use super::*;
+    use crate::record::Recording;
+    use crate::record::messages::{GazeState, RawImage};
+
+    fn image(t: u64) -> RawImage {
+        RawImage {
+            timestamp: Some(crate::record::messages::timestamp(t)),
+            frame_id: "cam0".into(),
+            width: 100,
+            height: 100,
+            encoding: "mono8".into(),
+            step: 100,
+            data: vec![7u8; 10_000].into(),
+        }
+    }
+
+    fn recorder(dir: &Path, budget: usize) -> (Recorder, Channel<RawImage>, Channel<GazeState>) {
+        let options = RecorderOptions {
+            image_budget_bytes: budget,
+            ..RecorderOptions::default()
+        };
+        let mut b = RecorderBuilder::create(&dir.join("r.mcap"), options).unwrap();
+        let cam = b
+            .channel::<RawImage>("/cam0/image_raw", Family::Image)
+            .unwrap();
+        let state = b
+            .channel::<GazeState>("/gaze/state", Family::State)
+            .unwrap();
+        (b.start().unwrap(), cam, state)
+    }
+
+    #[test]
+    fn images_beyond_the_budget_are_dropped_counted_and_announced_state_never() {
+        let dir = tempfile::tempdir().unwrap();
+        // Room for two images not yet on disk; the image group is written only at 8 MiB or
+        // after 0.5 s of log time, so at one instant the third image onwards must go.
+        let (mut r, cam, state) = recorder(dir.path(), 25_000);
+        let mut kept = 0;
+        for i in 0..10 {
+            kept += usize::from(r.log(&cam, 1_000, &image(1_000)).unwrap());
+            r.log(&state, 1_000 + i, &GazeState::default()).unwrap();
+        }
+        assert_eq!(kept, 2);
+        assert_eq!(r.images_dropped(), 8);
+        // Later, after the group has been written, images fit again.
+        for i in 0..3 {
+            r.log(&state, 600_000_000 + i, &GazeState::default())
+                .unwrap();
+        }
+        // The writer releases the budget once the group is on disk.
+        let waited = Instant::now();
+        while r.image_bytes.load(Ordering::Acquire) > 0 {
+            assert!(waited.elapsed() < Duration::from_secs(30), "never written");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert!(r.log(&cam, 700_000_000, &image(700_000_000)).unwrap());
+        let report = r.finish().unwrap();
+        assert!(report.data_lost());
+        assert_eq!(report.images_dropped, 8);
+        assert_eq!(report.messages["/cam0/image_raw"], 3);
+        assert_eq!(report.messages["/gaze/state"], 13);
+        // One /events entry for the burst (at most one per flush interval), with the count.
+        assert_eq!(report.messages["/events"], 1);
+
+        let mut rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
+        assert_eq!(rec.images_dropped().unwrap(), Some(8));
+        let events = rec
+            .read::<crate::record::messages::Event>("/events", 0..u64::MAX)
+            .unwrap();
+        assert_eq!(events[0].message.kind, EventKind::ImagesDropped);
+        assert_eq!(events[0].message.count, Some(1));
+        assert_eq!(
+            rec.read::<GazeState>("/gaze/state", 0..u64::MAX)
+                .unwrap()
+                .len(),
+            13
+        );
+    }
+
+    #[test]
+    fn a_recorder_dropped_without_finish_still_leaves_an_indexed_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut r, _cam, state) = recorder(dir.path(), 1 << 20);
+        for i in 0..100 {
+            r.log(&state, i * 1_000_000, &GazeState::default()).unwrap();
+        }
+        drop(r); // as on an error or a panic upstream
+        let rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
+        assert!(rec.indexed());
+        assert!(!rec.complete(), "no closing metadata without finish");
+        assert_eq!(
+            rec.message_count(rec.channel("/gaze/state").unwrap().id),
+            100
+        );
+    }
+
+    #[test]
+    fn an_existing_file_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        std::fs::write(&path, b"earlier").unwrap();
+        let err = RecorderBuilder::create(&path, RecorderOptions::default())
+            .err()
+            .unwrap();
+        assert!(matches!(err, RecordError::Exists { .. }), "{err}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"earlier");
+    }
+}

@@ -1,0 +1,423 @@
+//! Recordings at the process boundary: an independent reader (PyPI `mcap`,
+//! `mcap-protobuf-support`, `jsonschema`; see `tests/validate_mcap.py`) agrees with what we
+//! write; a run killed with SIGKILL loses at most the last second and `gaze recover`
+//! rebuilds its index; bad files give clear errors or warnings, never a panic.
+//!
+//! The Python tests need `GAZE_PYTHON`, the interpreter of a virtualenv with those packages;
+//! `scripts/test.sh` (the README's test command) makes one in a temporary directory.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use gaze::record::messages::GazeState;
+use gaze::record::{RecorderOptions, Recording, synthetic};
+
+fn gaze(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(args)
+        .output()
+        .expect("gaze runs")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn seed(name: &str) -> String {
+    root()
+        .join("experiments/seed")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn python() -> PathBuf {
+    match std::env::var_os("GAZE_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => panic!(
+            "GAZE_PYTHON is not set: run the tests with scripts/test.sh, which makes a \
+             virtualenv with mcap, mcap-protobuf-support and jsonschema"
+        ),
+    }
+}
+
+/// Runs the independent validator; returns its JSON report (panics with its errors).
+fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
+    let mut cmd = Command::new(python());
+    cmd.arg(root().join("tests/validate_mcap.py")).arg(path);
+    if allow_truncated {
+        cmd.arg("--allow-truncated");
+    }
+    let o = cmd.output().expect("python runs");
+    assert!(
+        o.status.success(),
+        "validator rejected {}:\n{}",
+        path.display(),
+        stderr(&o)
+    );
+    serde_json::from_slice(&o.stdout).expect("validator prints JSON")
+}
+
+#[test]
+fn every_topic_passes_the_independent_reader() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rig.mcap");
+    let report = synthetic::write(&path, 2.0, true, RecorderOptions::default()).unwrap();
+    assert_eq!(report.images_dropped, 0);
+    let v = validate(&path, false);
+    let topics = [
+        "/cam0/image_raw",
+        "/cam1/image_raw",
+        "/cam0/camera_info",
+        "/imu0",
+        "/servo/pan",
+        "/servo/tilt",
+        "/servo/belt",
+        "/gaze/features",
+        "/gaze/state",
+        "/vo/pose",
+        "/vo/status",
+        "/rail/command",
+        "/tf",
+        "/ground_truth/base",
+        "/events",
+    ];
+    for topic in topics {
+        let python = v["per_topic"][topic].as_u64().unwrap_or(0);
+        assert!(python > 0, "{topic} missing: {v}");
+        assert_eq!(Some(&python), report.messages.get(topic), "{topic}");
+    }
+    assert_eq!(v["per_topic"]["/imu0"], 400);
+    assert_eq!(v["per_topic"]["/cam0/image_raw"], 40);
+    assert!(v["protobuf_decoded"].as_u64().unwrap() > 0);
+    assert!(v["json_validated"].as_u64().unwrap() > 0);
+    let total: u64 = report.messages.values().sum();
+    assert_eq!(v["messages"], total);
+}
+
+#[test]
+fn study_recording_passes_the_independent_reader_and_matches_the_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wall.mcap");
+    let o = gaze(&[
+        "run",
+        &seed("motion-wall-delta.toml"),
+        "--json",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = validate(&path, false);
+    assert_eq!(v["per_topic"]["/gaze/state"], 30_000);
+    assert_eq!(v["per_topic"]["/tf"], 30_000);
+    assert_eq!(v["per_topic"]["/gaze/features"], 600);
+    assert_eq!(
+        v["metadata"],
+        serde_json::json!(["gaze", "gaze.config", "gaze.recording"])
+    );
+    assert_eq!(v["attachments"].as_array().unwrap().len(), 2);
+
+    // Re-plotting from the file gives the summary's numbers.
+    let mut rec = Recording::open(&path).unwrap();
+    assert!(rec.warning().is_none());
+    let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
+    let last = &states.last().unwrap().message;
+    assert_eq!(
+        last.setpoint_rad.pan,
+        doc["final"]["pan_rad"].as_f64().unwrap()
+    );
+    let max_pan_speed = states
+        .iter()
+        .map(|s| s.message.rate_rad_s.pan.abs())
+        .fold(0.0, f64::max);
+    assert_eq!(
+        max_pan_speed,
+        doc["max_speed_rad_s"]["pan"].as_f64().unwrap()
+    );
+    let experiment = rec.attachment(&seed("motion-wall-delta.toml")).unwrap();
+    assert_eq!(
+        experiment.unwrap(),
+        std::fs::read(seed("motion-wall-delta.toml")).unwrap()
+    );
+    let config = &rec.metadata()["gaze.config"]["study"];
+    let config: serde_json::Value = serde_json::from_str(config).unwrap();
+    assert_eq!(config["name"], "motion-wall-delta");
+    assert_eq!(rec.metadata()["gaze"]["seed"], "1");
+}
+
+#[test]
+fn same_seed_same_recorded_messages() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut contents = Vec::new();
+    for (name, seed_value) in [("a", "3"), ("b", "3"), ("c", "4")] {
+        let path = dir.path().join(format!("{name}.mcap"));
+        let o = gaze(&[
+            "run",
+            &seed("torus-fov-offset.toml"),
+            "--seed",
+            seed_value,
+            "--out",
+            path.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let mut rec = Recording::open(&path).unwrap();
+        let mut all = Vec::new();
+        rec.for_each(&[], 0..u64::MAX, &mut |m| {
+            all.push((m.channel.topic.clone(), m.header.log_time, m.data.to_vec()));
+            Ok(())
+        })
+        .unwrap();
+        contents.push(all);
+    }
+    assert!(!contents[0].is_empty());
+    assert!(contents[0] == contents[1], "same seed, different messages");
+    assert!(contents[0] != contents[2], "another seed, same messages");
+}
+
+/// A static study long enough never to finish before the kill.
+fn long_experiment(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(seed("single-feature-discrete.toml")).unwrap();
+    let profile = root().join("profiles/report-tilt-first.toml");
+    let text = text
+        .replace(
+            "\"../../profiles/report-tilt-first.toml\"",
+            &format!("{:?}", profile.display().to_string()),
+        )
+        .replace("duration_s = 5.0", "duration_s = 600.0");
+    assert!(text.contains("duration_s = 600.0"));
+    let path = dir.join("long.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_killed_run_loses_at_most_the_last_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("runs");
+    // An earlier recording in the same directory.
+    let earlier = out.join("earlier.mcap");
+    let o = gaze(&[
+        "run",
+        &seed("single-feature-discrete.toml"),
+        "--out",
+        earlier.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let earlier_bytes = std::fs::read(&earlier).unwrap();
+
+    let killed = out.join("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(["run", long_experiment(dir.path()).to_str().unwrap()])
+        .args(["--out", killed.to_str().unwrap(), "--pace", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The run's clock starts when the recording does.
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines.next().unwrap().unwrap();
+    assert!(line.contains("recording to"), "{line}");
+    let started = Instant::now();
+    std::thread::sleep(Duration::from_secs(3));
+    child.kill().unwrap(); // SIGKILL
+    let elapsed_s = started.elapsed().as_secs_f64();
+    child.wait().unwrap();
+
+    let o = gaze(&["info", killed.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("warning") && stderr(&o).contains("recovered"),
+        "{}",
+        stderr(&o)
+    );
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["indexed"], false);
+    assert_eq!(info["complete"], false);
+    let state = info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/gaze/state")
+        .unwrap();
+    let recovered_s = state["messages"].as_f64().unwrap() * 1e-3; // one per 1 ms step
+    eprintln!("killed after {elapsed_s:.3} s; recovered {recovered_s:.3} s of state");
+    assert!(
+        recovered_s >= elapsed_s - 1.0,
+        "recovered {recovered_s} s of state after {elapsed_s} s"
+    );
+    validate(&killed, true);
+
+    let fixed = out.join("fixed.mcap");
+    let o = gaze(&[
+        "recover",
+        killed.to_str().unwrap(),
+        fixed.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut rec = Recording::open(&fixed).unwrap();
+    assert!(rec.indexed() && rec.warning().is_none());
+    let fixed_info = rec.info().unwrap();
+    assert_eq!(fixed_info.messages, info["messages"].as_u64().unwrap());
+    validate(&fixed, false);
+    // `recover` never writes over an existing file.
+    let again = gaze(&["recover", killed.to_str().unwrap(), fixed.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2), "{}", stderr(&again));
+
+    assert_eq!(std::fs::read(&earlier).unwrap(), earlier_bytes);
+    assert!(Recording::open(&earlier).unwrap().indexed());
+}
+
+#[test]
+fn bad_files_give_clear_errors_or_warnings() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let o = gaze(&["info", empty.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("empty.mcap: the file is empty"),
+        "{}",
+        stderr(&o)
+    );
+
+    let text = dir.path().join("text.mcap");
+    std::fs::write(&text, b"this is not a recording\n").unwrap();
+    let o = gaze(&["info", text.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not an MCAP file"), "{}", stderr(&o));
+
+    let missing = gaze(&["info", "/no/such/file.mcap"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("/no/such/file.mcap"));
+
+    // Truncated in the middle of an image chunk.
+    let full = dir.path().join("full.mcap");
+    synthetic::write(&full, 3.0, true, RecorderOptions::default()).unwrap();
+    let bytes = std::fs::read(&full).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let o = gaze(&["info", cut.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("truncated"), "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let n = info["messages"].as_u64().unwrap();
+    let full_n = Recording::open(&full).unwrap().info().unwrap().messages;
+    assert!(n > 0 && n < full_n, "{n} of {full_n}");
+
+    // Cut anywhere: an error or a warning, never a panic, and never more than was written.
+    for k in 1..40 {
+        let at = bytes.len() * k / 40;
+        std::fs::write(&cut, &bytes[..at]).unwrap();
+        if let Ok(mut rec) = Recording::open(&cut) {
+            let mut seen = 0u64;
+            rec.for_each(&[], 0..u64::MAX, &mut |_| {
+                seen += 1;
+                Ok(())
+            })
+            .unwrap();
+            assert!(seen <= full_n);
+            assert!(rec.warning().is_some(), "cut at {at} gave no warning");
+        }
+    }
+}
+
+#[test]
+fn unknown_schemas_are_listed_and_refused_for_typed_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("foreign.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+        let schema = w
+            .add_schema("acme.Thing", "flatbuffer", b"\x01\x02")
+            .unwrap();
+        let channel = w
+            .add_channel(schema, "/gaze/state", "flatbuffer", &Default::default())
+            .unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: 5,
+            publish_time: 5,
+        };
+        w.write_to_known_channel(&header, b"opaque").unwrap();
+        w.finish().unwrap();
+    }
+    let o = gaze(&["info", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("acme.Thing"));
+    let mut rec = Recording::open(&path).unwrap();
+    let err = rec
+        .read::<GazeState>("/gaze/state", 0..u64::MAX)
+        .unwrap_err();
+    let message = err.to_string();
+    assert!(
+        message.contains("/gaze/state") && message.contains("acme.Thing"),
+        "{message}"
+    );
+}
+
+#[test]
+fn reading_state_topics_skips_the_image_chunks() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rig.mcap");
+    synthetic::write(&path, 5.0, true, RecorderOptions::default()).unwrap();
+    let size = std::fs::metadata(&path).unwrap().len();
+    let mut rec = Recording::open(&path).unwrap();
+    let chunks = rec.info().unwrap().chunks.unwrap();
+    let mut n = 0;
+    rec.for_each(&["/gaze/state", "/imu0"], 0..u64::MAX, &mut |_| {
+        n += 1;
+        Ok(())
+    })
+    .unwrap();
+    let stats = rec.last_read_stats();
+    assert_eq!(n, 500 + 1000);
+    assert!(stats.chunks < chunks, "{stats:?} of {chunks} chunks");
+    // Images are nearly all of the file; the state chunks a small part.
+    assert!(
+        stats.bytes * 20 < size,
+        "read {} of {size} bytes for the state topics",
+        stats.bytes
+    );
+}
+
+#[test]
+fn no_chunk_mixes_images_with_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rig.mcap");
+    synthetic::write(&path, 3.0, true, RecorderOptions::default()).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let image_channels: Vec<u16> = summary
+        .channels
+        .values()
+        .filter(|c| c.topic.ends_with("image_raw"))
+        .map(|c| c.id)
+        .collect();
+    assert_eq!(image_channels.len(), 2);
+    let (mut image_chunks, mut state_chunks) = (0, 0);
+    for chunk in &summary.chunk_indexes {
+        let ids: Vec<u16> = chunk.message_index_offsets.keys().copied().collect();
+        let images = ids.iter().filter(|id| image_channels.contains(id)).count();
+        assert!(images == 0 || images == ids.len(), "mixed chunk: {ids:?}");
+        if images > 0 {
+            image_chunks += 1;
+        } else if !ids.is_empty() {
+            state_chunks += 1;
+        }
+        // Every chunk spans at most the flush interval (0.5 s) of log time.
+        assert!(chunk.message_end_time - chunk.message_start_time <= 500_000_000);
+    }
+    assert!(image_chunks > 0 && state_chunks > 0);
+}
