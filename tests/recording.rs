@@ -421,3 +421,30 @@ fn no_chunk_mixes_images_with_state() {
     }
     assert!(image_chunks > 0 && state_chunks > 0);
 }
+
+#[test]
+fn time_ranges_select_the_same_messages_indexed_and_scanned() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rig.mcap");
+    synthetic::write(&path, 3.0, false, RecorderOptions::default()).unwrap();
+    // The same file without its summary: cut just before the summary section.
+    let bytes = std::fs::read(&path).unwrap();
+    let footer = mcap::read::footer(&bytes).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..footer.summary_start as usize]).unwrap();
+
+    let range = 1_000_000_000..2_000_000_000;
+    let mut indexed = Recording::open(&path).unwrap();
+    let mut scanned = Recording::open(&cut).unwrap();
+    assert!(indexed.indexed() && !scanned.indexed());
+    let a = indexed
+        .read::<GazeState>("/gaze/state", range.clone())
+        .unwrap();
+    let b = scanned
+        .read::<GazeState>("/gaze/state", range.clone())
+        .unwrap();
+    assert_eq!(a.len(), 100, "100 Hz for one second");
+    assert_eq!(a, b);
+    assert!(a.iter().all(|s| range.contains(&s.log_time_ns)));
+    assert_eq!(a[0].log_time_ns, 1_000_000_000);
+}

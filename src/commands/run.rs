@@ -16,7 +16,7 @@ use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
-use crate::record::{RecordError, RecorderOptions};
+use crate::record::{Overflow, RecordError, RecorderOptions};
 use crate::study::recording::{RunInfo, StudyRecorder};
 use crate::study::{self, Row, RunSummary, Sink, Study};
 
@@ -80,7 +80,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let mut reports = Vec::new();
     for (speed, path) in speeds.iter().zip(&paths) {
         let mut recorder =
-            StudyRecorder::create(path, RecorderOptions::default(), &study, *speed, &info)
+            StudyRecorder::create(path, recorder_options(args.pace), &study, *speed, &info)
                 .map_err(usage_if_exists)
                 .context("cannot start the recording")?;
         eprintln!("gaze: recording to {}", path.display());
@@ -117,6 +117,20 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         return Ok(Outcome::DataLost);
     }
     Ok(Outcome::Success)
+}
+
+/// A paced run keeps real time, so images that the disk cannot take are dropped (and the
+/// run ends with exit code 3); an unpaced simulation runs ahead of real time and waits for
+/// the disk instead, since its clock is its own.
+fn recorder_options(pace: Option<f64>) -> RecorderOptions {
+    let overflow = match pace {
+        Some(_) => Overflow::DropImages,
+        None => Overflow::Wait,
+    };
+    RecorderOptions {
+        overflow,
+        ..RecorderOptions::default()
+    }
 }
 
 /// One output file per base speed.

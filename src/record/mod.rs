@@ -24,7 +24,7 @@ pub mod writer;
 use std::path::PathBuf;
 
 pub use reader::{ChannelInfo, Recording, RecordingInfo, recover};
-pub use writer::{Channel, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
+pub use writer::{Channel, Overflow, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
 
 /// Which chunks a channel's messages go into. Readers of the state topics skip image chunks
 /// through the chunk index, which works only if no chunk mixes the two.

@@ -273,13 +273,7 @@ impl Recording {
                             self.last_read.chunks += 1;
                             self.last_read.bytes += length as u64;
                             buffer.resize(length, 0);
-                            self.file
-                                .seek(SeekFrom::Start(offset))
-                                .and_then(|_| self.file.read_exact(&mut buffer))
-                                .map_err(|source| RecordError::Io {
-                                    path: self.path.clone(),
-                                    source,
-                                })?;
+                            read_at(&mut self.file, &self.path, offset, &mut buffer)?;
                             reader
                                 .insert_chunk_record_data(offset, &buffer)
                                 .map_err(|source| mcap_error(&self.path, source))?;
@@ -456,13 +450,7 @@ impl Recording {
     /// Reads one record (opcode, length, body) at `offset`.
     fn read_record(&mut self, offset: u64, length: u64) -> Result<Record<'static>, RecordError> {
         let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX).min(1 << 30)];
-        self.file
-            .seek(SeekFrom::Start(offset))
-            .and_then(|_| self.file.read_exact(&mut buf))
-            .map_err(|source| RecordError::Io {
-                path: self.path.clone(),
-                source,
-            })?;
+        read_at(&mut self.file, &self.path, offset, &mut buf)?;
         if buf.len() < 9 {
             return Err(self.corrupt("an index points at a record shorter than its header"));
         }
@@ -681,6 +669,15 @@ fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mca
     Ok(reader.finish())
 }
 
+fn read_at(file: &mut File, path: &Path, offset: u64, buf: &mut [u8]) -> Result<(), RecordError> {
+    file.seek(SeekFrom::Start(offset))
+        .and_then(|_| file.read_exact(buf))
+        .map_err(|source| RecordError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
 fn read_up_to(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < buf.len() {
@@ -743,25 +740,7 @@ pub struct RecoverReport {
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError> {
     let mut source = Recording::open(input)?;
     let options = RecorderOptions::default();
-    let file = File::create_new(output).map_err(|e| {
-        if e.kind() == std::io::ErrorKind::AlreadyExists {
-            RecordError::Exists {
-                path: output.to_path_buf(),
-            }
-        } else {
-            RecordError::Create {
-                path: output.to_path_buf(),
-                source: e,
-            }
-        }
-    })?;
-    let mut writer = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(options.compression_level)
-        .compression_threads(0)
-        .chunk_size(None)
-        .create(std::io::BufWriter::new(file))
-        .map_err(|e| mcap_error(output, e))?;
+    let mut writer = options.create_writer(output)?;
     let mut grouper = ChunkGrouper::new(&options);
     let mut report = RecoverReport {
         input: input.to_path_buf(),

@@ -73,6 +73,16 @@ pub fn write(
     options: RecorderOptions,
 ) -> Result<RecorderReport, RecordError> {
     let frames = if images { frames(8, 7) } else { Vec::new() };
+    write_with_frames(path, duration_s, &frames, options)
+}
+
+/// As [`write`], with the images cycling through `frames` (none: no image topics' messages).
+pub fn write_with_frames(
+    path: &Path,
+    duration_s: f64,
+    frames: &[Vec<u8>],
+    options: RecorderOptions,
+) -> Result<RecorderReport, RecordError> {
     let mut b = RecorderBuilder::create(path, options)?;
     let cam = [
         b.channel::<RawImage>("/cam0/image_raw", Family::Image)?,

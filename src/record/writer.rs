@@ -25,9 +25,8 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -58,6 +57,18 @@ pub struct RecorderOptions {
     pub state_queue_messages: usize,
     /// With no message for this long (wall time), the writer writes what it holds.
     pub idle_flush: Duration,
+    /// What an image does when the budget is full.
+    pub overflow: Overflow,
+}
+
+/// What happens to an image that does not fit the image budget.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Overflow {
+    /// Drop it, count it, say so on `/events` (a run in real time: the loop must not wait).
+    DropImages,
+    /// Wait for the writer (a simulation ahead of real time: its clock can wait, and
+    /// dropping data only because the simulation is fast would be wrong).
+    Wait,
 }
 
 impl Default for RecorderOptions {
@@ -73,11 +84,31 @@ impl Default for RecorderOptions {
             image_budget_bytes: 64 << 20,
             state_queue_messages: 1 << 16,
             idle_flush: Duration::from_millis(250),
+            overflow: Overflow::DropImages,
         }
     }
 }
 
 impl RecorderOptions {
+    /// An MCAP writer on a new file at `path` (never over an existing one).
+    pub(crate) fn create_writer(&self, path: &Path) -> Result<McapWriter, RecordError> {
+        let file = File::create_new(path).map_err(|source| {
+            if source.kind() == std::io::ErrorKind::AlreadyExists {
+                RecordError::Exists {
+                    path: path.to_path_buf(),
+                }
+            } else {
+                RecordError::Create {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            }
+        })?;
+        self.write_options()
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| mcap_error(path, source))
+    }
+
     fn write_options(&self) -> mcap::WriteOptions {
         let compression = self.compress.then_some(mcap::Compression::Zstd);
         mcap::WriteOptions::new()
@@ -121,22 +152,7 @@ pub struct RecorderBuilder {
 impl RecorderBuilder {
     /// Creates the file (refusing an existing one) and the `/events` channel.
     pub fn create(path: &Path, options: RecorderOptions) -> Result<Self, RecordError> {
-        let file = File::create_new(path).map_err(|source| {
-            if source.kind() == std::io::ErrorKind::AlreadyExists {
-                RecordError::Exists {
-                    path: path.to_path_buf(),
-                }
-            } else {
-                RecordError::Create {
-                    path: path.to_path_buf(),
-                    source,
-                }
-            }
-        })?;
-        let writer = options
-            .write_options()
-            .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|source| mcap_error(path, source))?;
+        let writer = options.create_writer(path)?;
         let mut builder = RecorderBuilder {
             path: path.to_path_buf(),
             writer,
@@ -215,7 +231,7 @@ impl RecorderBuilder {
             .flush()
             .map_err(|source| mcap_error(&self.path, source))?;
         let (tx, rx) = mpsc::sync_channel::<Job>(self.options.state_queue_messages);
-        let image_bytes = Arc::new(AtomicUsize::new(0));
+        let image_bytes = Arc::new(Budget::default());
         let mut grouper = ChunkGrouper::new(&self.options);
         let path = self.path.clone();
         let thread_image_bytes = Arc::clone(&image_bytes);
@@ -228,7 +244,7 @@ impl RecorderBuilder {
                     match rx.recv_timeout(idle_flush) {
                         Ok(Job::Message(family, message)) => {
                             let released = grouper.push(family, message, &mut writer)?;
-                            thread_image_bytes.fetch_sub(released, Ordering::AcqRel);
+                            thread_image_bytes.release(released);
                         }
                         Ok(Job::Finish(metadata)) => {
                             grouper.flush_all(&mut writer)?;
@@ -238,7 +254,7 @@ impl RecorderBuilder {
                         }
                         Err(RecvTimeoutError::Timeout) => {
                             let released = grouper.flush_all(&mut writer)?;
-                            thread_image_bytes.fetch_sub(released, Ordering::AcqRel);
+                            thread_image_bytes.release(released);
                         }
                         // The recorder was dropped without `finish` (an error or a panic
                         // upstream): keep what came, with an index.
@@ -260,6 +276,7 @@ impl RecorderBuilder {
             tx: Some(tx),
             thread: Some(thread),
             image_bytes,
+            overflow: self.options.overflow,
             image_budget_bytes: self.options.image_budget_bytes,
             flush_interval_ns: self.options.flush_interval_ns,
             sequences: vec![0; self.topics.len()],
@@ -273,12 +290,49 @@ impl RecorderBuilder {
     }
 }
 
+/// Image bytes queued or buffered but not yet on disk, shared with the writer thread.
+#[derive(Default)]
+struct Budget {
+    used: Mutex<usize>,
+    freed: Condvar,
+}
+
+impl Budget {
+    /// Takes `n` bytes if they fit in `limit` (or nothing else is held, so that one image
+    /// larger than the whole budget still gets through); with `wait`, waits until they do.
+    fn take(&self, n: usize, limit: usize, wait: bool) -> bool {
+        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        while *used > 0 && *used + n > limit {
+            if !wait {
+                return false;
+            }
+            used = self.freed.wait(used).unwrap_or_else(|e| e.into_inner());
+        }
+        *used += n;
+        true
+    }
+
+    fn release(&self, n: usize) {
+        if n > 0 {
+            let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+            *used = used.saturating_sub(n);
+            self.freed.notify_all();
+        }
+    }
+
+    #[cfg(test)]
+    fn used(&self) -> usize {
+        *self.used.lock().unwrap()
+    }
+}
+
 /// The control loop's side of the recording.
 pub struct Recorder {
     path: PathBuf,
     tx: Option<SyncSender<Job>>,
     thread: Option<JoinHandle<Result<(), RecordError>>>,
-    image_bytes: Arc<AtomicUsize>,
+    image_bytes: Arc<Budget>,
+    overflow: Overflow,
     image_budget_bytes: usize,
     flush_interval_ns: u64,
     sequences: Vec<u32>,
@@ -365,11 +419,13 @@ impl Recorder {
             Family::State => 0,
             Family::Image => data.len(),
         };
-        if family == Family::Image {
-            let in_flight = self.image_bytes.load(Ordering::Acquire);
-            if in_flight + budget_bytes > self.image_budget_bytes {
-                return self.drop_image(index, stamp_ns);
-            }
+        let wait = self.overflow == Overflow::Wait;
+        if family == Family::Image
+            && !self
+                .image_bytes
+                .take(budget_bytes, self.image_budget_bytes, wait)
+        {
+            return self.drop_image(index, stamp_ns);
         }
         let message = Pending {
             channel_id,
@@ -378,15 +434,14 @@ impl Recorder {
             data,
             budget_bytes,
         };
-        self.image_bytes.fetch_add(budget_bytes, Ordering::AcqRel);
         let tx = self.tx.as_ref().expect("the sender lives until finish");
         let job = Job::Message(family, message);
         let sent = match tx.try_send(job) {
             Ok(()) => Ok(()),
-            Err(TrySendError::Full(job)) if family == Family::Image => {
+            Err(TrySendError::Full(job)) if family == Family::Image && !wait => {
                 // The queue is full of state messages: the image goes, not the state.
                 drop(job);
-                self.image_bytes.fetch_sub(budget_bytes, Ordering::AcqRel);
+                self.image_bytes.release(budget_bytes);
                 return self.drop_image(index, stamp_ns);
             }
             Err(TrySendError::Full(job)) => {
@@ -649,7 +704,7 @@ mod tests {
         }
         // The writer releases the budget once the group is on disk.
         let waited = Instant::now();
-        while r.image_bytes.load(Ordering::Acquire) > 0 {
+        while r.image_bytes.used() > 0 {
             assert!(waited.elapsed() < Duration::from_secs(30), "never written");
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -674,6 +729,30 @@ mod tests {
                 .unwrap()
                 .len(),
             13
+        );
+    }
+
+    #[test]
+    fn with_overflow_wait_no_image_is_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = RecorderOptions {
+            image_budget_bytes: 25_000,
+            overflow: Overflow::Wait,
+            idle_flush: Duration::from_millis(5),
+            ..RecorderOptions::default()
+        };
+        let mut b = RecorderBuilder::create(&dir.path().join("r.mcap"), options).unwrap();
+        let cam = b
+            .channel::<RawImage>("/cam0/image_raw", Family::Image)
+            .unwrap();
+        let mut r = b.start().unwrap();
+        for _ in 0..10 {
+            assert!(r.log(&cam, 1_000, &image(1_000)).unwrap());
+        }
+        let report = r.finish().unwrap();
+        assert_eq!(
+            (report.images_dropped, report.messages["/cam0/image_raw"]),
+            (0, 10)
         );
     }
 
