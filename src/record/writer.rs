@@ -240,6 +240,8 @@ impl RecorderBuilder {
         let thread = std::thread::Builder::new()
             .name("gaze-recorder".into())
             .spawn(move || -> Result<(), RecordError> {
+                // However the thread ends, a producer waiting for the budget must wake.
+                let _close = CloseOnDrop(Arc::clone(&thread_image_bytes));
                 let result = (|| loop {
                     match rx.recv_timeout(idle_flush) {
                         Ok(Job::Message(family, message)) => {
@@ -293,36 +295,58 @@ impl RecorderBuilder {
 /// Image bytes queued or buffered but not yet on disk, shared with the writer thread.
 #[derive(Default)]
 struct Budget {
-    used: Mutex<usize>,
+    state: Mutex<BudgetState>,
     freed: Condvar,
+}
+
+#[derive(Default)]
+struct BudgetState {
+    used: usize,
+    /// The writer thread has ended: nothing will be released any more.
+    closed: bool,
 }
 
 impl Budget {
     /// Takes `n` bytes if they fit in `limit` (or nothing else is held, so that one image
     /// larger than the whole budget still gets through); with `wait`, waits until they do.
+    /// Once the writer has ended it grants everything: the send that follows then fails
+    /// and reports why.
     fn take(&self, n: usize, limit: usize, wait: bool) -> bool {
-        let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
-        while *used > 0 && *used + n > limit {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        while !state.closed && state.used > 0 && state.used + n > limit {
             if !wait {
                 return false;
             }
-            used = self.freed.wait(used).unwrap_or_else(|e| e.into_inner());
+            state = self.freed.wait(state).unwrap_or_else(|e| e.into_inner());
         }
-        *used += n;
+        state.used += n;
         true
     }
 
     fn release(&self, n: usize) {
         if n > 0 {
-            let mut used = self.used.lock().unwrap_or_else(|e| e.into_inner());
-            *used = used.saturating_sub(n);
+            let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+            state.used = state.used.saturating_sub(n);
             self.freed.notify_all();
         }
     }
 
+    fn close(&self) {
+        self.state.lock().unwrap_or_else(|e| e.into_inner()).closed = true;
+        self.freed.notify_all();
+    }
+
     #[cfg(test)]
     fn used(&self) -> usize {
-        *self.used.lock().unwrap()
+        self.state.lock().unwrap().used
+    }
+}
+
+struct CloseOnDrop(Arc<Budget>);
+
+impl Drop for CloseOnDrop {
+    fn drop(&mut self) {
+        self.0.close();
     }
 }
 

@@ -62,7 +62,7 @@ impl<F: FnMut(&Row)> Sink for F {
 }
 
 /// How the base moves.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum Motion {
     /// The base stands at `position_m` for `duration_s`.
     Static {
@@ -157,7 +157,7 @@ pub struct SourceFile {
 }
 
 /// A fully specified study.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, Serialize)]
 pub struct Study {
     pub name: String,
     pub description: String,
