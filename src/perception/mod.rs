@@ -1,0 +1,5 @@
+//! What the VO sees and estimates: the camera model, (to come) the feature tracker, the
+//! IMU, image rendering and the stereo VO estimator. Pure models: time, poses and random
+//! generators are passed in.
+
+pub mod camera;
