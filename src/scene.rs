@@ -4,7 +4,10 @@
 //!
 //! Invariants: features get ids 0, 1, 2, … in generation order (points, then spheres, tori
 //! and walls, each in file order), and the same specification with the same seed gives the
-//! same features, bit for bit. Positions are in the world frame, metres.
+//! same features, bit for bit. Positions are in the world frame, metres. Features on a
+//! surface carry its outward normal (a wall faces along `u × v`; a ball's features face
+//! away from its centre), which the simulated tracker uses to model the viewing-angle
+//! limit (concealment); free points and tori have none.
 
 use nalgebra::{Unit, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -15,6 +18,8 @@ use rand_chacha::ChaCha8Rng;
 pub struct Feature {
     pub id: u64,
     pub position_in_world: Vector3<f64>,
+    /// The unit normal of the surface the feature lies on, if it lies on one.
+    pub normal_in_world: Option<Vector3<f64>>,
 }
 
 /// Uniformly random points inside a ball.
@@ -80,11 +85,14 @@ impl SceneSpec {
     /// Generates the features with a generator seeded by `seed`.
     pub fn generate(&self, seed: u64) -> Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut positions: Vec<Vector3<f64>> = self.points.clone();
+        let mut positions: Vec<(Vector3<f64>, Option<Vector3<f64>>)> =
+            self.points.iter().map(|p| (*p, None)).collect();
         for s in &self.spheres {
             for i in 0..s.count {
-                let p = s.center_m + random_in_ball(&mut rng) * s.radius_m;
-                positions.push(if i < s.shift_count { p + s.shift_m } else { p });
+                let offset = random_in_ball(&mut rng) * s.radius_m;
+                let p = s.center_m + offset;
+                let normal = offset.try_normalize(1e-12);
+                positions.push((if i < s.shift_count { p + s.shift_m } else { p }, normal));
             }
         }
         for t in &self.tori {
@@ -93,12 +101,14 @@ impl SceneSpec {
                 let v = rng.random_range(0.0..std::f64::consts::TAU);
                 let rho = t.r2_max_m * rng.random_range(0.0f64..1.0).sqrt();
                 let radial = t.r1_m + rho * v.cos();
-                positions.push(
+                positions.push((
                     t.offset_m + Vector3::new(radial * u.cos(), radial * u.sin(), rho * v.sin()),
-                );
+                    None,
+                ));
             }
         }
         for w in &self.walls {
+            let normal = w.u_axis.cross(&w.v_axis).try_normalize(1e-12);
             let [pu, pv] = w.patch_size_m;
             let total_u = pu * w.patch_counts.len() as f64;
             for (i, &count) in w.patch_counts.iter().enumerate() {
@@ -106,8 +116,8 @@ impl SceneSpec {
                 for _ in 0..count {
                     let u = u0 + rng.random_range(0.0..pu);
                     let v = rng.random_range(-pv / 2.0..pv / 2.0);
-                    positions
-                        .push(w.center_m + w.u_axis.into_inner() * u + w.v_axis.into_inner() * v);
+                    let p = w.center_m + w.u_axis.into_inner() * u + w.v_axis.into_inner() * v;
+                    positions.push((p, normal));
                 }
             }
         }
@@ -115,9 +125,10 @@ impl SceneSpec {
             features: positions
                 .into_iter()
                 .enumerate()
-                .map(|(i, p)| Feature {
+                .map(|(i, (p, normal))| Feature {
                     id: i as u64,
                     position_in_world: p,
+                    normal_in_world: normal,
                 })
                 .collect(),
         }

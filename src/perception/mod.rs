@@ -3,3 +3,4 @@
 //! generators are passed in.
 
 pub mod camera;
+pub mod tracker;
