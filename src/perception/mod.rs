@@ -3,4 +3,5 @@
 //! generators are passed in.
 
 pub mod camera;
+pub mod render;
 pub mod tracker;
