@@ -17,6 +17,7 @@ use serde::Deserialize;
 use super::{Checker, ConfigError, parse_toml, read};
 use crate::controller::{CameraBody, JointRole, JointSpec, PanTilt};
 use crate::geometry::{Joint, TwoAxisChain};
+use crate::perception::camera::{Pinhole, StereoCamera};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -28,6 +29,52 @@ struct RawProfile {
     links: RawLinks,
     camera: RawCamera,
     servos: RawServos,
+    /// The rest describes a rail rig (the chapter-5 experiment); studies need none of it.
+    stereo: Option<RawStereo>,
+    imu: Option<RawImu>,
+    belt: Option<RawBelt>,
+    mount: Option<RawMount>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStereo {
+    resolution_px: [u32; 2],
+    rate_hz: f64,
+    baseline_m: f64,
+    /// Focal lengths; without them the camera's `fov_deg` decides.
+    focal_px: Option<[f64; 2]>,
+    principal_point_px: Option<[f64; 2]>,
+    #[serde(default)]
+    radial_distortion: [f64; 2],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawImu {
+    rate_hz: f64,
+    gyroscope_noise_density: f64,
+    gyroscope_random_walk: f64,
+    accelerometer_noise_density: f64,
+    accelerometer_random_walk: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBelt {
+    pulley_diameter_m: f64,
+    max_speed_rad_s: f64,
+    max_acceleration_rad_s2: f64,
+    ticks_per_rev: u32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMount {
+    /// Height of the pan-tilt base above the world origin (the rail's start), m.
+    base_height_m: f64,
+    /// Soft limits of the base along the rail, m.
+    rail_limits_m: [f64; 2],
 }
 
 #[derive(Debug, Deserialize)]
@@ -66,6 +113,52 @@ struct RawBody {
 #[serde(deny_unknown_fields)]
 struct RawServos {
     max_speed_rad_s: f64,
+    /// First-order response of the position servos (rail rigs).
+    time_constant_s: Option<f64>,
+}
+
+/// The stereo camera of a rail rig.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct StereoSpec {
+    pub camera: StereoCamera,
+    pub rate_hz: f64,
+}
+
+/// IMU noise (continuous-time densities, as in Kalibr/EuRoC files).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ImuSpec {
+    pub rate_hz: f64,
+    pub gyroscope_noise_density: f64,
+    pub gyroscope_random_walk: f64,
+    pub accelerometer_noise_density: f64,
+    pub accelerometer_random_walk: f64,
+}
+
+/// The belt drive: a velocity-mode servo turning a pulley.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct BeltSpec {
+    pub pulley_diameter_m: f64,
+    pub max_speed_rad_s: f64,
+    pub max_acceleration_rad_s2: f64,
+    pub ticks_per_rev: u32,
+}
+
+impl BeltSpec {
+    /// v_max of report eq. 5.1 (`ω_max · π · d_p` with ω in rev/s), m/s.
+    pub fn max_speed_m_s(&self) -> f64 {
+        self.max_speed_rad_s * self.pulley_diameter_m / 2.0
+    }
+}
+
+/// What a rail rig adds to the pan-tilt unit.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct RailRig {
+    pub stereo: StereoSpec,
+    pub imu: ImuSpec,
+    pub belt: BeltSpec,
+    pub base_height_m: f64,
+    pub rail_limits_m: [f64; 2],
+    pub servo_time_constant_s: f64,
 }
 
 /// A validated rig profile.
@@ -82,6 +175,8 @@ pub struct RigProfile {
     pub body: CameraBody,
     /// No-load speed of the pan/tilt servos, rad/s (v_max of report eq. 4.10).
     pub servo_max_speed_rad_s: f64,
+    /// Present when the profile describes a rail rig (stereo, IMU, belt, mount).
+    pub rail: Option<RailRig>,
 }
 
 impl RigProfile {
@@ -214,6 +309,7 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
         pivot_offset_m: c
             .finite_each("camera.body.pivot_offset_m", raw.camera.body.pivot_offset_m)?,
     };
+    let rail = rail_rig(&c, &raw, [fov[0].to_radians(), fov[1].to_radians()])?;
     Ok(RigProfile {
         path: path.to_path_buf(),
         text: text.to_string(),
@@ -230,7 +326,94 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
         fov_rad: [fov[0].to_radians(), fov[1].to_radians()],
         body,
         servo_max_speed_rad_s: c.positive("servos.max_speed_rad_s", raw.servos.max_speed_rad_s)?,
+        rail,
     })
+}
+
+/// The rail-rig sections: all four or none.
+fn rail_rig(
+    c: &Checker,
+    raw: &RawProfile,
+    fov_rad: [f64; 2],
+) -> Result<Option<RailRig>, ConfigError> {
+    let (stereo, imu, belt, mount) = match (&raw.stereo, &raw.imu, &raw.belt, &raw.mount) {
+        (None, None, None, None) => return Ok(None),
+        (Some(s), Some(i), Some(b), Some(m)) => (s, i, b, m),
+        _ => {
+            return Err(ConfigError::Missing {
+                file: c.file.to_path_buf(),
+                field: "stereo, imu, belt, mount".to_string(),
+                reason: "a rail rig needs all four sections (a study profile none)".to_string(),
+            });
+        }
+    };
+    let [w, h] = stereo.resolution_px;
+    if w < 16 || h < 16 {
+        return Err(c.invalid(
+            "stereo.resolution_px",
+            format!("{:?}", stereo.resolution_px),
+            "must be at least 16 × 16",
+        ));
+    }
+    let mut pinhole = Pinhole::from_fov(w, h, fov_rad);
+    if let Some([fx, fy]) = stereo.focal_px {
+        pinhole.fx = c.positive("stereo.focal_px[0]", fx)?;
+        pinhole.fy = c.positive("stereo.focal_px[1]", fy)?;
+    }
+    if let Some([cx, cy]) = stereo.principal_point_px {
+        pinhole.cx = c.finite("stereo.principal_point_px[0]", cx)?;
+        pinhole.cy = c.finite("stereo.principal_point_px[1]", cy)?;
+    }
+    let [k1, k2] = c.finite_each("stereo.radial_distortion", stereo.radial_distortion)?;
+    pinhole.k1 = k1;
+    pinhole.k2 = k2;
+    let camera = StereoCamera::new(
+        pinhole,
+        pinhole,
+        c.positive("stereo.baseline_m", stereo.baseline_m)?,
+    );
+    let [lo, hi] = c.finite_each("mount.rail_limits_m", mount.rail_limits_m)?;
+    if !(lo <= 0.0 && hi > 0.0) {
+        return Err(c.invalid(
+            "mount.rail_limits_m",
+            format!("[{lo}, {hi}]"),
+            "must be [behind, ahead] around the start (0 m)",
+        ));
+    }
+    Ok(Some(RailRig {
+        stereo: StereoSpec {
+            camera,
+            rate_hz: c.positive("stereo.rate_hz", stereo.rate_hz)?,
+        },
+        imu: ImuSpec {
+            rate_hz: c.positive("imu.rate_hz", imu.rate_hz)?,
+            gyroscope_noise_density: c
+                .non_negative("imu.gyroscope_noise_density", imu.gyroscope_noise_density)?,
+            gyroscope_random_walk: c
+                .non_negative("imu.gyroscope_random_walk", imu.gyroscope_random_walk)?,
+            accelerometer_noise_density: c.non_negative(
+                "imu.accelerometer_noise_density",
+                imu.accelerometer_noise_density,
+            )?,
+            accelerometer_random_walk: c.non_negative(
+                "imu.accelerometer_random_walk",
+                imu.accelerometer_random_walk,
+            )?,
+        },
+        belt: BeltSpec {
+            pulley_diameter_m: c.positive("belt.pulley_diameter_m", belt.pulley_diameter_m)?,
+            max_speed_rad_s: c.positive("belt.max_speed_rad_s", belt.max_speed_rad_s)?,
+            max_acceleration_rad_s2: c
+                .positive("belt.max_acceleration_rad_s2", belt.max_acceleration_rad_s2)?,
+            ticks_per_rev: belt.ticks_per_rev.max(1),
+        },
+        base_height_m: c.finite("mount.base_height_m", mount.base_height_m)?,
+        rail_limits_m: [lo, hi],
+        servo_time_constant_s: c.positive(
+            "servos.time_constant_s",
+            raw.servos.time_constant_s.unwrap_or(0.05),
+        )?,
+    }))
 }
 
 #[cfg(test)]
@@ -294,6 +477,38 @@ max_speed_rad_s = 6.18
             err.contains("tilt joint must turn about the camera's x axis"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn shipped_rail_profiles_parse_with_their_rail_sections() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles");
+        let rail = load_profile(&root.join("vi-sensor-rail.toml")).unwrap();
+        let rig = rail.rail.expect("a rail rig");
+        assert_eq!(rail.pan_tilt.joints[0].role, JointRole::Pan);
+        assert!((rig.stereo.camera.left.fov_rad()[0] - 98f64.to_radians()).abs() < 1e-12);
+        assert!((rig.belt.max_speed_m_s() - 0.0920).abs() < 1e-4);
+        let euroc = load_profile(&root.join("euroc-rail.toml")).unwrap();
+        let cam = euroc.rail.unwrap().stereo.camera.left;
+        assert_eq!((cam.fx, cam.k1), (458.654, -0.28340811));
+        // The declared field of view is the intrinsics' own.
+        assert!((cam.fov_rad()[0] - euroc.fov_rad[0]).abs() < 1e-3);
+        assert!(
+            load_profile(&root.join("report-tilt-first.toml"))
+                .unwrap()
+                .rail
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn a_partial_rail_rig_is_refused() {
+        let text = format!(
+            "{PROFILE}\n[imu]\nrate_hz = 200.0\ngyroscope_noise_density = 0.0\ngyroscope_random_walk = 0.0\naccelerometer_noise_density = 0.0\naccelerometer_random_walk = 0.0\n"
+        );
+        let err = parse_profile(Path::new("p.toml"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("p.toml: stereo, imu, belt, mount"), "{err}");
     }
 
     #[test]
