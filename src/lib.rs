@@ -12,6 +12,7 @@
 pub mod commands;
 pub mod config;
 pub mod controller;
+pub mod experiment;
 pub mod geometry;
 pub mod perception;
 pub mod record;

@@ -47,7 +47,7 @@ struct RawStudy {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawRig {
+pub(super) struct RawRig {
     profile: String,
     #[serde(default)]
     neglect_link_lengths: bool,
@@ -55,7 +55,7 @@ struct RawRig {
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawController {
+pub(super) struct RawController {
     gaze: Option<String>,
     timing: Option<String>,
     perception_rate_hz: Option<f64>,
@@ -121,7 +121,7 @@ struct RawDelta {
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RawScene {
+pub(super) struct RawScene {
     #[serde(default)]
     points: Vec<[f64; 3]>,
     #[serde(default)]
@@ -238,7 +238,7 @@ pub fn parse_experiment(path: &Path, text: &str) -> Result<Study, ConfigError> {
     })
 }
 
-fn controller(
+pub(super) fn controller(
     c: &Checker,
     raw: &RawController,
     profile: &RigProfile,
@@ -402,11 +402,11 @@ fn controller(
     })
 }
 
-fn vector(c: &Checker, field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> {
+pub(super) fn vector(c: &Checker, field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> {
     Ok(Vector3::from(c.finite_each(field, v)?))
 }
 
-fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigError> {
+pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigError> {
     let mut spec = SceneSpec::default();
     for (i, p) in raw.points.iter().enumerate() {
         spec.points

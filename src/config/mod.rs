@@ -11,9 +11,13 @@
 
 mod experiment;
 mod profile;
+mod rail;
 
 pub use experiment::{load_experiment, parse_experiment};
-pub use profile::{load_profile, parse_profile};
+pub use profile::{
+    BeltSpec, ImuSpec, RailRig, RigProfile, StereoSpec, load_profile, parse_profile,
+};
+pub use rail::{is_rail_experiment, load_rail_experiment, parse_rail_experiment};
 
 use std::path::{Path, PathBuf};
 

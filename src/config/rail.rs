@@ -1,0 +1,304 @@
+//! Rail experiment files (`experiments/rail*.toml`, report §5): the experiment's name and
+//! seed, a rail-rig profile, the controller (the same section and defaults as the studies),
+//! the scene in the world frame (REP-103: x along the rail, z up, origin at the cart's
+//! start), the belt's trapezoidal profile, and optional tracker, VO and recording settings.
+//!
+//! Checked here, against the profile: the cruise speed against the belt's
+//! `v_max = ω_max · π · d_p` (eq. 5.1), the stroke against the rail's soft limits, and that
+//! the stroke is long enough to reach cruise speed.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::experiment::{RawController, RawScene, controller, scene};
+use super::profile::load_profile;
+use super::{Checker, ConfigError, parse_toml, read, relative_to};
+use crate::experiment::{RailExperiment, RailMotion, RecordingSettings, VoSettings};
+use crate::perception::tracker::TrackerConfig;
+use crate::study::SourceFile;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRailExperiment {
+    experiment: RawHeader,
+    rig: RawRailRig,
+    #[serde(default)]
+    controller: RawController,
+    #[serde(default)]
+    scene: RawScene,
+    rail: RawRail,
+    #[serde(default)]
+    tracker: RawTracker,
+    #[serde(default)]
+    vo: RawVo,
+    #[serde(default)]
+    recording: RawRecording,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHeader {
+    name: String,
+    #[serde(default)]
+    description: String,
+    #[serde(default)]
+    seed: u64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRailRig {
+    profile: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRail {
+    cruise_speed_m_s: f64,
+    acceleration_m_s2: f64,
+    stroke_m: f64,
+    #[serde(default)]
+    dwell_s: f64,
+    #[serde(default)]
+    start_s: f64,
+    #[serde(default)]
+    end_s: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTracker {
+    max_features: Option<usize>,
+    max_range_m: Option<f64>,
+    max_viewing_angle_deg: Option<f64>,
+    pixel_noise_px: Option<f64>,
+    outlier_fraction: Option<f64>,
+    outlier_offset_px: Option<f64>,
+    initial_depth_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawVo {
+    min_inliers: Option<usize>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRecording {
+    images: Option<bool>,
+    state_rate_hz: Option<f64>,
+}
+
+/// Whether a file is a rail experiment (it has a `[rail]` table) rather than a study.
+pub fn is_rail_experiment(text: &str) -> bool {
+    text.parse::<toml::Table>()
+        .map(|t| t.contains_key("rail"))
+        .unwrap_or(false)
+}
+
+/// Reads and validates a rail experiment.
+pub fn load_rail_experiment(path: &Path) -> Result<RailExperiment, ConfigError> {
+    let text = read(path)?;
+    parse_rail_experiment(path, &text)
+}
+
+/// Validates a rail experiment given as text; `path` names it in errors and anchors the
+/// profile path.
+pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, ConfigError> {
+    let raw: RawRailExperiment = parse_toml(path, text)?;
+    let c = Checker { file: path };
+    let profile = load_profile(&relative_to(path, &raw.rig.profile))?;
+    let Some(rig) = profile.rail else {
+        return Err(c.invalid(
+            "rig.profile",
+            format!("{:?}", raw.rig.profile),
+            "a rail experiment needs a rail-rig profile (with [stereo], [imu], [belt] and [mount])",
+        ));
+    };
+    let inertia = profile.body.inertia_kg_m2();
+    let controller = controller(&c, &raw.controller, &profile, inertia)?;
+    let r = &raw.rail;
+    let motion = RailMotion {
+        cruise_speed_m_s: c.positive("rail.cruise_speed_m_s", r.cruise_speed_m_s)?,
+        acceleration_m_s2: c.positive("rail.acceleration_m_s2", r.acceleration_m_s2)?,
+        stroke_m: c.positive("rail.stroke_m", r.stroke_m)?,
+        dwell_s: c.non_negative("rail.dwell_s", r.dwell_s)?,
+        start_s: c.non_negative("rail.start_s", r.start_s)?,
+        end_s: c.non_negative("rail.end_s", r.end_s)?,
+    };
+    let v_max = rig.belt.max_speed_m_s();
+    if motion.cruise_speed_m_s > v_max {
+        return Err(c.invalid(
+            "rail.cruise_speed_m_s",
+            motion.cruise_speed_m_s,
+            &format!(
+                "exceeds the belt's v_max = ω_max · d_p / 2 = {:.4} m/s (eq. 5.1, profile {})",
+                v_max,
+                profile.path.display()
+            ),
+        ));
+    }
+    let pulley_acceleration = motion.acceleration_m_s2 / (rig.belt.pulley_diameter_m / 2.0);
+    if pulley_acceleration > rig.belt.max_acceleration_rad_s2 {
+        return Err(c.invalid(
+            "rail.acceleration_m_s2",
+            motion.acceleration_m_s2,
+            &format!(
+                "needs {pulley_acceleration:.2} rad/s² at the pulley; the belt servo allows {}",
+                rig.belt.max_acceleration_rad_s2
+            ),
+        ));
+    }
+    let ramp_m = motion.cruise_speed_m_s.powi(2) / motion.acceleration_m_s2;
+    if ramp_m > motion.stroke_m {
+        return Err(c.invalid(
+            "rail.stroke_m",
+            motion.stroke_m,
+            &format!(
+                "too short to reach the cruise speed: accelerating and decelerating take {ramp_m:.3} m"
+            ),
+        ));
+    }
+    if motion.stroke_m > rig.rail_limits_m[1] {
+        return Err(c.invalid(
+            "rail.stroke_m",
+            motion.stroke_m,
+            &format!(
+                "runs past the rail's soft limit at {} m (profile {})",
+                rig.rail_limits_m[1],
+                profile.path.display()
+            ),
+        ));
+    }
+    let t = &raw.tracker;
+    let defaults = TrackerConfig::default();
+    let tracker = TrackerConfig {
+        max_features: t.max_features.unwrap_or(defaults.max_features).max(1),
+        max_range_m: c.positive(
+            "tracker.max_range_m",
+            t.max_range_m.unwrap_or(defaults.max_range_m),
+        )?,
+        max_viewing_angle_rad: c
+            .positive(
+                "tracker.max_viewing_angle_deg",
+                t.max_viewing_angle_deg
+                    .unwrap_or(defaults.max_viewing_angle_rad.to_degrees()),
+            )?
+            .to_radians(),
+        pixel_noise_px: c.non_negative(
+            "tracker.pixel_noise_px",
+            t.pixel_noise_px.unwrap_or(defaults.pixel_noise_px),
+        )?,
+        outlier_fraction: {
+            let f = c.non_negative(
+                "tracker.outlier_fraction",
+                t.outlier_fraction.unwrap_or(defaults.outlier_fraction),
+            )?;
+            if f >= 1.0 {
+                return Err(c.invalid("tracker.outlier_fraction", f, "must be below 1"));
+            }
+            f
+        },
+        outlier_offset_px: c.non_negative(
+            "tracker.outlier_offset_px",
+            t.outlier_offset_px.unwrap_or(defaults.outlier_offset_px),
+        )?,
+        initial_depth_m: c.positive(
+            "tracker.initial_depth_m",
+            t.initial_depth_m.unwrap_or(defaults.initial_depth_m),
+        )?,
+    };
+    let vo = VoSettings {
+        min_inliers: raw.vo.min_inliers.unwrap_or(10).max(3),
+    };
+    let recording = RecordingSettings {
+        images: raw.recording.images.unwrap_or(true),
+        state_rate_hz: c.positive(
+            "recording.state_rate_hz",
+            raw.recording.state_rate_hz.unwrap_or(100.0),
+        )?,
+    };
+    Ok(RailExperiment {
+        name: raw.experiment.name,
+        description: raw.experiment.description,
+        seed: raw.experiment.seed,
+        pan_tilt: profile.pan_tilt.clone(),
+        inertia_kg_m2: inertia,
+        controller,
+        scene: scene(&c, &raw.scene)?,
+        motion,
+        tracker,
+        vo,
+        recording,
+        sources: vec![
+            SourceFile {
+                path: path.to_path_buf(),
+                text: text.to_string(),
+            },
+            SourceFile {
+                path: profile.path.clone(),
+                text: profile.text.clone(),
+            },
+        ],
+        profile,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped() -> (std::path::PathBuf, String) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        (path, text)
+    }
+
+    #[test]
+    fn the_shipped_rail_experiment_parses() {
+        let (path, text) = shipped();
+        assert!(is_rail_experiment(&text));
+        let e = parse_rail_experiment(&path, &text).unwrap();
+        assert_eq!(e.motion.stroke_s(), 27.0);
+        assert_eq!(e.motion.duration_s(), 58.0);
+        assert_eq!(e.tracker.max_features, 25);
+        assert!(e.profile.rail.is_some());
+        assert_eq!(e.sources.len(), 2);
+    }
+
+    #[test]
+    fn profiles_beyond_the_belt_or_the_rail_are_refused_by_name() {
+        let (path, text) = shipped();
+        for (from, to, expected) in [
+            (
+                "cruise_speed_m_s = 0.08",
+                "cruise_speed_m_s = 0.2",
+                "rail.cruise_speed_m_s = 0.2: exceeds the belt's v_max",
+            ),
+            (
+                "stroke_m = 2.0",
+                "stroke_m = 3.0",
+                "rail.stroke_m = 3: runs past the rail's soft limit",
+            ),
+            (
+                "stroke_m = 2.0",
+                "stroke_m = 0.1",
+                "rail.stroke_m = 0.1: too short",
+            ),
+            (
+                "acceleration_m_s2 = 0.04",
+                "acceleration_m_s2 = 0.5",
+                "rail.acceleration_m_s2 = 0.5: needs",
+            ),
+        ] {
+            let edited = text.replace(from, to);
+            let err = parse_rail_experiment(&path, &edited)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(expected), "{to}: {err}");
+            assert!(err.contains("rail.toml"), "{err}");
+        }
+    }
+}

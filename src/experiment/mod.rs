@@ -1,0 +1,77 @@
+//! The rail experiment (report §5.2): the cart runs a trapezoidal profile out along the rail
+//! and back while the gaze controller steers the pan-tilt unit, the tracker follows the
+//! scene's features and the stereo VO estimates the camera's motion; everything is recorded.
+//!
+//! This room holds the experiment's validated configuration; the control loop that the
+//! simulated and real rigs share comes with the rig models.
+
+use serde::Serialize;
+
+use crate::config::RigProfile;
+use crate::controller::{ControllerConfig, PanTilt};
+use crate::perception::tracker::TrackerConfig;
+use crate::scene::SceneSpec;
+use crate::study::SourceFile;
+
+/// The belt's motion: out by `stroke_m` with a trapezoidal velocity profile, `dwell_s`
+/// standing, and the same back (report fig. 5.2).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RailMotion {
+    pub cruise_speed_m_s: f64,
+    pub acceleration_m_s2: f64,
+    pub stroke_m: f64,
+    pub dwell_s: f64,
+    /// Standing before the first stroke, s.
+    pub start_s: f64,
+    /// Standing after the return, s.
+    pub end_s: f64,
+}
+
+impl RailMotion {
+    /// Duration of one stroke (accelerate, cruise, decelerate), s. The stroke is long
+    /// enough to reach cruise speed (checked when the file is read).
+    pub fn stroke_s(&self) -> f64 {
+        self.stroke_m / self.cruise_speed_m_s + self.cruise_speed_m_s / self.acceleration_m_s2
+    }
+
+    /// The whole run, s.
+    pub fn duration_s(&self) -> f64 {
+        self.start_s + 2.0 * self.stroke_s() + self.dwell_s + self.end_s
+    }
+}
+
+/// VO settings the experiment file may change.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct VoSettings {
+    /// Tracking is lost below this many inliers.
+    pub min_inliers: usize,
+}
+
+/// What goes into the recording.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RecordingSettings {
+    pub images: bool,
+    /// Rate of `/gaze/state` and `/tf`, Hz (the virtual model integrates at 1 kHz).
+    pub state_rate_hz: f64,
+}
+
+/// A validated rail experiment.
+#[derive(Clone, Debug, Serialize)]
+pub struct RailExperiment {
+    pub name: String,
+    pub description: String,
+    pub seed: u64,
+    #[serde(skip)]
+    pub profile: RigProfile,
+    pub pan_tilt: PanTilt,
+    pub inertia_kg_m2: [f64; 3],
+    pub controller: ControllerConfig,
+    pub scene: SceneSpec,
+    pub motion: RailMotion,
+    pub tracker: TrackerConfig,
+    pub vo: VoSettings,
+    pub recording: RecordingSettings,
+    /// The experiment file and the profile it names (attached to recordings).
+    #[serde(skip)]
+    pub sources: Vec<SourceFile>,
+}
