@@ -269,6 +269,19 @@ mod tests {
     }
 
     #[test]
+    fn every_shipped_aspect_experiment_parses() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail-aspects");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let e = load_rail_experiment(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(e.scene.feature_count() > 0, "{}", path.display());
+            n += 1;
+        }
+        assert_eq!(n, 6);
+    }
+
+    #[test]
     fn profiles_beyond_the_belt_or_the_rail_are_refused_by_name() {
         let (path, text) = shipped();
         for (from, to, expected) in [
