@@ -4,3 +4,4 @@
 //! `Rig` trait and its simulated and hardware backends (DESIGN.md §1) build on these.
 
 pub mod rail;
+pub mod servo;
