@@ -1,7 +1,8 @@
-//! What the VO sees and estimates: the camera model, (to come) the feature tracker, the
-//! IMU, image rendering and the stereo VO estimator. Pure models: time, poses and random
-//! generators are passed in.
+//! What the VO sees and estimates: the camera model, the feature tracker, the IMU, image
+//! rendering and the stereo VO estimator. Pure models: time, poses and random generators
+//! are passed in.
 
 pub mod camera;
 pub mod render;
 pub mod tracker;
+pub mod vo;
