@@ -1438,4 +1438,291 @@ mod tests {
             assert!(worst < 0.05, "worst drift {:.2} %", 100.0 * worst);
         }
     }
+
+    /// Frames 10–14 keep only 5 observations (< min_inliers): Lost, and the pose follows
+    /// the prediction, which here carries a 1 cm per frame bias so that following it is
+    /// distinguishable from following the truth. Frame 15 re-creates landmarks from the
+    /// propagated pose (Initialising), and from 16 on the motion is tracked again, offset
+    /// by exactly the drift accumulated while lost.
+    #[test]
+    fn lost_frames_follow_the_prediction_and_tracking_recovers() {
+        let camera = stereo();
+        let step_m = 0.025;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let landmarks = landmarks_in_view(&camera, &true_world_from_cam0(10, step_m), 60, &mut rng);
+        let mut vo =
+            StereoVo::new(camera, VoConfig::default(), true_world_from_cam0(0, step_m)).unwrap();
+        let bias = Isometry3::translation(0.01, 0.0, 0.0);
+        let mut previous = vo.world_from_cam0();
+        let mut offset_at_reinit = None;
+        for frame in 0..30 {
+            let truth = true_world_from_cam0(frame, step_m);
+            let mut observations = observe(&camera, &truth, &landmarks, 0.0, &mut rng);
+            let lost_frame = (10..15).contains(&frame);
+            if lost_frame {
+                observations.truncate(5);
+            }
+            let prediction = (frame > 0).then(|| {
+                let relative = true_world_from_cam0(frame - 1, step_m).inverse() * truth;
+                Prediction {
+                    cam0_prev_from_cam0: if lost_frame {
+                        relative * bias
+                    } else {
+                        relative
+                    },
+                    rotation_only: false,
+                }
+            });
+            let estimate = vo.process(&observations, prediction.as_ref(), &mut rng);
+            let expected_state = match frame {
+                0 | 15 => TrackingState::Initialising,
+                10..15 => TrackingState::Lost,
+                _ => TrackingState::Tracking,
+            };
+            assert_eq!(
+                estimate.state, expected_state,
+                "frame {frame}: {estimate:?}"
+            );
+            match estimate.state {
+                TrackingState::Lost | TrackingState::Initialising if frame > 0 => {
+                    // The propagated pose: exactly the previous one times the prediction.
+                    let propagated = previous * prediction.unwrap().cam0_prev_from_cam0;
+                    let (dt, dr) = pose_error(&estimate.world_from_cam0, &propagated);
+                    assert!(
+                        dt < 1e-12 && dr < 1e-12,
+                        "frame {frame}: {dt:e} m, {dr:e} rad"
+                    );
+                    assert_eq!(estimate.inliers, 0);
+                    assert!(estimate.reprojection_rms_px.is_none());
+                }
+                _ => {}
+            }
+            if frame == 15 {
+                offset_at_reinit = Some(estimate.world_from_cam0 * truth.inverse());
+            }
+            let expected = match offset_at_reinit {
+                Some(offset) => offset * truth,
+                None if lost_frame => estimate.world_from_cam0,
+                None => truth,
+            };
+            let (dt, dr) = pose_error(&estimate.world_from_cam0, &expected);
+            assert!(
+                dt < 1e-6 && dr < 1e-6,
+                "frame {frame}: {dt:e} m, {dr:e} rad"
+            );
+            previous = estimate.world_from_cam0;
+        }
+        // The offset is the bias: 5 frames of 1 cm along each frame's x, so ≈ 5 cm.
+        let offset = offset_at_reinit.unwrap().translation.vector.norm();
+        assert!((offset - 0.05).abs() < 2e-3, "{offset}");
+    }
+
+    #[test]
+    fn lost_without_prediction_holds_the_pose() {
+        let camera = stereo();
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let start = true_world_from_cam0(0, 0.025);
+        let landmarks = landmarks_in_view(&camera, &start, 40, &mut rng);
+        let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+        let first = vo.process(
+            &observe(&camera, &start, &landmarks, 0.0, &mut rng),
+            None,
+            &mut rng,
+        );
+        assert_eq!(first.state, TrackingState::Initialising);
+        let truth = true_world_from_cam0(3, 0.025);
+        let few = observe(&camera, &truth, &landmarks, 0.0, &mut rng)[..4].to_vec();
+        let lost = vo.process(&few, None, &mut rng);
+        assert_eq!(lost.state, TrackingState::Lost);
+        assert_eq!(lost.world_from_cam0, start);
+        assert_eq!(vo.landmark_count(), 0);
+    }
+
+    /// Degenerate inputs end in Lost (or never leave it), never in a panic.
+    #[test]
+    fn degenerate_inputs_are_lost_not_panics() {
+        let camera = stereo();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let start = Isometry3::identity();
+        let landmarks = landmarks_in_view(&camera, &start, 40, &mut rng);
+        let good = observe(&camera, &start, &landmarks, 0.0, &mut rng);
+        let left_only: Vec<StereoObservation> = good
+            .iter()
+            .map(|o| StereoObservation {
+                right_px: None,
+                ..*o
+            })
+            .collect();
+        // At infinity the two images coincide: zero disparity.
+        let at_infinity: Vec<StereoObservation> = good
+            .iter()
+            .map(|o| StereoObservation {
+                right_px: Some(o.left_px),
+                ..*o
+            })
+            .collect();
+        // Every observation twice: all ids are ambiguous.
+        let duplicated: Vec<StereoObservation> = good.iter().chain(&good).copied().collect();
+        let non_finite: Vec<StereoObservation> = good
+            .iter()
+            .map(|o| StereoObservation {
+                left_px: Vector2::new(f64::NAN, o.left_px.y),
+                ..*o
+            })
+            .collect();
+        let frames: [&[StereoObservation]; 5] =
+            [&[], &left_only, &at_infinity, &duplicated, &non_finite];
+        for (i, frame) in frames.iter().enumerate() {
+            let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+            for _ in 0..3 {
+                let estimate = vo.process(frame, None, &mut rng);
+                assert_eq!(estimate.state, TrackingState::Lost, "input {i}");
+                assert_eq!(estimate.world_from_cam0, start);
+            }
+            // After tracking, frames without usable left pixels lose tracking too; frames
+            // whose left pixels are fine keep tracking on the existing landmarks (the bad
+            // right pixels fail the right-image residual test and are left out).
+            let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+            assert_eq!(
+                vo.process(&good, None, &mut rng).state,
+                TrackingState::Initialising
+            );
+            let tracked = vo.process(&good, None, &mut rng);
+            assert_eq!(tracked.state, TrackingState::Tracking);
+            let landmarks_before = vo.landmark_count();
+            let estimate = vo.process(frame, None, &mut rng);
+            if frame == &left_only || frame == &at_infinity {
+                assert_eq!(
+                    estimate.state,
+                    TrackingState::Tracking,
+                    "input {i} after tracking"
+                );
+                let (dt, dr) = pose_error(&estimate.world_from_cam0, &start);
+                assert!(dt < 1e-9 && dr < 1e-9, "input {i}: {dt:e} m, {dr:e} rad");
+                assert_eq!(vo.landmark_count(), landmarks_before);
+            } else {
+                assert_eq!(
+                    estimate.state,
+                    TrackingState::Lost,
+                    "input {i} after tracking"
+                );
+                // Held: no prediction.
+                assert_eq!(estimate.world_from_cam0, tracked.world_from_cam0);
+            }
+        }
+
+        // All features on one line through the camera centre region: the landmarks are
+        // collinear, so the rotation about the line is unobservable.
+        let line: Vec<Vector3<f64>> = (0..30)
+            .map(|i| Vector3::new(-1.0 + 0.07 * i as f64, 0.2, 6.0))
+            .collect();
+        let on_line = observe(&camera, &start, &line, 0.0, &mut rng);
+        assert!(on_line.len() >= 20);
+        let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+        assert_eq!(
+            vo.process(&on_line, None, &mut rng).state,
+            TrackingState::Initialising
+        );
+        assert_eq!(
+            vo.process(&on_line, None, &mut rng).state,
+            TrackingState::Lost
+        );
+
+        // A prediction that puts every landmark behind the camera: the predicted pose scores
+        // no inliers, but the images still show the landmarks where they were, so RANSAC
+        // recovers the pose (the predicted rotation is right, so the prior agrees).
+        let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+        vo.process(&good, None, &mut rng);
+        let far = Prediction {
+            cam0_prev_from_cam0: Isometry3::translation(0.0, 0.0, 100.0),
+            rotation_only: false,
+        };
+        let estimate = vo.process(&good, Some(&far), &mut rng);
+        assert_eq!(estimate.state, TrackingState::Tracking);
+        let (dt, dr) = pose_error(&estimate.world_from_cam0, &start);
+        assert!(dt < 1e-6 && dr < 1e-6, "{dt:e} m, {dr:e} rad");
+        // A gyro claiming a 3 rad turn that the images contradict: the tight prior (σ =
+        // 5 mrad, 600 σ away) and the images cannot both be met, so the frame is Lost and
+        // the pose follows the prediction.
+        let turn = Prediction {
+            cam0_prev_from_cam0: Isometry3::rotation(Vector3::new(0.0, 3.0, 0.0)),
+            rotation_only: true,
+        };
+        let before = vo.world_from_cam0();
+        let estimate = vo.process(&good, Some(&turn), &mut rng);
+        assert_eq!(estimate.state, TrackingState::Lost);
+        let (dt, dr) = pose_error(
+            &estimate.world_from_cam0,
+            &(before * turn.cam0_prev_from_cam0),
+        );
+        assert!(dt < 1e-12 && dr < 1e-12);
+    }
+
+    #[test]
+    fn invalid_configs_are_rejected() {
+        let camera = stereo();
+        let start = Isometry3::identity();
+        let bad = [
+            VoConfig {
+                min_inliers: 2,
+                ..VoConfig::default()
+            },
+            VoConfig {
+                ransac_iterations: 0,
+                ..VoConfig::default()
+            },
+            VoConfig {
+                ransac_threshold_px: 0.0,
+                ..VoConfig::default()
+            },
+            VoConfig {
+                max_depth_m: f64::NAN,
+                ..VoConfig::default()
+            },
+            VoConfig {
+                gyro_prior_sigma_rad: -1.0,
+                ..VoConfig::default()
+            },
+        ];
+        for config in bad {
+            assert!(StereoVo::new(camera, config, start).is_err(), "{config:?}");
+        }
+        let no_baseline = StereoCamera {
+            baseline_m: 0.0,
+            ..camera
+        };
+        assert_eq!(
+            StereoVo::new(no_baseline, VoConfig::default(), start).unwrap_err(),
+            VoError::InvalidBaseline(0.0)
+        );
+    }
+
+    #[test]
+    fn same_seed_same_output_and_state_serialises_snake_case() {
+        let run = || {
+            let camera = stereo();
+            let mut rng = ChaCha8Rng::seed_from_u64(8);
+            let landmarks = landmarks_in_view(&camera, &Isometry3::identity(), 40, &mut rng);
+            let mut vo = StereoVo::new(camera, VoConfig::default(), Isometry3::identity()).unwrap();
+            (0..5)
+                .map(|frame| {
+                    let truth = true_world_from_cam0(frame, 0.025);
+                    vo.process(
+                        &observe(&camera, &truth, &landmarks, 0.5, &mut rng),
+                        None,
+                        &mut rng,
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
+        assert_eq!(
+            serde_json::to_string(&TrackingState::Initialising).unwrap(),
+            "\"initialising\""
+        );
+        assert_eq!(
+            serde_json::to_string(&TrackingState::Lost).unwrap(),
+            "\"lost\""
+        );
+    }
 }
