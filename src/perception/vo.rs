@@ -10,12 +10,16 @@
 //! reprojection error in both cameras over the inliers, with a gyro prior on the rotation
 //! when an IMU prediction is given. New stereo features then become landmarks.
 //!
-//! Landmark policy: a landmark is the stereo triangulation from the frame in which its
-//! feature was (re)acquired with a usable stereo pair, placed in the world with that frame's
-//! estimated pose, and it is never updated. It is dropped when its id is missing from a
-//! frame, when it fails the inlier test after refinement, and when tracking is lost. So while
-//! a set of features stays tracked the pose does not drift against them; drift only enters
-//! when the map is handed over to newly acquired features.
+//! Landmark policy: a landmark is created from the stereo triangulation of the frame in
+//! which its feature was (re)acquired with a usable stereo pair, placed in the world with
+//! that frame's estimated pose. On every later tracked frame in which it is an inlier with a
+//! usable stereo pair, the new triangulation (placed with the new pose) is fused in by an
+//! information-weighted running mean in world coordinates, the information being the
+//! inverse first-order triangulation covariance evaluated at the landmark's current estimate
+//! (at the new measurement, the weight would favour the draws whose noise made them nearer and bias the map towards the camera). It is dropped when
+//! its id is missing from a frame, when it fails the inlier test after refinement, and when
+//! tracking is lost. On the noisy test stroke this fusion cut the drift from 1–4 % (keeping
+//! the first triangulation) to 0.3–1.1 % of the distance.
 //!
 //! Invariants: the output is a deterministic function of the inputs and the RNG stream; no
 //! input (empty frames, duplicate ids, features without right pixels, points at infinity,
@@ -173,11 +177,42 @@ pub struct StereoVo {
     camera: StereoCamera,
     config: VoConfig,
     world_from_cam0: Isometry3<f64>,
-    /// Landmarks by feature id, in the world frame.
-    landmark_in_world: HashMap<u64, Vector3<f64>>,
+    /// Landmarks by feature id.
+    landmarks: HashMap<u64, Landmark>,
     /// No landmarks to track against: the next frame with enough stereo features
     /// (re)initialises.
     needs_init: bool,
+}
+
+/// A landmark: the information-weighted mean of its stereo triangulations in the world.
+#[derive(Clone, Copy, Debug)]
+struct Landmark {
+    in_world: Vector3<f64>,
+    /// Sum of the triangulations' information matrices (for 1 px of pixel noise), world
+    /// frame, 1/m².
+    information: Matrix3<f64>,
+    /// Sum of information × triangulated position.
+    information_times_position: Vector3<f64>,
+}
+
+impl Landmark {
+    fn new(in_world: Vector3<f64>, information: Matrix3<f64>) -> Landmark {
+        Landmark {
+            in_world,
+            information,
+            information_times_position: information * in_world,
+        }
+    }
+
+    fn fuse(&mut self, in_world: Vector3<f64>, information: Matrix3<f64>) {
+        let total = self.information + information;
+        let total_times_position = self.information_times_position + information * in_world;
+        if let Some(position) = total.cholesky().map(|c| c.solve(&total_times_position)) {
+            self.in_world = position;
+            self.information = total;
+            self.information_times_position = total_times_position;
+        }
+    }
 }
 
 /// A 2D–3D correspondence for pose estimation.
@@ -205,7 +240,7 @@ impl StereoVo {
             camera,
             config,
             world_from_cam0: world_from_cam0_start,
-            landmark_in_world: HashMap::new(),
+            landmarks: HashMap::new(),
             needs_init: true,
         })
     }
@@ -216,7 +251,7 @@ impl StereoVo {
 
     /// The number of landmarks in the map.
     pub fn landmark_count(&self) -> usize {
-        self.landmark_in_world.len()
+        self.landmarks.len()
     }
 
     /// Processes one stereo frame. Observations with non-finite pixels are ignored (a
@@ -243,7 +278,7 @@ impl StereoVo {
         let rotation_prior = prediction.map(|_| world_from_cam0_predicted.rotation);
 
         let present: HashSet<u64> = observations.iter().map(|o| o.id).collect();
-        self.landmark_in_world.retain(|id, _| present.contains(id));
+        self.landmarks.retain(|id, _| present.contains(id));
 
         if self.needs_init {
             return self.initialise(&observations, world_from_cam0_predicted);
@@ -252,7 +287,7 @@ impl StereoVo {
         let correspondences: Vec<(u64, Correspondence)> = observations
             .iter()
             .filter_map(|o| {
-                let landmark_in_world = *self.landmark_in_world.get(&o.id)?;
+                let landmark_in_world = self.landmarks.get(&o.id)?.in_world;
                 Some((
                     o.id,
                     Correspondence {
@@ -279,11 +314,15 @@ impl StereoVo {
         self.world_from_cam0 = cam0_from_world.inverse();
         // Outlying landmarks are probably wrong (a bad match at creation or a tracker
         // jump): forget them, so that the feature is re-triangulated below.
+        let mut inlier_ids = HashSet::new();
         for ((id, _), inlier) in correspondences.iter().zip(&inlier_mask) {
-            if !inlier {
-                self.landmark_in_world.remove(id);
+            if *inlier {
+                inlier_ids.insert(*id);
+            } else {
+                self.landmarks.remove(id);
             }
         }
+        self.fuse_landmarks(&observations, &inlier_ids);
         self.add_landmarks(&observations);
         VoEstimate {
             state: TrackingState::Tracking,
@@ -300,7 +339,7 @@ impl StereoVo {
         world_from_cam0: Isometry3<f64>,
     ) -> VoEstimate {
         self.world_from_cam0 = world_from_cam0;
-        self.landmark_in_world.clear();
+        self.landmarks.clear();
         let created = self.add_landmarks(observations);
         if created < self.config.min_inliers {
             return self.lose(world_from_cam0, 0);
@@ -317,7 +356,7 @@ impl StereoVo {
 
     fn lose(&mut self, world_from_cam0: Isometry3<f64>, tracked: usize) -> VoEstimate {
         self.world_from_cam0 = world_from_cam0;
-        self.landmark_in_world.clear();
+        self.landmarks.clear();
         self.needs_init = true;
         VoEstimate {
             state: TrackingState::Lost,
@@ -328,30 +367,78 @@ impl StereoVo {
         }
     }
 
+    /// The triangulation of a stereo observation, in the world at the current pose, with
+    /// its information matrix (world frame).
+    fn triangulate_in_world(
+        &self,
+        observation: &StereoObservation,
+    ) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        let (p_in_cam0, covariance_in_cam0) = triangulate(
+            &self.camera,
+            &observation.left_px,
+            &observation.right_px?,
+            self.config.max_depth_m,
+            self.config.ransac_threshold_px,
+        )?;
+        let rotation = self
+            .world_from_cam0
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
+        let information = (rotation * covariance_in_cam0 * rotation.transpose())
+            .try_inverse()
+            .filter(|m| m.iter().all(|v| v.is_finite()))?;
+        let landmark_in_world = self.world_from_cam0 * Point3::from(p_in_cam0);
+        Some((landmark_in_world.coords, information))
+    }
+
     /// Creates landmarks, at the current pose, for stereo observations without one.
     /// Returns how many were created.
     fn add_landmarks(&mut self, observations: &[StereoObservation]) -> usize {
         let mut created = 0;
         for o in observations {
-            if self.landmark_in_world.contains_key(&o.id) {
+            if self.landmarks.contains_key(&o.id) {
                 continue;
             }
-            let Some(right_px) = o.right_px else { continue };
-            let Some(p_in_cam0) = triangulate(
-                &self.camera,
-                &o.left_px,
-                &right_px,
-                self.config.max_depth_m,
-                self.config.ransac_threshold_px,
-            ) else {
+            let Some((in_world, information)) = self.triangulate_in_world(o) else {
                 continue;
             };
-            let landmark_in_world = self.world_from_cam0 * Point3::from(p_in_cam0);
-            self.landmark_in_world
-                .insert(o.id, landmark_in_world.coords);
+            self.landmarks
+                .insert(o.id, Landmark::new(in_world, information));
             created += 1;
         }
         created
+    }
+
+    /// Fuses this frame's triangulations into the inlier landmarks. The weight comes from
+    /// the landmark's current estimate, not from the new triangulation: weighting by the
+    /// measured depth would favour the measurements whose noise made them nearer, and
+    /// bias the map towards the camera.
+    fn fuse_landmarks(&mut self, observations: &[StereoObservation], inlier_ids: &HashSet<u64>) {
+        let cam0_from_world = self.world_from_cam0.inverse();
+        let rotation = self
+            .world_from_cam0
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
+        for o in observations.iter().filter(|o| inlier_ids.contains(&o.id)) {
+            let Some((in_world, _)) = self.triangulate_in_world(o) else {
+                continue;
+            };
+            let Some(landmark) = self.landmarks.get_mut(&o.id) else {
+                continue;
+            };
+            let expected_in_cam0 = cam0_from_world * Point3::from(landmark.in_world);
+            if expected_in_cam0.z < MIN_DEPTH_M {
+                continue;
+            }
+            let covariance = triangulation_covariance(&self.camera, &expected_in_cam0.coords);
+            let Some(information) = (rotation * covariance * rotation.transpose()).try_inverse()
+            else {
+                continue;
+            };
+            landmark.fuse(in_world, information);
+        }
     }
 
     /// RANSAC + refinement. Returns `cam0_from_world`, the inlier mask and the inlier RMS,
@@ -496,7 +583,7 @@ fn triangulate(
     right_px: &Vector2<f64>,
     max_depth_m: f64,
     noise_tolerance_px: f64,
-) -> Option<Vector3<f64>> {
+) -> Option<(Vector3<f64>, Matrix3<f64>)> {
     let left = camera.left.normalised_from_pixel(left_px);
     let right = camera.right.normalised_from_pixel(right_px);
     let disparity = left.x - right.x;
@@ -511,11 +598,35 @@ fn triangulate(
         return None;
     }
     // x from the left image (the reference); y from both rows, which carry equal weight.
-    Some(Vector3::new(
-        left.x * depth,
-        0.5 * (left.y + right.y) * depth,
-        depth,
-    ))
+    let row = 0.5 * (left.y + right.y);
+    let point = Vector3::new(left.x * depth, row * depth, depth);
+    Some((point, triangulation_covariance(camera, &point)))
+}
+
+/// First-order covariance of [`triangulate`] at `point` (in `cam0`) for 1 px of noise on
+/// each pixel coordinate, distortion neglected (m²).
+fn triangulation_covariance(camera: &StereoCamera, point: &Vector3<f64>) -> Matrix3<f64> {
+    let depth = point.z;
+    let disparity = camera.baseline_m / depth;
+    let (left_x, row) = (point.x / depth, point.y / depth);
+    // Columns are d/d(left x, left y, right x, right y) in pixels.
+    let dz_dleft = -depth / disparity / camera.left.fx;
+    let dz_dright = depth / disparity / camera.right.fx;
+    let jacobian = nalgebra::Matrix3x4::new(
+        depth / camera.left.fx + left_x * dz_dleft,
+        0.0,
+        left_x * dz_dright,
+        0.0,
+        row * dz_dleft,
+        0.5 * depth / camera.left.fy,
+        row * dz_dright,
+        0.5 * depth / camera.right.fy,
+        dz_dleft,
+        0.0,
+        dz_dright,
+        0.0,
+    );
+    jacobian * jacobian.transpose()
 }
 
 /// Projects a point in a camera frame to distorted pixels. Unlike [`Pinhole::project`] it
@@ -1303,7 +1414,10 @@ mod tests {
         let p = Vector3::new(0.4, -0.3, 5.0);
         let (l, r) = camera.project(&p);
         let (l, r) = (l.unwrap(), r.unwrap());
-        let back = triangulate(&camera, &l, &r, 20.0, 2.0).unwrap();
+        let (back, covariance) = triangulate(&camera, &l, &r, 20.0, 2.0).unwrap();
+        // Depth σ for 1 px on each image: z² / (f b) per pixel, two pixels.
+        let depth_sigma = p.z * p.z / (camera.left.fx * camera.baseline_m) * 2f64.sqrt();
+        assert!((covariance[(2, 2)].sqrt() / depth_sigma - 1.0).abs() < 1e-9);
         assert!((back - p).norm() < 1e-10, "{back}");
         assert!(
             triangulate(&camera, &l, &l, 20.0, 2.0).is_none(),
@@ -1435,7 +1549,9 @@ mod tests {
                 );
                 worst = worst.max(dt / distance);
             }
-            assert!(worst < 0.05, "worst drift {:.2} %", 100.0 * worst);
+            // Observed: at most 1.2 % over these seeds. 3 % leaves room for other seeds but
+            // not for a map that is not fused (up to 3.9 % in development) or is biased.
+            assert!(worst < 0.03, "worst drift {:.2} %", 100.0 * worst);
         }
     }
 
