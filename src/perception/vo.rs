@@ -15,11 +15,18 @@
 //! that frame's estimated pose. On every later tracked frame in which it is an inlier with a
 //! usable stereo pair, the new triangulation (placed with the new pose) is fused in by an
 //! information-weighted running mean in world coordinates, the information being the
-//! inverse first-order triangulation covariance evaluated at the landmark's current estimate
-//! (at the new measurement, the weight would favour the draws whose noise made them nearer and bias the map towards the camera). It is dropped when
-//! its id is missing from a frame, when it fails the inlier test after refinement, and when
-//! tracking is lost. On the noisy test stroke this fusion cut the drift from 1–4 % (keeping
-//! the first triangulation) to 0.3–1.1 % of the distance.
+//! inverse first-order triangulation covariance evaluated at the landmark's current
+//! estimate: evaluated at the new measurement, it would favour the draws whose noise made
+//! them nearer and bias the map towards the camera. A landmark is dropped when its id is
+//! missing from a frame, when it fails the inlier test after refinement, and when tracking
+//! is lost. On the noisy test stroke this fusion cut the drift from 1–4 % (keeping the
+//! first triangulation) to 0.3–1.1 % of the distance.
+//!
+//! States: a frame that (re)creates the map is `Initialising` (the first frame after
+//! [`StereoVo::new`], and the first after a loss, provided it has at least `min_inliers`
+//! usable stereo pairs; otherwise it is `Lost`); its pose is the start pose or the
+//! propagated one. A frame with fewer than `min_inliers` inliers (or inliers on a line) is
+//! `Lost`: the map is cleared and the pose follows the prediction, or is held without one.
 //!
 //! Invariants: the output is a deterministic function of the inputs and the RNG stream; no
 //! input (empty frames, duplicate ids, features without right pixels, points at infinity,
