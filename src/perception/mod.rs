@@ -3,6 +3,7 @@
 //! are passed in.
 
 pub mod camera;
+pub mod imu;
 pub mod render;
 pub mod tracker;
 pub mod vo;
