@@ -340,7 +340,8 @@ pub struct RailCommand {
     pub stamp_ns: u64,
     pub velocity_m_s: f64,
     pub position_m: f64,
-    /// Profile phase: `accelerate`, `cruise`, `decelerate`, `dwell`, `done`.
+    /// Profile phase (`rig::rail::Phase::as_str`): `waiting`, `accelerate`, `cruise`,
+    /// `decelerate`, `dwell`, `done`.
     pub phase: String,
 }
 
