@@ -16,9 +16,12 @@ use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
+use crate::experiment::recording::RailRecorder;
 use crate::record::{Overflow, RecordError, RecorderOptions};
+use crate::rig::sim::SimRig;
 use crate::study::recording::{RunInfo, StudyRecorder};
 use crate::study::{self, Row, RunSummary, Sink, Study};
+use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -43,6 +46,9 @@ pub struct Args {
     /// Run no faster than this multiple of real time (1 = real time).
     #[arg(long, value_name = "FACTOR")]
     pub pace: Option<f64>,
+    /// Rail experiments: leave the camera images out of the recording.
+    #[arg(long)]
+    pub no_images: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -51,7 +57,16 @@ pub enum GazeSwitch {
     Off,
 }
 
-pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
+pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
+    if let Some(pace) = args.pace
+        && !(pace.is_finite() && pace > 0.0)
+    {
+        return Err(UsageError(format!("--pace {pace}: must be a positive number")).into());
+    }
+    let text = std::fs::read_to_string(&args.experiment).unwrap_or_default();
+    if crate::config::is_rail_experiment(&text) {
+        return run_rail(ctx, args);
+    }
     let mut study =
         crate::config::load_experiment(&args.experiment).context("cannot load the experiment")?;
     if let Some(g) = args.gaze {
@@ -60,14 +75,15 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if let Some(seed) = args.seed {
         study.seed = seed;
     }
-    if let Some(pace) = args.pace
-        && !(pace.is_finite() && pace > 0.0)
-    {
-        return Err(UsageError(format!("--pace {pace}: must be a positive number")).into());
-    }
     let started = SystemTime::now();
     let speeds = study.motion.speeds();
-    let paths = output_paths(args.out.as_deref(), &study, &speeds, started);
+    let paths = output_paths(
+        args.out.as_deref(),
+        &study.name,
+        study.controller.gaze_on,
+        &speeds,
+        started,
+    );
     prepare_outputs(&paths, args.force)?;
     let info = RunInfo {
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -133,18 +149,134 @@ fn recorder_options(pace: Option<f64>) -> RecorderOptions {
     }
 }
 
+/// The rail experiment on the simulated rig.
+fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
+    let mut exp = crate::config::load_rail_experiment(&args.experiment)
+        .context("cannot load the experiment")?;
+    if let Some(g) = args.gaze {
+        exp.controller.gaze_on = g == GazeSwitch::On;
+    }
+    if let Some(seed) = args.seed {
+        exp.seed = seed;
+    }
+    let images = exp.recording.images && !args.no_images;
+    let started = SystemTime::now();
+    let path = output_paths(
+        args.out.as_deref(),
+        &exp.name,
+        exp.controller.gaze_on,
+        &[None],
+        started,
+    )
+    .remove(0);
+    prepare_outputs(std::slice::from_ref(&path), args.force)?;
+    let info = RunInfo {
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
+        backend: "sim".to_string(),
+        start_wall_time: humantime::format_rfc3339_seconds(started).to_string(),
+    };
+    let mut recorder =
+        RailRecorder::create(&path, recorder_options(args.pace), &exp, images, &info)
+            .map_err(usage_if_exists)
+            .context("cannot start the recording")?;
+    eprintln!("gaze: recording to {}", path.display());
+    let mut rig = SimRig::new(&exp).context("cannot build the simulated rig")?;
+    let duration_s = exp.motion.duration_s();
+    let bar = ctx.stderr_is_terminal.then(|| {
+        let bar = ProgressBar::new((duration_s * 1000.0) as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{bar:40} {pos:>6}/{len} ms simulated  {msg}")
+                .expect("a valid template"),
+        );
+        bar
+    });
+    let wall = Instant::now();
+    let pace = args.pace;
+    let mut progress = |t_s: f64| {
+        if let Some(factor) = pace {
+            let due = Duration::from_secs_f64(t_s / factor);
+            if let Some(wait) = due.checked_sub(wall.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        if let Some(bar) = &bar {
+            bar.set_position((t_s * 1000.0) as u64);
+            let elapsed = wall.elapsed().as_secs_f64();
+            if elapsed > 0.0 {
+                bar.set_message(format!("{:.0}× real time", t_s / elapsed));
+            }
+        }
+    };
+    let summary = crate::experiment::run::run(&exp, &mut rig, &mut recorder, &mut progress)
+        .context("the rail experiment failed")?;
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let dropped = recorder.images_dropped();
+    let report = recorder
+        .finish()
+        .with_context(|| format!("{}: cannot finish the recording", path.display()))?;
+    let messages: u64 = report.messages.values().sum();
+    let wall_s = wall.elapsed().as_secs_f64();
+    eprintln!(
+        "gaze: recorded {} ({messages} messages, {:.0}× real time)",
+        path.display(),
+        summary.duration_s / wall_s
+    );
+    if args.json {
+        let doc = json!({
+            "experiment": args.experiment.display().to_string(),
+            "name": exp.name,
+            "gaze": if exp.controller.gaze_on { "on" } else { "off" },
+            "seed": exp.seed,
+            "images": images,
+            "summary": summary,
+            "images_dropped": dropped,
+            "recordings": [report],
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        let s = &summary;
+        println!(
+            "{} — {} (gaze {}, seed {})",
+            args.experiment.display(),
+            exp.name,
+            if exp.controller.gaze_on { "on" } else { "off" },
+            exp.seed
+        );
+        println!("duration        {:.1} s, {} frames", s.duration_s, s.frames);
+        println!(
+            "tracking lost   {:.2} s in {} intervals",
+            s.tracking_lost_s, s.tracking_lost_intervals
+        );
+        println!(
+            "tracked         {:.1} features per frame (minimum {})",
+            s.tracked_features_mean, s.tracked_features_min
+        );
+        println!("S               {:.2} (mean)", s.score_mean);
+        println!(
+            "VO error        final {:.3} m, RMS {:.3} m, max {:.3} m over {:.2} m travelled",
+            s.final_vo_error_m, s.rms_vo_error_m, s.max_vo_error_m, s.distance_m
+        );
+        println!("images dropped  {dropped}");
+    }
+    if dropped > 0 {
+        eprintln!("gaze: {dropped} images were dropped (the disk did not keep up)");
+        return Ok(Outcome::DataLost);
+    }
+    Ok(Outcome::Success)
+}
+
 /// One output file per base speed.
 fn output_paths(
     out: Option<&Path>,
-    study: &Study,
+    name: &str,
+    gaze_on: bool,
     speeds: &[Option<f64>],
     started: SystemTime,
 ) -> Vec<PathBuf> {
-    let gaze = if study.controller.gaze_on {
-        "active"
-    } else {
-        "baseline"
-    };
+    let gaze = if gaze_on { "active" } else { "baseline" };
     let suffix = |speed: &Option<f64>| match (speed, speeds.len()) {
         (Some(v), n) if n > 1 => format!("-v{v}"),
         _ => String::new(),
@@ -159,7 +291,7 @@ fn output_paths(
         }
         Some(dir) => speeds
             .iter()
-            .map(|v| dir.join(format!("{}-{gaze}{}.mcap", study.name, suffix(v))))
+            .map(|v| dir.join(format!("{name}-{gaze}{}.mcap", suffix(v))))
             .collect(),
         None => {
             let stamp: String = humantime::format_rfc3339_seconds(started)
@@ -170,11 +302,7 @@ fn output_paths(
             speeds
                 .iter()
                 .map(|v| {
-                    PathBuf::from("runs").join(format!(
-                        "{}-{gaze}-{stamp}{}.mcap",
-                        study.name,
-                        suffix(v)
-                    ))
+                    PathBuf::from("runs").join(format!("{name}-{gaze}-{stamp}{}.mcap", suffix(v)))
                 })
                 .collect()
         }

@@ -2,8 +2,11 @@
 //! and back while the gaze controller steers the pan-tilt unit, the tracker follows the
 //! scene's features and the stereo VO estimates the camera's motion; everything is recorded.
 //!
-//! This room holds the experiment's validated configuration; the control loop that the
-//! simulated and real rigs share comes with the rig models.
+//! This room holds the experiment's validated configuration, the [`Rig`] interface, and
+//! the control loop ([`run`]) that the simulated and real rigs share.
+
+pub mod recording;
+pub mod run;
 
 use serde::Serialize;
 
@@ -74,4 +77,34 @@ pub struct RailExperiment {
     /// The experiment file and the profile it names (attached to recordings).
     #[serde(skip)]
     pub sources: Vec<SourceFile>,
+}
+
+/// What the loop knows of the rig's pose: as simulated, or as measured on hardware.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigPose {
+    /// Joint angles in the profile's joint order, rad.
+    pub q_rad: [f64; 2],
+    /// Base position along the rail (world x), m.
+    pub base_m: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("servo {name}: {reason}")]
+    Servo { name: String, reason: String },
+}
+
+/// A rig: two pan/tilt servos in position mode and a belt servo in velocity mode. The
+/// simulated rig and (later) the Dynamixel rig implement it; the loop in [`run`] is the same.
+pub trait Rig {
+    /// Sends the goals: pan/tilt positions in the profile's joint order (rad) and the belt
+    /// pulley's angular velocity (rad/s).
+    fn command(&mut self, goals_rad: &[f64; 2], pulley_rate_rad_s: f64) -> Result<(), RigError>;
+    /// Moves the rig to the run's time `t_ns` (the simulated rig integrates its servos; a
+    /// real rig waits for its clock).
+    fn advance_to(&mut self, t_ns: u64) -> Result<(), RigError>;
+    /// The status of the pan, tilt and belt servos (`stamp_ns` set to the rig's time).
+    fn status(&mut self) -> Result<[crate::record::messages::ServoStatus; 3], RigError>;
+    /// Joint angles and base position as the rig knows them.
+    fn pose(&self) -> RigPose;
 }

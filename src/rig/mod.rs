@@ -5,3 +5,4 @@
 
 pub mod rail;
 pub mod servo;
+pub mod sim;

@@ -1,0 +1,54 @@
+//! Rail experiment benchmarks (a plain bench binary; one long run per measurement):
+//! `experiments/rail.toml` on the simulated rig, with images recorded and without, as a
+//! multiple of real time, and the peak RSS. `scripts/bench-rail.sh` pins it to one core.
+//! Targets: ≥ 200× real time without images, ≥ 20× with, peak RSS < 300 MB.
+//!
+//! Without `--bench` (under `cargo test --all-targets`) it checks that the experiment
+//! loads and that its profile is valid, and stops: the full run is the tests' business.
+
+use std::path::Path;
+use std::time::Instant;
+
+use gaze::experiment::recording::RailRecorder;
+use gaze::record::{Overflow, RecorderOptions};
+use gaze::rig::sim::SimRig;
+use gaze::study::recording::RunInfo;
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
+    let exp = gaze::config::load_rail_experiment(&path).expect("the rail experiment loads");
+    gaze::experiment::run::rail_profile(&exp).expect("the profile is valid");
+    let duration_s = exp.motion.duration_s();
+    if !full {
+        println!("rail: {duration_s} s experiment loads (run with --bench to measure)");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    for images in [false, true] {
+        let out = dir.path().join(format!("rail-{images}.mcap"));
+        let options = RecorderOptions {
+            overflow: Overflow::Wait,
+            ..RecorderOptions::default()
+        };
+        let start = Instant::now();
+        let mut recorder = RailRecorder::create(&out, options, &exp, images, &RunInfo::default())
+            .expect("the recording starts");
+        let mut rig = SimRig::new(&exp).expect("the rig builds");
+        let summary = gaze::experiment::run::run(&exp, &mut rig, &mut recorder, &mut |_| {})
+            .expect("the run completes");
+        let report = recorder.finish().expect("the recording closes");
+        let wall_s = start.elapsed().as_secs_f64();
+        println!(
+            "rail, images {images}: {duration_s} s in {wall_s:.3} s = {:.0}x real time ({} frames, {} messages, {:.0} MB)",
+            duration_s / wall_s,
+            summary.frames,
+            report.messages.values().sum::<u64>(),
+            std::fs::metadata(&out).unwrap().len() as f64 / 1e6
+        );
+    }
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    if let Some(hwm) = status.lines().find(|l| l.starts_with("VmHWM:")) {
+        println!("peak RSS: {}", hwm.trim_start_matches("VmHWM:").trim());
+    }
+}

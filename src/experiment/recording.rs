@@ -1,0 +1,396 @@
+//! The rail experiment's recording: every topic of DESIGN.md §5 at its native rate.
+//!
+//! Per camera frame (20 Hz): both images (rendered from the scene, unless images are off),
+//! the calibration, the tracked features with the controller's per-feature terms, the VO
+//! pose and status. Per control tick (20 Hz): the three servo statuses and the rail command.
+//! Per IMU sample (200 Hz): `/imu0`. At the state rate (100 Hz by default): `/gaze/state`,
+//! `/tf` (world → base → joints → cam0, cam0 → cam1, cam0 → imu0) and the true base pose
+//! `/ground_truth/base`. Metadata and attachments as for the studies, backend `sim`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Vector3};
+
+use super::RailExperiment;
+use super::run::{Frame, Output, RailTick, world_from_base};
+use crate::controller::JointRole;
+use crate::perception::camera::Pinhole;
+use crate::perception::render::Renderer;
+use crate::record::messages::{
+    CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Header, Imu,
+    PanTiltValue, PoseInFrame, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw,
+    frame_transform, pose_in_frame, timestamp,
+};
+use crate::record::{
+    Channel, Family, RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
+};
+use crate::scene::Scene;
+use crate::study::recording::RunInfo;
+
+pub struct RailRecorder {
+    recorder: Recorder,
+    images: Option<(Renderer, [Channel<RawImage>; 2])>,
+    camera_info: Channel<CameraCalibration>,
+    imu: Channel<Imu>,
+    servos: [Channel<ServoStatus>; 3],
+    features: Channel<Features>,
+    state: Channel<GazeState>,
+    vo_pose: Channel<PoseInFrame>,
+    vo_status: Channel<VoStatus>,
+    rail: Channel<RailCommand>,
+    tf: Channel<FrameTransforms>,
+    truth: Channel<PoseInFrame>,
+    scene: Scene,
+    camera: Pinhole,
+    baseline_m: f64,
+    base_height_m: f64,
+    chain: crate::geometry::TwoAxisChain,
+    frames: [&'static str; 2],
+    roles: [usize; 2],
+    gaze_on: bool,
+    buffer: Vec<u8>,
+}
+
+impl RailRecorder {
+    pub fn create(
+        path: &Path,
+        options: RecorderOptions,
+        exp: &RailExperiment,
+        images: bool,
+        info: &RunInfo,
+    ) -> Result<RailRecorder, RecordError> {
+        let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
+        let mut b = RecorderBuilder::create(path, options)?;
+        let cams = [
+            b.channel::<RawImage>("/cam0/image_raw", Family::Image)?,
+            b.channel::<RawImage>("/cam1/image_raw", Family::Image)?,
+        ];
+        let camera_info = b.channel::<CameraCalibration>("/cam0/camera_info", Family::State)?;
+        let imu = b.channel::<Imu>("/imu0", Family::State)?;
+        let servos = [
+            b.channel::<ServoStatus>("/servo/pan", Family::State)?,
+            b.channel::<ServoStatus>("/servo/tilt", Family::State)?,
+            b.channel::<ServoStatus>("/servo/belt", Family::State)?,
+        ];
+        let features = b.channel::<Features>("/gaze/features", Family::State)?;
+        let state = b.channel::<GazeState>("/gaze/state", Family::State)?;
+        let vo_pose = b.channel::<PoseInFrame>("/vo/pose", Family::State)?;
+        let vo_status = b.channel::<VoStatus>("/vo/status", Family::State)?;
+        let rail = b.channel::<RailCommand>("/rail/command", Family::State)?;
+        let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
+        let truth = b.channel::<PoseInFrame>("/ground_truth/base", Family::State)?;
+        let mut run = BTreeMap::from([
+            ("tool".to_string(), "gaze".to_string()),
+            ("version".to_string(), info.tool_version.clone()),
+            ("backend".to_string(), info.backend.clone()),
+            ("start_wall_time".to_string(), info.start_wall_time.clone()),
+            ("seed".to_string(), exp.seed.to_string()),
+            ("experiment_name".to_string(), exp.name.clone()),
+            (
+                "gaze".to_string(),
+                if exp.controller.gaze_on { "on" } else { "off" }.to_string(),
+            ),
+            ("images".to_string(), images.to_string()),
+            (
+                "pulley_diameter_m".to_string(),
+                rig.belt.pulley_diameter_m.to_string(),
+            ),
+            (
+                "ticks_per_rev".to_string(),
+                rig.belt.ticks_per_rev.to_string(),
+            ),
+        ]);
+        if let Some(rev) = &info.git_revision {
+            run.insert("git_revision".to_string(), rev.clone());
+        }
+        if let Some(file) = exp.sources.first() {
+            run.insert("experiment".to_string(), file.path.display().to_string());
+        }
+        b.metadata("gaze", run)?;
+        let config = serde_json::to_string(exp).map_err(|e| RecordError::Encode {
+            topic: "(metadata gaze.config)".to_string(),
+            reason: e.to_string(),
+        })?;
+        b.metadata(
+            "gaze.config",
+            BTreeMap::from([("experiment".to_string(), config)]),
+        )?;
+        for source in &exp.sources {
+            b.attach(
+                &source.path.display().to_string(),
+                "application/toml",
+                source.text.as_bytes(),
+            )?;
+        }
+        let recorder = b.start()?;
+        let camera = rig.stereo.camera.left;
+        let frames = exp.pan_tilt.joints.map(|j| match j.role {
+            JointRole::Pan => "pan",
+            JointRole::Tilt => "tilt",
+        });
+        Ok(RailRecorder {
+            recorder,
+            images: images.then(|| {
+                (
+                    Renderer::new(camera.width, camera.height, exp.seed ^ 0x696d_6167),
+                    cams,
+                )
+            }),
+            camera_info,
+            imu,
+            servos,
+            features,
+            state,
+            vo_pose,
+            vo_status,
+            rail,
+            tf,
+            truth,
+            scene: exp.scene.generate(exp.seed),
+            camera,
+            baseline_m: rig.stereo.camera.baseline_m,
+            base_height_m: rig.base_height_m,
+            chain: exp.pan_tilt.chain.clone(),
+            frames,
+            roles: [
+                exp.pan_tilt.joint(JointRole::Pan),
+                exp.pan_tilt.joint(JointRole::Tilt),
+            ],
+            gaze_on: exp.controller.gaze_on,
+            buffer: Vec::new(),
+        })
+    }
+
+    pub fn images_dropped(&self) -> u64 {
+        self.recorder.images_dropped()
+    }
+
+    pub fn finish(self) -> Result<RecorderReport, RecordError> {
+        self.recorder.finish()
+    }
+
+    fn per_joint(&self, v: &[f64; 2]) -> PanTiltValue {
+        PanTiltValue {
+            pan: v[self.roles[0]],
+            tilt: v[self.roles[1]],
+        }
+    }
+
+    fn calibration(&self, stamp: u64) -> CameraCalibration {
+        let c = &self.camera;
+        CameraCalibration {
+            timestamp: Some(timestamp(stamp)),
+            frame_id: "cam0".into(),
+            width: c.width,
+            height: c.height,
+            distortion_model: "plumb_bob".into(),
+            d: vec![c.k1, c.k2, 0.0, 0.0, 0.0],
+            k: c.k_matrix().transpose().as_slice().to_vec(),
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![
+                c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+        }
+    }
+}
+
+impl Output for RailRecorder {
+    fn frame(&mut self, f: &Frame<'_>) -> Result<(), RecordError> {
+        let t = f.stamp_ns;
+        if let Some((renderer, cams)) = &self.images {
+            let cam0_from_world = f.world_from_cam0.inverse();
+            let cam1_from_world =
+                Isometry3::translation(-self.baseline_m, 0.0, 0.0) * cam0_from_world;
+            for (k, camera_from_world) in [cam0_from_world, cam1_from_world].iter().enumerate() {
+                renderer.render(
+                    &self.camera,
+                    camera_from_world,
+                    &self.scene.features,
+                    f.index,
+                    &mut self.buffer,
+                );
+                let image = RawImage {
+                    timestamp: Some(timestamp(t)),
+                    frame_id: format!("cam{k}"),
+                    width: self.camera.width,
+                    height: self.camera.height,
+                    encoding: "mono8".into(),
+                    step: self.camera.width,
+                    data: self.buffer.clone().into(),
+                };
+                self.recorder.log(&cams[k], t, &image)?;
+            }
+        }
+        let info = self.calibration(t);
+        let channel = self.camera_info;
+        self.recorder.log(&channel, t, &info)?;
+        let records = f
+            .tracked
+            .iter()
+            .enumerate()
+            .map(|(i, tr)| {
+                let term = f.terms.get(i);
+                let p = tr.position_in_cam0_m;
+                FeatureRecord {
+                    id: tr.id,
+                    position_in_camera_m: p.into(),
+                    distance_m: p.norm(),
+                    error_rad: term.map_or([0.0; 2], |t| t.error_rad),
+                    age_s: term.map_or(0.0, |t| t.age_s),
+                    alpha: term.map_or(0.0, |t| t.alpha),
+                    beta: term.map_or([0.0; 2], |t| t.beta),
+                    gamma: term.map_or(0.0, |t| t.gamma),
+                    delta: term.map_or(0.0, |t| t.delta),
+                    visible: term.is_none_or(|t| t.visible),
+                    active: term.is_some_and(|t| t.active),
+                    torque_n_m: term.map_or([0.0; 2], |t| t.torque_n_m),
+                }
+            })
+            .collect();
+        let features = Features {
+            stamp_ns: t,
+            frame_id: "cam0".into(),
+            total: f.tracked.len(),
+            features: records,
+        };
+        let channel = self.features;
+        self.recorder.log(&channel, t, &features)?;
+        let pose = pose_in_frame(t, "world", &f.vo_world_from_cam0);
+        let channel = self.vo_pose;
+        self.recorder.log(&channel, t, &pose)?;
+        let status = VoStatus {
+            stamp_ns: t,
+            state: match f.vo_state {
+                crate::perception::vo::TrackingState::Initialising => "initialising",
+                crate::perception::vo::TrackingState::Tracking => "tracking",
+                crate::perception::vo::TrackingState::Lost => "lost",
+            }
+            .to_string(),
+            tracked: f.tracked.len(),
+            inliers: f.vo_inliers,
+            reprojection_rms_px: f.vo_rms_px,
+        };
+        let channel = self.vo_status;
+        self.recorder.log(&channel, t, &status)?;
+        Ok(())
+    }
+
+    fn imu(
+        &mut self,
+        stamp_ns: u64,
+        w: &Vector3<f64>,
+        a: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        let message = Imu {
+            header: Header {
+                stamp: Time::from_ns(stamp_ns),
+                frame_id: "imu0".into(),
+            },
+            orientation: Xyzw {
+                w: 1.0,
+                ..Default::default()
+            },
+            orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            angular_velocity: Xyz {
+                x: w.x,
+                y: w.y,
+                z: w.z,
+            },
+            angular_velocity_covariance: [0.0; 9],
+            linear_acceleration: Xyz {
+                x: a.x,
+                y: a.y,
+                z: a.z,
+            },
+            linear_acceleration_covariance: [0.0; 9],
+        };
+        let channel = self.imu;
+        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
+    }
+
+    fn control(
+        &mut self,
+        stamp_ns: u64,
+        status: &[ServoStatus; 3],
+        rail: &RailTick,
+    ) -> Result<(), RecordError> {
+        for (channel, s) in self.servos.iter().zip(status) {
+            let mut s = s.clone();
+            s.stamp_ns = stamp_ns;
+            self.recorder.log(channel, stamp_ns, &s)?;
+        }
+        let command = RailCommand {
+            stamp_ns,
+            velocity_m_s: rail.velocity_m_s,
+            position_m: rail.position_m,
+            phase: rail.phase.to_string(),
+        };
+        let channel = self.rail;
+        self.recorder.log(&channel, stamp_ns, &command).map(|_| ())
+    }
+
+    fn state(
+        &mut self,
+        stamp_ns: u64,
+        g: &crate::controller::GazeState,
+        q: &[f64; 2],
+        base_m: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        let state = GazeState {
+            stamp_ns,
+            gaze_on: self.gaze_on,
+            angle_rad: self.per_joint(&g.joints.q),
+            rate_rad_s: self.per_joint(&g.joints.qd),
+            acceleration_rad_s2: self.per_joint(&g.acceleration_rad_s2),
+            setpoint_rad: self.per_joint(&g.setpoints_rad),
+            applied_torque_n_m: g.applied_torque_n_m.into(),
+            sampled_torque_n_m: g.last_sample.torque_n_m.into(),
+            score: g.last_sample.score,
+            visible: g.last_sample.visible,
+        };
+        let channel = self.state;
+        self.recorder.log(&channel, stamp_ns, &state)?;
+        let world_from_base = world_from_base(base_m.x, self.base_height_m);
+        let links = [
+            ("world", "base", world_from_base),
+            (
+                "base",
+                self.frames[0],
+                self.chain.joints[0].twist().exp(q[0]),
+            ),
+            (
+                self.frames[0],
+                self.frames[1],
+                self.chain.joints[1].twist().exp(q[1]),
+            ),
+            (self.frames[1], "cam0", self.chain.base_from_camera_zero),
+            (
+                "cam0",
+                "cam1",
+                Isometry3::translation(self.baseline_m, 0.0, 0.0),
+            ),
+            ("cam0", "imu0", Isometry3::identity()),
+        ];
+        let tf = FrameTransforms {
+            transforms: links
+                .iter()
+                .map(|(p, c, pose)| frame_transform(stamp_ns, p, c, pose))
+                .collect(),
+        };
+        let channel = self.tf;
+        self.recorder.log(&channel, stamp_ns, &tf)?;
+        let truth = pose_in_frame(stamp_ns, "world", &world_from_base);
+        let channel = self.truth;
+        self.recorder.log(&channel, stamp_ns, &truth).map(|_| ())
+    }
+
+    fn event(
+        &mut self,
+        stamp_ns: u64,
+        kind: EventKind,
+        message: String,
+    ) -> Result<(), RecordError> {
+        self.recorder.event(stamp_ns, kind, message, None)
+    }
+}

@@ -1,0 +1,143 @@
+//! The rail experiment at the process boundary: `gaze run experiments/rail.toml` records
+//! every topic of DESIGN.md §5 at its rate, the independent reader accepts the file, the
+//! summary prints, and the same seed gives the same messages.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use gaze::record::Recording;
+
+fn gaze(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(args)
+        .output()
+        .expect("gaze runs")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn rail() -> String {
+    root().join("experiments/rail.toml").display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn validate(path: &Path) -> serde_json::Value {
+    let python = std::env::var_os("GAZE_PYTHON").expect(
+        "GAZE_PYTHON is not set: run the tests with scripts/test.sh, which makes the virtualenv",
+    );
+    let o = Command::new(python)
+        .arg(root().join("tests/validate_mcap.py"))
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "validator: {}", stderr(&o));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn the_rail_run_records_every_topic_at_its_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rail.mcap");
+    let o = gaze(&["run", &rail(), "--out", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s = &doc["summary"];
+    eprintln!("{}", serde_json::to_string_pretty(s).unwrap());
+    assert_eq!(s["duration_s"], 58.0);
+    assert_eq!(s["frames"], 58 * 20 + 1);
+    for key in [
+        "tracking_lost_s",
+        "tracked_features_mean",
+        "score_mean",
+        "final_vo_error_m",
+        "rms_vo_error_m",
+    ] {
+        assert!(s[key].is_number(), "{key} in {s}");
+    }
+    assert_eq!(doc["images_dropped"], 0);
+
+    let mut rec = Recording::open(&path).unwrap();
+    let info = rec.info().unwrap();
+    let rate = |topic: &str| {
+        info.topics
+            .iter()
+            .find(|t| t.topic == topic)
+            .and_then(|t| t.rate_hz)
+            .unwrap_or_else(|| panic!("{topic} missing"))
+    };
+    for (topic, hz) in [
+        ("/cam0/image_raw", 20.0),
+        ("/cam1/image_raw", 20.0),
+        ("/cam0/camera_info", 20.0),
+        ("/imu0", 200.0),
+        ("/servo/pan", 20.0),
+        ("/servo/tilt", 20.0),
+        ("/servo/belt", 20.0),
+        ("/gaze/features", 20.0),
+        ("/gaze/state", 100.0),
+        ("/vo/pose", 20.0),
+        ("/vo/status", 20.0),
+        ("/rail/command", 20.0),
+        ("/tf", 100.0),
+        ("/ground_truth/base", 100.0),
+    ] {
+        let r = rate(topic);
+        assert!((r - hz).abs() < 0.01 * hz, "{topic}: {r} Hz, expected {hz}");
+    }
+    let v = validate(&path);
+    assert_eq!(v["messages"], info.messages);
+}
+
+#[test]
+fn same_seed_same_messages_and_gaze_off_holds_the_neutral_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for (name, gaze_switch, seed) in [("a", "on", "3"), ("b", "on", "3"), ("c", "off", "3")] {
+        let path = dir.path().join(format!("{name}.mcap"));
+        let o = gaze(&[
+            "run",
+            &rail(),
+            "--no-images",
+            "--gaze",
+            gaze_switch,
+            "--seed",
+            seed,
+            "--out",
+            path.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let mut rec = Recording::open(&path).unwrap();
+        assert_eq!(
+            rec.message_count(rec.channel("/cam0/image_raw").unwrap().id),
+            0
+        );
+        let mut all = Vec::new();
+        rec.for_each(&[], 0..u64::MAX, &mut |m| {
+            all.push((m.channel.topic.clone(), m.header.log_time, m.data.to_vec()));
+            Ok(())
+        })
+        .unwrap();
+        runs.push((path, all));
+    }
+    assert!(runs[0].1 == runs[1].1, "same seed, different messages");
+    assert!(runs[0].1 != runs[2].1);
+    // Gaze off: the pan and tilt goals never leave the neutral pose.
+    let mut off = Recording::open(&runs[2].0).unwrap();
+    for topic in ["/servo/pan", "/servo/tilt"] {
+        let statuses = off
+            .read::<gaze::record::messages::ServoStatus>(topic, 0..u64::MAX)
+            .unwrap();
+        assert!(!statuses.is_empty());
+        assert!(
+            statuses
+                .iter()
+                .all(|s| s.message.goal_position_rad == Some(0.0)),
+            "{topic}"
+        );
+    }
+}
