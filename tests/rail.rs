@@ -141,3 +141,56 @@ fn same_seed_same_messages_and_gaze_off_holds_the_neutral_pose() {
         );
     }
 }
+
+#[test]
+fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args([
+            "run",
+            &rail(),
+            "--pace",
+            "1",
+            "--out",
+            path.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines.next().unwrap().unwrap();
+    assert!(line.contains("recording to"), "{line}");
+    let started = Instant::now();
+    std::thread::sleep(Duration::from_secs(3));
+    child.kill().unwrap(); // SIGKILL
+    let elapsed_s = started.elapsed().as_secs_f64();
+    child.wait().unwrap();
+    let o = gaze(&["info", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("recovered"), "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let count = |topic: &str| {
+        info["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["topic"] == topic)
+            .map_or(0.0, |t| t["messages"].as_f64().unwrap())
+    };
+    let imu_s = count("/imu0") / 200.0;
+    let images_s = count("/cam0/image_raw") / 20.0;
+    eprintln!("killed after {elapsed_s:.3} s: {imu_s:.3} s of IMU, {images_s:.3} s of images");
+    assert!(
+        imu_s >= elapsed_s - 1.0,
+        "{imu_s} s of IMU after {elapsed_s} s"
+    );
+    assert!(
+        images_s >= elapsed_s - 1.0,
+        "{images_s} s of images after {elapsed_s} s"
+    );
+}

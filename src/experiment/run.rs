@@ -267,11 +267,12 @@ pub fn run(
             }
             last_vo_pose = estimate.world_from_cam0;
             integrator.reset(last_vo_pose, vo_velocity);
-            // The gaze controller perceives at its own (here: the same) rate.
-            terms.clear();
+            // The gaze controller perceives at its own rate (here the camera's), from the
+            // latest frame's features.
             if controller.sample_due() {
                 let sample = controller.perceive(&features, Some(&mut terms));
                 stats.score_sum += sample.score;
+                stats.samples += 1;
             }
             let error = (estimate.world_from_cam0.translation.vector
                 - world_from_cam0.translation.vector)
@@ -299,6 +300,12 @@ pub fn run(
             last_frame_pose = world_from_cam0;
             frame_index += 1;
             progress(t_s);
+        }
+        // Between frames (a perception rate other than the camera's), the held features.
+        if controller.sample_due() {
+            let sample = controller.perceive(&features, Some(&mut terms));
+            stats.score_sum += sample.score;
+            stats.samples += 1;
         }
         let gaze = controller.step();
         let next_ns = t_ns + step_ns;
@@ -392,6 +399,7 @@ struct Stats {
     tracked_sum: usize,
     tracked_min: Option<usize>,
     score_sum: f64,
+    samples: u64,
     error_sq_sum: f64,
     error_max: f64,
     last_error: f64,
@@ -422,7 +430,7 @@ impl Stats {
             tracking_lost_intervals: self.lost_intervals,
             tracked_features_mean: self.tracked_sum as f64 / n,
             tracked_features_min: self.tracked_min.unwrap_or(0),
-            score_mean: self.score_sum / n,
+            score_mean: self.score_sum / self.samples.max(1) as f64,
             final_vo_error_m: self.last_error,
             rms_vo_error_m: (self.error_sq_sum / n).sqrt(),
             max_vo_error_m: self.error_max,

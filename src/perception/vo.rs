@@ -732,9 +732,25 @@ fn ransac_pose(
         }
         (cost, inliers)
     };
+    // Samples needed for the confidence at the best inlier ratio so far.
+    let needed_for = |inliers: usize| -> usize {
+        let w = inliers as f64 / n as f64;
+        let no_good_sample = 1.0 - w * w * w;
+        if no_good_sample <= 0.0 {
+            return 0;
+        }
+        let k = (1.0 - RANSAC_CONFIDENCE).ln() / no_good_sample.ln();
+        if k.is_finite() {
+            k.ceil() as usize
+        } else {
+            max_iterations
+        }
+    };
     let mut best_pose = *cam0_from_world_prior;
-    let (mut best_cost, _) = score(&best_pose);
-    let mut needed = max_iterations;
+    let (mut best_cost, prior_inliers) = score(&best_pose);
+    // The prior counts as a hypothesis for the stopping rule too: when the prediction is
+    // already good, a few samples confirm it instead of all `max_iterations`.
+    let mut needed = needed_for(prior_inliers);
     let mut iteration = 0;
     while iteration < needed.min(max_iterations) {
         iteration += 1;
@@ -759,18 +775,7 @@ fn ransac_pose(
             if cost < best_cost {
                 best_cost = cost;
                 best_pose = cam0_from_world;
-                let w = inliers as f64 / n as f64;
-                let no_good_sample = 1.0 - w * w * w;
-                needed = if no_good_sample <= 0.0 {
-                    0
-                } else {
-                    let k = (1.0 - RANSAC_CONFIDENCE).ln() / no_good_sample.ln();
-                    if k.is_finite() {
-                        k.ceil() as usize
-                    } else {
-                        max_iterations
-                    }
-                };
+                needed = needed.min(needed_for(inliers));
             }
         }
     }
@@ -1129,23 +1134,37 @@ fn real_roots(coefficients: &[f64]) -> Vec<f64> {
         if f_lo.signum() == f_hi.signum() {
             continue;
         }
+        // Safeguarded Newton: a Newton step while it stays inside the bracket, else
+        // bisection. The bracket shrinks every iteration, so it converges like bisection
+        // at worst and quadratically near a simple root (a handful of steps instead of
+        // the ~60 of pure bisection; P3P runs this inside RANSAC).
+        let mut x = 0.5 * (lo + hi);
         for _ in 0..200 {
-            let mid = 0.5 * (lo + hi);
-            if mid <= lo || mid >= hi {
+            let f = poly_eval(&c, x);
+            if f == 0.0 {
+                lo = x;
+                hi = x;
                 break;
             }
-            let f_mid = poly_eval(&c, mid);
-            if f_mid == 0.0 {
-                lo = mid;
-                hi = mid;
-                break;
-            }
-            if f_mid.signum() == f_lo.signum() {
-                lo = mid;
-                f_lo = f_mid;
+            if f.signum() == f_lo.signum() {
+                lo = x;
+                f_lo = f;
             } else {
-                hi = mid;
+                hi = x;
             }
+            let d = poly_eval(&derivative, x);
+            let newton = x - f / d;
+            let next = if d != 0.0 && newton > lo && newton < hi {
+                newton
+            } else {
+                0.5 * (lo + hi)
+            };
+            if next <= lo || next >= hi || (next - x).abs() <= 4.0 * f64::EPSILON * x.abs() {
+                lo = next.clamp(lo, hi);
+                hi = lo;
+                break;
+            }
+            x = next;
         }
         roots.push(0.5 * (lo + hi));
     }

@@ -638,12 +638,14 @@ impl ChunkGrouper {
 
     /// Writes one group as a chunk and flushes the file.
     fn flush(&mut self, family: Family, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
-        let group = std::mem::take(&mut self.groups[family.index()]);
+        let group = &mut self.groups[family.index()];
         if group.messages.is_empty() {
             return Ok(0);
         }
+        group.bytes = 0;
         let mut released = 0;
-        for m in &group.messages {
+        // Drained, not replaced: the buffer keeps its capacity from chunk to chunk.
+        for m in group.messages.drain(..) {
             let header = MessageHeader {
                 channel_id: m.channel_id,
                 sequence: m.sequence,
