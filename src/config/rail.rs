@@ -269,6 +269,18 @@ mod tests {
     }
 
     #[test]
+    fn the_euroc_variant_differs_only_in_its_camera() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        let rail = load_rail_experiment(&root.join("rail.toml")).unwrap();
+        let euroc = load_rail_experiment(&root.join("rail-euroc.toml")).unwrap();
+        assert_eq!(rail.scene, euroc.scene);
+        assert_eq!(rail.motion, euroc.motion);
+        let camera = euroc.profile.rail.unwrap().stereo.camera.left;
+        assert_eq!(camera.fx, 458.654);
+        assert_eq!(camera.k1, -0.28340811);
+    }
+
+    #[test]
     fn every_shipped_aspect_experiment_parses() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail-aspects");
         let mut n = 0;

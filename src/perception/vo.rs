@@ -282,6 +282,13 @@ impl StereoVo {
             Some(p) => self.world_from_cam0 * p.cam0_prev_from_cam0,
             None => self.world_from_cam0,
         };
+        // Renormalised: while lost, poses are chained frame after frame, and a caller that
+        // forms the prediction as `previous⁻¹ · predicted` squares any norm error of the
+        // quaternion per frame (found on a 45 s loss: the norm reached 1e2 and then NaN).
+        let world_from_cam0_predicted = Isometry3::from_parts(
+            world_from_cam0_predicted.translation,
+            UnitQuaternion::new_normalize(*world_from_cam0_predicted.rotation.quaternion()),
+        );
         let rotation_prior = prediction.map(|_| world_from_cam0_predicted.rotation);
 
         let present: HashSet<u64> = observations.iter().map(|o| o.id).collect();
@@ -1678,6 +1685,36 @@ mod tests {
         assert_eq!(lost.state, TrackingState::Lost);
         assert_eq!(lost.world_from_cam0, start);
         assert_eq!(vo.landmark_count(), 0);
+    }
+
+    /// A long loss with the prediction formed as `previous⁻¹ · predicted` (as the rail loop
+    /// does from its IMU integrator): the pose stays a rigid motion. Before the pose was
+    /// renormalised, the quaternion's norm error squared every frame and the pose became
+    /// NaN after about 50 lost frames.
+    #[test]
+    fn a_long_loss_keeps_the_pose_rigid() {
+        let camera = stereo();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let start = true_world_from_cam0(0, 0.025);
+        let mut vo = StereoVo::new(camera, VoConfig::default(), start).unwrap();
+        let step = Isometry3::from_parts(
+            Translation3::new(0.004, 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.001, -0.002, 0.0007),
+        );
+        let mut truth = start;
+        for _ in 0..2000 {
+            let previous = vo.world_from_cam0();
+            truth *= step;
+            let prediction = Prediction {
+                cam0_prev_from_cam0: previous.inverse() * truth,
+                rotation_only: false,
+            };
+            let estimate = vo.process(&[], Some(&prediction), &mut rng);
+            assert_eq!(estimate.state, TrackingState::Lost);
+        }
+        let pose = vo.world_from_cam0();
+        assert!((pose.rotation.quaternion().norm() - 1.0).abs() < 1e-12);
+        assert!((pose.translation.vector - truth.translation.vector).norm() < 1e-9);
     }
 
     /// Degenerate inputs end in Lost (or never leave it), never in a panic.
