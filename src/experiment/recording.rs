@@ -26,7 +26,7 @@ use crate::record::{
     Channel, Family, RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
 };
 use crate::scene::Scene;
-use crate::study::recording::RunInfo;
+use crate::study::recording::{RunInfo, write_run_header};
 
 pub struct RailRecorder {
     recorder: Recorder,
@@ -80,11 +80,7 @@ impl RailRecorder {
         let rail = b.channel::<RailCommand>("/rail/command", Family::State)?;
         let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
         let truth = b.channel::<PoseInFrame>("/ground_truth/base", Family::State)?;
-        let mut run = BTreeMap::from([
-            ("tool".to_string(), "gaze".to_string()),
-            ("version".to_string(), info.tool_version.clone()),
-            ("backend".to_string(), info.backend.clone()),
-            ("start_wall_time".to_string(), info.start_wall_time.clone()),
+        let run = BTreeMap::from([
             ("seed".to_string(), exp.seed.to_string()),
             ("experiment_name".to_string(), exp.name.clone()),
             (
@@ -101,28 +97,7 @@ impl RailRecorder {
                 rig.belt.ticks_per_rev.to_string(),
             ),
         ]);
-        if let Some(rev) = &info.git_revision {
-            run.insert("git_revision".to_string(), rev.clone());
-        }
-        if let Some(file) = exp.sources.first() {
-            run.insert("experiment".to_string(), file.path.display().to_string());
-        }
-        b.metadata("gaze", run)?;
-        let config = serde_json::to_string(exp).map_err(|e| RecordError::Encode {
-            topic: "(metadata gaze.config)".to_string(),
-            reason: e.to_string(),
-        })?;
-        b.metadata(
-            "gaze.config",
-            BTreeMap::from([("experiment".to_string(), config)]),
-        )?;
-        for source in &exp.sources {
-            b.attach(
-                &source.path.display().to_string(),
-                "application/toml",
-                source.text.as_bytes(),
-            )?;
-        }
+        write_run_header(&mut b, info, run, ("experiment", exp), &exp.sources)?;
         let recorder = b.start()?;
         let camera = rig.stereo.camera.left;
         let frames = exp.pan_tilt.joints.map(|j| match j.role {

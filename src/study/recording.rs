@@ -17,7 +17,7 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 
-use super::{Row, Sink, Study};
+use super::{Row, Sink, SourceFile, Study};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole};
 use crate::record::messages::{
     EventKind, FeatureRecord, Features, FrameTransforms, GazeState, PanTiltValue, StudyBase,
@@ -41,6 +41,48 @@ pub struct RunInfo {
     pub backend: String,
     /// RFC 3339, UTC.
     pub start_wall_time: String,
+}
+
+/// Writes what every recording starts with: the `gaze` metadata record (`run`, completed
+/// with the tool's version, git revision and the experiment file), `gaze.config` (the
+/// resolved configuration as JSON under `config.0`), and the source files as attachments.
+pub fn write_run_header<T: serde::Serialize>(
+    b: &mut RecorderBuilder,
+    info: &RunInfo,
+    mut run: BTreeMap<String, String>,
+    config: (&str, &T),
+    sources: &[SourceFile],
+) -> Result<(), RecordError> {
+    run.insert("tool".to_string(), "gaze".to_string());
+    run.insert("version".to_string(), info.tool_version.clone());
+    run.insert("backend".to_string(), info.backend.clone());
+    run.insert("start_wall_time".to_string(), info.start_wall_time.clone());
+    if let Some(rev) = &info.git_revision {
+        run.insert("git_revision".to_string(), rev.clone());
+    }
+    if let Some(experiment) = sources.first() {
+        run.insert(
+            "experiment".to_string(),
+            experiment.path.display().to_string(),
+        );
+    }
+    b.metadata("gaze", run)?;
+    let json = serde_json::to_string(config.1).map_err(|e| RecordError::Encode {
+        topic: "(metadata gaze.config)".to_string(),
+        reason: e.to_string(),
+    })?;
+    b.metadata(
+        "gaze.config",
+        BTreeMap::from([(config.0.to_string(), json)]),
+    )?;
+    for source in sources {
+        b.attach(
+            &source.path.display().to_string(),
+            "application/toml",
+            source.text.as_bytes(),
+        )?;
+    }
+    Ok(())
 }
 
 /// Writes one run of a study (one base speed).
@@ -72,11 +114,7 @@ impl StudyRecorder {
         let base = b.channel::<StudyBase>("/study/base", Family::State)?;
         let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
         let features = b.channel::<Features>("/gaze/features", Family::State)?;
-        let mut run = BTreeMap::from([
-            ("tool".to_string(), "gaze".to_string()),
-            ("version".to_string(), info.tool_version.clone()),
-            ("backend".to_string(), info.backend.clone()),
-            ("start_wall_time".to_string(), info.start_wall_time.clone()),
+        let run = BTreeMap::from([
             ("seed".to_string(), study.seed.to_string()),
             ("study".to_string(), study.name.clone()),
             (
@@ -93,31 +131,7 @@ impl StudyRecorder {
                 speed_m_s.map_or("none".to_string(), |v| v.to_string()),
             ),
         ]);
-        if let Some(rev) = &info.git_revision {
-            run.insert("git_revision".to_string(), rev.clone());
-        }
-        if let Some(experiment) = study.sources.first() {
-            run.insert(
-                "experiment".to_string(),
-                experiment.path.display().to_string(),
-            );
-        }
-        b.metadata("gaze", run)?;
-        let config = serde_json::to_string(study).map_err(|e| RecordError::Encode {
-            topic: "(metadata gaze.config)".to_string(),
-            reason: e.to_string(),
-        })?;
-        b.metadata(
-            "gaze.config",
-            BTreeMap::from([("study".to_string(), config)]),
-        )?;
-        for source in &study.sources {
-            b.attach(
-                &source.path.display().to_string(),
-                "application/toml",
-                source.text.as_bytes(),
-            )?;
-        }
+        write_run_header(&mut b, info, run, ("study", study), &study.sources)?;
         let mut recorder = b.start()?;
         recorder.event(
             0,
