@@ -10,7 +10,7 @@ pub mod run;
 
 use serde::Serialize;
 
-use crate::config::RigProfile;
+use crate::config::{RailRig, RigProfile};
 use crate::controller::{ControllerConfig, PanTilt};
 use crate::perception::tracker::TrackerConfig;
 use crate::scene::SceneSpec;
@@ -66,6 +66,9 @@ pub struct RailExperiment {
     pub seed: u64,
     #[serde(skip)]
     pub profile: RigProfile,
+    /// The profile's rail rig (camera, IMU, belt, mount), here for the recorded
+    /// configuration; the same as `profile.rail`.
+    pub rig: RailRig,
     pub pan_tilt: PanTilt,
     pub inertia_kg_m2: [f64; 3],
     pub controller: ControllerConfig,
