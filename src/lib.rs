@@ -10,6 +10,7 @@
 //! Nothing below `commands` reads the wall clock or the environment: time and seeds are
 //! passed in, so the same seed gives the same run.
 
+pub mod analysis;
 pub mod commands;
 pub mod config;
 pub mod controller;

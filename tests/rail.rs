@@ -194,3 +194,75 @@ fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
         "{images_s} s of images after {elapsed_s} s"
     );
 }
+
+#[test]
+fn ground_truth_from_the_belt_matches_the_simulated_truth() {
+    use gaze::analysis::ground_truth::{Belt, base_positions};
+    use gaze::record::messages::PoseInFrame;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rail.mcap");
+    let o = gaze(&[
+        "run",
+        &rail(),
+        "--no-images",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut rec = Recording::open(&path).unwrap();
+    let belt = Belt::from_recording(&rec).unwrap();
+    let from_belt = base_positions(&mut rec).unwrap();
+    let truth = rec
+        .read::<PoseInFrame>("/ground_truth/base", 0..u64::MAX)
+        .unwrap();
+    let truth_at = |t: u64| {
+        truth.iter().find(|s| s.log_time_ns == t).map(|s| {
+            s.message
+                .pose
+                .as_ref()
+                .unwrap()
+                .position
+                .as_ref()
+                .unwrap()
+                .x
+        })
+    };
+    let mut compared = 0;
+    let mut worst: f64 = 0.0;
+    let mut furthest: f64 = 0.0;
+    for p in &from_belt {
+        if let Some(x) = truth_at(p.stamp_ns) {
+            worst = worst.max((p.position_m - x).abs());
+            furthest = furthest.max(p.position_m);
+            compared += 1;
+        }
+    }
+    eprintln!(
+        "{compared} belt statuses: worst |belt − truth| = {worst:.3e} m (half a tick = {:.3e} m); furthest {furthest:.4} m",
+        belt.metres_per_tick() / 2.0
+    );
+    assert!(compared > 1000);
+    assert!(
+        (furthest - 2.0).abs() < 0.01,
+        "the stroke is 2 m: {furthest}"
+    );
+    assert!(worst <= belt.metres_per_tick() / 2.0 + 1e-12);
+}
+
+#[test]
+fn ground_truth_needs_the_belt() {
+    use gaze::analysis::ground_truth::base_positions;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("study.mcap");
+    let study = root().join("experiments/seed/single-feature-discrete.toml");
+    let o = gaze(&[
+        "run",
+        study.to_str().unwrap(),
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut rec = Recording::open(&path).unwrap();
+    let err = base_positions(&mut rec).unwrap_err().to_string();
+    assert!(err.contains("pulley_diameter_m"), "{err}");
+}

@@ -1,0 +1,108 @@
+//! Ground truth from the belt servo (report §5.2): the base position along the rail from
+//! the belt servo's multi-turn present position, the pulley diameter and the encoder's
+//! ticks per revolution, zero at the first status, positive in the direction of the first
+//! stroke (world +x; the rig's convention: increasing ticks drive the cart toward +x).
+//!
+//! Resolution: one tick is `π d_p / ticks_per_rev` of belt (29 µm for the shipped rig), and
+//! the reading is the nearest tick, so the position is within half of that of the truth.
+
+use crate::record::messages::ServoStatus;
+use crate::record::{RecordError, Recording};
+
+#[derive(Debug, thiserror::Error)]
+pub enum GroundTruthError {
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error(
+        "{path}: no /servo/belt messages: the ground truth needs the belt servo's status (was the run recorded by gaze on a rail rig?)"
+    )]
+    NoBelt { path: String },
+    #[error(
+        "{path}: metadata gaze.{key} is missing or not a number ({value:?}); it is needed to turn belt ticks into metres"
+    )]
+    Metadata {
+        path: String,
+        key: &'static str,
+        value: Option<String>,
+    },
+}
+
+/// The base position at one belt status.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BasePosition {
+    pub stamp_ns: u64,
+    /// Along the rail from the start, m.
+    pub position_m: f64,
+}
+
+/// The belt's geometry as the recording states it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Belt {
+    pub pulley_diameter_m: f64,
+    pub ticks_per_rev: f64,
+}
+
+impl Belt {
+    pub fn metres_per_tick(&self) -> f64 {
+        std::f64::consts::PI * self.pulley_diameter_m / self.ticks_per_rev
+    }
+
+    /// Reads the belt's geometry from the recording's `gaze` metadata.
+    pub fn from_recording(recording: &Recording) -> Result<Belt, GroundTruthError> {
+        let path = recording.path().display().to_string();
+        let get = |key: &'static str| -> Result<f64, GroundTruthError> {
+            let value = recording
+                .metadata()
+                .get("gaze")
+                .and_then(|m| m.get(key))
+                .cloned();
+            value
+                .as_deref()
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .ok_or(GroundTruthError::Metadata {
+                    path: path.clone(),
+                    key,
+                    value,
+                })
+        };
+        Ok(Belt {
+            pulley_diameter_m: get("pulley_diameter_m")?,
+            ticks_per_rev: get("ticks_per_rev")?,
+        })
+    }
+}
+
+/// The base position along the rail at every belt status of the recording.
+pub fn base_positions(recording: &mut Recording) -> Result<Vec<BasePosition>, GroundTruthError> {
+    let belt = Belt::from_recording(recording)?;
+    let statuses = recording.read::<ServoStatus>("/servo/belt", 0..u64::MAX)?;
+    let Some(first) = statuses.first() else {
+        return Err(GroundTruthError::NoBelt {
+            path: recording.path().display().to_string(),
+        });
+    };
+    let ticks_at_start = first.message.present_position_ticks;
+    Ok(statuses
+        .iter()
+        .map(|s| BasePosition {
+            stamp_ns: s.log_time_ns,
+            position_m: (s.message.present_position_ticks - ticks_at_start) as f64
+                * belt.metres_per_tick(),
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tick_of_the_shipped_belt_is_29_micrometres() {
+        let belt = Belt {
+            pulley_diameter_m: 0.0382,
+            ticks_per_rev: 4096.0,
+        };
+        assert!((belt.metres_per_tick() - 2.9299e-5).abs() < 1e-9);
+    }
+}
