@@ -266,3 +266,56 @@ fn ground_truth_needs_the_belt() {
     let err = base_positions(&mut rec).unwrap_err().to_string();
     assert!(err.contains("pulley_diameter_m"), "{err}");
 }
+
+#[test]
+fn a_set_of_runs_gaze_both_and_repeated_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("set");
+    let o = gaze(&[
+        "run",
+        &rail(),
+        "--gaze",
+        "both",
+        "--repeat",
+        "2",
+        "--seed",
+        "5",
+        "--no-images",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let runs = doc["runs"].as_array().unwrap();
+    let keys: Vec<(String, u64)> = runs
+        .iter()
+        .map(|r| {
+            (
+                r["gaze"].as_str().unwrap().to_string(),
+                r["seed"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    let expected = [("off", 5), ("on", 5), ("off", 6), ("on", 6)];
+    assert_eq!(keys, expected.map(|(g, s)| (g.to_string(), s)).to_vec());
+    for (g, s) in [
+        ("baseline", 5),
+        ("active", 5),
+        ("baseline", 6),
+        ("active", 6),
+    ] {
+        assert!(out.join(format!("rail-{g}-seed{s}.mcap")).exists());
+    }
+    // A set needs a directory; studies run one setting at a time.
+    let file = gaze(&["run", &rail(), "--gaze", "both", "--out", "x.mcap"]);
+    assert_eq!(file.status.code(), Some(2), "{}", stderr(&file));
+    let study = root().join("experiments/seed/beta-on.toml");
+    let o = gaze(&["run", study.to_str().unwrap(), "--repeat", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("for rail experiments"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -49,12 +49,18 @@ pub struct Args {
     /// Rail experiments: leave the camera images out of the recording.
     #[arg(long)]
     pub no_images: bool,
+    /// Rail experiments: run N seeds, from `--seed` (or the file's) upward, one recording
+    /// each into the `--out` directory.
+    #[arg(long, value_name = "N")]
+    pub repeat: Option<u32>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum GazeSwitch {
     On,
     Off,
+    /// Both, baseline first (rail experiments).
+    Both,
 }
 
 pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
@@ -66,6 +72,13 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let text = std::fs::read_to_string(&args.experiment).unwrap_or_default();
     if crate::config::is_rail_experiment(&text) {
         return run_rail(ctx, args);
+    }
+    if args.gaze == Some(GazeSwitch::Both) || args.repeat.is_some() {
+        let message = format!(
+            "{}: --gaze both and --repeat are for rail experiments; run a study once per setting",
+            args.experiment.display()
+        );
+        return Err(UsageError(message).into());
     }
     let mut study =
         crate::config::load_experiment(&args.experiment).context("cannot load the experiment")?;
@@ -149,39 +162,110 @@ fn recorder_options(pace: Option<f64>) -> RecorderOptions {
     }
 }
 
-/// The rail experiment on the simulated rig.
+/// The rail experiment on the simulated rig: one run, or with `--gaze both` and/or
+/// `--repeat N` a set (seeds from `--seed` upward), each its own recording.
 fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
-    let mut exp = crate::config::load_rail_experiment(&args.experiment)
+    let base = crate::config::load_rail_experiment(&args.experiment)
         .context("cannot load the experiment")?;
-    if let Some(g) = args.gaze {
-        exp.controller.gaze_on = g == GazeSwitch::On;
+    let gazes = match args.gaze {
+        None => vec![base.controller.gaze_on],
+        Some(GazeSwitch::On) => vec![true],
+        Some(GazeSwitch::Off) => vec![false],
+        Some(GazeSwitch::Both) => vec![false, true],
+    };
+    let repeat = args.repeat.unwrap_or(1);
+    if repeat == 0 {
+        return Err(UsageError("--repeat 0: must be at least 1".to_string()).into());
     }
-    if let Some(seed) = args.seed {
-        exp.seed = seed;
-    }
-    let images = exp.recording.images && !args.no_images;
+    let first_seed = args.seed.unwrap_or(base.seed);
+    let runs: Vec<(bool, u64)> = (0..repeat)
+        .flat_map(|k| gazes.iter().map(move |g| (*g, first_seed + u64::from(k))))
+        .collect();
     let started = SystemTime::now();
-    let path = output_paths(
-        args.out.as_deref(),
-        &exp.name,
-        exp.controller.gaze_on,
-        &[None],
-        started,
-    )
-    .remove(0);
-    prepare_outputs(std::slice::from_ref(&path), args.force)?;
+    let paths: Vec<PathBuf> = if runs.len() == 1 {
+        output_paths(args.out.as_deref(), &base.name, runs[0].0, &[None], started)
+    } else {
+        let dir = match args.out.as_deref() {
+            Some(out) if out.extension().is_some_and(|e| e == "mcap") => {
+                let message = format!(
+                    "--out {}: a set of runs (--gaze both, --repeat) needs a directory",
+                    out.display()
+                );
+                return Err(UsageError(message).into());
+            }
+            Some(dir) => dir.to_path_buf(),
+            None => PathBuf::from("runs").join(format!("{}-{}", base.name, compact_stamp(started))),
+        };
+        runs.iter()
+            .map(|(g, seed)| {
+                let gaze = if *g { "active" } else { "baseline" };
+                dir.join(format!("{}-{gaze}-seed{seed}.mcap", base.name))
+            })
+            .collect()
+    };
+    prepare_outputs(&paths, args.force)?;
     let info = RunInfo {
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
         git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
         backend: "sim".to_string(),
         start_wall_time: humantime::format_rfc3339_seconds(started).to_string(),
     };
-    let mut recorder =
-        RailRecorder::create(&path, recorder_options(args.pace), &exp, images, &info)
-            .map_err(usage_if_exists)
-            .context("cannot start the recording")?;
+    let mut results = Vec::new();
+    let mut dropped_total = 0;
+    for ((gaze_on, seed), path) in runs.iter().zip(&paths) {
+        let mut exp = base.clone();
+        exp.controller.gaze_on = *gaze_on;
+        exp.seed = *seed;
+        let images = exp.recording.images && !args.no_images;
+        let (summary, report, dropped) = rail_once(ctx, &args, &exp, images, path, &info)?;
+        dropped_total += dropped;
+        results.push(json!({
+            "gaze": if exp.controller.gaze_on { "on" } else { "off" },
+            "seed": exp.seed,
+            "images": images,
+            "summary": summary,
+            "images_dropped": dropped,
+            "recordings": [report],
+        }));
+        if !args.json {
+            print_rail(&args.experiment, &exp, &summary, dropped);
+        }
+    }
+    if args.json {
+        let mut doc = if results.len() == 1 {
+            results.remove(0)
+        } else {
+            json!({ "runs": results })
+        };
+        doc["experiment"] = json!(args.experiment.display().to_string());
+        doc["name"] = json!(base.name);
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    }
+    if dropped_total > 0 {
+        eprintln!("gaze: {dropped_total} images were dropped (the disk did not keep up)");
+        return Ok(Outcome::DataLost);
+    }
+    Ok(Outcome::Success)
+}
+
+/// One rail run into `path`: the recording, the loop with its progress bar, the summary.
+fn rail_once(
+    ctx: &Context,
+    args: &Args,
+    exp: &crate::experiment::RailExperiment,
+    images: bool,
+    path: &Path,
+    info: &RunInfo,
+) -> anyhow::Result<(
+    crate::experiment::run::RailSummary,
+    crate::record::RecorderReport,
+    u64,
+)> {
+    let mut recorder = RailRecorder::create(path, recorder_options(args.pace), exp, images, info)
+        .map_err(usage_if_exists)
+        .context("cannot start the recording")?;
     eprintln!("gaze: recording to {}", path.display());
-    let mut rig = SimRig::new(&exp).context("cannot build the simulated rig")?;
+    let mut rig = SimRig::new(exp).context("cannot build the simulated rig")?;
     let duration_s = exp.motion.duration_s();
     let bar = ctx.stderr_is_terminal.then(|| {
         let bar = ProgressBar::new((duration_s * 1000.0) as u64);
@@ -208,7 +292,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             }
         }
     };
-    let summary = crate::experiment::run::run(&exp, &mut rig, &mut recorder, &mut progress)
+    let summary = crate::experiment::run::run(exp, &mut rig, &mut recorder, &mut progress)
         .context("the rail experiment failed")?;
     if let Some(bar) = &bar {
         bar.finish_and_clear();
@@ -224,48 +308,46 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         path.display(),
         summary.duration_s / wall_s
     );
-    if args.json {
-        let doc = json!({
-            "experiment": args.experiment.display().to_string(),
-            "name": exp.name,
-            "gaze": if exp.controller.gaze_on { "on" } else { "off" },
-            "seed": exp.seed,
-            "images": images,
-            "summary": summary,
-            "images_dropped": dropped,
-            "recordings": [report],
-        });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        let s = &summary;
-        println!(
-            "{} — {} (gaze {}, seed {})",
-            args.experiment.display(),
-            exp.name,
-            if exp.controller.gaze_on { "on" } else { "off" },
-            exp.seed
-        );
-        println!("duration        {:.1} s, {} frames", s.duration_s, s.frames);
-        println!(
-            "tracking lost   {:.2} s in {} intervals",
-            s.tracking_lost_s, s.tracking_lost_intervals
-        );
-        println!(
-            "tracked         {:.1} features per frame (minimum {})",
-            s.tracked_features_mean, s.tracked_features_min
-        );
-        println!("S               {:.2} (mean)", s.score_mean);
-        println!(
-            "VO error        final {:.3} m, RMS {:.3} m, max {:.3} m over {:.2} m travelled",
-            s.final_vo_error_m, s.rms_vo_error_m, s.max_vo_error_m, s.distance_m
-        );
-        println!("images dropped  {dropped}");
-    }
-    if dropped > 0 {
-        eprintln!("gaze: {dropped} images were dropped (the disk did not keep up)");
-        return Ok(Outcome::DataLost);
-    }
-    Ok(Outcome::Success)
+    Ok((summary, report, dropped))
+}
+
+fn print_rail(
+    experiment: &Path,
+    exp: &crate::experiment::RailExperiment,
+    s: &crate::experiment::run::RailSummary,
+    dropped: u64,
+) {
+    println!(
+        "{} — {} (gaze {}, seed {})",
+        experiment.display(),
+        exp.name,
+        if exp.controller.gaze_on { "on" } else { "off" },
+        exp.seed
+    );
+    println!("duration        {:.1} s, {} frames", s.duration_s, s.frames);
+    println!(
+        "tracking lost   {:.2} s in {} intervals",
+        s.tracking_lost_s, s.tracking_lost_intervals
+    );
+    println!(
+        "tracked         {:.1} features per frame (minimum {})",
+        s.tracked_features_mean, s.tracked_features_min
+    );
+    println!("S               {:.2} (mean)", s.score_mean);
+    println!(
+        "VO error        final {:.3} m, RMS {:.3} m, max {:.3} m over {:.2} m travelled",
+        s.final_vo_error_m, s.rms_vo_error_m, s.max_vo_error_m, s.distance_m
+    );
+    println!("images dropped  {dropped}");
+}
+
+/// `20261212T091028Z`: the UTC start time for file names.
+fn compact_stamp(started: SystemTime) -> String {
+    humantime::format_rfc3339_seconds(started)
+        .to_string()
+        .chars()
+        .filter(|c| !matches!(c, '-' | ':'))
+        .collect()
 }
 
 /// One output file per base speed.
@@ -294,11 +376,7 @@ fn output_paths(
             .map(|v| dir.join(format!("{name}-{gaze}{}.mcap", suffix(v))))
             .collect(),
         None => {
-            let stamp: String = humantime::format_rfc3339_seconds(started)
-                .to_string()
-                .chars()
-                .filter(|c| !matches!(c, '-' | ':'))
-                .collect();
+            let stamp = compact_stamp(started);
             speeds
                 .iter()
                 .map(|v| {
