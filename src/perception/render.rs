@@ -3,9 +3,9 @@
 //! run on). Not photo-realistic, and not what the tracker measures from (the tracker works
 //! on the scene directly).
 //!
-//! Each feature in front of the camera is drawn as a small checker corner whose size falls
-//! with distance (a 6 cm target), shaded by its id, on a vertical-gradient background with
-//! sensor noise. The noise comes from a tile made once from the seed and offset per frame,
+//! Each feature in front of the camera (and on the visible side of its surface) is drawn
+//! as a small checker corner whose size falls with distance (a 6 cm target), shaded by its
+//! id, on a vertical-gradient background with sensor noise. The noise comes from a tile made once from the seed and offset per frame,
 //! so rendering costs a copy and a few hundred stamps, not a random draw per pixel. The
 //! same seed, pose and frame give the same image, byte for byte.
 
@@ -69,7 +69,14 @@ impl Renderer {
         for y in 0..h {
             out.extend_from_slice(&self.background[y * stride + shift..y * stride + shift + w]);
         }
+        let camera_in_world = camera_from_world.inverse().translation.vector;
         for f in features {
+            // A surface seen from behind hides its features.
+            if let Some(normal) = f.normal_in_world
+                && normal.dot(&(camera_in_world - f.position_in_world)) <= 0.0
+            {
+                continue;
+            }
             let p = camera_from_world
                 .transform_point(&Point3::from(f.position_in_world))
                 .coords;
@@ -133,5 +140,13 @@ mod tests {
             "dark and light quadrants"
         );
         assert_eq!(at(&a, 10, 10), at(&empty, 10, 10), "background elsewhere");
+        // The same feature on a surface facing away is not drawn.
+        let mut hidden = Vec::new();
+        let away = [Feature {
+            normal_in_world: Some(Vector3::new(0.0, 0.0, 1.0)),
+            ..features[0]
+        }];
+        renderer.render(&camera, &Isometry3::identity(), &away, 5, &mut hidden);
+        assert_eq!(hidden, empty);
     }
 }
