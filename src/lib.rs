@@ -5,8 +5,9 @@
 //! Rooms: [`geometry`] (screw theory, the pan-tilt chain), [`config`] (TOML files into
 //! validated configuration), [`controller`] (the virtual model), [`scene`] (feature sets),
 //! [`study`] (the report's chapter-4 studies), [`record`] (MCAP recordings), [`rig`] (the
-//! rail profile and servo models), [`perception`] (camera, tracker, IMU, VO) and
-//! [`commands`] (one file per subcommand).
+//! rail profile and servo models), [`perception`] (camera, tracker, IMU, VO), [`analysis`]
+//! (ground truth, trajectory metrics computed as evo computes them) and [`commands`] (one
+//! file per subcommand).
 //! Nothing below `commands` reads the wall clock or the environment: time and seeds are
 //! passed in, so the same seed gives the same run.
 
