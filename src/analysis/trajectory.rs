@@ -1238,6 +1238,36 @@ mod tests {
     }
 
     #[test]
+    fn rpe_pairs_come_from_the_estimate_unless_asked_otherwise() {
+        // 2.1 m of path: every 2nd estimate pose (1.1 m steps), every 3rd reference pose.
+        let (reference, estimate) = stretched_pair(10);
+        let delta = RpeDelta::Metres {
+            delta_m: 2.1,
+            rel_tol: 0.1,
+        };
+        let options = RpeOptions {
+            delta,
+            ..RpeOptions::default()
+        };
+        assert_eq!(
+            rpe_translation(&reference, &estimate, options)
+                .unwrap()
+                .len(),
+            4
+        );
+        let from_reference = RpeOptions {
+            pairs_from_reference: true,
+            ..options
+        };
+        assert_eq!(
+            rpe_translation(&reference, &estimate, from_reference)
+                .unwrap()
+                .len(),
+            3
+        );
+    }
+
+    #[test]
     fn final_drift_is_the_end_point_error_over_the_path_length() {
         let reference = stamped(&(0..11).map(|i| i as f64).collect::<Vec<_>>());
         let estimate = with_poses(&reference, |p| {
