@@ -118,6 +118,11 @@ impl RecorderOptions {
             .compression_threads(0)
             // Chunks end where the groups say, never in the middle of a group.
             .chunk_size(None)
+            // Each chunk is built in memory and written whole. Written in place (the
+            // default), a chunk starts with a placeholder length of 2⁶⁴ − 1 that is patched
+            // when it ends, so a process killed meanwhile leaves a record that readers (the
+            // Python mcap reader among them) take for corruption rather than truncation.
+            .disable_seeking(true)
             .profile("")
             .library(concat!("gaze ", env!("CARGO_PKG_VERSION")))
     }
