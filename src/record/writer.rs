@@ -235,7 +235,9 @@ impl RecorderBuilder {
         self.writer
             .flush()
             .map_err(|source| mcap_error(&self.path, source))?;
-        let (tx, rx) = mpsc::sync_channel::<Job>(self.options.state_queue_messages);
+        // A job is an image or a batch of state messages.
+        let jobs = (self.options.state_queue_messages / STATE_BATCH).max(16);
+        let (tx, rx) = mpsc::sync_channel::<Job>(jobs);
         let image_bytes = Arc::new(Budget::default());
         let mut grouper = ChunkGrouper::new(&self.options);
         let path = self.path.clone();
@@ -252,6 +254,12 @@ impl RecorderBuilder {
                         Ok(Job::Message(family, message)) => {
                             let released = grouper.push(family, message, &mut writer)?;
                             thread_image_bytes.release(released);
+                        }
+                        Ok(Job::States(batch)) => {
+                            for message in batch {
+                                let released = grouper.push(Family::State, message, &mut writer)?;
+                                thread_image_bytes.release(released);
+                            }
                         }
                         Ok(Job::Finish(metadata)) => {
                             grouper.flush_all(&mut writer)?;
@@ -293,6 +301,8 @@ impl RecorderBuilder {
             images_dropped: 0,
             last_drop_event_ns: None,
             stalls: 0,
+            batch: Vec::with_capacity(STATE_BATCH),
+            batch_first_ns: 0,
         })
     }
 }
@@ -371,7 +381,16 @@ pub struct Recorder {
     images_dropped: u64,
     last_drop_event_ns: Option<u64>,
     stalls: u64,
+    /// State messages not yet queued, and the log time of the first of them.
+    batch: Vec<Pending>,
+    batch_first_ns: u64,
 }
+
+/// State messages are queued in batches of at most this many …
+const STATE_BATCH: usize = 64;
+/// … or spanning at most this much log time (ns), so that a batch never holds more than a
+/// small fraction of what a crash may lose.
+const STATE_BATCH_NS: u64 = 10_000_000;
 
 /// What a finished recording holds and lost.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -463,6 +482,19 @@ impl Recorder {
             data,
             budget_bytes,
         };
+        if family == Family::State {
+            if self.batch.is_empty() {
+                self.batch_first_ns = stamp_ns;
+            }
+            self.batch.push(message);
+            self.counts[index] += 1;
+            if self.batch.len() >= STATE_BATCH || stamp_ns >= self.batch_first_ns + STATE_BATCH_NS {
+                self.send_batch()?;
+            }
+            return Ok(true);
+        }
+        // An image goes after the state messages logged before it.
+        self.send_batch()?;
         let tx = self.tx.as_ref().expect("the sender lives until finish");
         let job = Job::Message(family, message);
         let sent = match tx.try_send(job) {
@@ -484,6 +516,27 @@ impl Recorder {
         }
         self.counts[index] += 1;
         Ok(true)
+    }
+
+    /// Queues the batched state messages (waiting, counted as a stall, if the queue is
+    /// full: state is never dropped).
+    fn send_batch(&mut self) -> Result<(), RecordError> {
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(STATE_BATCH));
+        let Some(tx) = self.tx.as_ref() else {
+            return Err(self.writer_stopped());
+        };
+        let sent = match tx.try_send(Job::States(batch)) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(job)) => {
+                self.stalls += 1;
+                tx.send(job).map_err(|_| ())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(()),
+        };
+        sent.map_err(|()| self.writer_stopped())
     }
 
     fn drop_image(&mut self, index: usize, stamp_ns: u64) -> Result<bool, RecordError> {
@@ -524,6 +577,7 @@ impl Recorder {
 
     /// Writes what is queued, the drop counts as a metadata record, and the summary.
     pub fn finish(mut self) -> Result<RecorderReport, RecordError> {
+        self.send_batch()?;
         let report = RecorderReport {
             path: self.path.clone(),
             messages: self
@@ -565,6 +619,9 @@ impl Drop for Recorder {
     /// Without `finish` (an error or a panic upstream) the writer still writes what it has
     /// and an index; wait for it so that the process does not exit first.
     fn drop(&mut self) {
+        if self.tx.is_some() {
+            let _ = self.send_batch();
+        }
         self.tx = None;
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
@@ -574,6 +631,8 @@ impl Drop for Recorder {
 
 enum Job {
     Message(Family, Pending),
+    /// State messages, in order (batched to spare the two threads a wake-up per message).
+    States(Vec<Pending>),
     Finish(Metadata),
 }
 
