@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::{RailExperiment, Rig, RigError};
-use crate::controller::{Controller, ControllerError, FeatureInCamera, FeatureTerm, JointRole};
+use crate::controller::{Controller, ControllerError, FeatureInCamera, FeatureTerm};
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
 use crate::perception::tracker::{TrackedFeature, Tracker};
 use crate::perception::vo::{Prediction, StereoObservation, StereoVo, TrackingState, VoConfig};
@@ -438,12 +438,4 @@ impl Stats {
             gimbal_travel_rad: self.gimbal_travel_rad,
         }
     }
-}
-
-/// Joint angles by role, for recording.
-pub fn by_role(exp: &RailExperiment, q: &[f64; 2]) -> (f64, f64) {
-    (
-        q[exp.pan_tilt.joint(JointRole::Pan)],
-        q[exp.pan_tilt.joint(JointRole::Tilt)],
-    )
 }
