@@ -1,18 +1,18 @@
 //! The `gaze` binary at its process boundary: exit codes, stdout/stderr discipline, and
 //! the errors for bad experiment files (file, field and value named; exit code 2).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
+
+mod common;
+
+use common::{gaze_in, root, seed, stderr};
 
 /// Runs `gaze` in a fresh temporary directory, so that recordings made without `--out`
 /// (into `runs/`) go nowhere that lasts.
 fn gaze(args: &[&str]) -> Output {
     let cwd = tempfile::tempdir().unwrap();
-    Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(args)
-        .current_dir(cwd.path())
-        .output()
-        .expect("gaze runs")
+    gaze_in(cwd.path(), args)
 }
 
 /// The JSON document of a run without its `recordings` (their paths carry the start time).
@@ -20,18 +20,6 @@ fn summary(o: &Output) -> serde_json::Value {
     let mut doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     doc.as_object_mut().unwrap().remove("recordings");
     doc
-}
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn seed(name: &str) -> String {
-    root()
-        .join("experiments/seed")
-        .join(name)
-        .display()
-        .to_string()
 }
 
 /// A copy of a seed experiment in a temporary directory, edited by `edit`, with its profile
@@ -46,10 +34,6 @@ fn edited(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
     let path = dir.join(name);
     std::fs::write(&path, edit(text)).unwrap();
     path.display().to_string()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 #[test]

@@ -2,41 +2,16 @@
 //! every topic of DESIGN.md §5 at its rate, the independent reader accepts the file, the
 //! summary prints, and the same seed gives the same messages.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use gaze::record::Recording;
 
-fn gaze(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(args)
-        .output()
-        .expect("gaze runs")
-}
+mod common;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use common::{gaze, root, stderr, validate};
 
 fn rail() -> String {
     root().join("experiments/rail.toml").display().to_string()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn validate(path: &Path) -> serde_json::Value {
-    let python = std::env::var_os("GAZE_PYTHON").expect(
-        "GAZE_PYTHON is not set: run the tests with scripts/test.sh, which makes the virtualenv",
-    );
-    let o = Command::new(python)
-        .arg(root().join("tests/validate_mcap.py"))
-        .arg(path)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "validator: {}", stderr(&o));
-    serde_json::from_slice(&o.stdout).unwrap()
 }
 
 #[test]
@@ -89,7 +64,7 @@ fn the_rail_run_records_every_topic_at_its_rate() {
         let r = rate(topic);
         assert!((r - hz).abs() < 0.01 * hz, "{topic}: {r} Hz, expected {hz}");
     }
-    let v = validate(&path);
+    let v = validate(&path, false);
     assert_eq!(v["messages"], info.messages);
 }
 

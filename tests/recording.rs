@@ -8,61 +8,15 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use gaze::record::messages::GazeState;
 use gaze::record::{RecorderOptions, Recording, synthetic};
 
-fn gaze(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(args)
-        .output()
-        .expect("gaze runs")
-}
+mod common;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn seed(name: &str) -> String {
-    root()
-        .join("experiments/seed")
-        .join(name)
-        .display()
-        .to_string()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn python() -> PathBuf {
-    match std::env::var_os("GAZE_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => panic!(
-            "GAZE_PYTHON is not set: run the tests with scripts/test.sh, which makes a \
-             virtualenv with mcap, mcap-protobuf-support and jsonschema"
-        ),
-    }
-}
-
-/// Runs the independent validator; returns its JSON report (panics with its errors).
-fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
-    let mut cmd = Command::new(python());
-    cmd.arg(root().join("tests/validate_mcap.py")).arg(path);
-    if allow_truncated {
-        cmd.arg("--allow-truncated");
-    }
-    let o = cmd.output().expect("python runs");
-    assert!(
-        o.status.success(),
-        "validator rejected {}:\n{}",
-        path.display(),
-        stderr(&o)
-    );
-    serde_json::from_slice(&o.stdout).expect("validator prints JSON")
-}
+use common::{gaze, root, seed, stderr, validate};
 
 #[test]
 fn every_topic_passes_the_independent_reader() {

@@ -1,0 +1,70 @@
+//! Helpers shared by the integration tests: running the `gaze` binary, the shipped files,
+//! and the independent MCAP validator (`tests/validate_mcap.py`, run with `GAZE_PYTHON`,
+//! the virtualenv interpreter that `scripts/test.sh` makes).
+
+// Each test crate uses its own subset of these.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `gaze` in the current directory.
+pub fn gaze(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(args)
+        .output()
+        .expect("gaze runs")
+}
+
+/// Runs `gaze` in `cwd` (recordings made without `--out` go to `cwd/runs/`).
+pub fn gaze_in(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("gaze runs")
+}
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A chapter-4 study file, as a string argument.
+pub fn seed(name: &str) -> String {
+    root()
+        .join("experiments/seed")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn python() -> PathBuf {
+    match std::env::var_os("GAZE_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => panic!(
+            "GAZE_PYTHON is not set: run the tests with scripts/test.sh, which makes a \
+             virtualenv with mcap, mcap-protobuf-support and jsonschema"
+        ),
+    }
+}
+
+/// Runs the independent validator; returns its JSON report (panics with its errors).
+pub fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
+    let mut cmd = Command::new(python());
+    cmd.arg(root().join("tests/validate_mcap.py")).arg(path);
+    if allow_truncated {
+        cmd.arg("--allow-truncated");
+    }
+    let o = cmd.output().expect("python runs");
+    assert!(
+        o.status.success(),
+        "validator rejected {}:\n{}",
+        path.display(),
+        stderr(&o)
+    );
+    serde_json::from_slice(&o.stdout).expect("validator prints JSON")
+}
