@@ -2,13 +2,11 @@
 //! every topic of DESIGN.md §5 at its rate, the independent reader accepts the file, the
 //! summary prints, and the same seed gives the same messages.
 
-use std::process::Command;
-
 use gaze::record::Recording;
 
 mod common;
 
-use common::{gaze, root, stderr, validate};
+use common::{gaze, root, run_and_kill, stderr, validate};
 
 fn rail() -> String {
     root().join("experiments/rail.toml").display().to_string()
@@ -119,32 +117,13 @@ fn same_seed_same_messages_and_gaze_off_holds_the_neutral_pose() {
 
 #[test]
 fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
-    use std::io::{BufRead, BufReader};
-    use std::process::Stdio;
-    use std::time::{Duration, Instant};
+    use std::time::Duration;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args([
-            "run",
-            &rail(),
-            "--pace",
-            "1",
-            "--out",
-            path.to_str().unwrap(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines.next().unwrap().unwrap();
-    assert!(line.contains("recording to"), "{line}");
-    let started = Instant::now();
-    std::thread::sleep(Duration::from_secs(3));
-    child.kill().unwrap(); // SIGKILL
-    let elapsed_s = started.elapsed().as_secs_f64();
-    child.wait().unwrap();
+    let elapsed_s = run_and_kill(
+        &[&rail(), "--pace", "1", "--out", path.to_str().unwrap()],
+        Duration::from_secs(3),
+    );
     let o = gaze(&["info", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("recovered"), "{}", stderr(&o));

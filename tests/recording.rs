@@ -6,17 +6,15 @@
 //! The Python tests need `GAZE_PYTHON`, the interpreter of a virtualenv with those packages;
 //! `scripts/test.sh` (the README's test command) makes one in a temporary directory.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use gaze::record::messages::GazeState;
 use gaze::record::{RecorderOptions, Recording, synthetic};
 
 mod common;
 
-use common::{gaze, root, seed, stderr, validate};
+use common::{gaze, root, run_and_kill, seed, stderr, validate};
 
 #[test]
 fn every_topic_passes_the_independent_reader() {
@@ -167,22 +165,17 @@ fn a_killed_run_loses_at_most_the_last_second() {
     let earlier_bytes = std::fs::read(&earlier).unwrap();
 
     let killed = out.join("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(["run", long_experiment(dir.path()).to_str().unwrap()])
-        .args(["--out", killed.to_str().unwrap(), "--pace", "1"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // The run's clock starts when the recording does.
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines.next().unwrap().unwrap();
-    assert!(line.contains("recording to"), "{line}");
-    let started = Instant::now();
-    std::thread::sleep(Duration::from_secs(3));
-    child.kill().unwrap(); // SIGKILL
-    let elapsed_s = started.elapsed().as_secs_f64();
-    child.wait().unwrap();
+    let long = long_experiment(dir.path());
+    let elapsed_s = run_and_kill(
+        &[
+            long.to_str().unwrap(),
+            "--out",
+            killed.to_str().unwrap(),
+            "--pace",
+            "1",
+        ],
+        Duration::from_secs(3),
+    );
 
     let o = gaze(&["info", killed.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -68,3 +68,27 @@ pub fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
     );
     serde_json::from_slice(&o.stdout).expect("validator prints JSON")
 }
+
+/// Starts `gaze run ARGS`, waits for its `recording to` line (the run's clock starts with
+/// the recording), lets it run `after`, and kills it with SIGKILL. Returns the seconds
+/// between the line and the kill.
+pub fn run_and_kill(args: &[&str], after: std::time::Duration) -> f64 {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .arg("run")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("gaze starts");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines.next().unwrap().unwrap();
+    assert!(line.contains("recording to"), "{line}");
+    let started = std::time::Instant::now();
+    std::thread::sleep(after);
+    child.kill().unwrap(); // SIGKILL
+    let elapsed_s = started.elapsed().as_secs_f64();
+    child.wait().unwrap();
+    elapsed_s
+}
