@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Creates a Python virtualenv holding the packages that tests/validate_mcap.py needs
-# (mcap, mcap-protobuf-support, jsonschema; pinned to the versions tested) and prints the
-# path of its python.
+# (mcap, mcap-protobuf-support, jsonschema) and tests/evo_check.py needs (evo), pinned to
+# the versions tested, and prints the path of its python.
 # Usage: scripts/python-venv.sh DIR
 # Only the interpreter path goes to stdout; pip's own output goes to stderr.
 set -euo pipefail
@@ -14,6 +14,6 @@ dir="$1"
 
 python3 -m venv "$dir" >&2
 "$dir/bin/python" -m pip install --quiet --disable-pip-version-check \
-    mcap==1.6.0 mcap-protobuf-support==0.6.0 jsonschema==4.26.0 >&2
+    mcap==1.6.0 mcap-protobuf-support==0.6.0 jsonschema==4.26.0 evo==1.38.1 >&2
 
 echo "$(cd "$dir" && pwd)/bin/python"

@@ -4,7 +4,8 @@
 # with one persistent target directory.
 #
 # Set-up: a temporary virtualenv with the independent MCAP reader (PyPI mcap,
-# mcap-protobuf-support, jsonschema) for tests/recording.rs, removed on exit.
+# mcap-protobuf-support, jsonschema) and evo for tests/recording.rs, rail.rs and
+# analysis.rs, removed on exit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/gaze/target}"

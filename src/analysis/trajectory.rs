@@ -19,6 +19,9 @@ use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion, Vec
 /// almost always nanoseconds (EuRoC ground truth) written into a TUM file.
 const NANOSECOND_STAMP_THRESHOLD: f64 = 1e12;
 
+/// A median spacing above this (s, a day) means the stamps are not seconds either.
+const NANOSECOND_SPACING_THRESHOLD_S: f64 = 86_400.0;
+
 /// A trajectory error: which file, which line, what text, and why; or which metric could
 /// not be computed and why.
 #[derive(Debug, thiserror::Error)]
@@ -221,15 +224,20 @@ fn check_not_nanoseconds(
     file: &Path,
     first_line: usize,
 ) -> Result<(), TrajectoryError> {
-    if stamps_s[0] <= NANOSECOND_STAMP_THRESHOLD {
-        return Ok(());
-    }
     let mut spacings: Vec<f64> = stamps_s.windows(2).map(|w| w[1] - w[0]).collect();
     let median_spacing = if spacings.is_empty() {
         f64::NAN
     } else {
         median(&mut spacings)
     };
+    // Epoch nanoseconds are caught by their size; run-relative nanoseconds (a clock from
+    // zero, as `gaze` records) by their spacing: no sensor trajectory has a median of more
+    // than a day between poses.
+    let epoch_ns = stamps_s[0] > NANOSECOND_STAMP_THRESHOLD;
+    let relative_ns = spacings.len() >= 2 && median_spacing >= NANOSECOND_SPACING_THRESHOLD_S;
+    if !epoch_ns && !relative_ns {
+        return Ok(());
+    }
     Err(TrajectoryError::NanosecondStamps {
         file: file.to_path_buf(),
         line: first_line,
@@ -601,7 +609,7 @@ fn check_same_length(reference: &Trajectory, estimate: &Trajectory) -> Result<()
 /// Summary statistics with evo's definitions (`core/metrics.py: PE.get_statistic`): rmse
 /// = √(mean e²), sse = Σ e², `std` is the population deviation (`np.std`, ddof = 0), median
 /// averages the two middle values of an even count (`np.median`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Statistics {
     pub rmse: f64,
     pub mean: f64,
@@ -797,7 +805,7 @@ pub fn rpe_translation(
 }
 
 /// End-point error of associated, aligned trajectories.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct FinalDrift {
     /// |p_est − p_ref| at the last associated pose (m).
     pub end_error_m: f64,
@@ -1081,6 +1089,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert_eq!(message, "e.tum: no poses");
+    }
+
+    #[test]
+    fn run_relative_nanosecond_stamps_get_the_hint_too() {
+        let text = "0 0 0 0 0 0 0 1\n50000000 0 0 0 0 0 0 1\n100000000 0 0 0 0 0 0 1\n";
+        let err = parse_tum(text, Path::new("run.tum")).unwrap_err();
+        assert!(
+            matches!(err, TrajectoryError::NanosecondStamps { .. }),
+            "{err}"
+        );
+        // Seconds a few minutes apart are fine.
+        let text = "0 0 0 0 0 0 0 1\n100 0 0 0 0 0 0 1\n200 0 0 0 0 0 0 1\n";
+        assert!(parse_tum(text, Path::new("slow.tum")).is_ok());
     }
 
     #[test]

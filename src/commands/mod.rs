@@ -2,6 +2,7 @@
 //! This is the only room that uses `anyhow`, prints, or looks at the process (terminal,
 //! environment); the library below it is pure.
 
+pub mod analyze;
 pub mod info;
 pub mod recover;
 pub mod run;
@@ -23,6 +24,8 @@ pub struct Cli {
 pub enum Command {
     /// Run an experiment file (the report's chapter-4 studies for now) and record it.
     Run(run::Args),
+    /// Trajectory error of an estimate against a reference (as evo computes it).
+    Analyze(analyze::Args),
     /// Show what a recording holds.
     Info(info::Args),
     /// Rewrite a truncated recording with a full index.
@@ -64,6 +67,7 @@ impl Outcome {
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
         Command::Run(args) => run::run(ctx, args),
+        Command::Analyze(args) => analyze::run(ctx, args),
         Command::Info(args) => info::run(ctx, args),
         Command::Recover(args) => recover::run(ctx, args),
     }
