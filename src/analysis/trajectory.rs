@@ -176,6 +176,9 @@ const TUM_FIELDS: [&str; 8] = ["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", 
 /// `#` starts a comment line, stamps in seconds). `file` only names the source in errors.
 pub fn parse_tum(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError> {
     let mut trajectory = Trajectory::default();
+    // About 60 bytes a line: reserve once instead of growing through 100 000 poses.
+    trajectory.stamps_s.reserve(text.len() / 60);
+    trajectory.poses.reserve(text.len() / 60);
     let mut first_line = 0;
     for (index, raw) in text.lines().enumerate() {
         let line = index + 1;
@@ -183,16 +186,21 @@ pub fn parse_tum(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError>
         if trimmed.is_empty() || trimmed.starts_with('#') {
             continue;
         }
-        let fields: Vec<&str> = trimmed.split_whitespace().collect();
-        if fields.len() != TUM_FIELDS.len() {
+        // Fields into a fixed array: no allocation per line (parsing is most of the time).
+        let mut fields = [""; 8];
+        let mut count = 0;
+        for field in trimmed.split_ascii_whitespace() {
+            if count < fields.len() {
+                fields[count] = field;
+            }
+            count += 1;
+        }
+        if count != TUM_FIELDS.len() {
             return Err(parse_error(
                 file,
                 line,
                 trimmed,
-                format!(
-                    "expected 8 fields (timestamp tx ty tz qx qy qz qw), got {}",
-                    fields.len()
-                ),
+                format!("expected 8 fields (timestamp tx ty tz qx qy qz qw), got {count}"),
             ));
         }
         let mut v = [0.0; 8];
@@ -465,7 +473,14 @@ impl Sim3 {
     /// does: scale the translation (`scale`), then left-multiply by SE(3)(rotation,
     /// translation) (`transform`). The body orientation is rotated, never scaled.
     pub fn apply(&self, pose: &Isometry3<f64>) -> Isometry3<f64> {
-        let rotation = UnitQuaternion::from_matrix(&self.rotation);
+        // Umeyama's R is orthonormal to rounding: the direct conversion (not the iterative
+        // `from_matrix`, which made this most of an APE run on 100 000 poses).
+        let rotation = UnitQuaternion::new_normalize(
+            *UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+                self.rotation,
+            ))
+            .quaternion(),
+        );
         let position = self.rotation * (self.scale * pose.translation.vector) + self.translation_m;
         Isometry3::from_parts(Translation3::from(position), rotation * pose.rotation)
     }
