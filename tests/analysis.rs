@@ -159,13 +159,17 @@ fn bad_trajectories_are_refused_with_a_hint() {
     let (r, e) = trajectories(dir.path());
     // Nanosecond stamps in a TUM file.
     let text = std::fs::read_to_string(&e).unwrap();
-    let rows = || text.lines().filter(|l| !l.starts_with('#'));
-    let ns: String = rows()
-        .map(|l| {
-            let (t, rest) = l.split_once(' ').unwrap();
-            format!("{} {rest}\n", (t.parse::<f64>().unwrap() * 1e9) as u64)
-        })
-        .collect();
+    // The estimate's rows with their stamps rewritten.
+    let restamped = |f: &dyn Fn(f64) -> String| -> String {
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| {
+                let (t, rest) = l.split_once(' ').unwrap();
+                format!("{} {rest}\n", f(t.parse::<f64>().unwrap()))
+            })
+            .collect()
+    };
+    let ns = restamped(&|t| ((t * 1e9) as u64).to_string());
     let ns_file = dir.path().join("ns.tum");
     std::fs::write(&ns_file, ns).unwrap();
     let o = gaze(&[
@@ -178,12 +182,7 @@ fn bad_trajectories_are_refused_with_a_hint() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("ns.tum"), "{}", stderr(&o));
     // No overlap in time.
-    let shifted: String = rows()
-        .map(|l| {
-            let (t, rest) = l.split_once(' ').unwrap();
-            format!("{} {rest}\n", t.parse::<f64>().unwrap() + 1000.0)
-        })
-        .collect();
+    let shifted = restamped(&|t| (t + 1000.0).to_string());
     let late = dir.path().join("late.tum");
     std::fs::write(&late, shifted).unwrap();
     let o = gaze(&[

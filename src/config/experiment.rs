@@ -225,17 +225,22 @@ pub fn parse_experiment(path: &Path, text: &str) -> Result<Study, ConfigError> {
         controller,
         scene: scene(&c, &raw.scene)?,
         motion: motion(&c, &raw.motion)?,
-        sources: vec![
-            SourceFile {
-                path: path.to_path_buf(),
-                text: text.to_string(),
-            },
-            SourceFile {
-                path: profile.path.clone(),
-                text: profile.text.clone(),
-            },
-        ],
+        sources: sources(path, text, &profile),
     })
+}
+
+/// The experiment file and the profile it names, verbatim, for the recording.
+pub(super) fn sources(path: &Path, text: &str, profile: &RigProfile) -> Vec<SourceFile> {
+    vec![
+        SourceFile {
+            path: path.to_path_buf(),
+            text: text.to_string(),
+        },
+        SourceFile {
+            path: profile.path.clone(),
+            text: profile.text.clone(),
+        },
+    ]
 }
 
 pub(super) fn controller(

@@ -11,12 +11,11 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use super::experiment::{RawController, RawScene, controller, scene};
+use super::experiment::{RawController, RawScene, controller, scene, sources};
 use super::profile::load_profile;
 use super::{Checker, ConfigError, parse_toml, read, relative_to};
 use crate::experiment::{RailExperiment, RailMotion, RecordingSettings, VoSettings};
 use crate::perception::tracker::TrackerConfig;
-use crate::study::SourceFile;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -233,16 +232,7 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
         tracker,
         vo,
         recording,
-        sources: vec![
-            SourceFile {
-                path: path.to_path_buf(),
-                text: text.to_string(),
-            },
-            SourceFile {
-                path: profile.path.clone(),
-                text: profile.text.clone(),
-            },
-        ],
+        sources: sources(path, text, &profile),
         profile,
     })
 }

@@ -19,28 +19,19 @@ use crate::perception::camera::Pinhole;
 use crate::perception::render::Renderer;
 use crate::record::messages::{
     CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Header, Imu,
-    PanTiltValue, PoseInFrame, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw,
-    frame_transform, pose_in_frame, timestamp,
+    PanTiltValue, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw, frame_transform,
+    pose_in_frame, timestamp,
 };
-use crate::record::{
-    Channel, Family, RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
-};
+use crate::record::topics::RigChannels;
+use crate::record::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
 use crate::scene::Scene;
 use crate::study::recording::{RunInfo, write_run_header};
 
 pub struct RailRecorder {
     recorder: Recorder,
-    images: Option<(Renderer, [Channel<RawImage>; 2])>,
-    camera_info: Channel<CameraCalibration>,
-    imu: Channel<Imu>,
-    servos: [Channel<ServoStatus>; 3],
-    features: Channel<Features>,
-    state: Channel<GazeState>,
-    vo_pose: Channel<PoseInFrame>,
-    vo_status: Channel<VoStatus>,
-    rail: Channel<RailCommand>,
-    tf: Channel<FrameTransforms>,
-    truth: Channel<PoseInFrame>,
+    /// The renderer, when the images are recorded.
+    renderer: Option<Renderer>,
+    channels: RigChannels,
     scene: Scene,
     camera: Pinhole,
     baseline_m: f64,
@@ -62,24 +53,7 @@ impl RailRecorder {
     ) -> Result<RailRecorder, RecordError> {
         let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
         let mut b = RecorderBuilder::create(path, options)?;
-        let cams = [
-            b.channel::<RawImage>("/cam0/image_raw", Family::Image)?,
-            b.channel::<RawImage>("/cam1/image_raw", Family::Image)?,
-        ];
-        let camera_info = b.channel::<CameraCalibration>("/cam0/camera_info", Family::State)?;
-        let imu = b.channel::<Imu>("/imu0", Family::State)?;
-        let servos = [
-            b.channel::<ServoStatus>("/servo/pan", Family::State)?,
-            b.channel::<ServoStatus>("/servo/tilt", Family::State)?,
-            b.channel::<ServoStatus>("/servo/belt", Family::State)?,
-        ];
-        let features = b.channel::<Features>("/gaze/features", Family::State)?;
-        let state = b.channel::<GazeState>("/gaze/state", Family::State)?;
-        let vo_pose = b.channel::<PoseInFrame>("/vo/pose", Family::State)?;
-        let vo_status = b.channel::<VoStatus>("/vo/status", Family::State)?;
-        let rail = b.channel::<RailCommand>("/rail/command", Family::State)?;
-        let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
-        let truth = b.channel::<PoseInFrame>("/ground_truth/base", Family::State)?;
+        let channels = RigChannels::add(&mut b)?;
         let run = BTreeMap::from([
             ("seed".to_string(), exp.seed.to_string()),
             ("experiment_name".to_string(), exp.name.clone()),
@@ -106,22 +80,9 @@ impl RailRecorder {
         });
         Ok(RailRecorder {
             recorder,
-            images: images.then(|| {
-                (
-                    Renderer::new(camera.width, camera.height, exp.seed ^ 0x696d_6167),
-                    cams,
-                )
-            }),
-            camera_info,
-            imu,
-            servos,
-            features,
-            state,
-            vo_pose,
-            vo_status,
-            rail,
-            tf,
-            truth,
+            renderer: images
+                .then(|| Renderer::new(camera.width, camera.height, exp.seed ^ 0x696d_6167)),
+            channels,
             scene: exp.scene.generate(exp.seed),
             camera,
             baseline_m: rig.stereo.camera.baseline_m,
@@ -173,7 +134,8 @@ impl RailRecorder {
 impl Output for RailRecorder {
     fn frame(&mut self, f: &Frame<'_>) -> Result<(), RecordError> {
         let t = f.stamp_ns;
-        if let Some((renderer, cams)) = &self.images {
+        if let Some(renderer) = &self.renderer {
+            let cams = self.channels.images;
             let cam0_from_world = f.world_from_cam0.inverse();
             let cam1_from_world =
                 Isometry3::translation(-self.baseline_m, 0.0, 0.0) * cam0_from_world;
@@ -198,7 +160,7 @@ impl Output for RailRecorder {
             }
         }
         let info = self.calibration(t);
-        let channel = self.camera_info;
+        let channel = self.channels.camera_info;
         self.recorder.log(&channel, t, &info)?;
         let records = f
             .tracked
@@ -229,10 +191,10 @@ impl Output for RailRecorder {
             total: f.tracked.len(),
             features: records,
         };
-        let channel = self.features;
+        let channel = self.channels.features;
         self.recorder.log(&channel, t, &features)?;
         let pose = pose_in_frame(t, "world", &f.vo_world_from_cam0);
-        let channel = self.vo_pose;
+        let channel = self.channels.vo_pose;
         self.recorder.log(&channel, t, &pose)?;
         let status = VoStatus {
             stamp_ns: t,
@@ -246,7 +208,7 @@ impl Output for RailRecorder {
             inliers: f.vo_inliers,
             reprojection_rms_px: f.vo_rms_px,
         };
-        let channel = self.vo_status;
+        let channel = self.channels.vo_status;
         self.recorder.log(&channel, t, &status)?;
         Ok(())
     }
@@ -280,7 +242,7 @@ impl Output for RailRecorder {
             },
             linear_acceleration_covariance: [0.0; 9],
         };
-        let channel = self.imu;
+        let channel = self.channels.imu;
         self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
     }
 
@@ -290,7 +252,7 @@ impl Output for RailRecorder {
         status: &[ServoStatus; 3],
         rail: &RailTick,
     ) -> Result<(), RecordError> {
-        for (channel, s) in self.servos.iter().zip(status) {
+        for (channel, s) in self.channels.servos.iter().zip(status) {
             let mut s = s.clone();
             s.stamp_ns = stamp_ns;
             self.recorder.log(channel, stamp_ns, &s)?;
@@ -301,7 +263,7 @@ impl Output for RailRecorder {
             position_m: rail.position_m,
             phase: rail.phase.to_string(),
         };
-        let channel = self.rail;
+        let channel = self.channels.rail;
         self.recorder.log(&channel, stamp_ns, &command).map(|_| ())
     }
 
@@ -324,7 +286,7 @@ impl Output for RailRecorder {
             score: g.last_sample.score,
             visible: g.last_sample.visible,
         };
-        let channel = self.state;
+        let channel = self.channels.state;
         self.recorder.log(&channel, stamp_ns, &state)?;
         let world_from_base = world_from_base(base_m.x, self.base_height_m);
         let links = [
@@ -353,10 +315,10 @@ impl Output for RailRecorder {
                 .map(|(p, c, pose)| frame_transform(stamp_ns, p, c, pose))
                 .collect(),
         };
-        let channel = self.tf;
+        let channel = self.channels.tf;
         self.recorder.log(&channel, stamp_ns, &tf)?;
         let truth = pose_in_frame(stamp_ns, "world", &world_from_base);
-        let channel = self.truth;
+        let channel = self.channels.ground_truth;
         self.recorder.log(&channel, stamp_ns, &truth).map(|_| ())
     }
 

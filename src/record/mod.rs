@@ -19,6 +19,7 @@
 pub mod messages;
 pub mod reader;
 pub mod synthetic;
+pub mod topics;
 pub mod writer;
 
 use std::path::PathBuf;

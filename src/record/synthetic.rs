@@ -18,10 +18,11 @@ use rand_chacha::ChaCha8Rng;
 
 use super::messages::{
     CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Header, Imu,
-    PanTiltValue, PoseInFrame, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw,
-    frame_transform, pose_in_frame, timestamp,
+    PanTiltValue, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw, frame_transform,
+    pose_in_frame, timestamp,
 };
-use super::{Family, RecordError, RecorderBuilder, RecorderOptions, RecorderReport};
+use super::topics::RigChannels;
+use super::{RecordError, RecorderBuilder, RecorderOptions, RecorderReport};
 
 pub const WIDTH: u32 = 752;
 pub const HEIGHT: u32 = 480;
@@ -84,24 +85,19 @@ pub fn write_with_frames(
     options: RecorderOptions,
 ) -> Result<RecorderReport, RecordError> {
     let mut b = RecorderBuilder::create(path, options)?;
-    let cam = [
-        b.channel::<RawImage>("/cam0/image_raw", Family::Image)?,
-        b.channel::<RawImage>("/cam1/image_raw", Family::Image)?,
-    ];
-    let info = b.channel::<CameraCalibration>("/cam0/camera_info", Family::State)?;
-    let imu = b.channel::<Imu>("/imu0", Family::State)?;
-    let servos = [
-        b.channel::<ServoStatus>("/servo/pan", Family::State)?,
-        b.channel::<ServoStatus>("/servo/tilt", Family::State)?,
-        b.channel::<ServoStatus>("/servo/belt", Family::State)?,
-    ];
-    let features = b.channel::<Features>("/gaze/features", Family::State)?;
-    let state = b.channel::<GazeState>("/gaze/state", Family::State)?;
-    let vo_pose = b.channel::<PoseInFrame>("/vo/pose", Family::State)?;
-    let vo_status = b.channel::<VoStatus>("/vo/status", Family::State)?;
-    let rail = b.channel::<RailCommand>("/rail/command", Family::State)?;
-    let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
-    let truth = b.channel::<PoseInFrame>("/ground_truth/base", Family::State)?;
+    let RigChannels {
+        images: cam,
+        camera_info: info,
+        imu,
+        servos,
+        features,
+        state,
+        vo_pose,
+        vo_status,
+        rail,
+        tf,
+        ground_truth: truth,
+    } = RigChannels::add(&mut b)?;
     let mut r = b.start()?;
     r.event(0, EventKind::RunStarted, "synthetic rig-like data", None)?;
     let step_ns = 5_000_000u64; // 200 Hz, the fastest topic

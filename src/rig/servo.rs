@@ -236,6 +236,47 @@ impl Thermal {
     }
 }
 
+/// What a servo is told: a position (position mode) or a velocity (velocity mode).
+enum Goal {
+    Position(f64),
+    Velocity(f64),
+}
+
+/// The status a servo reports (the fields of `dynamixel_msgs/JointState` plus hardware
+/// error and voltage), from its encoder reading and the goal of its operating mode; the
+/// error is the goal minus the present value in that mode.
+fn report(
+    c: &ServoCommon,
+    thermal: &Thermal,
+    stamp_ns: u64,
+    present_position_ticks: i64,
+    velocity_rad_s: f64,
+    goal: Goal,
+) -> ServoStatus {
+    let (temperature_c, load) = thermal.reported();
+    let present_position_rad = rad_from_ticks(present_position_ticks);
+    let (goal_position_rad, goal_velocity_rad_s, error) = match goal {
+        Goal::Position(g) => (Some(g), None, g - present_position_rad),
+        Goal::Velocity(g) => (None, Some(g), g - velocity_rad_s),
+    };
+    ServoStatus {
+        stamp_ns,
+        name: c.name.clone(),
+        motor_id: c.motor_id,
+        temperature_c,
+        goal_position_rad,
+        goal_velocity_rad_s,
+        present_position_rad,
+        present_position_ticks,
+        error,
+        velocity_rad_s,
+        load,
+        moving: velocity_rad_s.abs() > c.moving_threshold_rad_s,
+        hardware_error_status: 0,
+        input_voltage_v: c.input_voltage_v,
+    }
+}
+
 /// A position-mode servo (pan or tilt).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PositionServoSpec {
@@ -394,25 +435,14 @@ impl PositionServo {
 
     /// What the servo reports, as the `/servo/*` message at `stamp_ns`.
     pub fn status(&self, stamp_ns: u64) -> ServoStatus {
-        let c = &self.spec.common;
-        let velocity_rad_s = self.present_velocity_rad_s();
-        let (temperature_c, load) = self.thermal.reported();
-        ServoStatus {
+        report(
+            &self.spec.common,
+            &self.thermal,
             stamp_ns,
-            name: c.name.clone(),
-            motor_id: c.motor_id,
-            temperature_c,
-            goal_position_rad: Some(self.goal_position_rad()),
-            goal_velocity_rad_s: None,
-            present_position_rad: self.present_position_rad(),
-            present_position_ticks: self.present_position_ticks(),
-            error: self.goal_position_rad() - self.present_position_rad(),
-            velocity_rad_s,
-            load,
-            moving: velocity_rad_s.abs() > c.moving_threshold_rad_s,
-            hardware_error_status: 0,
-            input_voltage_v: c.input_voltage_v,
-        }
+            self.present_position_ticks(),
+            self.present_velocity_rad_s(),
+            Goal::Position(self.goal_position_rad()),
+        )
     }
 }
 
@@ -555,25 +585,14 @@ impl VelocityServo {
 
     /// What the servo reports, as the `/servo/*` message at `stamp_ns`.
     pub fn status(&self, stamp_ns: u64) -> ServoStatus {
-        let c = &self.spec.common;
-        let velocity_rad_s = self.present_velocity_rad_s();
-        let (temperature_c, load) = self.thermal.reported();
-        ServoStatus {
+        report(
+            &self.spec.common,
+            &self.thermal,
             stamp_ns,
-            name: c.name.clone(),
-            motor_id: c.motor_id,
-            temperature_c,
-            goal_position_rad: None,
-            goal_velocity_rad_s: Some(self.goal_velocity_rad_s()),
-            present_position_rad: self.present_position_rad(),
-            present_position_ticks: self.present_position_ticks(),
-            error: self.goal_velocity_rad_s() - velocity_rad_s,
-            velocity_rad_s,
-            load,
-            moving: velocity_rad_s.abs() > c.moving_threshold_rad_s,
-            hardware_error_status: 0,
-            input_voltage_v: c.input_voltage_v,
-        }
+            self.present_position_ticks(),
+            self.present_velocity_rad_s(),
+            Goal::Velocity(self.goal_velocity_rad_s()),
+        )
     }
 }
 
