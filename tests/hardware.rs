@@ -400,3 +400,108 @@ fn a_model_mismatch_moves_nothing_and_exits_2() {
     }
     assert!(!path.exists(), "no recording without servos");
 }
+
+#[test]
+fn check_rig_moves_each_joint_and_back_then_stops_the_servos() {
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = emulate(dir.path(), &[]);
+    let profile = root().join("profiles/rail-hardware.toml");
+    let o = common::gaze(&[
+        "check-rig",
+        profile.to_str().unwrap(),
+        "--port",
+        emulator.link.to_str().unwrap(),
+        "--settle-s",
+        "0.6",
+        "--json",
+    ]);
+    let report = stop(emulator);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["passed"], true, "{doc:#}");
+    let moves = doc["moves"].as_array().unwrap();
+    let roles: Vec<(&str, &str)> = moves
+        .iter()
+        .map(|m| (m["role"].as_str().unwrap(), m["leg"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        roles,
+        [
+            ("pan", "out"),
+            ("pan", "back"),
+            ("tilt", "out"),
+            ("tilt", "back"),
+            ("belt", "out"),
+            ("belt", "back")
+        ]
+    );
+    for m in moves {
+        eprintln!(
+            "{} {}: commanded {:.5}, seen {:.5}, ticks {}",
+            m["role"], m["leg"], m["commanded"], m["seen"], m["servo_ticks"]
+        );
+    }
+    // The emulated encoders moved: 5° is 57 ticks; the tilt servo counts the other way.
+    assert!((moves[0]["servo_ticks"].as_i64().unwrap() - 57).abs() <= 6);
+    assert!((moves[2]["servo_ticks"].as_i64().unwrap() + 57).abs() <= 6);
+    // Every servo was left with torque off, the belt at velocity 0.
+    assert_stopped(&report, &[1, 2, 3], 0);
+}
+
+#[test]
+fn check_rig_reports_a_servo_that_does_not_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tilt servo stops answering after its start-up: the check stops with the fault,
+    // and the others are left with torque off.
+    let emulator = emulate(dir.path(), &["2:disconnect-after=12"]);
+    let profile = root().join("profiles/rail-hardware.toml");
+    let o = common::gaze(&[
+        "check-rig",
+        profile.to_str().unwrap(),
+        "--port",
+        emulator.link.to_str().unwrap(),
+    ]);
+    let report = stop(emulator);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("the check stopped"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("tilt"), "{}", stderr(&o));
+    assert_stopped(&report, &[1, 3], 0);
+}
+
+#[test]
+fn a_belt_servo_mounted_the_other_way_still_gives_the_ground_truth_along_x() {
+    use gaze::analysis::ground_truth::base_positions;
+    let dir = tempfile::tempdir().unwrap();
+    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap();
+    let flipped = profile.replacen(
+        "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = 1",
+        "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = -1",
+        1,
+    );
+    assert_ne!(flipped, profile);
+    std::fs::write(dir.path().join("flipped.toml"), flipped).unwrap();
+    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
+        .unwrap()
+        .replace("../profiles/rail-hardware.toml", "flipped.toml");
+    let exp_path = dir.path().join("exp.toml");
+    std::fs::write(&exp_path, exp).unwrap();
+    let emulator = emulate(dir.path(), &[]);
+    let path = dir.path().join("flipped.mcap");
+    let o = run(exp_path.to_str().unwrap(), &emulator.link, &path);
+    let report = stop(emulator);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // The servo turned the other way: out is negative Goal Velocity.
+    let velocity = writes(&servo(&report, 3), "goal_velocity_writes");
+    let first = velocity
+        .iter()
+        .find(|w| w.1 != 0)
+        .expect("the belt moved")
+        .1;
+    assert!(first < 0, "{velocity:?}");
+    let mut rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.metadata()["gaze"]["belt_direction"], "-1");
+    let truth = base_positions(&mut rec).unwrap();
+    let furthest = truth.iter().map(|p| p.position_m).fold(f64::MIN, f64::max);
+    eprintln!("furthest {furthest:.4} m");
+    assert!((furthest - 0.3).abs() < 0.01, "furthest {furthest}");
+}

@@ -30,7 +30,8 @@ fn start(exp: &RailExperiment) -> (PtyEmulator, DynamixelRig) {
     let rig = DynamixelRig::connect(
         bus,
         pty.path(),
-        exp,
+        &exp.profile,
+        exp.controller.initial_angles_rad,
         Connection {
             clock: Box::new(RealClock::new()),
             stop: Arc::new(AtomicBool::new(false)),

@@ -19,7 +19,7 @@ pub enum GroundTruthError {
     )]
     NoBelt { path: String },
     #[error(
-        "{path}: metadata gaze.{key} is missing or not a number ({value:?}); it is needed to turn belt ticks into metres"
+        "{path}: metadata gaze.{key} is missing or invalid ({value:?}); it is needed to turn belt ticks into metres"
     )]
     Metadata {
         path: String,
@@ -41,6 +41,8 @@ pub struct BasePosition {
 pub struct Belt {
     pub pulley_diameter_m: f64,
     pub ticks_per_rev: f64,
+    /// +1 when the belt servo's ticks count along the base's +x, −1 when against it.
+    pub direction: f64,
 }
 
 impl Belt {
@@ -67,9 +69,29 @@ impl Belt {
                     value,
                 })
         };
+        // Recordings made before the key existed came from rigs whose belt counted along
+        // +x (the simulated rig, and the shipped hardware profile).
+        let direction_text = recording
+            .metadata()
+            .get("gaze")
+            .and_then(|m| m.get("belt_direction"))
+            .cloned();
+        let direction = match direction_text.as_deref() {
+            None => 1.0,
+            Some("1") => 1.0,
+            Some("-1") => -1.0,
+            Some(_) => {
+                return Err(GroundTruthError::Metadata {
+                    path,
+                    key: "belt_direction",
+                    value: direction_text,
+                });
+            }
+        };
         Ok(Belt {
             pulley_diameter_m: get("pulley_diameter_m")?,
             ticks_per_rev: get("ticks_per_rev")?,
+            direction,
         })
     }
 }
@@ -100,7 +122,8 @@ pub fn positions_from_statuses(
         .iter()
         .map(|s| BasePosition {
             stamp_ns: s.log_time_ns,
-            position_m: (s.message.present_position_ticks - ticks_at_start) as f64
+            position_m: belt.direction
+                * (s.message.present_position_ticks - ticks_at_start) as f64
                 * belt.metres_per_tick(),
         })
         .collect()
@@ -115,7 +138,33 @@ mod tests {
         let belt = Belt {
             pulley_diameter_m: 0.0382,
             ticks_per_rev: 4096.0,
+            direction: 1.0,
         };
         assert!((belt.metres_per_tick() - 2.9299e-5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_belt_counting_against_x_gives_positions_along_x() {
+        let statuses: Vec<Stamped<ServoStatus>> = [5000, 4000, 3000]
+            .iter()
+            .enumerate()
+            .map(|(k, ticks)| Stamped {
+                log_time_ns: k as u64 * 50_000_000,
+                message: ServoStatus {
+                    present_position_ticks: *ticks,
+                    ..ServoStatus::default()
+                },
+            })
+            .collect();
+        let belt = |direction| Belt {
+            pulley_diameter_m: 0.0382,
+            ticks_per_rev: 4096.0,
+            direction,
+        };
+        let along = positions_from_statuses(&belt(-1.0), &statuses);
+        let against = positions_from_statuses(&belt(1.0), &statuses);
+        let tick = belt(1.0).metres_per_tick();
+        assert!((along[2].position_m - 2000.0 * tick).abs() < 1e-12);
+        assert!((against[2].position_m + 2000.0 * tick).abs() < 1e-12);
     }
 }

@@ -3,6 +3,7 @@
 //! environment); the library below it is pure.
 
 pub mod analyze;
+pub mod check_rig;
 pub mod compare;
 pub mod emulate;
 pub mod export;
@@ -40,6 +41,9 @@ pub enum Command {
     Recover(recover::Args),
     /// Serve a hardware profile's Dynamixel servos on a pseudo-terminal (a dry run).
     Emulate(emulate::Args),
+    /// Move each joint of a powered rig a small step and back, and report what the
+    /// encoders saw and which way each move should have gone.
+    CheckRig(check_rig::Args),
 }
 
 /// What a command may know about the process it runs in.
@@ -83,6 +87,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Info(args) => info::run(ctx, args),
         Command::Recover(args) => recover::run(ctx, args),
         Command::Emulate(args) => emulate::run(ctx, args),
+        Command::CheckRig(args) => check_rig::run(ctx, args),
     }
 }
 

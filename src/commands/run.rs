@@ -334,7 +334,13 @@ fn rail_rig(
         clock: Box::new(RealClock::new()),
         stop,
     };
-    match DynamixelRig::connect(bus, port, exp, conn) {
+    match DynamixelRig::connect(
+        bus,
+        port,
+        &exp.profile,
+        exp.controller.initial_angles_rad,
+        conn,
+    ) {
         Ok(rig) => {
             eprintln!(
                 "gaze: servos started on {} at {} bps",

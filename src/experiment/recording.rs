@@ -43,6 +43,15 @@ pub struct RailRecorder {
     buffer: Vec<u8>,
 }
 
+/// The belt servo's direction (+1 or −1) for the ground truth.
+fn belt_direction(profile: &crate::config::RigProfile) -> i8 {
+    profile
+        .servo_bus
+        .as_ref()
+        .and_then(|b| b.by_role(crate::config::ServoRole::Belt))
+        .map_or(1, |s| s.direction)
+}
+
 impl RailRecorder {
     pub fn create(
         path: &Path,
@@ -69,6 +78,12 @@ impl RailRecorder {
             (
                 "ticks_per_rev".to_string(),
                 rig.belt.ticks_per_rev.to_string(),
+            ),
+            // The sign from the belt servo's ticks to the base's +x: the profile's servo
+            // direction on hardware; the simulated belt counts along +x.
+            (
+                "belt_direction".to_string(),
+                belt_direction(&exp.profile).to_string(),
             ),
         ]);
         write_run_header(&mut b, info, run, ("experiment", exp), &exp.sources)?;

@@ -7,8 +7,8 @@
 //! rate the tracker looks from the camera pose that the rig's joint angles and base position
 //! give (report eq. 3.25–3.26), the controller perceives the tracked features, the VO
 //! estimates, and the images are rendered. The IMU (200 Hz) measures the camera body's motion
-//! (finite differences of the poses one step either side, so a sample is emitted one step
-//! after its stamp). The IMU frame `imu0` coincides with `cam0`.
+//! (finite differences of the poses one IMU period either side, so a sample is emitted one
+//! period after its stamp). The IMU frame `imu0` coincides with `cam0`.
 //!
 //! An error from the rig ends the run as a fault: an `/events` fault entry naming the cause,
 //! then `RunFinished` ("stopped: …"), and the summary carries it (`fault`); the caller
@@ -178,8 +178,8 @@ pub fn run(
     let mut features: Vec<FeatureInCamera> = Vec::new();
     let mut terms: Vec<FeatureTerm> = Vec::new();
     let mut stats = Stats::default();
-    // Camera poses one step before, at, and after the IMU stamp.
-    let mut poses = [start_pose, start_pose, start_pose];
+    // Camera poses one IMU period before, at, and after the IMU stamp.
+    let mut imu_poses = [start_pose, start_pose, start_pose];
     let mut last_q = rig.pose().q_rad;
     let mut frame_index = 0u64;
     let mut vo_state = TrackingState::Initialising;
@@ -333,19 +333,21 @@ pub fn run(
         let q = rig.pose().q_rad;
         stats.gimbal_travel_rad += (q[0] - last_q[0]).abs() + (q[1] - last_q[1]).abs();
         last_q = q;
-        poses = [poses[1], poses[2], pose_at(rig)];
-        // poses[1] is the pose at `t_ns`: emit the IMU sample stamped `t_ns`.
-        if t_ns.is_multiple_of(IMU_PERIOD_NS) && t_ns > 0 {
-            let h = step_ns as f64 * 1e-9;
-            let truth = truth_from_poses(&poses, h);
+        // imu_poses[1] is the pose one IMU period ago: emit the IMU sample stamped then.
+        if next_ns.is_multiple_of(IMU_PERIOD_NS) {
+            imu_poses = [imu_poses[1], imu_poses[2], pose_at(rig)];
+        }
+        let imu_stamp_ns = next_ns.saturating_sub(IMU_PERIOD_NS);
+        if next_ns.is_multiple_of(IMU_PERIOD_NS) && imu_stamp_ns > 0 {
             let dt = IMU_PERIOD_NS as f64 * 1e-9;
+            let truth = truth_from_poses(&imu_poses, dt);
             let sample = imu.measure(&truth, dt, &mut rng_imu);
             if let Some(previous) = &last_imu {
                 integrator.integrate(previous, &sample, dt);
             }
             last_imu = Some(sample);
             out.imu(
-                t_ns,
+                imu_stamp_ns,
                 &sample.angular_velocity_rad_s,
                 &sample.linear_acceleration_m_s2,
             )?;
@@ -376,8 +378,13 @@ pub fn run(
     Ok(stats.summary(duration_ns as f64 / 1e9, frame_index))
 }
 
-/// The IMU's true motion at the middle of three poses `h_s` apart (central differences;
-/// the servos and the belt move smoothly within a millisecond).
+/// The IMU's true motion at the middle of three poses `h_s` apart (central differences).
+///
+/// `h_s` is the IMU period, not the loop step: the acceleration is then the mean over the
+/// period, so integrating the samples telescopes to the poses' own velocity change. A rig
+/// whose pose moves in steps (the hardware rig corrects its extrapolation at every 20 Hz
+/// read) would otherwise show a step as a one-millisecond spike that a 5 ms sample blows up
+/// fivefold, or misses entirely.
 fn truth_from_poses(poses: &[Isometry3<f64>; 3], h_s: f64) -> ImuTruth {
     let x = |i: usize| poses[i].translation.vector;
     let pose = poses[1];

@@ -31,8 +31,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::config::{ControlTable, ServoBus, ServoRole, ServoSpec};
-use crate::experiment::{RailExperiment, Rig, RigError, RigPose};
+use crate::config::{ControlTable, RigProfile, ServoBus, ServoRole, ServoSpec};
+use crate::experiment::{Rig, RigError, RigPose};
 use crate::record::messages::ServoStatus;
 use crate::rig::dynamixel::{DynamixelBus, DynamixelError, LoadReading, StatusBlock};
 
@@ -89,6 +89,10 @@ impl Clock for RealClock {
 /// mismatches between the profile and the bus (exit code 2) from the rest.
 #[derive(Debug, thiserror::Error)]
 pub enum HardwareError {
+    #[error(
+        "the profile describes no rail rig (no [belt] and [mount]): a hardware rig drives a belt"
+    )]
+    NotARailRig,
     #[error("the profile's bus has no {role} servo (a rail rig needs pan, tilt and belt)")]
     MissingRole { role: &'static str },
     #[error(transparent)]
@@ -131,7 +135,8 @@ impl HardwareError {
     pub fn is_configuration(&self) -> bool {
         matches!(
             self,
-            HardwareError::MissingRole { .. }
+            HardwareError::NotARailRig
+                | HardwareError::MissingRole { .. }
                 | HardwareError::Absent { .. }
                 | HardwareError::WrongModel { .. }
         )
@@ -326,13 +331,15 @@ fn setup<T>(
 
 impl DynamixelRig {
     /// Opens `port` at the profile's baud rate and starts the servos (module doc).
+    /// `initial_angles_rad` is where the loop's pose starts before the first read.
     pub fn connect(
         bus_spec: &ServoBus,
         port: &Path,
-        exp: &RailExperiment,
+        profile: &RigProfile,
+        initial_angles_rad: [f64; 2],
         conn: Connection,
     ) -> Result<DynamixelRig, HardwareError> {
-        let rail = exp.profile.rail.expect("a rail experiment has a rail rig");
+        let rail = profile.rail.ok_or(HardwareError::NotARailRig)?;
         let find = |role: ServoRole| {
             bus_spec
                 .by_role(role)
@@ -384,10 +391,9 @@ impl DynamixelRig {
             servos.iter().map(|s| (s.id, s.table)).collect();
         // From here on the guard stops the servos if start-up fails half-way.
         let mut guard = SafetyGuard::new(bus, all, belt);
-        let profile_velocity_units =
-            exp.profile.servo_max_speed_rad_s * 60.0 / TAU / VELOCITY_UNIT_RPM;
+        let profile_velocity_units = profile.servo_max_speed_rad_s * 60.0 / TAU / VELOCITY_UNIT_RPM;
         let joint_limits = |role: ServoRole| {
-            let j = exp
+            let j = profile
                 .pan_tilt
                 .joints
                 .iter()
@@ -471,7 +477,7 @@ impl DynamixelRig {
                     .write_register(s.id, s.table, "torque_enable", 1),
             )?;
         }
-        let joint_servo = [0, 1].map(|k| match exp.pan_tilt.joints[k].role {
+        let joint_servo = [0, 1].map(|k| match profile.pan_tilt.joints[k].role {
             crate::controller::JointRole::Pan => 0,
             crate::controller::JointRole::Tilt => 1,
         });
@@ -488,7 +494,7 @@ impl DynamixelRig {
             epoch_ns: None,
             t_ns: 0,
             measured_ns: 0,
-            q_rad: exp.controller.initial_angles_rad,
+            q_rad: initial_angles_rad,
             q_rate_rad_s: [0.0; 2],
             base_m: 0.0,
             base_rate_m_s: 0.0,

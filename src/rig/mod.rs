@@ -5,6 +5,7 @@
 //! rig ([`hardware`], over the host bus [`dynamixel`]; the only clock reading is its
 //! `RealClock`).
 
+pub mod check;
 pub mod dynamixel;
 pub mod emulator;
 pub mod hardware;
