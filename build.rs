@@ -1,10 +1,14 @@
 //! Build script: records the git revision of the checkout (when built from one) as
-//! `GAZE_GIT_REVISION`, so that every recording says exactly which code made it. Outside a
-//! checkout, or without git, the variable is simply not set.
+//! `GAZE_GIT_REVISION`, so that every recording says exactly which code made it (outside a
+//! checkout, or without git, the variable is simply not set); and generates the ROS 1
+//! message types from the `.msg` files vendored in `ros/msgs/` (roslibrust's codegen), so
+//! that building needs no ROS installation. The `_without_ros_package_path` variant keeps
+//! whatever ROS_PACKAGE_PATH the environment has out of the build.
 
 use std::process::Command;
 
 fn main() {
+    generate_ros_messages();
     // `.git/logs/HEAD` grows on every commit and checkout: rebuild the revision then.
     println!("cargo:rerun-if-changed=.git/logs/HEAD");
     println!("cargo:rerun-if-changed=.git/HEAD");
@@ -19,4 +23,23 @@ fn main() {
     if let Some(revision) = revision {
         println!("cargo:rustc-env=GAZE_GIT_REVISION={revision}");
     }
+}
+
+fn generate_ros_messages() {
+    let manifest = std::path::PathBuf::from(
+        std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"),
+    );
+    let (source, dependencies) =
+        roslibrust_codegen::find_and_generate_ros_messages_without_ros_package_path(vec![
+            manifest.join("ros/msgs"),
+        ])
+        .expect("roslibrust codegen of ros/msgs failed");
+    let out = std::path::PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"))
+        .join("ros_msgs.rs");
+    std::fs::write(&out, source.to_string()).expect("OUT_DIR is writable");
+    for path in &dependencies {
+        println!("cargo:rerun-if-changed={}", path.display());
+    }
+    println!("cargo:rerun-if-changed=ros/msgs");
+    println!("cargo:rerun-if-changed=build.rs");
 }

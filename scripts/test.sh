@@ -5,9 +5,13 @@
 #
 # Set-up: a temporary virtualenv with the independent MCAP reader (PyPI mcap,
 # mcap-protobuf-support, jsonschema) and evo for tests/recording.rs, rail.rs and
-# analysis.rs, removed on exit.
+# analysis.rs, removed on exit; and Debian's ROS 1 (rosmaster, rospy with the sensor and
+# nav messages, the C++ topic_tools relay) for tests/ros_bridge.rs, installed once if
+# missing. GAZE_REQUIRE_ROS=1 makes a missing ROS a test failure rather than a skip.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+scripts/ros-packages.sh
+export GAZE_REQUIRE_ROS=1
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/gaze/target}"
 venv="$(mktemp -d -t gaze-venv.XXXXXX)"
 trap 'rm -rf "$venv"' EXIT

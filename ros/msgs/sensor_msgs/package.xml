@@ -1,0 +1,11 @@
+<?xml version="1.0"?>
+<!-- Minimal manifest: roslibrust_codegen only treats a folder as a ROS package if it has a package.xml.
+     .msg files vendored verbatim from Debian 12 package ros-sensor-msgs (/usr/share/sensor_msgs/msg). -->
+<package format="2">
+  <name>sensor_msgs</name>
+  <version>0.0.0</version>
+  <description>Vendored subset of sensor_msgs for gaze</description>
+  <maintainer email="none@example.com">gaze</maintainer>
+  <license>BSD</license>
+  <buildtool_depend>catkin</buildtool_depend>
+</package>

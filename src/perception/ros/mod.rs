@@ -1,0 +1,29 @@
+//! The ROS 1 perception bridge: subscribes to a VI-sensor and ROVIO over native TCPROS
+//! (roslibrust, no rosbridge), decodes what arrives into plain Rust structs and hands them
+//! to gaze's synchronous control loop through a non-blocking [`RosBridge::drain`].
+//!
+//! Layout: [`messages`] holds the generated ROS message types and the plain structs the rest
+//! of gaze sees; [`cloud`] decodes ROVIO's `rovio/pcl` feature cloud (pure, bytes in, structs
+//! out); [`config`] is the `[ros]` configuration; [`backend`] is the seam between the bridge
+//! and a transport (ROS 1 `NodeHandle`, or any roslibrust `TopicProvider` such as the mock);
+//! [`bridge`] owns the tokio runtime on its own thread, the per-topic statistics, the
+//! watchdog and the recovery from publisher and master restarts.
+//!
+//! Invariants: no message from the network can panic the bridge or stop it; a bad message is
+//! counted and dropped, a lagging consumer is counted, never silent. Time stamps on received
+//! data come from the clock gaze passes in (ns), never from `Instant::now()`.
+
+pub mod backend;
+pub mod bridge;
+pub mod cloud;
+pub mod config;
+pub mod error;
+mod master;
+pub mod messages;
+
+pub use backend::{Delivery, ProviderBackend, TopicBackend};
+pub use bridge::{BridgeStats, Clock, Incoming, RosBridge, TopicKind, TopicStats};
+pub use cloud::{RovioFeature, RovioStatus, decode_rovio_cloud};
+pub use config::{RosConfig, RosQueues, RosTopics};
+pub use error::{MessageError, RosError};
+pub use messages::{FeatureCloud, ImageMessage, ImuMessage, OdometryMessage};
