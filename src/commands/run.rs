@@ -61,6 +61,14 @@ pub struct Args {
     /// Without it the same experiment runs on the simulated rig.
     #[arg(long, value_name = "DEVICE")]
     pub port: Option<PathBuf>,
+    /// With --port: live perception from a ROS 1 rig (the VI-sensor driver and ROVIO; the
+    /// profile's `[ros]` and `[live]` sections) in place of the simulated camera, IMU and VO.
+    #[arg(long, requires = "port")]
+    pub ros: bool,
+    /// The ROS master for --ros [default: $ROS_MASTER_URI, else the profile's
+    /// `ros.master_uri`, else http://127.0.0.1:11311].
+    #[arg(long, value_name = "URI", requires = "ros")]
+    pub ros_master: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -262,6 +270,23 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             eprintln!("gaze: fault: {fault}; servos stopped, torque off");
             faults += 1;
         }
+        if let Some(live) = &summary.live {
+            eprintln!(
+                "gaze: live perception: {} feature clouds; cloud → goal write latency p50 {} ms, p99 {} ms",
+                live.clouds,
+                live.latency_ms_p50
+                    .map_or("–".to_string(), |v| format!("{v:.1}")),
+                live.latency_ms_p99
+                    .map_or("–".to_string(), |v| format!("{v:.1}")),
+            );
+            if live.lost > 0 {
+                eprintln!(
+                    "gaze: {} live messages were lost on the way (see /events)",
+                    live.lost
+                );
+                faults += 1;
+            }
+        }
         if let Some(j) = &jitter {
             eprintln!(
                 "gaze: control loop period over {} ticks: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (nominal {:.0} ms)",
@@ -307,6 +332,30 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         return Ok(Outcome::DataLost);
     }
     Ok(Outcome::Success)
+}
+
+/// Connects live perception (`--ros`): the master from `--ros-master`, else
+/// $ROS_MASTER_URI, else the profile's `ros.master_uri`. A master that cannot be reached is
+/// exit 2, before anything moves.
+fn live_perception(
+    args: &Args,
+    exp: &crate::experiment::RailExperiment,
+) -> anyhow::Result<crate::experiment::live::LivePerception> {
+    let mut config = exp.profile.ros.clone();
+    // As every ROS tool: the environment's master unless told otherwise here.
+    if let Some(uri) = &args.ros_master {
+        config.master_uri = uri.clone();
+    } else if let Ok(uri) = std::env::var("ROS_MASTER_URI") {
+        config.master_uri = uri;
+    }
+    let master = config.master_uri.clone();
+    eprintln!("gaze: connecting to the ROS master at {master}");
+    crate::experiment::live::LivePerception::connect(config, exp.profile.live).map_err(|e| {
+        anyhow::Error::new(UsageError(format!(
+            "{}: --ros: {e}",
+            exp.profile.path.display()
+        )))
+    })
 }
 
 /// The rig of a rail run: simulated, or the Dynamixel servos at `--port` (with Ctrl-C and
@@ -397,13 +446,28 @@ fn rail_once(
     u64,
     Option<LoopJitter>,
 )> {
+    // Live perception connects first: an unreachable master is bad input, and nothing
+    // has moved.
+    let mut live = if args.ros {
+        Some(live_perception(args, exp)?)
+    } else {
+        None
+    };
     // The servos start (or refuse to) before a recording exists.
     let mut rig = rail_rig(args, exp)?;
     // A hardware run keeps real time: images the disk cannot take are dropped.
     let options = recorder_options(args.pace.or(args.port.as_ref().map(|_| 1.0)));
-    let mut recorder = RailRecorder::create(path, options, exp, images, info)
-        .map_err(usage_if_exists)
-        .context("cannot start the recording")?;
+    let live_images = live.is_some() && exp.profile.ros.images;
+    let mut recorder = RailRecorder::create_for(
+        path,
+        options,
+        exp,
+        if live.is_some() { live_images } else { images },
+        live.is_some(),
+        info,
+    )
+    .map_err(usage_if_exists)
+    .context("cannot start the recording")?;
     eprintln!("gaze: recording to {}", path.display());
     let duration_s = exp.motion.duration_s();
     let bar = ctx.stderr_is_terminal.then(|| {
@@ -431,8 +495,16 @@ fn rail_once(
             }
         }
     };
-    let summary = crate::experiment::run::run(exp, rig.rig(), &mut recorder, &mut progress)
-        .context("the rail experiment failed")?;
+    let summary = crate::experiment::run::run_with(
+        exp,
+        rig.rig(),
+        live.as_mut(),
+        &mut recorder,
+        &mut progress,
+    )
+    .context("the rail experiment failed")?;
+    // The bridge unsubscribes before the servos stop.
+    drop(live);
     let jitter = rig.jitter();
     // Belt stopped and torque off (the guard's drop) before the recording is closed.
     drop(rig);

@@ -46,6 +46,22 @@ struct RawProfile {
     bus: Option<RawBus>,
     #[serde(default)]
     servo: Vec<RawServo>,
+    /// The ROS 1 bridge of a live rig (topic names, master, queues; defaults: ROVIO's).
+    ros: Option<crate::perception::ros::RosConfig>,
+    /// How the loop uses live perception (watchdog, extrinsics).
+    live: Option<RawLive>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLive {
+    /// A feature stream silent this long holds the gaze (or stops the run), s.
+    watchdog_s: Option<f64>,
+    /// "hold" (default) or "stop".
+    on_stale: Option<String>,
+    /// `cam0` in the IMU frame (ROVIO's odometry is the IMU's); default identity.
+    imu_from_cam0_translation_m: Option<[f64; 3]>,
+    imu_from_cam0_rotation_xyzw: Option<[f64; 4]>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -284,6 +300,10 @@ pub struct RigProfile {
     pub rail: Option<RailRig>,
     /// Present when the profile names its Dynamixel servos (`[[servo]]`).
     pub servo_bus: Option<ServoBus>,
+    /// The ROS 1 bridge (`[ros]`; ROVIO's defaults when absent).
+    pub ros: crate::perception::ros::RosConfig,
+    /// Live perception in the loop (`[live]`).
+    pub live: crate::experiment::live::LiveSettings,
 }
 
 impl RigProfile {
@@ -418,6 +438,14 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
     };
     let rail = rail_rig(&c, &raw, [fov[0].to_radians(), fov[1].to_radians()])?;
     let servo_bus = servo_bus(&c, &raw)?;
+    let ros = raw.ros.clone().unwrap_or_default();
+    ros.validate().map_err(|e| match e {
+        crate::perception::ros::RosError::InvalidConfig { field, reason } => {
+            c.invalid(&format!("ros.{field}"), "", &reason)
+        }
+        other => c.invalid("ros", "", &other.to_string()),
+    })?;
+    let live = live_settings(&c, raw.live.as_ref())?;
     Ok(RigProfile {
         path: path.to_path_buf(),
         text: text.to_string(),
@@ -436,6 +464,8 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
         servo_max_speed_rad_s: c.positive("servos.max_speed_rad_s", raw.servos.max_speed_rad_s)?,
         rail,
         servo_bus,
+        ros,
+        live,
     })
 }
 
@@ -629,6 +659,43 @@ fn rail_rig(
             raw.servos.time_constant_s.unwrap_or(0.05),
         )?,
     }))
+}
+
+fn live_settings(
+    c: &Checker<'_>,
+    raw: Option<&RawLive>,
+) -> Result<crate::experiment::live::LiveSettings, ConfigError> {
+    use crate::experiment::live::{LiveSettings, OnStale, isometry};
+    let mut live = LiveSettings::default();
+    let Some(raw) = raw else {
+        return Ok(live);
+    };
+    if let Some(w) = raw.watchdog_s {
+        live.watchdog_s = c.positive("live.watchdog_s", w)?;
+    }
+    live.on_stale = match raw.on_stale.as_deref() {
+        None | Some("hold") => OnStale::Hold,
+        Some("stop") => OnStale::Stop,
+        Some(other) => {
+            return Err(c.invalid(
+                "live.on_stale",
+                format!("{other:?}"),
+                "must be \"hold\" or \"stop\"",
+            ));
+        }
+    };
+    let translation = raw.imu_from_cam0_translation_m.unwrap_or([0.0; 3]);
+    let rotation = raw
+        .imu_from_cam0_rotation_xyzw
+        .unwrap_or([0.0, 0.0, 0.0, 1.0]);
+    live.imu_from_cam0 = isometry(translation, rotation).ok_or_else(|| {
+        c.invalid(
+            "live.imu_from_cam0_rotation_xyzw",
+            format!("{rotation:?}"),
+            "must be a unit quaternion (x, y, z, w), with a finite translation",
+        )
+    })?;
+    Ok(live)
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 //! This room holds the experiment's validated configuration, the [`Rig`] interface, and
 //! the control loop ([`run`]) that the simulated and real rigs share.
 
+pub mod live;
 pub mod recording;
 pub mod run;
 
@@ -99,6 +100,9 @@ pub enum RigError {
     RailLimit { base_m: f64, lo: f64, hi: f64 },
     #[error("stop requested (SIGINT or SIGTERM)")]
     StopRequested,
+    /// Live perception failed in a way the profile says stops the run.
+    #[error("{0}")]
+    Perception(String),
 }
 
 /// A rig: two pan/tilt servos in position mode and a belt servo in velocity mode. The

@@ -43,6 +43,33 @@ pub struct RailRecorder {
     buffer: Vec<u8>,
 }
 
+/// An IMU sample as sensor_msgs/Imu (no orientation), stamped `stamp_ns`.
+fn imu_message(stamp_ns: u64, w: &Vector3<f64>, a: &Vector3<f64>) -> Imu {
+    Imu {
+        header: Header {
+            stamp: Time::from_ns(stamp_ns),
+            frame_id: "imu0".into(),
+        },
+        orientation: Xyzw {
+            w: 1.0,
+            ..Default::default()
+        },
+        orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        angular_velocity: Xyz {
+            x: w.x,
+            y: w.y,
+            z: w.z,
+        },
+        angular_velocity_covariance: [0.0; 9],
+        linear_acceleration: Xyz {
+            x: a.x,
+            y: a.y,
+            z: a.z,
+        },
+        linear_acceleration_covariance: [0.0; 9],
+    }
+}
+
 /// The belt servo's direction (+1 or −1) for the ground truth.
 fn belt_direction(profile: &crate::config::RigProfile) -> i8 {
     profile
@@ -60,6 +87,19 @@ impl RailRecorder {
         images: bool,
         info: &RunInfo,
     ) -> Result<RailRecorder, RecordError> {
+        RailRecorder::create_for(path, options, exp, images, false, info)
+    }
+
+    /// As [`RailRecorder::create`]; with `live`, the images are the live cameras' (written as
+    /// they arrive), none is rendered, and the metadata says `perception = ros`.
+    pub fn create_for(
+        path: &Path,
+        options: RecorderOptions,
+        exp: &RailExperiment,
+        images: bool,
+        live: bool,
+        info: &RunInfo,
+    ) -> Result<RailRecorder, RecordError> {
         let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
         let mut b = RecorderBuilder::create(path, options)?;
         let channels = RigChannels::add(&mut b)?;
@@ -71,6 +111,10 @@ impl RailRecorder {
                 if exp.controller.gaze_on { "on" } else { "off" }.to_string(),
             ),
             ("images".to_string(), images.to_string()),
+            (
+                "perception".to_string(),
+                if live { "ros" } else { "simulated" }.to_string(),
+            ),
             (
                 "pulley_diameter_m".to_string(),
                 rig.belt.pulley_diameter_m.to_string(),
@@ -95,7 +139,7 @@ impl RailRecorder {
         });
         Ok(RailRecorder {
             recorder,
-            renderer: images
+            renderer: (images && !live)
                 .then(|| Renderer::new(camera.width, camera.height, exp.seed ^ 0x696d_6167)),
             channels,
             scene: exp.scene.generate(exp.seed),
@@ -234,30 +278,40 @@ impl Output for RailRecorder {
         w: &Vector3<f64>,
         a: &Vector3<f64>,
     ) -> Result<(), RecordError> {
-        let message = Imu {
-            header: Header {
-                stamp: Time::from_ns(stamp_ns),
-                frame_id: "imu0".into(),
-            },
-            orientation: Xyzw {
-                w: 1.0,
-                ..Default::default()
-            },
-            orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            angular_velocity: Xyz {
-                x: w.x,
-                y: w.y,
-                z: w.z,
-            },
-            angular_velocity_covariance: [0.0; 9],
-            linear_acceleration: Xyz {
-                x: a.x,
-                y: a.y,
-                z: a.z,
-            },
-            linear_acceleration_covariance: [0.0; 9],
-        };
+        let message = imu_message(stamp_ns, w, a);
         let channel = self.channels.imu;
+        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
+    }
+
+    fn live_imu(
+        &mut self,
+        stamp_ns: u64,
+        ros_stamp_ns: u64,
+        w: &Vector3<f64>,
+        a: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        // Logged at its arrival on the run's clock; the header keeps the sensor's stamp.
+        let message = imu_message(ros_stamp_ns, w, a);
+        let channel = self.channels.imu;
+        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
+    }
+
+    fn live_image(
+        &mut self,
+        stamp_ns: u64,
+        image: &crate::perception::ros::ImageMessage,
+    ) -> Result<(), RecordError> {
+        let channel = self.channels.images[usize::from(image.camera.min(1))];
+        let message = RawImage {
+            // The camera driver's stamp; the log time is the arrival on the run's clock.
+            timestamp: Some(timestamp(image.ros_stamp_ns)),
+            frame_id: format!("cam{}", image.camera),
+            width: image.width,
+            height: image.height,
+            encoding: image.encoding.clone(),
+            step: image.step,
+            data: image.data.clone().into(),
+        };
         self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
     }
 

@@ -22,11 +22,14 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use super::live::{LivePerception, LiveSample, OnStale, StreamChange};
 use super::{RailExperiment, Rig, RigError};
 use crate::controller::{Controller, ControllerError, FeatureInCamera, FeatureTerm};
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
 use crate::perception::tracker::{TrackedFeature, Tracker};
-use crate::perception::vo::{Prediction, StereoObservation, StereoVo, TrackingState, VoConfig};
+use crate::perception::vo::{
+    Prediction, StereoObservation, StereoVo, TrackingState, VoConfig, VoEstimate,
+};
 use crate::record::RecordError;
 use crate::rig::rail::{RailProfile, RailSpec, Trapezoid};
 use crate::scene::Scene;
@@ -87,6 +90,27 @@ pub trait Output {
         kind: crate::record::messages::EventKind,
         message: String,
     ) -> Result<(), RecordError>;
+    /// A live IMU sample: `stamp_ns` on the run's clock (its arrival), `ros_stamp_ns` the
+    /// sensor's own stamp.
+    fn live_imu(
+        &mut self,
+        stamp_ns: u64,
+        ros_stamp_ns: u64,
+        angular_velocity_rad_s: &Vector3<f64>,
+        linear_acceleration_m_s2: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        let _ = ros_stamp_ns;
+        self.imu(stamp_ns, angular_velocity_rad_s, linear_acceleration_m_s2)
+    }
+    /// A live camera image, `stamp_ns` on the run's clock (its arrival).
+    fn live_image(
+        &mut self,
+        stamp_ns: u64,
+        image: &crate::perception::ros::ImageMessage,
+    ) -> Result<(), RecordError> {
+        let _ = (stamp_ns, image);
+        Ok(())
+    }
 }
 
 /// The rail command at a control tick.
@@ -120,16 +144,90 @@ pub struct RailSummary {
     /// The rig fault that ended the run early (hardware runs), if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fault: Option<String>,
+    /// Live perception's streams (runs with `--ros`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveSummary>,
+}
+
+/// What live perception delivered.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveSummary {
+    pub clouds: u64,
+    /// From a cloud's ROS stamp to the first goal write after the controller perceived it,
+    /// ms (publisher and gaze on one clock).
+    pub latency_ms_p50: Option<f64>,
+    pub latency_ms_p99: Option<f64>,
+    pub latency_samples: usize,
+    pub topics: Vec<LiveTopic>,
+    /// Messages lagged or rejected over all topics.
+    pub lost: u64,
+}
+
+/// One live topic's counts.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveTopic {
+    pub topic: String,
+    pub received: u64,
+    pub decoded: u64,
+    pub rejected: u64,
+    pub lagged: u64,
+}
+
+/// The wall clock, ns since the Unix epoch: only for the latency against ROS stamps.
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn live_summary(live: &LivePerception, latencies_ns: &[i64]) -> LiveSummary {
+    let mut ms: Vec<f64> = latencies_ns.iter().map(|ns| *ns as f64 * 1e-6).collect();
+    ms.sort_by(f64::total_cmp);
+    let quantile =
+        |p: f64| (!ms.is_empty()).then(|| ms[((ms.len() - 1) as f64 * p).round() as usize]);
+    let stats = live.stats();
+    let topics: Vec<LiveTopic> = stats
+        .topics
+        .iter()
+        .map(|t| LiveTopic {
+            topic: t.topic.clone(),
+            received: t.received,
+            decoded: t.decoded,
+            rejected: t.rejected,
+            lagged: t.lagged,
+        })
+        .collect();
+    LiveSummary {
+        clouds: live.clouds(),
+        latency_ms_p50: quantile(0.5),
+        latency_ms_p99: quantile(0.99),
+        latency_samples: ms.len(),
+        lost: topics.iter().map(|t| t.lagged + t.rejected).sum(),
+        topics,
+    }
 }
 
 /// The IMU and camera rates of the rig.
 const IMU_PERIOD_NS: u64 = 5_000_000;
 
-/// Runs the experiment on `rig`, sending everything to `out`. `progress` is called at
-/// every camera frame with the run's time, s.
+/// Runs the experiment on `rig` with simulated perception, sending everything to `out`.
+/// `progress` is called at every camera frame with the run's time, s.
 pub fn run(
     exp: &RailExperiment,
     rig: &mut dyn Rig,
+    out: &mut dyn Output,
+    progress: &mut dyn FnMut(f64),
+) -> Result<RailSummary, ExperimentError> {
+    run_with(exp, rig, None, out, progress)
+}
+
+/// Runs the experiment on `rig`, with live perception when `live` is given (module doc of
+/// [`super::live`]): its features drive the gaze, its VO poses, images and IMU are
+/// recorded, and the simulated camera, IMU and VO stay idle.
+pub fn run_with(
+    exp: &RailExperiment,
+    rig: &mut dyn Rig,
+    mut live: Option<&mut LivePerception>,
     out: &mut dyn Output,
     progress: &mut dyn FnMut(f64),
 ) -> Result<RailSummary, ExperimentError> {
@@ -191,6 +289,10 @@ pub fn run(
         format!("rail experiment {}", exp.name),
     )?;
     let mut last_phase = "";
+    let mut held_goals = neutral;
+    // End-to-end latency (live): a cloud's ROS stamp until the first goals after it.
+    let mut latency_pending: Option<u64> = None;
+    let mut latencies_ns: Vec<i64> = Vec::new();
     let mut t_ns = 0u64;
     // A rig error is a fault: the rig has stopped itself; record it and end the run.
     let mut fault: Option<RigError> = None;
@@ -207,16 +309,64 @@ pub fn run(
     }
     while t_ns <= duration_ns {
         let t_s = t_ns as f64 / 1e9;
+        if let Some(live) = live.as_deref_mut() {
+            live.poll(t_ns, &mut |sample| match sample {
+                LiveSample::Imu {
+                    stamp_ns,
+                    ros_stamp_ns,
+                    angular_velocity_rad_s,
+                    linear_acceleration_m_s2,
+                } => out.live_imu(
+                    stamp_ns,
+                    ros_stamp_ns,
+                    &angular_velocity_rad_s,
+                    &linear_acceleration_m_s2,
+                ),
+                LiveSample::Image { stamp_ns, image } => out.live_image(stamp_ns, image),
+            })?;
+            if let Some(change) = live.watchdog(t_ns) {
+                use crate::record::messages::EventKind;
+                match change {
+                    StreamChange::Stale { topic, silent_s } => {
+                        let stop = live.settings().on_stale == OnStale::Stop;
+                        let message = format!(
+                            "perception: {topic} silent for {silent_s:.2} s: {}",
+                            if stop { "stopping" } else { "gaze held" }
+                        );
+                        out.event(t_ns, EventKind::PerceptionStale, message.clone())?;
+                        if stop {
+                            fault = Some(RigError::Perception(message));
+                            break;
+                        }
+                    }
+                    StreamChange::Fresh { topic } => {
+                        out.event(
+                            t_ns,
+                            EventKind::PerceptionResumed,
+                            format!("perception: {topic} back: gaze resumed"),
+                        )?;
+                    }
+                }
+            }
+        }
+        let holding = live.as_deref().is_some_and(LivePerception::holding);
         if t_ns.is_multiple_of(frame_period_ns) {
             // Control tick: read, then command.
             let status = rig_call!(rig.status());
-            let goals = if exp.controller.gaze_on {
-                controller.setpoints()
-            } else {
+            let goals = if !exp.controller.gaze_on {
                 neutral
+            } else if holding {
+                held_goals
+            } else {
+                controller.setpoints()
             };
+            held_goals = goals;
             let pulley = profile.pulley_rate_rad_s(t_s);
             rig_call!(rig.command(&goals, pulley));
+            if let Some(stamp) = latency_pending.take() {
+                // The goals written now are the first to follow that cloud.
+                latencies_ns.push(wall_ns() as i64 - stamp as i64);
+            }
             let phase = profile.phase(t_s).as_str();
             if phase != last_phase {
                 out.event(
@@ -238,8 +388,14 @@ pub fn run(
             )?;
             // Camera frame.
             let world_from_cam0 = pose_at(rig);
-            let tracked: Vec<TrackedFeature> =
-                tracker.track(&world_from_cam0, &scene.features, &mut rng_tracker);
+            let tracked: Vec<TrackedFeature> = match live.as_deref() {
+                None => tracker.track(&world_from_cam0, &scene.features, &mut rng_tracker),
+                Some(live) => live
+                    .features()
+                    .iter()
+                    .map(|f| TrackedFeature::from_position(f.id, f.position))
+                    .collect(),
+            };
             features.clear();
             features.extend(tracked.iter().map(|f| FeatureInCamera {
                 id: f.id,
@@ -257,7 +413,16 @@ pub fn run(
                 cam0_prev_from_cam0: last_vo_pose.inverse() * integrator.world_from_imu(),
                 rotation_only: false,
             });
-            let estimate = vo.process(&observations, prediction.as_ref(), &mut rng_vo);
+            let estimate = match live.as_deref_mut() {
+                None => vo.process(&observations, prediction.as_ref(), &mut rng_vo),
+                Some(live) => {
+                    let fresh = live.vo_fresh(t_ns);
+                    match live.vo_world_from_cam0(&world_from_cam0) {
+                        None => VoEstimate::initialising(world_from_cam0),
+                        Some(pose) => VoEstimate::external(pose, fresh, tracked.len()),
+                    }
+                }
+            };
             let dt = frame_period_ns as f64 * 1e-9;
             if estimate.state == TrackingState::Tracking && frame_index > 0 {
                 vo_velocity = (estimate.world_from_cam0.translation.vector
@@ -289,10 +454,13 @@ pub fn run(
             integrator.reset(last_vo_pose, vo_velocity);
             // The gaze controller perceives at its own rate (here the camera's), from the
             // latest frame's features.
-            if controller.sample_due() {
+            if controller.sample_due() && !holding {
                 let sample = controller.perceive(&features, Some(&mut terms));
                 stats.score_sum += sample.score;
                 stats.samples += 1;
+                if let Some(live) = live.as_deref() {
+                    latency_pending = latency_pending.or(live.cloud_ros_stamp_ns());
+                }
             }
             let error = (estimate.world_from_cam0.translation.vector
                 - world_from_cam0.translation.vector)
@@ -322,12 +490,20 @@ pub fn run(
             progress(t_s);
         }
         // Between frames (a perception rate other than the camera's), the held features.
-        if controller.sample_due() {
+        if controller.sample_due() && !holding {
             let sample = controller.perceive(&features, Some(&mut terms));
             stats.score_sum += sample.score;
             stats.samples += 1;
+            if let Some(live) = live.as_deref() {
+                latency_pending = latency_pending.or(live.cloud_ros_stamp_ns());
+            }
         }
-        let gaze = controller.step();
+        // Holding (a live stream went silent): the virtual model pauses where it is.
+        let gaze = if holding {
+            controller.gaze_state()
+        } else {
+            controller.step()
+        };
         let next_ns = t_ns + step_ns;
         rig_call!(rig.advance_to(next_ns));
         let q = rig.pose().q_rad;
@@ -338,7 +514,7 @@ pub fn run(
             imu_poses = [imu_poses[1], imu_poses[2], pose_at(rig)];
         }
         let imu_stamp_ns = next_ns.saturating_sub(IMU_PERIOD_NS);
-        if next_ns.is_multiple_of(IMU_PERIOD_NS) && imu_stamp_ns > 0 {
+        if next_ns.is_multiple_of(IMU_PERIOD_NS) && imu_stamp_ns > 0 && live.is_none() {
             let dt = IMU_PERIOD_NS as f64 * 1e-9;
             let truth = truth_from_poses(&imu_poses, dt);
             let sample = imu.measure(&truth, dt, &mut rng_imu);
@@ -361,6 +537,27 @@ pub fn run(
         }
         t_ns = next_ns;
     }
+    // Live messages lost on the way are reported, never dropped silently.
+    let live_summary = live.as_deref().map(|l| live_summary(l, &latencies_ns));
+    if let Some(l) = &live_summary {
+        if l.clouds == 0 {
+            out.event(
+                t_ns,
+                crate::record::messages::EventKind::PerceptionStale,
+                "perception: no feature cloud arrived during the run".to_string(),
+            )?;
+        }
+        for topic in l.topics.iter().filter(|t| t.lagged + t.rejected > 0) {
+            out.event(
+                t_ns,
+                crate::record::messages::EventKind::MessagesLost,
+                format!(
+                    "perception: {}: {} lagged behind, {} undecodable",
+                    topic.topic, topic.lagged, topic.rejected
+                ),
+            )?;
+        }
+    }
     if let Some(e) = fault {
         use crate::record::messages::EventKind;
         let message = e.to_string();
@@ -368,6 +565,7 @@ pub fn run(
         out.event(t_ns, EventKind::RunFinished, format!("stopped: {message}"))?;
         let mut summary = stats.summary(t_ns as f64 / 1e9, frame_index);
         summary.fault = Some(message);
+        summary.live = live_summary;
         return Ok(summary);
     }
     out.event(
@@ -375,7 +573,9 @@ pub fn run(
         crate::record::messages::EventKind::RunFinished,
         "completed".to_string(),
     )?;
-    Ok(stats.summary(duration_ns as f64 / 1e9, frame_index))
+    let mut summary = stats.summary(duration_ns as f64 / 1e9, frame_index);
+    summary.live = live_summary;
+    Ok(summary)
 }
 
 /// The IMU's true motion at the middle of three poses `h_s` apart (central differences).
@@ -473,6 +673,7 @@ impl Stats {
             distance_m: self.distance_m,
             gimbal_travel_rad: self.gimbal_travel_rad,
             fault: None,
+            live: None,
         }
     }
 }

@@ -69,6 +69,21 @@ pub struct TrackedFeature {
     pub outlier: bool,
 }
 
+impl TrackedFeature {
+    /// A feature that another tracker (live perception) gives as a position only: no
+    /// pixels (NaN), no age.
+    pub fn from_position(id: u64, position_in_cam0_m: Vector3<f64>) -> TrackedFeature {
+        TrackedFeature {
+            id,
+            left_px: Vector2::new(f64::NAN, f64::NAN),
+            right_px: None,
+            position_in_cam0_m,
+            age_frames: 0,
+            outlier: false,
+        }
+    }
+}
+
 /// Tracks across frames.
 #[derive(Clone, Debug)]
 pub struct Tracker {

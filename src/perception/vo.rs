@@ -168,6 +168,34 @@ pub struct VoEstimate {
     pub reprojection_rms_px: Option<f64>,
 }
 
+impl VoEstimate {
+    /// Before an external VO (live perception) has given a pose: the given one.
+    pub fn initialising(world_from_cam0: Isometry3<f64>) -> VoEstimate {
+        VoEstimate {
+            state: TrackingState::Initialising,
+            world_from_cam0,
+            tracked: 0,
+            inliers: 0,
+            reprojection_rms_px: None,
+        }
+    }
+
+    /// An external VO's pose: tracking while its poses are fresh, lost when they stopped.
+    pub fn external(world_from_cam0: Isometry3<f64>, fresh: bool, tracked: usize) -> VoEstimate {
+        VoEstimate {
+            state: if fresh {
+                TrackingState::Tracking
+            } else {
+                TrackingState::Lost
+            },
+            world_from_cam0,
+            tracked,
+            inliers: if fresh { tracked } else { 0 },
+            reprojection_rms_px: None,
+        }
+    }
+}
+
 /// The motion since the previous frame, from the IMU.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Prediction {

@@ -396,6 +396,12 @@ pub enum EventKind {
     ImagesDropped,
     /// The state queue was full and the control loop had to wait for the disk.
     WriterStalled,
+    /// A live perception stream went silent (the gaze holds, or the run stops).
+    PerceptionStale,
+    /// The silent stream is back.
+    PerceptionResumed,
+    /// Live messages lost on the way (lagged behind, or undecodable); `count` is how many.
+    MessagesLost,
 }
 
 /// `/events`: phases, faults, tracking lost/regained, drops.

@@ -305,13 +305,17 @@ pub struct DynamixelRig {
     /// Clock time of run time 0.
     epoch_ns: Option<u64>,
     t_ns: u64,
-    /// Measured at `measured_ns` (the real time of the read on the run's clock): joint
-    /// angles (profile order) and rates, base position and rate.
-    measured_ns: u64,
-    q_rad: [f64; 2],
-    q_rate_rad_s: [f64; 2],
-    base_m: f64,
-    base_rate_m_s: f64,
+    /// The latest reading and the one before it. Between reads the pose blends from the
+    /// previous reading's extrapolation to the latest's over one control period, so that it
+    /// never jumps: a jump (the correction a read makes to the extrapolation, large after a
+    /// tick the machine ran late) is, to the simulated IMU, motion between two frames that
+    /// the VO's prediction misses.
+    latest: Reading,
+    previous: Reading,
+    /// The run's time of the latest read, ns.
+    read_t_ns: u64,
+    /// The base as last read (the soft rail limits apply to it, not to the blend).
+    base_m_measured: f64,
     tick_times_ns: Vec<u64>,
     frame_period_ns: u64,
 }
@@ -327,6 +331,44 @@ fn setup<T>(
         step,
         source,
     })
+}
+
+/// One read of the joints and the base, with their measured rates.
+#[derive(Clone, Copy, Debug)]
+struct Reading {
+    /// The real time of the read on the run's clock, ns.
+    measured_ns: u64,
+    q_rad: [f64; 2],
+    q_rate_rad_s: [f64; 2],
+    base_m: f64,
+    base_rate_m_s: f64,
+}
+
+impl Reading {
+    fn at_rest(q_rad: [f64; 2]) -> Reading {
+        Reading {
+            measured_ns: 0,
+            q_rad,
+            q_rate_rad_s: [0.0; 2],
+            base_m: 0.0,
+            base_rate_m_s: 0.0,
+        }
+    }
+
+    /// Carried on (or back, while a late loop catches up) at its measured rates to `t_ns`.
+    fn extrapolated(&self, t_ns: u64) -> Reading {
+        let limit = EXTRAPOLATION_LIMIT_NS as f64 * 1e-9;
+        let dt_s = ((t_ns as f64 - self.measured_ns as f64) * 1e-9).clamp(-limit, limit);
+        Reading {
+            measured_ns: t_ns,
+            q_rad: [
+                self.q_rad[0] + self.q_rate_rad_s[0] * dt_s,
+                self.q_rad[1] + self.q_rate_rad_s[1] * dt_s,
+            ],
+            base_m: self.base_m + self.base_rate_m_s * dt_s,
+            ..*self
+        }
+    }
 }
 
 impl DynamixelRig {
@@ -493,11 +535,10 @@ impl DynamixelRig {
             base_zero_ticks: None,
             epoch_ns: None,
             t_ns: 0,
-            measured_ns: 0,
-            q_rad: initial_angles_rad,
-            q_rate_rad_s: [0.0; 2],
-            base_m: 0.0,
-            base_rate_m_s: 0.0,
+            latest: Reading::at_rest(initial_angles_rad),
+            previous: Reading::at_rest(initial_angles_rad),
+            read_t_ns: 0,
+            base_m_measured: 0.0,
             tick_times_ns: Vec::new(),
             frame_period_ns: (1e9 / rail.stereo.rate_hz).round() as u64,
         })
@@ -678,41 +719,49 @@ impl Rig for DynamixelRig {
             }
         }
         // The measured pose (hardware in the loop: the simulated camera looks through it).
+        let mut reading = Reading::at_rest([0.0; 2]);
         for j in 0..2 {
             let s = &self.servos[self.joint_servo[j]];
             let b = s.last.as_ref().expect("every servo answered once");
-            self.q_rad[j] = s.angle_rad(b.position_ticks);
-            self.q_rate_rad_s[j] = s.direction * b.velocity_rad_s;
+            reading.q_rad[j] = s.angle_rad(b.position_ticks);
+            reading.q_rate_rad_s[j] = s.direction * b.velocity_rad_s;
         }
         let belt = &self.servos[2];
         let b = belt.last.as_ref().expect("every servo answered once");
+        let first_read = self.base_zero_ticks.is_none();
         let zero = *self.base_zero_ticks.get_or_insert(b.position_ticks);
-        self.base_m = belt.direction * (b.position_ticks - zero) as f64 * self.metres_per_tick;
-        self.base_rate_m_s =
+        reading.base_m = belt.direction * (b.position_ticks - zero) as f64 * self.metres_per_tick;
+        reading.base_rate_m_s =
             belt.direction * b.velocity_rad_s * self.metres_per_tick * TICKS_PER_REV / TAU;
         // Stamped with when it was read, not with the tick's nominal time: a tick that the
         // machine ran late would otherwise put the reading at the wrong place on the run's
-        // clock, a jump in the pose that the simulated IMU sees as a spike.
-        self.measured_ns = self.clock.now_ns().saturating_sub(epoch);
+        // clock.
+        reading.measured_ns = self.clock.now_ns().saturating_sub(epoch);
+        // The blend starts from where the pose is now (the first read has nothing to blend from).
+        self.previous = if first_read { reading } else { self.latest };
+        self.latest = reading;
+        self.read_t_ns = self.t_ns;
+        self.base_m_measured = reading.base_m;
         let [lo, hi] = self.rail_limits_m;
-        if !(lo..=hi).contains(&self.base_m) {
-            let base_m = self.base_m;
+        if !(lo..=hi).contains(&self.base_m_measured) {
+            let base_m = self.base_m_measured;
             return Err(self.fault(RigError::RailLimit { base_m, lo, hi }));
         }
         Ok([self.to_status(0), self.to_status(1), self.to_status(2)])
     }
 
     fn pose(&self) -> RigPose {
-        // Between reads, the last reading carried on (or back, while a late loop catches up)
-        // at its measured rate.
-        let limit = EXTRAPOLATION_LIMIT_NS as f64 * 1e-9;
-        let dt_s = ((self.t_ns as f64 - self.measured_ns as f64) * 1e-9).clamp(-limit, limit);
+        let from = self.previous.extrapolated(self.t_ns);
+        let to = self.latest.extrapolated(self.t_ns);
+        let s = ((self.t_ns.saturating_sub(self.read_t_ns)) as f64 / self.frame_period_ns as f64)
+            .clamp(0.0, 1.0);
+        let lerp = |a: f64, b: f64| a + (b - a) * s;
         RigPose {
             q_rad: [
-                self.q_rad[0] + self.q_rate_rad_s[0] * dt_s,
-                self.q_rad[1] + self.q_rate_rad_s[1] * dt_s,
+                lerp(from.q_rad[0], to.q_rad[0]),
+                lerp(from.q_rad[1], to.q_rad[1]),
             ],
-            base_m: self.base_m + self.base_rate_m_s * dt_s,
+            base_m: lerp(from.base_m, to.base_m),
         }
     }
 }

@@ -51,12 +51,13 @@ pub struct RosQueues {
 
 impl Default for RosQueues {
     fn default() -> RosQueues {
-        // About 1 s of IMU and odometry/cloud, and a few images (360 KB each at 752×480).
+        // About 1 s of IMU and odometry/cloud, and 1.6 s of images (360 KB each at 752×480:
+        // 23 MB for both cameras) — a loaded 2-core machine stalls the loop for 0.4 s.
         RosQueues {
             imu_subscriber: 200,
             imu_outbox: 400,
-            image_subscriber: 4,
-            image_outbox: 8,
+            image_subscriber: 8,
+            image_outbox: 24,
             odometry_subscriber: 20,
             odometry_outbox: 40,
             cloud_subscriber: 20,

@@ -1,0 +1,308 @@
+//! `gaze run --port … --ros` closed-loop against real ROS nodes and the servo emulator: a
+//! rosmaster, a rospy ROVIO-like stream (tests/ros/rovio_stream.py) and `gaze emulate`, each
+//! started here and stopped by its PID. The gaze follows the published features, the
+//! recording holds every live topic at its rate, a publisher killed and restarted mid-run
+//! holds the gaze and resumes it, and an unreachable master is exit 2 with nothing moved.
+
+mod common;
+mod ros;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use common::{Running, root, stderr};
+use gaze::record::Recording;
+use gaze::record::messages::{Event, EventKind, Features, GazeState};
+use serde_json::Value;
+
+/// `gaze emulate` on a link in `dir`, serving the shipped hardware profile.
+fn emulate(dir: &Path) -> (Running, PathBuf) {
+    let link = dir.join("ttyDXL");
+    let profile = root().join("profiles/rail-hardware.toml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+        .args([
+            "emulate",
+            "--profile",
+            profile.to_str().unwrap(),
+            "--port-link",
+        ])
+        .arg(&link)
+        .arg("--json")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("gaze emulate starts");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let ready = lines.next().expect("a ready line").unwrap();
+    assert!(ready.contains("gaze: emulating"), "{ready}");
+    (Running(Some(child)), link)
+}
+
+/// SIGTERM by PID; the emulator's JSON report.
+fn stop(mut emulator: Running) -> Value {
+    let mut child = emulator.0.take().unwrap();
+    // SAFETY: signalling our own child by its PID.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+        0
+    );
+    assert!(child.wait().unwrap().success());
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    serde_json::from_str(&out).expect("a JSON report")
+}
+
+fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    command
+        .args(["run"])
+        .arg(root().join("experiments/rail-hardware-short.toml"))
+        .arg("--port")
+        .arg(link)
+        .args(["--ros", "--ros-master", master_uri, "--json", "--out"])
+        .arg(out);
+    if let Some(m) = master {
+        m.env(&mut command);
+    }
+    command.output().expect("gaze runs")
+}
+
+#[test]
+fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate() {
+    if !ros::available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    // The cluster starts 0.2 rad left of the optical axis and drifts right at 0.05 rad/s;
+    // it streams once gaze has subscribed.
+    let stream_args = [
+        "--duration",
+        "60",
+        "--drift",
+        "0.05",
+        "--seq-in-stamp",
+        "--wait-subscribers",
+        "1",
+    ];
+    let _stream = master.rovio_stream("rovio", &stream_args, false);
+    let (emulator, link) = emulate(dir.path());
+    let path = dir.path().join("live.mcap");
+    let o = run_live(&master.uri, &link, &path, Some(&master));
+    let report = stop(emulator);
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let live = &doc["summary"]["live"];
+    eprintln!("{}", serde_json::to_string_pretty(live).unwrap());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(live["clouds"].as_u64().unwrap() > 150, "{live:#}");
+    assert_eq!(live["lost"], 0, "{live:#}");
+
+    let mut rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.metadata()["gaze"]["perception"], "ros");
+    let info = rec.info().unwrap();
+    let rate = |topic: &str| {
+        info.topics
+            .iter()
+            .find(|t| t.topic == topic)
+            .and_then(|t| t.rate_hz)
+            .unwrap_or_else(|| panic!("{topic} is missing"))
+    };
+    for (topic, nominal) in [
+        ("/servo/pan", 20.0),
+        ("/servo/belt", 20.0),
+        ("/vo/pose", 20.0),
+        ("/gaze/features", 20.0),
+        ("/imu0", 200.0),
+        ("/cam0/image_raw", 20.0),
+        ("/cam1/image_raw", 20.0),
+    ] {
+        let hz = rate(topic);
+        eprintln!("{topic}: {hz:.1} Hz (nominal {nominal})");
+        // The live streams' rates are the publisher's: rospy's timer under load.
+        assert!(hz > 0.85 * nominal, "{topic}: {hz} Hz");
+    }
+
+    // The setpoints follow the features: while the cluster is left of the optical axis
+    // (camera x < 0) the spring torque about the camera's y axis is negative, right of it
+    // positive, and the pan goal turns toward it (this profile's pan turns the optical
+    // axis left for a positive angle).
+    let features = rec.read::<Features>("/gaze/features", 0..u64::MAX).unwrap();
+    let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
+    let (mut agree, mut disagree, mut left, mut right) = (0, 0, 0, 0);
+    for f in &features {
+        if f.message.features.is_empty() {
+            continue;
+        }
+        let n = f.message.features.len() as f64;
+        let x: f64 = f
+            .message
+            .features
+            .iter()
+            .map(|r| r.position_in_camera_m[0] / r.position_in_camera_m[2])
+            .sum::<f64>()
+            / n;
+        if x.abs() < 0.05 {
+            continue;
+        }
+        // The sample a little later (the controller's delay of one period).
+        let Some(s) = states
+            .iter()
+            .find(|s| s.log_time_ns >= f.log_time_ns + 60_000_000)
+        else {
+            continue;
+        };
+        let torque = s.message.sampled_torque_n_m[1];
+        if torque == 0.0 {
+            continue;
+        }
+        if (torque > 0.0) == (x > 0.0) {
+            agree += 1;
+        } else {
+            disagree += 1;
+        }
+        if x < 0.0 {
+            left += 1;
+        } else {
+            right += 1;
+        }
+    }
+    eprintln!(
+        "torque agrees with the cluster's side {agree}×, not {disagree}× (left {left}, right {right})"
+    );
+    assert!(
+        left > 10 && right > 10,
+        "both sides seen: left {left}, right {right}"
+    );
+    assert!(agree > 9 * disagree, "agree {agree}, disagree {disagree}");
+    // Until the cluster first crosses to the right, the pan goal has turned left (up).
+    let crossed = features
+        .iter()
+        .find(|f| {
+            let n = f.message.features.len() as f64;
+            n > 0.0
+                && f.message
+                    .features
+                    .iter()
+                    .map(|r| r.position_in_camera_m[0] / r.position_in_camera_m[2])
+                    .sum::<f64>()
+                    / n
+                    > 0.0
+        })
+        .expect("the cluster crossed the optical axis");
+    let pan_at = |t_ns: u64| {
+        states
+            .iter()
+            .find(|s| s.log_time_ns >= t_ns)
+            .map(|s| s.message.setpoint_rad.pan)
+            .unwrap()
+    };
+    let (pan_start, pan_crossed) = (pan_at(0), pan_at(crossed.log_time_ns));
+    eprintln!(
+        "pan goal {pan_start:.3} rad at the start, {pan_crossed:.3} rad when the cluster crossed"
+    );
+    assert!(
+        pan_crossed > pan_start + 0.01,
+        "{pan_start} → {pan_crossed}"
+    );
+    let pan: Vec<f64> = states.iter().map(|s| s.message.setpoint_rad.pan).collect();
+    let span =
+        pan.iter().cloned().fold(f64::MIN, f64::max) - pan.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(span > 0.02, "the pan goal moved: {span} rad");
+
+    // The emulator saw the goals, and the servos were stopped at the end.
+    let pan_servo = common::emulated_servo(&report, 1);
+    let torque = pan_servo["torque_enable_writes"].as_array().unwrap();
+    assert_eq!(torque.last().unwrap()[1], 0, "{pan_servo:#}");
+}
+
+#[test]
+fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
+    if !ros::available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    let stream_args = ["--duration", "60", "--wait-subscribers", "1", "--no-images"];
+    let mut stream = master.rovio_stream("rovio", &stream_args, false);
+    let (emulator, link) = emulate(dir.path());
+    let path = dir.path().join("restart.mcap");
+    // Kill the publisher mid-run and start a new node (its ids start again).
+    let (o, _again) = std::thread::scope(|scope| {
+        let handle = scope.spawn(|| run_live(&master.uri, &link, &path, Some(&master)));
+        std::thread::sleep(Duration::from_secs(4));
+        stream.kill();
+        let again = master.rovio_stream("rovio2", &stream_args, false);
+        (handle.join().unwrap(), again)
+    });
+    let _ = stop(emulator);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut rec = Recording::open(&path).unwrap();
+    let events: Vec<Event> = rec
+        .read::<Event>("/events", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|e| e.message)
+        .collect();
+    for e in &events {
+        eprintln!(
+            "event {:.3} s {:?}: {}",
+            e.stamp_ns as f64 * 1e-9,
+            e.kind,
+            e.message
+        );
+    }
+    let stale: Vec<&Event> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::PerceptionStale)
+        .collect();
+    let resumed: Vec<&Event> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::PerceptionResumed)
+        .collect();
+    assert_eq!(stale.len(), 1, "{events:#?}");
+    assert!(
+        stale[0].message.contains("gaze held"),
+        "{}",
+        stale[0].message
+    );
+    assert_eq!(resumed.len(), 1, "{events:#?}");
+    assert!(resumed[0].stamp_ns > stale[0].stamp_ns);
+    // While held, the virtual model stood still: the pan goal did not move.
+    let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
+    let held: Vec<f64> = states
+        .iter()
+        .filter(|s| s.log_time_ns > stale[0].stamp_ns && s.log_time_ns < resumed[0].stamp_ns)
+        .map(|s| s.message.setpoint_rad.pan)
+        .collect();
+    assert!(held.len() > 10, "{} states while held", held.len());
+    let moved = held.iter().cloned().fold(f64::MIN, f64::max)
+        - held.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(moved < 1e-12, "the pan goal moved {moved} rad while held");
+    eprintln!(
+        "held from {:.2} s to {:.2} s",
+        stale[0].stamp_ns as f64 * 1e-9,
+        resumed[0].stamp_ns as f64 * 1e-9
+    );
+}
+
+#[test]
+fn an_unreachable_master_is_exit_2_and_nothing_moves() {
+    if !ros::available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (emulator, link) = emulate(dir.path());
+    let port = ros::free_port();
+    let path = dir.path().join("never.mcap");
+    let o = run_live(&format!("http://127.0.0.1:{port}"), &link, &path, None);
+    let report = stop(emulator);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not reachable"), "{}", stderr(&o));
+    for id in [1, 2, 3] {
+        let s = common::emulated_servo(&report, id);
+        assert_eq!(s["writes"], 0, "nothing written: {s:#}");
+    }
+    assert!(!path.exists(), "no recording without perception");
+}
