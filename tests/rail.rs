@@ -260,3 +260,41 @@ fn a_set_of_runs_gaze_both_and_repeated_seeds() {
         stderr(&o)
     );
 }
+
+#[test]
+fn a_replay_reproduces_the_recorded_setpoints_and_bad_input_is_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("short.mcap");
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let o = gaze(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--no-images",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = gaze(&["run", "--replay", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let replay = &doc["replay"];
+    eprintln!("{replay}");
+    assert_eq!(doc["reproduced"], true, "{doc:#}");
+    // 9.7 s at 100 Hz, every one identical; the gaze moved (the check is not of zeros).
+    assert!(replay["states"].as_u64().unwrap() > 900, "{replay}");
+    assert_eq!(replay["identical"], replay["states"]);
+    let mut rec = Recording::open(&path).unwrap();
+    let states = rec
+        .read::<gaze::record::messages::GazeState>("/gaze/state", 0..u64::MAX)
+        .unwrap();
+    let pan: Vec<f64> = states.iter().map(|s| s.message.setpoint_rad.pan).collect();
+    let span =
+        pan.iter().cloned().fold(f64::MIN, f64::max) - pan.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(span > 0.05, "the pan setpoint moved {span} rad");
+
+    let text = dir.path().join("not.mcap");
+    std::fs::write(&text, "not a recording").unwrap();
+    let o = gaze(&["run", "--replay", text.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not.mcap"), "{}", stderr(&o));
+}

@@ -280,6 +280,16 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
     let moved = held.iter().cloned().fold(f64::MIN, f64::max)
         - held.iter().cloned().fold(f64::MAX, f64::min);
     assert!(moved < 1e-12, "the pan goal moved {moved} rad while held");
+    // The replay reproduces the setpoints exactly, holds included.
+    let o = common::gaze(&["run", "--replay", path.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let replay: Value = serde_json::from_slice(&o.stdout).unwrap();
+    eprintln!("replay: {}", replay["replay"]);
+    assert_eq!(replay["reproduced"], true, "{replay:#}");
+    assert!(
+        replay["replay"]["held_steps"].as_u64().unwrap() > 100,
+        "{replay:#}"
+    );
     eprintln!(
         "held from {:.2} s to {:.2} s",
         stale[0].stamp_ns as f64 * 1e-9,

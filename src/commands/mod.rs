@@ -106,6 +106,8 @@ pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {
                 .is_some_and(crate::record::RecordError::is_bad_input)
             || e.downcast_ref::<crate::analysis::AnalysisError>()
                 .is_some_and(crate::analysis::AnalysisError::is_bad_input)
+            || e.downcast_ref::<crate::experiment::replay::ReplayError>()
+                .is_some_and(crate::experiment::replay::ReplayError::is_bad_input)
     };
     if error.chain().any(bad_input) {
         ExitCode::from(2)

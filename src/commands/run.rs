@@ -29,7 +29,8 @@ use std::sync::atomic::AtomicBool;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The experiment file (TOML).
-    pub experiment: PathBuf,
+    #[arg(required_unless_present = "replay")]
+    pub experiment: Option<PathBuf>,
     /// Gaze control on or off (overrides the file's `controller.gaze`).
     #[arg(long, value_enum)]
     pub gaze: Option<GazeSwitch>,
@@ -65,6 +66,11 @@ pub struct Args {
     /// profile's `[ros]` and `[live]` sections) in place of the simulated camera, IMU and VO.
     #[arg(long, requires = "port")]
     pub ros: bool,
+    /// Replay a rail recording's gaze: feed its recorded features to a controller built
+    /// from its recorded configuration and check that the recorded setpoints come out, bit
+    /// for bit (exit 0), or print where they differ (exit 1).
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["experiment", "port", "repeat", "gaze"])]
+    pub replay: Option<PathBuf>,
     /// The ROS master for --ros [default: $ROS_MASTER_URI, else the profile's
     /// `ros.master_uri`, else http://127.0.0.1:11311].
     #[arg(long, value_name = "URI", requires = "ros")]
@@ -79,20 +85,70 @@ pub enum GazeSwitch {
     Both,
 }
 
+impl Args {
+    /// The experiment file (clap requires it unless `--replay` is given).
+    fn experiment(&self) -> &Path {
+        self.experiment
+            .as_deref()
+            .expect("clap requires the experiment without --replay")
+    }
+}
+
+/// `--replay RUN.mcap`: the recorded features through the recorded controller again.
+fn replay(path: &Path, json_out: bool) -> anyhow::Result<Outcome> {
+    let mut recording = crate::record::Recording::open(path)
+        .with_context(|| format!("{}: cannot open the recording", path.display()))?;
+    let report = crate::experiment::replay::replay(&mut recording)?;
+    if json_out {
+        let doc = json!({
+            "recording": path.display().to_string(),
+            "reproduced": report.reproduced(),
+            "replay": report,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!(
+            "{}: {} frames of features replayed; {} of {} setpoints identical (max difference {:.3e} rad)",
+            path.display(),
+            report.frames,
+            report.identical,
+            report.states,
+            report.max_difference_rad
+        );
+    }
+    if report.reproduced() {
+        return Ok(Outcome::Success);
+    }
+    let detail = match report.first_difference {
+        Some((t_s, recorded, replayed)) => format!(
+            "first at {t_s:.3} s: recorded pan {:.9} tilt {:.9}, replayed pan {:.9} tilt {:.9}",
+            recorded[0], recorded[1], replayed[0], replayed[1]
+        ),
+        None => format!("{} recorded states were never reached", report.unmatched),
+    };
+    anyhow::bail!(
+        "{}: the replay differs from the recording ({detail})",
+        path.display()
+    )
+}
+
 pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
+    if let Some(path) = &args.replay {
+        return replay(path, args.json);
+    }
     if let Some(pace) = args.pace
         && !(pace.is_finite() && pace > 0.0)
     {
         return Err(UsageError(format!("--pace {pace}: must be a positive number")).into());
     }
-    let text = std::fs::read_to_string(&args.experiment).unwrap_or_default();
+    let text = std::fs::read_to_string(args.experiment()).unwrap_or_default();
     if crate::config::is_rail_experiment(&text) {
         return run_rail(ctx, args);
     }
     if let Some(port) = &args.port {
         let message = format!(
             "{}: --port {} is for rail experiments on a hardware profile",
-            args.experiment.display(),
+            args.experiment().display(),
             port.display()
         );
         return Err(UsageError(message).into());
@@ -100,12 +156,12 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if args.gaze == Some(GazeSwitch::Both) || args.repeat.is_some() {
         let message = format!(
             "{}: --gaze both and --repeat are for rail experiments; run a study once per setting",
-            args.experiment.display()
+            args.experiment().display()
         );
         return Err(UsageError(message).into());
     }
     let mut study =
-        crate::config::load_experiment(&args.experiment).context("cannot load the experiment")?;
+        crate::config::load_experiment(args.experiment()).context("cannot load the experiment")?;
     if let Some(g) = args.gaze {
         study.controller.gaze_on = g == GazeSwitch::On;
     }
@@ -158,11 +214,11 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         reports.push(report);
     }
     if args.json {
-        let mut doc = document(&args.experiment, &study, &summaries);
+        let mut doc = document(args.experiment(), &study, &summaries);
         doc["recordings"] = json!(reports);
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
-        print_table(&args.experiment, &study, &summaries);
+        print_table(args.experiment(), &study, &summaries);
     }
     let lost: u64 = reports.iter().map(|r| r.images_dropped).sum();
     if lost > 0 {
@@ -189,7 +245,7 @@ fn recorder_options(pace: Option<f64>) -> RecorderOptions {
 /// The rail experiment on the simulated rig: one run, or with `--gaze both` and/or
 /// `--repeat N` a set (seeds from `--seed` upward), each its own recording.
 fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
-    let base = crate::config::load_rail_experiment(&args.experiment)
+    let base = crate::config::load_rail_experiment(args.experiment())
         .context("cannot load the experiment")?;
     let gazes = match args.gaze {
         None => vec![base.controller.gaze_on],
@@ -202,7 +258,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         if base.profile.servo_bus.is_none() {
             let message = format!(
                 "{}: --port {port}: the profile {} has no Dynamixel bus ([bus] and [[servo]] sections)",
-                args.experiment.display(),
+                args.experiment().display(),
                 base.profile.name
             );
             return Err(UsageError(message).into());
@@ -311,7 +367,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         }
         results.push(result);
         if !args.json {
-            print_rail(&args.experiment, &exp, &summary, dropped);
+            print_rail(args.experiment(), &exp, &summary, dropped);
         }
     }
     if args.json {
@@ -320,7 +376,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         } else {
             json!({ "runs": results })
         };
-        doc["experiment"] = json!(args.experiment.display().to_string());
+        doc["experiment"] = json!(args.experiment().display().to_string());
         doc["name"] = json!(base.name);
         println!("{}", serde_json::to_string_pretty(&doc)?);
     }

@@ -39,7 +39,7 @@ pub enum ControllerError {
 }
 
 /// When the spring torque is computed and applied.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Timing {
     /// Every integration step, no delay.
     Continuous,
@@ -63,7 +63,7 @@ impl Timing {
 }
 
 /// The validated parameters of the gaze controller.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControllerConfig {
     pub gaze_on: bool,
     pub timing: Timing,

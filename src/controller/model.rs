@@ -55,7 +55,7 @@ pub struct JointSpec {
 }
 
 /// The pan-tilt unit: the kinematic chain and what each of its joints is.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PanTilt {
     pub chain: TwoAxisChain,
     pub joints: [JointSpec; 2],
@@ -98,7 +98,7 @@ impl CameraBody {
 
 /// Damping and total stiffness per camera axis (x, y), before normalisation by n and before
 /// damping compensation.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Tuning {
     pub damping_n_m_s_rad: [f64; 2],
     pub stiffness_n_m_rad: [f64; 2],

@@ -8,7 +8,7 @@
 /// α(d): `d / near` below `near`, 1 up to `far_start`, then linear down to `floor` at
 /// `far_end`, `floor` beyond (report eq. 3.13 with 1/20/40 m; its "20 ≤ d ≥ 40" means
 /// 20 ≤ d ≤ 40, and the slope 0.045 = (1 − 0.1)/20 makes the pieces meet).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Alpha {
     pub near_m: f64,
     pub far_start_m: f64,
@@ -47,7 +47,7 @@ impl Alpha {
 }
 
 /// β(η) = 1 − (η / limit)⁶ for |η| < limit, else 0 (report eq. 3.15, limit π/2).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Beta {
     pub limit_rad: f64,
 }
@@ -60,7 +60,7 @@ impl Beta {
 }
 
 /// γ(t_f) = t_f / t_m until the feature's age reaches the maturation age t_m (eq. 3.16).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Gamma {
     pub maturation_s: f64,
 }
@@ -72,7 +72,7 @@ impl Gamma {
 }
 
 /// δ(d) = 1 for d ≤ d_max, else 0 (eq. 4.17).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Delta {
     pub max_distance_m: f64,
 }
@@ -88,7 +88,7 @@ impl Delta {
 }
 
 /// Which penalties act on the spring torque, with their parameters.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Penalties {
     pub alpha: Option<Alpha>,
     pub beta: Option<Beta>,

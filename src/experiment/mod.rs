@@ -7,6 +7,7 @@
 
 pub mod live;
 pub mod recording;
+pub mod replay;
 pub mod run;
 
 use serde::Serialize;

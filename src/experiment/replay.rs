@@ -1,0 +1,278 @@
+//! Deterministic replay of a rail recording's gaze: the features recorded at each camera
+//! frame (`/gaze/features`) are fed again to a controller built from the recording's own
+//! configuration (`gaze.config`), in the loop's order and at its times, and the setpoints
+//! that come out are compared with the recorded ones (`/gaze/state`), bit for bit.
+//!
+//! The loop's order, reproduced here: at a camera frame the features are replaced and the
+//! controller perceives if a sample is due; between frames it perceives (the held
+//! features) when due; then it steps; a state is recorded after the step at the state
+//! rate. While a live run held the gaze (between an `/events` "gaze held" entry and the
+//! next "gaze resumed"), the controller neither perceives nor steps.
+//!
+//! Units: ns of the run's clock, rad. Features travel as JSON, which keeps every f64
+//! exactly (shortest round-trip printing, and `serde_json`'s exact parsing).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{Controller, ControllerConfig, ControllerError, FeatureInCamera, PanTilt};
+use crate::record::messages::{Event, EventKind, Features, GazeState};
+use crate::record::{RecordError, Recording};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error("{path}: metadata gaze.config: {reason} (is this a rail run?)")]
+    Config { path: String, reason: String },
+    #[error("{path}: no {topic} messages to replay (is this a rail run?)")]
+    Empty { path: String, topic: &'static str },
+    #[error("{path}: the recorded controller cannot be rebuilt: {source}")]
+    Controller {
+        path: String,
+        #[source]
+        source: ControllerError,
+    },
+}
+
+impl ReplayError {
+    /// The recording is not one that can be replayed (exit 2), as against a failure.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            ReplayError::Record(e) => e.is_bad_input(),
+            ReplayError::Config { .. } | ReplayError::Empty { .. } => true,
+            ReplayError::Controller { .. } => false,
+        }
+    }
+}
+
+/// The parts of `gaze.config` the controller is built from.
+#[derive(Deserialize)]
+struct RecordedConfig {
+    pan_tilt: PanTilt,
+    inertia_kg_m2: [f64; 3],
+    controller: ControllerConfig,
+    recording: RecordedRecording,
+    rig: RecordedRig,
+}
+
+#[derive(Deserialize)]
+struct RecordedRecording {
+    state_rate_hz: f64,
+}
+
+#[derive(Deserialize)]
+struct RecordedRig {
+    stereo: RecordedStereo,
+}
+
+#[derive(Deserialize)]
+struct RecordedStereo {
+    rate_hz: f64,
+}
+
+/// How the replayed setpoints compare with the recorded ones.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReplayReport {
+    pub frames: usize,
+    pub states: usize,
+    /// States whose replayed setpoints equal the recorded ones exactly.
+    pub identical: usize,
+    pub max_difference_rad: f64,
+    /// The first state that differs: (run time s, recorded, replayed).
+    pub first_difference: Option<(f64, [f64; 2], [f64; 2])>,
+    /// States recorded at a time the replay never reached.
+    pub unmatched: usize,
+    /// Integration steps in which the gaze was held (live runs whose stream went silent).
+    pub held_steps: u64,
+}
+
+impl ReplayReport {
+    pub fn reproduced(&self) -> bool {
+        self.identical == self.states && self.unmatched == 0 && self.states > 0
+    }
+}
+
+/// Replays `recording` (module doc).
+pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
+    let path = recording.path().display().to_string();
+    let text = recording
+        .metadata()
+        .get("gaze.config")
+        .and_then(|m| m.get("experiment"))
+        .cloned()
+        .ok_or_else(|| ReplayError::Config {
+            path: path.clone(),
+            reason: "missing".to_string(),
+        })?;
+    let config: RecordedConfig = serde_json::from_str(&text).map_err(|e| ReplayError::Config {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
+    let frames: BTreeMap<u64, Vec<FeatureInCamera>> = recording
+        .read::<Features>("/gaze/features", 0..u64::MAX)?
+        .into_iter()
+        .map(|f| {
+            let features = f
+                .message
+                .features
+                .iter()
+                .map(|r| FeatureInCamera {
+                    id: r.id,
+                    position: r.position_in_camera_m.into(),
+                })
+                .collect();
+            (f.log_time_ns, features)
+        })
+        .collect();
+    let states = recording.read::<GazeState>("/gaze/state", 0..u64::MAX)?;
+    if frames.is_empty() || states.is_empty() {
+        let topic = if frames.is_empty() {
+            "/gaze/features"
+        } else {
+            "/gaze/state"
+        };
+        return Err(ReplayError::Empty { path, topic });
+    }
+    let events = recording.read::<Event>("/events", 0..u64::MAX)?;
+    let held = held_intervals(events.iter().map(|e| &e.message));
+
+    let step_ns = (config.controller.step_s * 1e9).round() as u64;
+    let frame_period_ns = (1e9 / config.rig.stereo.rate_hz).round() as u64;
+    let state_period_ns = ((1e9 / config.recording.state_rate_hz).round() as u64).max(step_ns);
+    let mut controller = Controller::new(config.controller, config.pan_tilt, config.inertia_kg_m2)
+        .map_err(|source| ReplayError::Controller {
+            path: path.clone(),
+            source,
+        })?;
+    let recorded: BTreeMap<u64, [f64; 2]> = states
+        .iter()
+        .map(|s| {
+            let p = &s.message.setpoint_rad;
+            // The recording names joints by role; the controller's order is the profile's.
+            (s.log_time_ns, [p.pan, p.tilt])
+        })
+        .collect();
+    let roles = controller.pan_tilt().joints.map(|j| j.role);
+    let by_role = |q: [f64; 2]| {
+        let mut out = [0.0; 2];
+        for (k, role) in roles.iter().enumerate() {
+            match role {
+                crate::controller::JointRole::Pan => out[0] = q[k],
+                crate::controller::JointRole::Tilt => out[1] = q[k],
+            }
+        }
+        out
+    };
+    let last_ns = *recorded.keys().last().expect("not empty");
+    let mut features: Vec<FeatureInCamera> = Vec::new();
+    let mut report = ReplayReport {
+        frames: frames.len(),
+        states: recorded.len(),
+        identical: 0,
+        max_difference_rad: 0.0,
+        first_difference: None,
+        unmatched: 0,
+        held_steps: 0,
+    };
+    let mut matched = 0usize;
+    let mut t_ns = 0u64;
+    while t_ns < last_ns {
+        let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
+        if t_ns.is_multiple_of(frame_period_ns) {
+            if let Some(f) = frames.get(&t_ns) {
+                features.clone_from(f);
+            }
+            if controller.sample_due() && !holding {
+                controller.perceive(&features, None);
+            }
+        }
+        if controller.sample_due() && !holding {
+            controller.perceive(&features, None);
+        }
+        let gaze = if holding {
+            report.held_steps += 1;
+            controller.gaze_state()
+        } else {
+            controller.step()
+        };
+        let next_ns = t_ns + step_ns;
+        if next_ns.is_multiple_of(state_period_ns)
+            && let Some(recorded) = recorded.get(&next_ns)
+        {
+            matched += 1;
+            // With gaze off the loop commands the neutral pose, but it records the
+            // virtual model's state, which the replay reproduces all the same.
+            let replayed = by_role(gaze.setpoints_rad);
+            let difference = (recorded[0] - replayed[0])
+                .abs()
+                .max((recorded[1] - replayed[1]).abs());
+            if recorded == &replayed {
+                report.identical += 1;
+            } else if report.first_difference.is_none() {
+                report.first_difference = Some((next_ns as f64 * 1e-9, *recorded, replayed));
+            }
+            report.max_difference_rad = report.max_difference_rad.max(difference);
+        }
+        t_ns = next_ns;
+    }
+    report.unmatched = recorded.len() - matched;
+    Ok(report)
+}
+
+/// The run-time intervals [held, resumed) in which a live run held the gaze.
+fn held_intervals<'a>(events: impl Iterator<Item = &'a Event>) -> Vec<(u64, u64)> {
+    let mut out = Vec::new();
+    let mut since: Option<u64> = None;
+    for e in events {
+        match e.kind {
+            EventKind::PerceptionStale if e.message.contains("gaze held") => {
+                since.get_or_insert(e.stamp_ns);
+            }
+            EventKind::PerceptionResumed => {
+                if let Some(a) = since.take() {
+                    out.push((a, e.stamp_ns));
+                }
+            }
+            _ => {}
+        }
+    }
+    if let Some(a) = since {
+        out.push((a, u64::MAX));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(stamp_ns: u64, kind: EventKind, message: &str) -> Event {
+        Event {
+            stamp_ns,
+            kind,
+            message: message.to_string(),
+            count: None,
+        }
+    }
+
+    #[test]
+    fn held_intervals_pair_each_hold_with_its_resume() {
+        let events = [
+            event(
+                5,
+                EventKind::PerceptionStale,
+                "perception: /rovio/pcl silent for 0.50 s: gaze held",
+            ),
+            event(9, EventKind::PerceptionResumed, "back"),
+            event(
+                20,
+                EventKind::PerceptionStale,
+                "perception: no feature cloud arrived during the run",
+            ),
+            event(30, EventKind::PerceptionStale, "x: gaze held"),
+        ];
+        assert_eq!(held_intervals(events.iter()), vec![(5, 9), (30, u64::MAX)]);
+    }
+}
