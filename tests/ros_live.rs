@@ -316,3 +316,71 @@ fn an_unreachable_master_is_exit_2_and_nothing_moves() {
     }
     assert!(!path.exists(), "no recording without perception");
 }
+
+#[test]
+fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
+    if !ros::available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // The shipped profile, told to stop (not hold) when the features stop.
+    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap()
+        + "\n[live]\nwatchdog_s = 0.3\non_stale = \"stop\"\n";
+    std::fs::write(dir.path().join("stop.toml"), profile).unwrap();
+    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
+        .unwrap()
+        .replace("../profiles/rail-hardware.toml", "stop.toml");
+    let exp_path = dir.path().join("exp.toml");
+    std::fs::write(&exp_path, exp).unwrap();
+    let master = ros::Master::start();
+    let stream_args = ["--duration", "60", "--wait-subscribers", "1", "--no-images"];
+    let mut stream = master.rovio_stream("rovio", &stream_args, false);
+    let (emulator, link) = emulate(dir.path());
+    let path = dir.path().join("stop.mcap");
+    let o = std::thread::scope(|scope| {
+        let handle = scope.spawn(|| {
+            let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+            command
+                .arg("run")
+                .arg(&exp_path)
+                .arg("--port")
+                .arg(&link)
+                .args(["--ros", "--ros-master", &master.uri, "--out"])
+                .arg(&path);
+            master.env(&mut command);
+            command.output().expect("gaze runs")
+        });
+        std::thread::sleep(Duration::from_secs(4));
+        stream.kill();
+        handle.join().unwrap()
+    });
+    let report = stop(emulator);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let mut rec = Recording::open(&path).expect("the recording is intact");
+    let events: Vec<Event> = rec
+        .read::<Event>("/events", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|e| e.message)
+        .collect();
+    let fault = events
+        .iter()
+        .find(|e| e.kind == EventKind::Fault)
+        .unwrap_or_else(|| panic!("a fault event: {events:#?}"));
+    eprintln!(
+        "fault at {:.3} s: {}",
+        fault.stamp_ns as f64 * 1e-9,
+        fault.message
+    );
+    assert!(fault.message.contains("stopping"), "{}", fault.message);
+    let duration_s = rec.info().unwrap().duration_s;
+    assert!(duration_s < 8.0, "stopped early: {duration_s} s");
+    for id in [1, 2, 3] {
+        let s = common::emulated_servo(&report, id);
+        let torque = s["torque_enable_writes"].as_array().unwrap();
+        assert_eq!(torque.last().unwrap()[1], 0, "servo {id}: {s:#}");
+    }
+    let belt = common::emulated_servo(&report, 3);
+    let velocity = belt["goal_velocity_writes"].as_array().unwrap();
+    assert_eq!(velocity.last().unwrap()[1], 0, "{belt:#}");
+}
