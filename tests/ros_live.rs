@@ -231,8 +231,10 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
     // Kill the publisher mid-run and start a new node (its ids start again).
     let (o, _again) = std::thread::scope(|scope| {
         let handle = scope.spawn(|| run_live(&master.uri, &link, &path, Some(&master)));
-        std::thread::sleep(Duration::from_secs(4));
+        std::thread::sleep(Duration::from_secs(3));
         stream.kill();
+        // Silent for at least a second: longer than the watchdog, whatever rospy's start-up.
+        std::thread::sleep(Duration::from_secs(1));
         let again = master.rovio_stream("rovio2", &stream_args, false);
         (handle.join().unwrap(), again)
     });
