@@ -17,6 +17,14 @@ use gaze::record::Recording;
 use gaze::record::messages::{Event, EventKind, Features, GazeState};
 use serde_json::Value;
 
+/// The live runs keep real time on 2 cores with two image streams each: one at a time, so
+/// that one run's load does not make another lose messages.
+static LIVE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// `gaze emulate` on a link in `dir`, serving the shipped hardware profile.
 fn emulate(dir: &Path) -> (Running, PathBuf) {
     let link = dir.join("ttyDXL");
@@ -74,6 +82,7 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
     if !ros::available() {
         return;
     }
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let master = ros::Master::start();
     // The cluster starts 0.2 rad left of the optical axis and drifts right at 0.05 rad/s;
@@ -211,6 +220,25 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
         pan.iter().cloned().fold(f64::MIN, f64::max) - pan.iter().cloned().fold(f64::MAX, f64::min);
     assert!(span > 0.02, "the pan goal moved: {span} rad");
 
+    // The analysis reads a live recording like any other: ground truth from the belt.
+    let analysis = dir.path().join("analysis");
+    let o = common::gaze(&[
+        "analyze",
+        path.to_str().unwrap(),
+        "--out",
+        analysis.to_str().unwrap(),
+        "--no-plots",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let furthest = summary["base"]["furthest_m"].as_f64().unwrap();
+    eprintln!(
+        "analyze: furthest {furthest:.4} m, {} frames",
+        summary["tracking"]["frames"]
+    );
+    assert!((furthest - 0.3).abs() < 0.01, "{furthest}");
+
     // The emulator saw the goals, and the servos were stopped at the end.
     let pan_servo = common::emulated_servo(&report, 1);
     let torque = pan_servo["torque_enable_writes"].as_array().unwrap();
@@ -222,6 +250,7 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
     if !ros::available() {
         return;
     }
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let master = ros::Master::start();
     let stream_args = ["--duration", "60", "--wait-subscribers", "1", "--no-images"];
@@ -304,6 +333,7 @@ fn an_unreachable_master_is_exit_2_and_nothing_moves() {
     if !ros::available() {
         return;
     }
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let (emulator, link) = emulate(dir.path());
     let port = ros::free_port();
@@ -324,6 +354,7 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     if !ros::available() {
         return;
     }
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     // The shipped profile, told to stop (not hold) when the features stop.
     let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap()
@@ -385,4 +416,61 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     let belt = common::emulated_servo(&report, 3);
     let velocity = belt["goal_velocity_writes"].as_array().unwrap();
     assert_eq!(velocity.last().unwrap()[1], 0, "{belt:#}");
+}
+
+#[test]
+fn check_rig_integrates_the_live_imu_over_each_move() {
+    if !ros::available() {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    // The fixture's gyro turns steadily at 0.1 rad/s about the IMU's z, whatever the servos
+    // do (it cannot see them): each move must report that rotation, integrated over the move.
+    let _stream = master.rovio_stream(
+        "rovio",
+        &["--duration", "60", "--wait-subscribers", "1", "--no-images"],
+        false,
+    );
+    let (emulator, link) = emulate(dir.path());
+    let profile = root().join("profiles/rail-hardware.toml");
+    let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    command
+        .args(["check-rig", profile.to_str().unwrap(), "--port"])
+        .arg(&link)
+        .args([
+            "--settle-s",
+            "1",
+            "--ros",
+            "--ros-master",
+            &master.uri,
+            "--json",
+        ]);
+    master.env(&mut command);
+    let o = command.output().unwrap();
+    let _ = stop(emulator);
+    // The fixture's rotation is not the joints': the check fails, and says how.
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    for m in doc["moves"].as_array().unwrap().iter().take(4) {
+        let imu = &m["imu"];
+        let seen: Vec<f64> = imu["seen_rad"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let samples = imu["samples"].as_u64().unwrap();
+        eprintln!(
+            "{} {}: IMU {seen:?} over {samples} samples, agreement {}: {}",
+            m["role"], m["leg"], imu["agreement"], m["problem"]
+        );
+        // One second of 200 Hz at 0.1 rad/s about z: 0.1 rad, give or take the samples
+        // that straddle the move's ends and rospy's rate under load.
+        assert!(samples > 150, "{samples} samples");
+        assert!((seen[2] - 0.1).abs() < 0.025, "{seen:?}");
+        assert!(seen[0].abs() < 1e-6 && seen[1].abs() < 1e-6, "{seen:?}");
+        assert!(m["problem"].as_str().is_some(), "{m:#}");
+    }
 }

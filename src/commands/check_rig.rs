@@ -1,20 +1,23 @@
-//! `gaze check-rig PROFILE --port DEVICE [--step-deg D] [--belt-mm M] [--settle-s S] [--json]`:
-//! starts the profile's servos as a run would (ping, model check, modes, limits, torque on),
-//! moves pan, tilt and belt a small step and back (`rig::check`), prints what the encoders
-//! saw and which way each move should have looked, and stops the servos (torque off) on
-//! every way out. Exit 0 when every move reached its goal, 1 when one did not, 2 for a
+//! `gaze check-rig PROFILE --port DEVICE [--step-deg D] [--belt-mm M] [--settle-s S] [--ros]
+//! [--json]`: starts the profile's servos as a run would (ping, model check, modes, limits,
+//! torque on), moves pan, tilt and belt a small step and back (`rig::check`), prints what the
+//! encoders (and with `--ros` the live IMU) saw and which way each move should have looked,
+//! and stops the servos (torque off) on every way out. Exit 0 when every move reached its goal, 1 when one did not, 2 for a
 //! profile that does not match the bus.
 
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use nalgebra::{UnitQuaternion, Vector3};
 use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::config::load_profile;
-use crate::rig::check::{CheckOptions, MoveCheck, check_rig};
+use crate::perception::ros::{Incoming, RosBridge};
+use crate::rig::check::{CheckOptions, MoveCheck, RotationSense, check_rig_with};
 use crate::rig::hardware::{Connection, DynamixelRig, RealClock};
 
 #[derive(Debug, clap::Args)]
@@ -33,9 +36,79 @@ pub struct Args {
     /// The hold after each move before reading, s.
     #[arg(long, default_value_t = 1.0)]
     pub settle_s: f64,
+    /// Also check each pan/tilt move against the live IMU (`/imu0` through the ROS 1
+    /// master; the profile's `[ros]` and `[live] imu_from_cam0`): the encoders cannot tell
+    /// a joint that turns the wrong way, the IMU can.
+    #[arg(long)]
+    pub ros: bool,
+    /// The ROS master for --ros [default: $ROS_MASTER_URI, else the profile's].
+    #[arg(long, value_name = "URI", requires = "ros")]
+    pub ros_master: Option<String>,
     /// Print one JSON document on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// How long `--ros` waits for the first IMU sample before moving anything.
+const IMU_WAIT: Duration = Duration::from_secs(10);
+
+/// The live IMU as a [`RotationSense`]: the gyro integrated between its samples' stamps.
+struct BridgeImu {
+    bridge: RosBridge,
+    last: Option<(u64, Vector3<f64>)>,
+    rotation: UnitQuaternion<f64>,
+    samples: usize,
+}
+
+impl BridgeImu {
+    fn take(&mut self) -> Vec<(u64, Vector3<f64>)> {
+        self.bridge
+            .drain()
+            .into_iter()
+            .filter_map(|m| match m {
+                Incoming::Imu(m) => Some((m.ros_stamp_ns, m.angular_velocity_rad_s)),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+impl BridgeImu {
+    /// Waits until IMU samples arrive (a ROS connection takes a second or so to set up), so
+    /// that no move is checked against a half-integrated IMU.
+    fn wait_for_samples(&mut self, timeout: Duration) -> bool {
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if !self.take().is_empty() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        false
+    }
+}
+
+impl RotationSense for BridgeImu {
+    fn start(&mut self) {
+        let _ = self.take();
+        self.last = None;
+        self.rotation = UnitQuaternion::identity();
+        self.samples = 0;
+    }
+
+    fn rotation(&mut self) -> (Vector3<f64>, usize) {
+        for (stamp_ns, w) in self.take() {
+            if let Some((t0, w0)) = self.last
+                && stamp_ns > t0
+            {
+                let dt_s = (stamp_ns - t0) as f64 * 1e-9;
+                self.rotation *= UnitQuaternion::from_scaled_axis((w0 + w) * (0.5 * dt_s));
+            }
+            self.last = Some((stamp_ns, w));
+            self.samples += 1;
+        }
+        (self.rotation.scaled_axis(), self.samples)
+    }
 }
 
 pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
@@ -61,6 +134,37 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             return Err(UsageError(format!("{flag} {value}: must be positive")).into());
         }
     }
+    // The IMU connects before anything moves: an unreachable master is bad input.
+    let mut imu = if args.ros {
+        let mut config = profile.ros.clone();
+        config.images = false;
+        if let Some(uri) = &args.ros_master {
+            config.master_uri = uri.clone();
+        } else if let Ok(uri) = std::env::var("ROS_MASTER_URI") {
+            config.master_uri = uri;
+        }
+        let origin = Instant::now();
+        let clock: crate::perception::ros::Clock =
+            Arc::new(move || origin.elapsed().as_nanos() as u64);
+        let bridge = RosBridge::connect(config, clock)
+            .map_err(|e| UsageError(format!("{}: --ros: {e}", args.profile.display())))?;
+        let topic = profile.ros.topics.imu.clone();
+        let mut imu = BridgeImu {
+            bridge,
+            last: None,
+            rotation: UnitQuaternion::identity(),
+            samples: 0,
+        };
+        if !imu.wait_for_samples(IMU_WAIT) {
+            anyhow::bail!(
+                "--ros: no messages on {topic} within {} s (is the VI-sensor driver running?)",
+                IMU_WAIT.as_secs()
+            );
+        }
+        Some(imu)
+    } else {
+        None
+    };
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
@@ -94,7 +198,8 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             println!("{}", describe(m));
         }
     };
-    let check = check_rig(&mut rig, &profile, &options, &mut print)
+    let sense = imu.as_mut().map(|i| i as &mut dyn RotationSense);
+    let check = check_rig_with(&mut rig, &profile, &options, sense, &mut print)
         .with_context(|| format!("{}: the check stopped", port.display()));
     // The guard stops the servos (belt velocity 0, torque off) when the rig drops.
     drop(rig);
@@ -157,12 +262,16 @@ fn describe(m: &MoveCheck) -> String {
     let ticks = m
         .servo_ticks
         .map_or(String::new(), |t| format!(", encoder {t:+} ticks"));
+    let imu = m.imu.as_ref().map_or(String::new(), |c| {
+        let seen = Vector3::from(c.seen_rad).norm().to_degrees();
+        format!(", IMU {seen:.2}° (agreement {:+.2})", c.agreement)
+    });
     let verdict = match &m.problem {
         None => "ok".to_string(),
         Some(p) => format!("FAIL: {p}"),
     };
     format!(
-        "{:<5}{id} {:<4} commanded {commanded}, seen {seen}{ticks}: {verdict}; {}",
+        "{:<5}{id} {:<4} commanded {commanded}, seen {seen}{ticks}{imu}: {verdict}; {}",
         m.role, m.leg, m.expected_motion
     )
 }

@@ -68,6 +68,28 @@ pub enum CheckError {
     InvalidOption { field: &'static str, value: f64 },
 }
 
+/// An IMU on the camera, for checking the directions the encoders cannot: what it saw
+/// turn between [`RotationSense::start`] and [`RotationSense::rotation`].
+pub trait RotationSense {
+    /// Forgets everything so far and starts integrating.
+    fn start(&mut self);
+    /// The rotation integrated since `start`, as a rotation vector in the IMU frame (rad),
+    /// and the number of samples it came from.
+    fn rotation(&mut self) -> (Vector3<f64>, usize);
+}
+
+/// What the IMU saw of one joint move, against what the profile predicts.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ImuCheck {
+    /// Integrated rotation, IMU frame, rad.
+    pub seen_rad: [f64; 3],
+    /// The profile's prediction: the camera's rotation through the chain, in the IMU frame.
+    pub expected_rad: [f64; 3],
+    /// cos of the angle between the two (1: the same way, −1: the opposite way).
+    pub agreement: f64,
+    pub samples: usize,
+}
+
 /// One move and what was seen.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MoveCheck {
@@ -88,6 +110,9 @@ pub struct MoveCheck {
     /// Why it failed, if it did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub problem: Option<String>,
+    /// With an IMU: what it saw turn (pan and tilt moves).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub imu: Option<ImuCheck>,
 }
 
 /// The whole check.
@@ -102,6 +127,20 @@ pub fn check_rig(
     rig: &mut dyn Rig,
     profile: &RigProfile,
     options: &CheckOptions,
+    progress: &mut dyn FnMut(&MoveCheck),
+) -> Result<RigCheck, CheckError> {
+    check_rig_with(rig, profile, options, None, progress)
+}
+
+/// [`check_rig`], and with `imu` (the live IMU on the camera, whose frame is the profile's
+/// `[live] imu_from_cam0` away from `cam0`) each pan/tilt move is also checked against what
+/// the IMU saw turn: the check that catches a joint whose positive sense, axis or mounting
+/// differs from the profile's, which the encoders cannot.
+pub fn check_rig_with(
+    rig: &mut dyn Rig,
+    profile: &RigProfile,
+    options: &CheckOptions,
+    mut imu: Option<&mut dyn RotationSense>,
     progress: &mut dyn FnMut(&MoveCheck),
 ) -> Result<RigCheck, CheckError> {
     for (field, value) in [
@@ -148,8 +187,22 @@ pub fn check_rig(
             let mut goal = q0;
             goal[k] = to;
             let before = driver.rig.pose();
+            if let Some(sense) = imu.as_deref_mut() {
+                sense.start();
+            }
             driver.hold(&goal, 0.0, options.settle_s)?;
             let after = driver.rig.pose();
+            let imu_check = imu.as_deref_mut().map(|sense| {
+                let (seen, samples) = sense.rotation();
+                let expected = expected_imu_rotation(profile, &before.q_rad, &after.q_rad);
+                let agreement = seen.dot(&expected) / (seen.norm() * expected.norm()).max(1e-12);
+                ImuCheck {
+                    seen_rad: seen.into(),
+                    expected_rad: expected.into(),
+                    agreement,
+                    samples,
+                }
+            });
             let commanded = to - from;
             let seen = after.q_rad[k] - before.q_rad[k];
             let other = (after.q_rad[1 - k] - before.q_rad[1 - k]).abs();
@@ -168,6 +221,8 @@ pub fn check_rig(
                     "the other joint moved {:.2}° as well (one servo answering for two roles?)",
                     other.to_degrees()
                 ));
+            } else if let Some(c) = &imu_check {
+                problem = imu_problem(c);
             }
             let m = MoveCheck {
                 role: role.name(),
@@ -180,6 +235,7 @@ pub fn check_rig(
                 passed: problem.is_none(),
                 expected_motion: optical_axis_motion(profile, &goal_from(&q0, k, from), &goal),
                 problem,
+                imu: imu_check,
             };
             progress(&m);
             moves.push(m);
@@ -221,6 +277,7 @@ pub fn check_rig(
             servo_ticks,
             other_joint_rad: None,
             passed: problem.is_none(),
+            imu: None,
             expected_motion: if sign > 0.0 {
                 "the cart moves along +x (the first stroke's way, away from the start)".to_string()
             } else {
@@ -233,6 +290,46 @@ pub fn check_rig(
     }
     let passed = moves.iter().all(|m| m.passed);
     Ok(RigCheck { moves, passed })
+}
+
+/// The camera's rotation from joint angles `from` to `to`, as the IMU would see it: the
+/// rotation vector of `R_bc(from)ᵀ R_bc(to)` (in `cam0`), turned into the IMU frame.
+fn expected_imu_rotation(profile: &RigProfile, from: &[f64; 2], to: &[f64; 2]) -> Vector3<f64> {
+    let chain = &profile.pan_tilt.chain;
+    let relative =
+        chain.base_from_camera_rotation(from).transpose() * chain.base_from_camera_rotation(to);
+    let in_cam0 = relative.scaled_axis();
+    profile.live.imu_from_cam0.rotation * in_cam0
+}
+
+/// What is wrong when the IMU disagrees with the profile, if anything. The IMU's rotation
+/// is small next to its noise only for tiny steps, so a sample-less or still IMU is named.
+fn imu_problem(c: &ImuCheck) -> Option<String> {
+    let seen = Vector3::from(c.seen_rad).norm();
+    let expected = Vector3::from(c.expected_rad).norm();
+    if c.samples == 0 {
+        return Some("the IMU sent nothing during the move".to_string());
+    }
+    if seen < 0.3 * expected {
+        return Some(format!(
+            "the IMU saw {:.2}° of rotation for {:.2}° expected (is the IMU on the camera?)",
+            seen.to_degrees(),
+            expected.to_degrees()
+        ));
+    }
+    if c.agreement < -0.7 {
+        return Some(format!(
+            "the IMU saw the camera turn the other way (agreement {:+.2}): the joint's direction or axis in the profile is reversed",
+            c.agreement
+        ));
+    }
+    if c.agreement < 0.7 {
+        return Some(format!(
+            "the IMU saw the camera turn about another axis (agreement {:+.2}): check the joint axes and imu_from_cam0",
+            c.agreement
+        ));
+    }
+    None
 }
 
 fn goal_from(q0: &[f64; 2], k: usize, value: f64) -> [f64; 2] {
@@ -293,12 +390,15 @@ fn optical_axis_motion(profile: &RigProfile, from: &[f64; 2], to: &[f64; 2]) -> 
 mod tests {
     use super::*;
     use crate::experiment::RigPose;
+    use std::cell::Cell;
     use std::path::Path;
+    use std::rc::Rc;
 
     /// An ideal rig whose joints reach their goals within a tick, unless blocked; the
     /// belt integrates its pulley rate.
     struct FakeRig {
-        pose: RigPose,
+        /// Shared with a [`FakeImu`] on its camera.
+        pose: Rc<Cell<RigPose>>,
         goals: [f64; 2],
         rate_m_s: f64,
         blocked: Option<usize>,
@@ -316,19 +416,21 @@ mod tests {
             Ok(())
         }
         fn advance_to(&mut self, _t_ns: u64) -> Result<(), RigError> {
+            let mut pose = self.pose.get();
             for k in 0..2 {
                 if self.blocked != Some(k) {
-                    self.pose.q_rad[k] = self.goals[k];
+                    pose.q_rad[k] = self.goals[k];
                 }
             }
-            self.pose.base_m += self.rate_m_s * 0.05;
+            pose.base_m += self.rate_m_s * 0.05;
+            self.pose.set(pose);
             Ok(())
         }
         fn status(&mut self) -> Result<[crate::record::messages::ServoStatus; 3], RigError> {
             Ok(Default::default())
         }
         fn pose(&self) -> RigPose {
-            self.pose
+            self.pose.get()
         }
     }
 
@@ -339,7 +441,7 @@ mod tests {
 
     fn fake(profile: &RigProfile, blocked: Option<usize>) -> FakeRig {
         FakeRig {
-            pose: RigPose::default(),
+            pose: Rc::new(Cell::new(RigPose::default())),
             goals: [0.0; 2],
             rate_m_s: 0.0,
             blocked,
@@ -380,7 +482,7 @@ mod tests {
         let belt_out = &check.moves[4];
         // 0.4 s at 0.02 m/s in 0.05 s ticks: exactly the step.
         assert!((belt_out.seen - 0.02).abs() < 1e-9, "{}", belt_out.seen);
-        assert!(rig.pose.base_m.abs() < 1e-9, "the cart came back");
+        assert!(rig.pose.get().base_m.abs() < 1e-9, "the cart came back");
     }
 
     #[test]
@@ -404,11 +506,80 @@ mod tests {
         let p = profile();
         let mut rig = fake(&p, None);
         let hi = p.pan_tilt.joints[0].limits_rad[1];
-        rig.pose.q_rad[0] = hi - 0.01;
-        rig.goals = rig.pose.q_rad;
+        let mut pose = rig.pose.get();
+        pose.q_rad[0] = hi - 0.01;
+        rig.pose.set(pose);
+        rig.goals = pose.q_rad;
         let check = check_rig(&mut rig, &p, &CheckOptions::default(), &mut |_| {}).unwrap();
         assert!(check.passed, "{check:#?}");
         assert!(check.moves[0].commanded < 0.0);
+    }
+
+    /// An IMU on the fake rig's camera that integrates the camera's true rotation — of a
+    /// rig whose `mounted` profile may differ from the one being checked.
+    struct FakeImu<'a> {
+        pose: Rc<Cell<RigPose>>,
+        mounted: &'a RigProfile,
+        start_q: [f64; 2],
+    }
+
+    impl RotationSense for FakeImu<'_> {
+        fn start(&mut self) {
+            self.start_q = self.pose.get().q_rad;
+        }
+        fn rotation(&mut self) -> (Vector3<f64>, usize) {
+            let q = self.pose.get().q_rad;
+            (expected_imu_rotation(self.mounted, &self.start_q, &q), 20)
+        }
+    }
+
+    #[test]
+    fn the_imu_confirms_a_rig_mounted_as_profiled_and_catches_a_reversed_joint() {
+        let p = profile();
+        // As profiled: every move agrees.
+        let mut rig = fake(&p, None);
+        let mut imu = FakeImu {
+            pose: Rc::clone(&rig.pose),
+            mounted: &p,
+            start_q: [0.0; 2],
+        };
+        let check = check_rig_with(
+            &mut rig,
+            &p,
+            &CheckOptions::default(),
+            Some(&mut imu),
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(check.passed, "{check:#?}");
+        let pan_imu = check.moves[0].imu.as_ref().unwrap();
+        assert!(pan_imu.agreement > 0.999, "{pan_imu:?}");
+
+        // The real tilt servo turns the other way from the profile's (its direction is
+        // wrong): the encoders cannot tell, the IMU can.
+        let mut mounted = p.clone();
+        let axis = mounted.pan_tilt.chain.joints[1].axis;
+        mounted.pan_tilt.chain.joints[1].axis = -axis;
+        let mut rig = fake(&p, None);
+        let mut imu = FakeImu {
+            pose: Rc::clone(&rig.pose),
+            mounted: &mounted,
+            start_q: [0.0; 2],
+        };
+        let check = check_rig_with(
+            &mut rig,
+            &p,
+            &CheckOptions::default(),
+            Some(&mut imu),
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(!check.passed);
+        let failed: Vec<_> = check.moves.iter().filter(|m| !m.passed).collect();
+        assert_eq!(failed.len(), 2, "{failed:#?}");
+        assert!(failed.iter().all(|m| m.role == "tilt"));
+        let problem = failed[0].problem.as_deref().unwrap();
+        assert!(problem.contains("the other way"), "{problem}");
     }
 
     #[test]
