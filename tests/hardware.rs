@@ -8,55 +8,20 @@
 mod common;
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
-use common::{Running, root, stderr};
+use common::{Emulator, events, root, stderr};
 use gaze::record::Recording;
-use gaze::record::messages::{Event, EventKind, ServoStatus};
+use gaze::record::messages::{EventKind, ServoStatus};
 use serde_json::Value;
 
-struct Emulator {
-    running: Running,
-    link: PathBuf,
-}
-
 fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
-    let link = dir.join("ttyDXL");
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gaze"));
-    cmd.args(["emulate", "--json", "--profile"])
-        .arg(root().join("profiles/rail-hardware.toml"))
-        .arg("--port-link")
-        .arg(&link);
-    for f in faults {
-        cmd.args(["--fault", f]);
-    }
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("gaze emulate starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let ready = lines.next().expect("a ready line").unwrap();
-    assert!(ready.contains("gaze: emulating"), "{ready}");
-    Emulator {
-        running: Running(Some(child)),
-        link,
-    }
+    common::emulate(dir, faults)
 }
 
-/// SIGTERM by PID; the emulator's report.
-fn stop(mut emulator: Emulator) -> Value {
-    let mut child = emulator.running.0.take().unwrap();
-    // SAFETY: signalling our own child by its PID.
-    assert_eq!(
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
-        0
-    );
-    assert!(child.wait().unwrap().success());
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    serde_json::from_str(&out).expect("a JSON report")
+fn stop(emulator: Emulator) -> Value {
+    common::stop_emulator(emulator)
 }
 
 fn servo(report: &Value, id: u64) -> Value {
@@ -95,15 +60,6 @@ fn run(exp: &str, link: &Path, out: &Path) -> Output {
         "--out",
         out.to_str().unwrap(),
     ])
-}
-
-fn events(path: &Path) -> Vec<Event> {
-    let mut rec = Recording::open(path).unwrap();
-    rec.read::<Event>("/events", 0..u64::MAX)
-        .unwrap()
-        .into_iter()
-        .map(|e| e.message)
-        .collect()
 }
 
 /// The recording is complete and indexed, as `gaze info` reads it.
@@ -370,19 +326,13 @@ fn a_model_mismatch_moves_nothing_and_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     // The emulator serves the shipped profile (pan id 1 is an XM430-W350); the run's
     // profile says it is an XL430-W250.
-    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap();
-    let wrong = profile.replacen(
-        "id = 1\nmodel = \"xm430-w350\"",
-        "id = 1\nmodel = \"xl430-w250\"",
-        1,
-    );
-    assert_ne!(wrong, profile);
-    std::fs::write(dir.path().join("wrong.toml"), wrong).unwrap();
-    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
-        .unwrap()
-        .replace("../profiles/rail-hardware.toml", "wrong.toml");
-    let exp_path = dir.path().join("exp.toml");
-    std::fs::write(&exp_path, exp).unwrap();
+    let exp_path = common::short_experiment_with_profile(dir.path(), |p| {
+        p.replacen(
+            "id = 1\nmodel = \"xm430-w350\"",
+            "id = 1\nmodel = \"xl430-w250\"",
+            1,
+        )
+    });
     let emulator = emulate(dir.path(), &[]);
     let path = dir.path().join("never.mcap");
     let o = run(exp_path.to_str().unwrap(), &emulator.link, &path);
@@ -472,19 +422,13 @@ fn check_rig_reports_a_servo_that_does_not_answer() {
 fn a_belt_servo_mounted_the_other_way_still_gives_the_ground_truth_along_x() {
     use gaze::analysis::ground_truth::base_positions;
     let dir = tempfile::tempdir().unwrap();
-    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap();
-    let flipped = profile.replacen(
-        "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = 1",
-        "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = -1",
-        1,
-    );
-    assert_ne!(flipped, profile);
-    std::fs::write(dir.path().join("flipped.toml"), flipped).unwrap();
-    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
-        .unwrap()
-        .replace("../profiles/rail-hardware.toml", "flipped.toml");
-    let exp_path = dir.path().join("exp.toml");
-    std::fs::write(&exp_path, exp).unwrap();
+    let exp_path = common::short_experiment_with_profile(dir.path(), |p| {
+        p.replacen(
+            "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = 1",
+            "id = 3\nmodel = \"xm430-w350\"\nrole = \"belt\"\ndirection = -1",
+            1,
+        )
+    });
     let emulator = emulate(dir.path(), &[]);
     let path = dir.path().join("flipped.mcap");
     let o = run(exp_path.to_str().unwrap(), &emulator.link, &path);

@@ -7,12 +7,11 @@
 mod common;
 mod ros;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::time::Duration;
 
-use common::{Running, root, stderr};
+use common::{root, stderr};
 use gaze::record::Recording;
 use gaze::record::messages::{Event, EventKind, Features, GazeState};
 use serde_json::Value;
@@ -25,41 +24,15 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     LIVE.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// `gaze emulate` on a link in `dir`, serving the shipped hardware profile.
-fn emulate(dir: &Path) -> (Running, PathBuf) {
-    let link = dir.join("ttyDXL");
-    let profile = root().join("profiles/rail-hardware.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args([
-            "emulate",
-            "--profile",
-            profile.to_str().unwrap(),
-            "--port-link",
-        ])
-        .arg(&link)
-        .arg("--json")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("gaze emulate starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let ready = lines.next().expect("a ready line").unwrap();
-    assert!(ready.contains("gaze: emulating"), "{ready}");
-    (Running(Some(child)), link)
+/// `gaze emulate` serving the shipped hardware profile, and its link.
+fn emulate(dir: &Path) -> (common::Emulator, PathBuf) {
+    let emulator = common::emulate(dir, &[]);
+    let link = emulator.link.clone();
+    (emulator, link)
 }
 
-/// SIGTERM by PID; the emulator's JSON report.
-fn stop(mut emulator: Running) -> Value {
-    let mut child = emulator.0.take().unwrap();
-    // SAFETY: signalling our own child by its PID.
-    assert_eq!(
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
-        0
-    );
-    assert!(child.wait().unwrap().success());
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    serde_json::from_str(&out).expect("a JSON report")
+fn stop(emulator: common::Emulator) -> Value {
+    common::stop_emulator(emulator)
 }
 
 fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
@@ -270,12 +243,7 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
     let _ = stop(emulator);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let mut rec = Recording::open(&path).unwrap();
-    let events: Vec<Event> = rec
-        .read::<Event>("/events", 0..u64::MAX)
-        .unwrap()
-        .into_iter()
-        .map(|e| e.message)
-        .collect();
+    let events: Vec<Event> = common::events(&path);
     for e in &events {
         eprintln!(
             "event {:.3} s {:?}: {}",
@@ -357,14 +325,9 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     // The shipped profile, told to stop (not hold) when the features stop.
-    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap()
-        + "\n[live]\nwatchdog_s = 0.3\non_stale = \"stop\"\n";
-    std::fs::write(dir.path().join("stop.toml"), profile).unwrap();
-    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
-        .unwrap()
-        .replace("../profiles/rail-hardware.toml", "stop.toml");
-    let exp_path = dir.path().join("exp.toml");
-    std::fs::write(&exp_path, exp).unwrap();
+    let exp_path = common::short_experiment_with_profile(dir.path(), |p| {
+        format!("{p}\n[live]\nwatchdog_s = 0.3\non_stale = \"stop\"\n")
+    });
     let master = ros::Master::start();
     let stream_args = ["--duration", "60", "--wait-subscribers", "1", "--no-images"];
     let mut stream = master.rovio_stream("rovio", &stream_args, false);
@@ -390,12 +353,7 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     let report = stop(emulator);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let mut rec = Recording::open(&path).expect("the recording is intact");
-    let events: Vec<Event> = rec
-        .read::<Event>("/events", 0..u64::MAX)
-        .unwrap()
-        .into_iter()
-        .map(|e| e.message)
-        .collect();
+    let events: Vec<Event> = common::events(&path);
     let fault = events
         .iter()
         .find(|e| e.kind == EventKind::Fault)

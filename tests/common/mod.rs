@@ -139,3 +139,75 @@ pub fn emulated_servo(report: &serde_json::Value, id: u64) -> serde_json::Value 
         .unwrap()
         .clone()
 }
+
+/// `gaze emulate --json` serving the shipped hardware profile on a link in a test's
+/// directory; killed by PID on drop unless stopped with [`stop_emulator`].
+pub struct Emulator {
+    pub running: Running,
+    pub link: PathBuf,
+}
+
+/// Starts the emulator with `faults` (`--fault` specs) and waits for its ready line.
+pub fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
+    use std::io::{BufRead, BufReader};
+    let link = dir.join("ttyDXL");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    cmd.args(["emulate", "--json", "--profile"])
+        .arg(root().join("profiles/rail-hardware.toml"))
+        .arg("--port-link")
+        .arg(&link);
+    for f in faults {
+        cmd.args(["--fault", f]);
+    }
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("gaze emulate starts");
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let ready = lines.next().expect("a ready line").unwrap();
+    assert!(ready.contains("gaze: emulating"), "{ready}");
+    Emulator {
+        running: Running(Some(child)),
+        link,
+    }
+}
+
+/// SIGTERM by PID; the emulator's JSON report.
+pub fn stop_emulator(mut emulator: Emulator) -> serde_json::Value {
+    let mut child = emulator.running.0.take().unwrap();
+    // SAFETY: signalling our own child by its PID.
+    assert_eq!(
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+        0
+    );
+    assert!(child.wait().unwrap().success());
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    serde_json::from_str(&out).expect("a JSON report")
+}
+
+/// A recording's `/events`, in order.
+pub fn events(path: &Path) -> Vec<gaze::record::messages::Event> {
+    let mut rec = gaze::record::Recording::open(path).unwrap();
+    rec.read::<gaze::record::messages::Event>("/events", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|e| e.message)
+        .collect()
+}
+
+/// `experiments/rail-hardware-short.toml` on a copy of the shipped hardware profile that
+/// `edit` changed (the edit must change it), both in `dir`; the experiment's path.
+pub fn short_experiment_with_profile(dir: &Path, edit: impl Fn(&str) -> String) -> PathBuf {
+    let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml")).unwrap();
+    let edited = edit(&profile);
+    assert_ne!(edited, profile, "the edit changed nothing");
+    std::fs::write(dir.join("edited-profile.toml"), edited).unwrap();
+    let exp = std::fs::read_to_string(root().join("experiments/rail-hardware-short.toml"))
+        .unwrap()
+        .replace("../profiles/rail-hardware.toml", "edited-profile.toml");
+    let path = dir.join("experiment.toml");
+    std::fs::write(&path, exp).unwrap();
+    path
+}
