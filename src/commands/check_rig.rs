@@ -7,7 +7,6 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
@@ -18,7 +17,6 @@ use super::{Context, Outcome, UsageError};
 use crate::config::load_profile;
 use crate::perception::ros::{Incoming, RosBridge};
 use crate::rig::check::{CheckOptions, MoveCheck, RotationSense, check_rig_with};
-use crate::rig::hardware::{Connection, DynamixelRig, RealClock};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -136,13 +134,8 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     // The IMU connects before anything moves: an unreachable master is bad input.
     let mut imu = if args.ros {
-        let mut config = profile.ros.clone();
+        let mut config = super::ros_config(&profile, args.ros_master.as_deref());
         config.images = false;
-        if let Some(uri) = &args.ros_master {
-            config.master_uri = uri.clone();
-        } else if let Ok(uri) = std::env::var("ROS_MASTER_URI") {
-            config.master_uri = uri;
-        }
         let origin = Instant::now();
         let clock: crate::perception::ros::Clock =
             Arc::new(move || origin.elapsed().as_nanos() as u64);
@@ -165,32 +158,11 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     } else {
         None
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .context("cannot install the signal handlers")?;
-    }
-    let conn = Connection {
-        clock: Box::new(RealClock::new()),
-        stop,
-    };
     let port = &args.port;
-    let mut rig = match DynamixelRig::connect(bus, port, &profile, [0.0; 2], conn) {
-        Ok(rig) => rig,
-        Err(e) if e.is_configuration() => {
-            return Err(UsageError(format!("{}: {e}", port.display())).into());
-        }
-        Err(e) => {
-            return Err(anyhow::Error::new(e)
-                .context(format!("{}: cannot start the servos", port.display())));
-        }
-    };
+    let mut rig = super::start_servos(bus, port, &profile, [0.0; 2])?;
     eprintln!(
-        "gaze: servos started on {} at {} bps; moving each joint {}° and the belt {} mm, and back",
-        port.display(),
-        bus.baud_rate,
-        args.step_deg,
-        args.belt_mm
+        "gaze: moving each joint {}° and the belt {} mm, and back",
+        args.step_deg, args.belt_mm
     );
     let json_out = args.json;
     let mut print = |m: &MoveCheck| {

@@ -91,6 +91,62 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     }
 }
 
+/// Starts the Dynamixel servos of `profile` at `port` (DynamixelRig::connect), with
+/// SIGINT and SIGTERM turned into a stop request the rig answers with a safe stop. A
+/// profile that does not match the bus is bad input (exit 2).
+pub(crate) fn start_servos(
+    bus: &crate::config::ServoBus,
+    port: &std::path::Path,
+    profile: &crate::config::RigProfile,
+    initial_angles_rad: [f64; 2],
+) -> anyhow::Result<crate::rig::hardware::DynamixelRig> {
+    use anyhow::Context as _;
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .context("cannot install the signal handlers")?;
+    }
+    let conn = crate::rig::hardware::Connection {
+        clock: Box::new(crate::rig::hardware::RealClock::new()),
+        stop,
+    };
+    match crate::rig::hardware::DynamixelRig::connect(bus, port, profile, initial_angles_rad, conn)
+    {
+        Ok(rig) => {
+            eprintln!(
+                "gaze: servos started on {} at {} bps",
+                port.display(),
+                bus.baud_rate
+            );
+            Ok(rig)
+        }
+        Err(e) if e.is_configuration() => {
+            Err(UsageError(format!("{}: {e}", port.display())).into())
+        }
+        Err(e) => {
+            Err(anyhow::Error::new(e)
+                .context(format!("{}: cannot start the servos", port.display())))
+        }
+    }
+}
+
+/// The profile's `[ros]` settings with the master every ROS tool would use: `flag`
+/// (`--ros-master`), else $ROS_MASTER_URI, else the profile's.
+pub(crate) fn ros_config(
+    profile: &crate::config::RigProfile,
+    flag: Option<&str>,
+) -> crate::perception::ros::RosConfig {
+    let mut config = profile.ros.clone();
+    if let Some(uri) = flag {
+        config.master_uri = uri.to_string();
+    } else if let Ok(uri) = std::env::var("ROS_MASTER_URI") {
+        config.master_uri = uri;
+    }
+    config
+}
+
 /// A command-line request that cannot be honoured as given (exit code 2).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]

@@ -18,13 +18,11 @@ use super::{Context, Outcome, UsageError};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
 use crate::experiment::recording::RailRecorder;
 use crate::record::{Overflow, RecordError, RecorderOptions};
-use crate::rig::hardware::{Connection, DynamixelRig, LoopJitter, RealClock};
+use crate::rig::hardware::{DynamixelRig, LoopJitter};
 use crate::rig::sim::SimRig;
 use crate::study::recording::{RunInfo, StudyRecorder};
 use crate::study::{self, Row, RunSummary, Sink, Study};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -397,13 +395,7 @@ fn live_perception(
     args: &Args,
     exp: &crate::experiment::RailExperiment,
 ) -> anyhow::Result<crate::experiment::live::LivePerception> {
-    let mut config = exp.profile.ros.clone();
-    // As every ROS tool: the environment's master unless told otherwise here.
-    if let Some(uri) = &args.ros_master {
-        config.master_uri = uri.clone();
-    } else if let Ok(uri) = std::env::var("ROS_MASTER_URI") {
-        config.master_uri = uri;
-    }
+    let config = super::ros_config(&exp.profile, args.ros_master.as_deref());
     let master = config.master_uri.clone();
     eprintln!("gaze: connecting to the ROS master at {master}");
     crate::experiment::live::LivePerception::connect(config, exp.profile.live).map_err(|e| {
@@ -430,38 +422,8 @@ fn rail_rig(
         .servo_bus
         .as_ref()
         .expect("checked: the profile has a bus");
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .context("cannot install the signal handlers")?;
-    }
-    let conn = Connection {
-        clock: Box::new(RealClock::new()),
-        stop,
-    };
-    match DynamixelRig::connect(
-        bus,
-        port,
-        &exp.profile,
-        exp.controller.initial_angles_rad,
-        conn,
-    ) {
-        Ok(rig) => {
-            eprintln!(
-                "gaze: servos started on {} at {} bps",
-                port.display(),
-                bus.baud_rate
-            );
-            Ok(Box::new(rig))
-        }
-        Err(e) if e.is_configuration() => {
-            Err(UsageError(format!("{}: {e}", port.display())).into())
-        }
-        Err(e) => {
-            Err(anyhow::Error::new(e)
-                .context(format!("{}: cannot start the servos", port.display())))
-        }
-    }
+    let rig = super::start_servos(bus, port, &exp.profile, exp.controller.initial_angles_rad)?;
+    Ok(Box::new(rig))
 }
 
 /// A rig the rail command can run, and its loop statistics (hardware only).
