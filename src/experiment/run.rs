@@ -14,6 +14,11 @@
 //! then `RunFinished` ("stopped: …"), and the summary carries it (`fault`); the caller
 //! finishes the recording as usual. The simulated rig never fails, so its runs are as before.
 //!
+//! With live perception ([`run_with`], [`super::live`]) the same loop takes its features, VO
+//! poses, images and IMU from a running ROS rig instead: the simulated tracker, IMU and VO
+//! stay idle, the watchdog can hold the gaze (the virtual model pauses), and what the
+//! bridge lost is reported at the end.
+//!
 //! Everything random comes from one seeded generator per stream (tracker, IMU, VO), so the
 //! same experiment and seed give the same recording, byte for byte.
 
