@@ -198,16 +198,7 @@ fn a_short_hardware_run_drives_the_emulated_servos_out_and_back() {
         assert!(median < 0.01, "{topic}: {median}");
     }
     // gaze analyze computes the ground truth from it.
-    let analysis = dir.path().join("analysis");
-    let o = common::gaze(&[
-        "analyze",
-        path.to_str().unwrap(),
-        "--out",
-        analysis.to_str().unwrap(),
-        "--no-plots",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    common::analyze_json(&path, &dir.path().join("analysis"));
 }
 
 /// Runs the short experiment against an emulator with `faults`; exit code 3, one fault

@@ -194,17 +194,7 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
     assert!(span > 0.02, "the pan goal moved: {span} rad");
 
     // The analysis reads a live recording like any other: ground truth from the belt.
-    let analysis = dir.path().join("analysis");
-    let o = common::gaze(&[
-        "analyze",
-        path.to_str().unwrap(),
-        "--out",
-        analysis.to_str().unwrap(),
-        "--no-plots",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let summary = common::analyze_json(&path, &dir.path().join("analysis"));
     let furthest = summary["base"]["furthest_m"].as_f64().unwrap();
     eprintln!(
         "analyze: furthest {furthest:.4} m, {} frames",

@@ -18,9 +18,9 @@ use crate::controller::JointRole;
 use crate::perception::camera::Pinhole;
 use crate::perception::render::Renderer;
 use crate::record::messages::{
-    CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Header, Imu,
-    PanTiltValue, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw, frame_transform,
-    pose_in_frame, timestamp,
+    CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Imu,
+    PanTiltValue, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform, pose_in_frame,
+    timestamp,
 };
 use crate::record::topics::RigChannels;
 use crate::record::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
@@ -41,33 +41,6 @@ pub struct RailRecorder {
     roles: [usize; 2],
     gaze_on: bool,
     buffer: Vec<u8>,
-}
-
-/// An IMU sample as sensor_msgs/Imu (no orientation), stamped `stamp_ns`.
-fn imu_message(stamp_ns: u64, w: &Vector3<f64>, a: &Vector3<f64>) -> Imu {
-    Imu {
-        header: Header {
-            stamp: Time::from_ns(stamp_ns),
-            frame_id: "imu0".into(),
-        },
-        orientation: Xyzw {
-            w: 1.0,
-            ..Default::default()
-        },
-        orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        angular_velocity: Xyz {
-            x: w.x,
-            y: w.y,
-            z: w.z,
-        },
-        angular_velocity_covariance: [0.0; 9],
-        linear_acceleration: Xyz {
-            x: a.x,
-            y: a.y,
-            z: a.z,
-        },
-        linear_acceleration_covariance: [0.0; 9],
-    }
 }
 
 /// The belt servo's direction (+1 or −1) for the ground truth.
@@ -278,7 +251,7 @@ impl Output for RailRecorder {
         w: &Vector3<f64>,
         a: &Vector3<f64>,
     ) -> Result<(), RecordError> {
-        let message = imu_message(stamp_ns, w, a);
+        let message = Imu::sample(stamp_ns, w, a);
         let channel = self.channels.imu;
         self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
     }
@@ -291,7 +264,7 @@ impl Output for RailRecorder {
         a: &Vector3<f64>,
     ) -> Result<(), RecordError> {
         // Logged at its arrival on the run's clock; the header keeps the sensor's stamp.
-        let message = imu_message(ros_stamp_ns, w, a);
+        let message = Imu::sample(ros_stamp_ns, w, a);
         let channel = self.channels.imu;
         self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
     }

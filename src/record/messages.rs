@@ -239,6 +239,41 @@ pub struct Imu {
     pub linear_acceleration_covariance: [f64; 9],
 }
 
+impl Imu {
+    /// A sample of angular velocity (rad/s) and specific force (m/s²) in `imu0`, stamped
+    /// `stamp_ns`; no orientation (covariance −1, as sensor_msgs/Imu marks it).
+    pub fn sample(
+        stamp_ns: u64,
+        angular_velocity_rad_s: &nalgebra::Vector3<f64>,
+        linear_acceleration_m_s2: &nalgebra::Vector3<f64>,
+    ) -> Imu {
+        let (w, a) = (angular_velocity_rad_s, linear_acceleration_m_s2);
+        Imu {
+            header: Header {
+                stamp: Time::from_ns(stamp_ns),
+                frame_id: "imu0".into(),
+            },
+            orientation: Xyzw {
+                w: 1.0,
+                ..Default::default()
+            },
+            orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            angular_velocity: Xyz {
+                x: w.x,
+                y: w.y,
+                z: w.z,
+            },
+            angular_velocity_covariance: [0.0; 9],
+            linear_acceleration: Xyz {
+                x: a.x,
+                y: a.y,
+                z: a.z,
+            },
+            linear_acceleration_covariance: [0.0; 9],
+        }
+    }
+}
+
 impl JsonMessage for Imu {
     const SCHEMA_NAME: &'static str = "gaze.Imu";
 }

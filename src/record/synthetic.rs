@@ -17,9 +17,9 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::messages::{
-    CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Header, Imu,
-    PanTiltValue, RailCommand, RawImage, ServoStatus, Time, VoStatus, Xyz, Xyzw, frame_transform,
-    pose_in_frame, timestamp,
+    CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Imu,
+    PanTiltValue, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform, pose_in_frame,
+    timestamp,
 };
 use super::topics::RigChannels;
 use super::{RecordError, RecorderBuilder, RecorderOptions, RecorderReport};
@@ -109,29 +109,11 @@ pub fn write_with_frames(
         r.log(
             &imu,
             t,
-            &Imu {
-                header: Header {
-                    stamp: Time::from_ns(t),
-                    frame_id: "imu0".into(),
-                },
-                orientation: Xyzw {
-                    w: 1.0,
-                    ..Default::default()
-                },
-                orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                angular_velocity: Xyz {
-                    x: 0.01,
-                    y: 0.2 * t_s.cos(),
-                    z: 0.0,
-                },
-                angular_velocity_covariance: [0.0; 9],
-                linear_acceleration: Xyz {
-                    x: -0.5 * t_s.sin(),
-                    y: 0.0,
-                    z: 9.81,
-                },
-                linear_acceleration_covariance: [0.0; 9],
-            },
+            &Imu::sample(
+                t,
+                &V3::new(0.01, 0.2 * t_s.cos(), 0.0),
+                &V3::new(-0.5 * t_s.sin(), 0.0, 9.81),
+            ),
         )?;
         if i % 2 == 0 {
             r.log(

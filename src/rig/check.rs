@@ -533,24 +533,23 @@ mod tests {
         }
     }
 
+    /// Checks `profile` on an ideal rig built as `mounted`, with an IMU on its camera.
+    fn check_with_imu_on(profile: &RigProfile, mounted: &RigProfile) -> RigCheck {
+        let mut rig = fake(profile, None);
+        let mut imu = FakeImu {
+            pose: Rc::clone(&rig.pose),
+            mounted,
+            start_q: [0.0; 2],
+        };
+        let options = CheckOptions::default();
+        check_rig_with(&mut rig, profile, &options, Some(&mut imu), &mut |_| {}).unwrap()
+    }
+
     #[test]
     fn the_imu_confirms_a_rig_mounted_as_profiled_and_catches_a_reversed_joint() {
         let p = profile();
         // As profiled: every move agrees.
-        let mut rig = fake(&p, None);
-        let mut imu = FakeImu {
-            pose: Rc::clone(&rig.pose),
-            mounted: &p,
-            start_q: [0.0; 2],
-        };
-        let check = check_rig_with(
-            &mut rig,
-            &p,
-            &CheckOptions::default(),
-            Some(&mut imu),
-            &mut |_| {},
-        )
-        .unwrap();
+        let check = check_with_imu_on(&p, &p);
         assert!(check.passed, "{check:#?}");
         let pan_imu = check.moves[0].imu.as_ref().unwrap();
         assert!(pan_imu.agreement > 0.999, "{pan_imu:?}");
@@ -560,20 +559,7 @@ mod tests {
         let mut mounted = p.clone();
         let axis = mounted.pan_tilt.chain.joints[1].axis;
         mounted.pan_tilt.chain.joints[1].axis = -axis;
-        let mut rig = fake(&p, None);
-        let mut imu = FakeImu {
-            pose: Rc::clone(&rig.pose),
-            mounted: &mounted,
-            start_q: [0.0; 2],
-        };
-        let check = check_rig_with(
-            &mut rig,
-            &p,
-            &CheckOptions::default(),
-            Some(&mut imu),
-            &mut |_| {},
-        )
-        .unwrap();
+        let check = check_with_imu_on(&p, &mounted);
         assert!(!check.passed);
         let failed: Vec<_> = check.moves.iter().filter(|m| !m.passed).collect();
         assert_eq!(failed.len(), 2, "{failed:#?}");

@@ -211,3 +211,17 @@ pub fn short_experiment_with_profile(dir: &Path, edit: impl Fn(&str) -> String) 
     std::fs::write(&path, exp).unwrap();
     path
 }
+
+/// `gaze analyze RECORDING --out OUT --no-plots --json`, which must succeed; its summary.
+pub fn analyze_json(recording: &Path, out: &Path) -> serde_json::Value {
+    let o = gaze(&[
+        "analyze",
+        recording.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&o.stdout).expect("one JSON document")
+}
