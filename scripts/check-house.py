@@ -1,0 +1,200 @@
+#!/usr/bin/env python3
+"""Checks the shape of the house (DESIGN.md §1, README "Layout"): which top-level rooms of
+src/ import which, and how long the functions are.
+
+  * Imports: a room is a top-level module of src/ (a file `src/x.rs` or a folder `src/x/`).
+    Room A imports room B when code in A names `crate::B` (a `use` or a path). Comments are
+    ignored. Two rooms that import each other fail the check; every longer cycle is listed
+    too (it fails as well).
+  * Length: every `fn` outside test code (a `#[cfg(test)]` module, a `tests.rs` file) is
+    measured from its `fn` line to its closing brace; longer than MAX_LINES fails.
+
+Usage: scripts/check-house.py [--max-lines N] [--graph]
+       (from anywhere; --graph prints each room's imports)
+Exit 0 when the house is in shape, 1 otherwise.
+"""
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parent.parent / "src"
+ENTRY = {"lib", "main"}
+
+
+def strip(text):
+    """The code with comments, strings and char literals blanked (newlines kept)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        c = text[i]
+        if text.startswith("//", i):
+            j = text.find("\n", i)
+            j = n if j < 0 else j
+            i = j
+        elif text.startswith("/*", i):
+            depth, j = 1, i + 2
+            while j < n and depth:
+                if text.startswith("/*", j):
+                    depth, j = depth + 1, j + 2
+                elif text.startswith("*/", j):
+                    depth, j = depth - 1, j + 2
+                else:
+                    j += 1
+            out.append("\n" * text.count("\n", i, j))
+            i = j
+        elif c == "r" and re.match(r'r#*"', text[i:i + 10]) and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
+            hashes = re.match(r'r(#*)"', text[i:]).group(1)
+            end = text.find('"' + hashes, i + 2 + len(hashes))
+            end = n if end < 0 else end + 1 + len(hashes)
+            out.append('""' + "\n" * text.count("\n", i, end))
+            i = end
+        elif c == '"':
+            j = i + 1
+            while j < n and text[j] != '"':
+                j += 2 if text[j] == "\\" else 1
+            out.append('""' + "\n" * text.count("\n", i, j))
+            i = j + 1
+        elif c == "'":
+            m = re.match(r"'(\\u\{[0-9a-fA-F]+\}|\\.|[^\\'])'", text[i:i + 12])
+            if m:
+                out.append("' '")
+                i += len(m.group(0))
+            else:  # a lifetime
+                out.append(c)
+                i += 1
+        else:
+            out.append(c)
+            i += 1
+    return "".join(out)
+
+
+def rooms():
+    found = {}
+    for p in sorted(SRC.iterdir()):
+        if p.is_dir():
+            found[p.name] = sorted(p.rglob("*.rs"))
+        elif p.suffix == ".rs" and p.stem not in ENTRY:
+            found[p.stem] = [p]
+    return found
+
+
+def test_spans(code):
+    """Line ranges of `#[cfg(test)]` items (modules and functions)."""
+    spans = []
+    for m in re.finditer(r"#\[cfg\(test\)\]\s*(pub(\([^)]*\))?\s+)?(mod|fn|impl)\b[^;{]*\{", code):
+        start = m.end() - 1
+        end = match_brace(code, start)
+        spans.append((code.count("\n", 0, m.start()), code.count("\n", 0, end)))
+    return spans
+
+
+def match_brace(code, open_at):
+    depth = 0
+    for j in range(open_at, len(code)):
+        if code[j] == "{":
+            depth += 1
+        elif code[j] == "}":
+            depth -= 1
+            if depth == 0:
+                return j
+    return len(code) - 1
+
+
+def long_functions(path, code, max_lines):
+    tests = test_spans(code)
+    found = []
+    for m in re.finditer(r"\bfn\s+([A-Za-z_][A-Za-z0-9_]*)", code):
+        line = code.count("\n", 0, m.start())
+        if any(a <= line <= b for a, b in tests):
+            continue
+        # The body: the first `{` after the signature, unless a `;` comes first (a trait
+        # method without a body).
+        k = m.end()
+        while k < len(code) and code[k] not in "{;":
+            k += 1
+        if k >= len(code) or code[k] == ";":
+            continue
+        end = match_brace(code, k)
+        lines = code.count("\n", m.start(), end) + 1
+        if lines > max_lines:
+            found.append((path, line + 1, m.group(1), lines))
+    return found
+
+
+def cycles(graph):
+    """Strongly connected components with more than one room (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-lines", type=int, default=150)
+    parser.add_argument("--graph", action="store_true")
+    args = parser.parse_args()
+
+    house = rooms()
+    graph = {r: set() for r in house}
+    evidence = {}
+    long = []
+    for room, files in house.items():
+        for path in files:
+            code = strip(path.read_text())
+            for m in re.finditer(r"\bcrate::([a-z_][a-z0-9_]*)", code):
+                other = m.group(1)
+                if other in house and other != room:
+                    graph[room].add(other)
+                    evidence.setdefault((room, other), f"{path.relative_to(SRC.parent)}:{code.count(chr(10), 0, m.start()) + 1}")
+            if path.name != "tests.rs":
+                long += long_functions(path.relative_to(SRC.parent), code, args.max_lines)
+
+    ok = True
+    if args.graph:
+        for room in sorted(graph):
+            print(f"{room:12} imports {', '.join(sorted(graph[room])) or '-'}")
+    for a in sorted(graph):
+        for b in sorted(graph[a]):
+            if a < b and a in graph[b]:
+                ok = False
+                print(f"rooms import each other: {a} ({evidence[(a, b)]}) and {b} ({evidence[(b, a)]})")
+    for comp in cycles(graph):
+        if len(comp) > 2:
+            ok = False
+            print(f"import cycle through: {', '.join(comp)}")
+    for path, line, name, lines in long:
+        ok = False
+        print(f"{path}:{line}: fn {name} is {lines} lines (at most {args.max_lines})")
+    print(f"check-house: {len(house)} rooms, {sum(len(v) for v in graph.values())} imports, "
+          f"{len(long)} functions over {args.max_lines} lines: {'ok' if ok else 'not ok'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
