@@ -10,16 +10,14 @@ use std::path::Path;
 use std::time::Instant;
 
 use gaze::experiment::recording::RailRecorder;
+use gaze::record::header::RunInfo;
 use gaze::record::{Overflow, RecorderOptions};
-use gaze::rig::sim::SimRig;
-use gaze::study::recording::RunInfo;
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
     let exp = gaze::config::load_rail_experiment(&path).expect("the rail experiment loads");
-    gaze::experiment::run::rail_profile(&exp).expect("the profile is valid");
-    let duration_s = exp.motion.duration_s();
+    let duration_s = exp.motion.run_s();
     if !full {
         println!("rail: {duration_s} s experiment loads (run with --bench to measure)");
         return;
@@ -34,9 +32,15 @@ fn main() {
         let start = Instant::now();
         let mut recorder = RailRecorder::create(&out, options, &exp, images, &RunInfo::default())
             .expect("the recording starts");
-        let mut rig = SimRig::new(&exp).expect("the rig builds");
-        let summary = gaze::experiment::run::run(&exp, &mut rig, &mut recorder, &mut |_| {})
-            .expect("the run completes");
+        let mut rig = exp.simulated_rig().expect("the rig builds");
+        let summary = gaze::experiment::run::run_simulated(
+            &exp,
+            &mut rig,
+            images,
+            &mut recorder,
+            &mut |_| {},
+        )
+        .expect("the run completes");
         let report = recorder.finish().expect("the recording closes");
         let wall_s = start.elapsed().as_secs_f64();
         println!(

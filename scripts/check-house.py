@@ -3,9 +3,11 @@
 src/ import which, and how long the functions are.
 
   * Imports: a room is a top-level module of src/ (a file `src/x.rs` or a folder `src/x/`).
-    Room A imports room B when code in A names `crate::B` (a `use` or a path). Comments are
-    ignored. Two rooms that import each other fail the check; every longer cycle is listed
-    too (it fails as well).
+    Room A imports room B when code in A names `crate::B` (a `use` or a path). Comments and
+    test code (`#[cfg(test)]` items, `tests.rs` files) are left out: tests may build their
+    fixtures with any room (a rig's test loads a shipped profile through `config`) without
+    making the rooms depend on each other. Two rooms that import each other fail the check;
+    every longer cycle is listed too (it fails as well).
   * Length: every `fn` outside test code (a `#[cfg(test)]` module, a `tests.rs` file) is
     measured from its `fn` line to its closing brace; longer than MAX_LINES fails.
 
@@ -21,6 +23,24 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parent.parent / "src"
 ENTRY = {"lib", "main"}
+
+# The house (README "Layout"): each room, what it is for, and the rooms it may import.
+# A room importing one not listed fails the check, so this table and the code agree.
+HOUSE = {
+    "geometry": ("screw theory: twists, Adjoint, exponentials; the two-joint chain (FK, IK)", []),
+    "scene": ("feature sets: points, seeded clouds, tori, patched walls", ["geometry"]),
+    "controller": ("the virtual model: springs, penalties, tuning, joint-space dynamics", ["geometry"]),
+    "record": ("MCAP: messages and schemas, topics, the run header, writer, reader, recovery", []),
+    "plan": ("which runs a command makes, their file names, no overwriting, pacing", []),
+    "perception": ("camera models, tracker, IMU, rendering, stereo VO; the ROS 1 bridge", ["geometry", "scene"]),
+    "profile": ("the rig as validated data: pan-tilt unit, rail rig, servo bus, control tables, live settings", ["controller", "perception"]),
+    "rig": ("the Rig trait; the simulated and Dynamixel rigs, Protocol 2.0, the emulator, check-rig", ["controller", "profile", "record"]),
+    "study": ("the chapter-4 studies and their recording", ["controller", "geometry", "record", "scene"]),
+    "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "rig", "scene"]),
+    "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "profile", "record"]),
+    "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "scene", "study"]),
+    "commands": ("one file per subcommand: parse, call the library, print", None),
+}
 
 
 def strip(text):
@@ -158,6 +178,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-lines", type=int, default=150)
     parser.add_argument("--graph", action="store_true")
+    parser.add_argument("--table", action="store_true", help="print the house as a Markdown table")
     args = parser.parse_args()
 
     house = rooms()
@@ -167,15 +188,39 @@ def main():
     for room, files in house.items():
         for path in files:
             code = strip(path.read_text())
-            for m in re.finditer(r"\bcrate::([a-z_][a-z0-9_]*)", code):
+            if path.name == "tests.rs":
+                continue
+            lines = code.split("\n")
+            for a, b in test_spans(code):
+                for k in range(a, b + 1):
+                    lines[k] = ""
+            production = "\n".join(lines)
+            for m in re.finditer(r"\bcrate::([a-z_][a-z0-9_]*)", production):
                 other = m.group(1)
                 if other in house and other != room:
                     graph[room].add(other)
-                    evidence.setdefault((room, other), f"{path.relative_to(SRC.parent)}:{code.count(chr(10), 0, m.start()) + 1}")
-            if path.name != "tests.rs":
-                long += long_functions(path.relative_to(SRC.parent), code, args.max_lines)
+                    line = production.count("\n", 0, m.start()) + 1
+                    evidence.setdefault((room, other), f"{path.relative_to(SRC.parent)}:{line}")
+            long += long_functions(path.relative_to(SRC.parent), code, args.max_lines)
 
     ok = True
+    if args.table:
+        print("| room | purpose | may import |")
+        print("|---|---|---|")
+        for room, (purpose, allowed) in HOUSE.items():
+            may = "everything" if allowed is None else ", ".join(f"`{a}`" for a in allowed) or "—"
+            print(f"| `{room}` | {purpose} | {may} |")
+        return 0
+    for room in sorted(graph):
+        if room not in HOUSE:
+            ok = False
+            print(f"room {room} is not in the house table (scripts/check-house.py HOUSE)")
+            continue
+        allowed = HOUSE[room][1]
+        for other in sorted(graph[room]):
+            if allowed is not None and other not in allowed:
+                ok = False
+                print(f"{room} imports {other} ({evidence[(room, other)]}), which the house table does not allow")
     if args.graph:
         for room in sorted(graph):
             print(f"{room:12} imports {', '.join(sorted(graph[room])) or '-'}")

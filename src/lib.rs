@@ -2,14 +2,20 @@
 //! pulled by the features the VO tracks, steers a pan-tilt stereo camera toward
 //! feature-rich regions (the report in `shared/reference`, chapters 3–5; `DESIGN.md`).
 //!
-//! Rooms: [`geometry`] (screw theory, the pan-tilt chain), [`config`] (TOML files into
-//! validated configuration), [`controller`] (the virtual model), [`scene`] (feature sets),
-//! [`study`] (the report's chapter-4 studies), [`record`] (MCAP recordings), [`rig`] (the
-//! rail profile and servo models), [`perception`] (camera, tracker, IMU, VO), [`analysis`]
-//! (ground truth, trajectory metrics computed as evo computes them) and [`commands`] (one
-//! file per subcommand).
-//! Nothing below `commands` reads the wall clock or the environment: time and seeds are
-//! passed in, so the same seed gives the same run.
+//! Rooms, ground floor first (README "Layout" gives what each may import, and
+//! `scripts/check-house.py` checks it): [`geometry`] (screw theory, the pan-tilt chain),
+//! [`scene`] (feature sets), [`controller`] (the virtual model), [`record`] (MCAP
+//! recordings), [`plan`] (which runs, their files, pacing), [`perception`] (camera, tracker,
+//! IMU, rendering, VO, the ROS bridge), [`profile`] (the rig as validated data), [`rig`] (the
+//! `Rig` trait and its simulated and Dynamixel backends), [`study`] (the report's chapter-4
+//! studies), [`experiment`] (the rail experiment and its loop), [`analysis`] (ground truth,
+//! trajectory metrics computed as evo computes them), [`config`] (TOML files into the
+//! validated types) and [`commands`] (one file per subcommand).
+//! Nothing below `commands` reads the environment, and no loop, model or recording reads a
+//! clock: time and seeds are passed in (the hardware rig's `RealClock` and live
+//! perception's clocks by the command), so the same seed gives the same run. What waits on
+//! real devices keeps its own deadlines (the Dynamixel bus's reply timeouts, the emulator's
+//! pseudo-terminal, the ROS bridge's connection budget).
 
 pub mod analysis;
 pub mod commands;
@@ -18,6 +24,8 @@ pub mod controller;
 pub mod experiment;
 pub mod geometry;
 pub mod perception;
+pub mod plan;
+pub mod profile;
 pub mod record;
 pub mod rig;
 pub mod scene;

@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use gaze::config::ControlTable;
+use gaze::profile::ControlTable;
 use gaze::rig::dynamixel::{DynamixelBus, DynamixelError, LoadReading};
 use gaze::rig::emulator::pty::PtyEmulator;
 use gaze::rig::emulator::{Emulator, FaultSpec};

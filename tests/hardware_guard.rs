@@ -10,7 +10,8 @@ use std::sync::atomic::AtomicBool;
 use gaze::config::load_rail_experiment;
 use gaze::controller::GazeState;
 use gaze::experiment::RailExperiment;
-use gaze::experiment::run::{Frame, Output, RailTick, run};
+use gaze::experiment::run::run_simulated;
+use gaze::experiment::sink::{BeltCommand, CameraImage, FrameRecord, RunSink};
 use gaze::record::RecordError;
 use gaze::record::messages::{EventKind, ServoStatus};
 use gaze::rig::emulator::Emulator;
@@ -49,14 +50,28 @@ struct Probe<'a> {
     events: Vec<(EventKind, String)>,
 }
 
-impl Output for Probe<'_> {
-    fn frame(&mut self, _: &Frame<'_>) -> Result<(), RecordError> {
+impl RunSink for Probe<'_> {
+    fn frame(&mut self, _: &FrameRecord<'_>) -> Result<(), RecordError> {
         Ok(())
     }
-    fn imu(&mut self, _: u64, _: &Vector3<f64>, _: &Vector3<f64>) -> Result<(), RecordError> {
+    fn image(&mut self, _: u64, _: &CameraImage<'_>) -> Result<(), RecordError> {
         Ok(())
     }
-    fn control(&mut self, _: u64, _: &[ServoStatus; 3], _: &RailTick) -> Result<(), RecordError> {
+    fn imu(
+        &mut self,
+        _: u64,
+        _: u64,
+        _: &Vector3<f64>,
+        _: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        Ok(())
+    }
+    fn control(
+        &mut self,
+        _: u64,
+        _: &[ServoStatus; 3],
+        _: &BeltCommand,
+    ) -> Result<(), RecordError> {
         self.ticks += 1;
         if self.ticks == self.n {
             (self.at_tick)();
@@ -109,7 +124,7 @@ fn a_panic_inside_the_loop_still_stops_the_servos() {
             events: Vec::new(),
         };
         // The rig moves into the closure: unwinding drops it, and with it the guard.
-        let _ = run(&exp, &mut rig, &mut probe, &mut |_| {});
+        let _ = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {});
     }));
     assert!(panicked.is_err());
     assert!(pty.core().register_writes(1, "torque_enable").len() > torque_before);
@@ -137,7 +152,7 @@ fn the_base_leaving_the_soft_limits_stops_the_belt() {
         at_tick: &jump,
         events: Vec::new(),
     };
-    let summary = run(&exp, &mut rig, &mut probe, &mut |_| {}).unwrap();
+    let summary = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {}).unwrap();
     let fault = summary.fault.expect("a fault");
     assert!(fault.starts_with("rail: the base at 2."), "{fault}");
     assert!(

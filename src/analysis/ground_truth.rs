@@ -47,7 +47,7 @@ pub struct Belt {
 
 impl Belt {
     pub fn metres_per_tick(&self) -> f64 {
-        std::f64::consts::PI * self.pulley_diameter_m / self.ticks_per_rev
+        crate::profile::metres_per_tick(self.pulley_diameter_m, self.ticks_per_rev)
     }
 
     /// Reads the belt's geometry from the recording's `gaze` metadata.
@@ -56,7 +56,7 @@ impl Belt {
         let get = |key: &'static str| -> Result<f64, GroundTruthError> {
             let value = recording
                 .metadata()
-                .get("gaze")
+                .get(crate::record::header::RUN_METADATA)
                 .and_then(|m| m.get(key))
                 .cloned();
             value
@@ -73,7 +73,7 @@ impl Belt {
         // +x (the simulated rig, and the shipped hardware profile).
         let direction_text = recording
             .metadata()
-            .get("gaze")
+            .get(crate::record::header::RUN_METADATA)
             .and_then(|m| m.get("belt_direction"))
             .cloned();
         let direction = match direction_text.as_deref() {
@@ -99,7 +99,7 @@ impl Belt {
 /// The base position along the rail at every belt status of the recording.
 pub fn base_positions(recording: &mut Recording) -> Result<Vec<BasePosition>, GroundTruthError> {
     let belt = Belt::from_recording(recording)?;
-    let statuses = recording.read::<ServoStatus>("/servo/belt", 0..u64::MAX)?;
+    let statuses = recording.read_topic(crate::record::topics::SERVO_BELT, 0..u64::MAX)?;
     if statuses.is_empty() {
         return Err(GroundTruthError::NoBelt {
             path: recording.path().display().to_string(),

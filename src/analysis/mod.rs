@@ -94,3 +94,18 @@ impl AnalysisError {
         }
     }
 }
+
+/// Opens and analyses one rail recording. The recording reader's warning (a file read by
+/// a linear scan, without its index) goes to `warn` as soon as the file is open.
+pub fn analyze_recording(
+    path: &std::path::Path,
+    options: &metrics::AnalyzeOptions,
+    warn: &mut dyn FnMut(&str),
+) -> Result<metrics::RunAnalysis, AnalysisError> {
+    let mut recording = crate::record::Recording::open(path)?;
+    if let Some(warning) = recording.warning() {
+        warn(warning);
+    }
+    let series = series::RunSeries::read(&mut recording)?;
+    metrics::analyze(&series, options)
+}

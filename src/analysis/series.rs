@@ -18,20 +18,19 @@ use super::ground_truth::{self, BasePosition, Belt};
 use crate::controller::JointRole;
 use crate::geometry::TwoAxisChain;
 use crate::record::Recording;
-use crate::record::messages::{
-    GazeState, PoseInFrame, RailCommand, ServoStatus, VoStatus, isometry_from_pose,
-};
+use crate::record::messages::{GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose};
 use crate::record::reader::Stamped;
+use crate::record::topics;
 
 /// The topics a rail run's analysis reads (and the only ones it loads).
 pub const TOPICS: [&str; 7] = [
-    "/servo/pan",
-    "/servo/tilt",
-    "/servo/belt",
-    "/vo/pose",
-    "/vo/status",
-    "/gaze/state",
-    "/rail/command",
+    topics::SERVO_PAN.name,
+    topics::SERVO_TILT.name,
+    topics::SERVO_BELT.name,
+    topics::VO_POSE.name,
+    topics::VO_STATUS.name,
+    topics::GAZE_STATE.name,
+    topics::RAIL_COMMAND.name,
 ];
 
 /// What the recording says about the run.
@@ -127,19 +126,19 @@ impl RunSeries {
         };
         for (topic, hint) in [
             (
-                "/servo/belt",
+                topics::SERVO_BELT.name,
                 "the ground truth comes from the belt servo; is this a rail run?",
             ),
             (
-                "/servo/pan",
+                topics::SERVO_PAN.name,
                 "the VO base pose needs the measured pan angle; is this a rail run?",
             ),
             (
-                "/servo/tilt",
+                topics::SERVO_TILT.name,
                 "the VO base pose needs the measured tilt angle; is this a rail run?",
             ),
             (
-                "/vo/pose",
+                topics::VO_POSE.name,
                 "the VO error needs the VO poses; was the run stopped before the first frame?",
             ),
         ] {
@@ -151,28 +150,28 @@ impl RunSeries {
         let info = run_info(recording)?;
         let belt = Belt::from_recording(recording)?;
         let all = 0..u64::MAX;
-        let pan = recording.read::<ServoStatus>("/servo/pan", all.clone())?;
-        let tilt = recording.read::<ServoStatus>("/servo/tilt", all.clone())?;
-        let belt_status = recording.read::<ServoStatus>("/servo/belt", all.clone())?;
+        let pan = recording.read_topic(topics::SERVO_PAN, all.clone())?;
+        let tilt = recording.read_topic(topics::SERVO_TILT, all.clone())?;
+        let belt_status = recording.read_topic(topics::SERVO_BELT, all.clone())?;
         let base = ground_truth::positions_from_statuses(&belt, &belt_status);
         let mut vo_pose = Vec::new();
-        for m in recording.read::<PoseInFrame>("/vo/pose", all.clone())? {
+        for m in recording.read_topic(topics::VO_POSE, all.clone())? {
             let pose = isometry_from_pose(&m.message).ok_or_else(|| AnalysisError::BadMessage {
                 path: path.clone(),
-                topic: "/vo/pose",
+                topic: topics::VO_POSE.name,
                 stamp_ns: m.log_time_ns,
                 reason: "the pose is missing a part or is not finite".into(),
             })?;
             vo_pose.push((m.log_time_ns, pose));
         }
-        let vo_status = recording.read::<VoStatus>("/vo/status", all.clone())?;
-        let gaze = recording.read::<GazeState>("/gaze/state", all.clone())?;
-        let rail = recording.read::<RailCommand>("/rail/command", all)?;
+        let vo_status = recording.read_topic(topics::VO_STATUS, all.clone())?;
+        let gaze = recording.read_topic(topics::GAZE_STATE, all.clone())?;
+        let rail = recording.read_topic(topics::RAIL_COMMAND, all)?;
         for (topic, empty) in [
-            ("/servo/belt", belt_status.is_empty()),
-            ("/servo/pan", pan.is_empty()),
-            ("/servo/tilt", tilt.is_empty()),
-            ("/vo/pose", vo_pose.is_empty()),
+            (topics::SERVO_BELT.name, belt_status.is_empty()),
+            (topics::SERVO_PAN.name, pan.is_empty()),
+            (topics::SERVO_TILT.name, tilt.is_empty()),
+            (topics::VO_POSE.name, vo_pose.is_empty()),
         ] {
             if empty {
                 return Err(missing(topic, "the channel exists but holds no messages"));
@@ -213,7 +212,7 @@ fn config(recording: &Recording) -> Result<RecordedExperiment, AnalysisError> {
     let path = recording.path().display().to_string();
     let text = recording
         .metadata()
-        .get("gaze.config")
+        .get(crate::record::header::CONFIG_METADATA)
         .and_then(|m| m.get("experiment"))
         .ok_or_else(|| AnalysisError::Metadata {
             path: path.clone(),
@@ -232,7 +231,7 @@ fn config(recording: &Recording) -> Result<RecordedExperiment, AnalysisError> {
 fn run_info(recording: &mut Recording) -> Result<RunInfo, AnalysisError> {
     let gaze = recording
         .metadata()
-        .get("gaze")
+        .get(crate::record::header::RUN_METADATA)
         .cloned()
         .unwrap_or_default();
     Ok(RunInfo {

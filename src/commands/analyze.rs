@@ -18,14 +18,12 @@ use anyhow::Context as _;
 use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
-use crate::analysis::metrics::{AnalyzeOptions, analyze};
+use crate::analysis::metrics::AnalyzeOptions;
 use crate::analysis::report::{ReportParts, SUMMARY, write_run_report};
-use crate::analysis::series::RunSeries;
 use crate::analysis::trajectory::{
     Alignment, Association, RpeDelta, RpeOptions, Statistics, Trajectory, TrajectoryError, align,
     ape_translation, associate_with, final_drift, read_euroc_csv, read_tum, rpe_translation,
 };
-use crate::record::Recording;
 
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["recording", "reference"])))]
@@ -136,26 +134,6 @@ pub fn default_report_dir(recording: &Path) -> PathBuf {
     recording.with_file_name(format!("{stem}-analysis"))
 }
 
-/// Opens and analyses one rail recording; bad input is a usage error (exit 2).
-pub fn analyze_run(
-    path: &Path,
-    options: &AnalyzeOptions,
-) -> anyhow::Result<crate::analysis::metrics::RunAnalysis> {
-    let bad = |e: crate::analysis::AnalysisError| -> anyhow::Error {
-        if e.is_bad_input() {
-            UsageError(e.to_string()).into()
-        } else {
-            anyhow::Error::from(e).context(format!("{}: cannot analyse", path.display()))
-        }
-    };
-    let mut recording = Recording::open(path).map_err(|e| bad(e.into()))?;
-    if let Some(warning) = recording.warning() {
-        eprintln!("gaze: warning: {warning}");
-    }
-    let series = RunSeries::read(&mut recording).map_err(bad)?;
-    analyze(&series, options).map_err(bad)
-}
-
 fn analyze_recording(path: &Path, alignment: Alignment, args: &Args) -> anyhow::Result<Outcome> {
     for (flag, given) in [
         ("--t-offset", args.t_offset != 0.0),
@@ -192,7 +170,7 @@ fn analyze_recording(path: &Path, alignment: Alignment, args: &Args) -> anyhow::
         );
         return Err(UsageError(message).into());
     }
-    let analysis = analyze_run(path, &options)?;
+    let analysis = super::analyze_run(path, &options)?;
     let written = write_run_report(
         &analysis,
         &out,

@@ -10,11 +10,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::config::load_profile;
+use crate::perception::imu::GyroIntegrator;
 use crate::perception::ros::{Incoming, RosBridge};
 use crate::rig::check::{CheckOptions, MoveCheck, RotationSense, check_rig_with};
 
@@ -53,9 +54,7 @@ const IMU_WAIT: Duration = Duration::from_secs(10);
 /// The live IMU as a [`RotationSense`]: the gyro integrated between its samples' stamps.
 struct BridgeImu {
     bridge: RosBridge,
-    last: Option<(u64, Vector3<f64>)>,
-    rotation: UnitQuaternion<f64>,
-    samples: usize,
+    gyro: GyroIntegrator,
 }
 
 impl BridgeImu {
@@ -89,23 +88,14 @@ impl BridgeImu {
 impl RotationSense for BridgeImu {
     fn start(&mut self) {
         let _ = self.take();
-        self.last = None;
-        self.rotation = UnitQuaternion::identity();
-        self.samples = 0;
+        self.gyro = GyroIntegrator::default();
     }
 
     fn rotation(&mut self) -> (Vector3<f64>, usize) {
         for (stamp_ns, w) in self.take() {
-            if let Some((t0, w0)) = self.last
-                && stamp_ns > t0
-            {
-                let dt_s = (stamp_ns - t0) as f64 * 1e-9;
-                self.rotation *= UnitQuaternion::from_scaled_axis((w0 + w) * (0.5 * dt_s));
-            }
-            self.last = Some((stamp_ns, w));
-            self.samples += 1;
+            self.gyro.push(stamp_ns, w);
         }
-        (self.rotation.scaled_axis(), self.samples)
+        (self.gyro.rotation_rad(), self.gyro.samples())
     }
 }
 
@@ -144,9 +134,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         let topic = profile.ros.topics.imu.clone();
         let mut imu = BridgeImu {
             bridge,
-            last: None,
-            rotation: UnitQuaternion::identity(),
-            samples: 0,
+            gyro: GyroIntegrator::default(),
         };
         if !imu.wait_for_samples(IMU_WAIT) {
             anyhow::bail!(

@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::analyze::analyze_run;
 use super::{Context, Outcome, UsageError};
 use crate::analysis::compare::{
     BootstrapOptions, compare, markdown, overlay_figures, recordings, runs_table,
@@ -69,7 +68,7 @@ fn side(
         if let Some(bar) = &bar {
             bar.set_message(file.display().to_string());
         }
-        runs.push(analyze_run(file, options)?);
+        runs.push(super::analyze_run(file, options)?);
         if let Some(bar) = &bar {
             bar.inc(1);
         }

@@ -95,9 +95,9 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
 /// SIGINT and SIGTERM turned into a stop request the rig answers with a safe stop. A
 /// profile that does not match the bus is bad input (exit 2).
 pub(crate) fn start_servos(
-    bus: &crate::config::ServoBus,
+    bus: &crate::profile::ServoBus,
     port: &std::path::Path,
-    profile: &crate::config::RigProfile,
+    profile: &crate::profile::RigProfile,
     initial_angles_rad: [f64; 2],
 ) -> anyhow::Result<crate::rig::hardware::DynamixelRig> {
     use anyhow::Context as _;
@@ -135,7 +135,7 @@ pub(crate) fn start_servos(
 /// The profile's `[ros]` settings with the master every ROS tool would use: `flag`
 /// (`--ros-master`), else $ROS_MASTER_URI, else the profile's.
 pub(crate) fn ros_config(
-    profile: &crate::config::RigProfile,
+    profile: &crate::profile::RigProfile,
     flag: Option<&str>,
 ) -> crate::perception::ros::RosConfig {
     let mut config = profile.ros.clone();
@@ -169,5 +169,21 @@ pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {
         ExitCode::from(2)
     } else {
         ExitCode::FAILURE
+    }
+}
+
+/// Opens and analyses one rail recording for `analyze` and `compare`; bad input is a usage
+/// error (exit 2).
+pub fn analyze_run(
+    path: &std::path::Path,
+    options: &crate::analysis::metrics::AnalyzeOptions,
+) -> anyhow::Result<crate::analysis::metrics::RunAnalysis> {
+    let mut warn = |warning: &str| eprintln!("gaze: warning: {warning}");
+    match crate::analysis::analyze_recording(path, options, &mut warn) {
+        Ok(analysis) => Ok(analysis),
+        Err(e) if e.is_bad_input() => Err(UsageError(e.to_string()).into()),
+        Err(e) => {
+            Err(anyhow::Error::from(e).context(format!("{}: cannot analyse", path.display())))
+        }
     }
 }

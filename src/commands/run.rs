@@ -1,15 +1,13 @@
 //! `gaze run EXPERIMENT`: runs a study (one run per base speed), records each run to MCAP
 //! and prints its summary — a table, or with `--json` one JSON document on stdout.
 //!
-//! Output files: `--out FILE.mcap` names the file (a sweep inserts `-v<speed>` before the
-//! extension); `--out DIR` (or the default `runs/`) names files after the study and the gaze
-//! switch. Without `--out` the names also carry the UTC start time, so that running the same
-//! command twice never collides; with `--out` the names are fixed and an existing file is
-//! refused (exit 2) unless `--force` is given. `--pace F` runs no faster than F × real time
-//! (for watching a run live, and for the crash test).
+//! Output files are planned by [`crate::plan`]: `--out FILE.mcap`, `--out DIR` or the
+//! default `runs/` with the UTC start time in the names; with `--out` the names are fixed
+//! and an existing file is refused (exit 2) unless `--force` is given. `--pace F` runs no
+//! faster than F × real time (for watching a run live, and for the crash test).
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Instant, SystemTime};
 
 use anyhow::Context as _;
 use serde_json::json;
@@ -17,10 +15,12 @@ use serde_json::json;
 use super::{Context, Outcome, UsageError};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
 use crate::experiment::recording::RailRecorder;
+use crate::plan;
+use crate::record::header::RunInfo;
 use crate::record::{Overflow, RecordError, RecorderOptions};
-use crate::rig::hardware::{DynamixelRig, LoopJitter};
-use crate::rig::sim::SimRig;
-use crate::study::recording::{RunInfo, StudyRecorder};
+use crate::rig::Rig;
+use crate::rig::hardware::LoopJitter;
+use crate::study::recording::StudyRecorder;
 use crate::study::{self, Row, RunSummary, Sink, Study};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -166,22 +166,16 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if let Some(seed) = args.seed {
         study.seed = seed;
     }
-    let started = SystemTime::now();
+    let info = run_info("sim-study");
     let speeds = study.motion.speeds();
-    let paths = output_paths(
+    let paths = plan::study_paths(
         args.out.as_deref(),
         &study.name,
         study.controller.gaze_on,
         &speeds,
-        started,
+        &plan::compact_stamp(&info.start_wall_time),
     );
-    prepare_outputs(&paths, args.force)?;
-    let info = RunInfo {
-        tool_version: env!("CARGO_PKG_VERSION").to_string(),
-        git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
-        backend: "sim-study".to_string(),
-        start_wall_time: humantime::format_rfc3339_seconds(started).to_string(),
-    };
+    plan::prepare_outputs(&paths, args.force).map_err(plan_error)?;
     let scene = study.scene.generate(study.seed);
     let mut summaries = Vec::new();
     let mut reports = Vec::new();
@@ -193,10 +187,11 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         eprintln!("gaze: recording to {}", path.display());
         let summary = match args.pace {
             Some(factor) => {
+                let start = Instant::now();
+                let elapsed = || start.elapsed();
                 let mut paced = Paced {
                     inner: &mut recorder,
-                    factor,
-                    start: Instant::now(),
+                    pacer: plan::Pacer::new(factor, &elapsed, &std::thread::sleep),
                 };
                 study::run_one(&study, &scene, *speed, &mut paced)
             }
@@ -268,57 +263,33 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             return Err(UsageError(message).into());
         }
     }
-    let repeat = args.repeat.unwrap_or(1);
-    if repeat == 0 {
-        return Err(UsageError("--repeat 0: must be at least 1".to_string()).into());
-    }
     let first_seed = args.seed.unwrap_or(base.seed);
-    let runs: Vec<(bool, u64)> = (0..repeat)
-        .flat_map(|k| gazes.iter().map(move |g| (*g, first_seed + u64::from(k))))
-        .collect();
-    let started = SystemTime::now();
-    let paths: Vec<PathBuf> = if runs.len() == 1 {
-        output_paths(args.out.as_deref(), &base.name, runs[0].0, &[None], started)
+    let info = run_info(if args.port.is_some() {
+        "dynamixel"
     } else {
-        let dir = match args.out.as_deref() {
-            Some(out) if out.extension().is_some_and(|e| e == "mcap") => {
-                let message = format!(
-                    "--out {}: a set of runs (--gaze both, --repeat) needs a directory",
-                    out.display()
-                );
-                return Err(UsageError(message).into());
-            }
-            Some(dir) => dir.to_path_buf(),
-            None => PathBuf::from("runs").join(format!("{}-{}", base.name, compact_stamp(started))),
-        };
-        runs.iter()
-            .map(|(g, seed)| {
-                let gaze = if *g { "active" } else { "baseline" };
-                dir.join(format!("{}-{gaze}-seed{seed}.mcap", base.name))
-            })
-            .collect()
-    };
-    prepare_outputs(&paths, args.force)?;
-    let info = RunInfo {
-        tool_version: env!("CARGO_PKG_VERSION").to_string(),
-        git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
-        backend: if args.port.is_some() {
-            "dynamixel"
-        } else {
-            "sim"
-        }
-        .to_string(),
-        start_wall_time: humantime::format_rfc3339_seconds(started).to_string(),
-    };
+        "sim"
+    });
+    let runs = plan::rail_runs(
+        &base.name,
+        &gazes,
+        first_seed,
+        args.repeat.unwrap_or(1),
+        args.out.as_deref(),
+        &plan::compact_stamp(&info.start_wall_time),
+    )
+    .map_err(plan_error)?;
+    let paths: Vec<PathBuf> = runs.iter().map(|r| r.path.clone()).collect();
+    plan::prepare_outputs(&paths, args.force).map_err(plan_error)?;
     let mut results = Vec::new();
     let mut dropped_total = 0;
     let mut faults = 0;
-    for ((gaze_on, seed), path) in runs.iter().zip(&paths) {
+    for run in &runs {
         let mut exp = base.clone();
-        exp.controller.gaze_on = *gaze_on;
-        exp.seed = *seed;
+        exp.controller.gaze_on = run.gaze_on;
+        exp.seed = run.seed;
         let images = exp.recording.images && !args.no_images;
-        let (summary, report, dropped, jitter) = rail_once(ctx, &args, &exp, images, path, &info)?;
+        let (summary, report, dropped, jitter) =
+            record_rail_run(ctx, &args, &exp, images, &run.path, &info)?;
         dropped_total += dropped;
         if let Some(fault) = &summary.fault {
             eprintln!("gaze: fault: {fault}; servos stopped, torque off");
@@ -398,23 +369,31 @@ fn live_perception(
     let config = super::ros_config(&exp.profile, args.ros_master.as_deref());
     let master = config.master_uri.clone();
     eprintln!("gaze: connecting to the ROS master at {master}");
-    crate::experiment::live::LivePerception::connect(config, exp.profile.live).map_err(|e| {
-        anyhow::Error::new(UsageError(format!(
-            "{}: --ros: {e}",
-            exp.profile.path.display()
-        )))
-    })
+    let origin = Instant::now();
+    let monotonic: crate::perception::ros::Clock =
+        std::sync::Arc::new(move || origin.elapsed().as_nanos() as u64);
+    // The wall clock, ns since the Unix epoch: only for the latency against ROS stamps.
+    let unix: crate::perception::ros::Clock = std::sync::Arc::new(|| {
+        SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    });
+    crate::experiment::live::LivePerception::connect(config, exp.profile.live, monotonic, unix)
+        .map_err(|e| {
+            anyhow::Error::new(UsageError(format!(
+                "{}: --ros: {e}",
+                exp.profile.path.display()
+            )))
+        })
 }
 
 /// The rig of a rail run: simulated, or the Dynamixel servos at `--port` (with Ctrl-C and
 /// SIGTERM turned into a stop request the rig answers with a safe stop).
-fn rail_rig(
-    args: &Args,
-    exp: &crate::experiment::RailExperiment,
-) -> anyhow::Result<Box<dyn RailRigBackend>> {
+fn rail_rig(args: &Args, exp: &crate::experiment::RailExperiment) -> anyhow::Result<Box<dyn Rig>> {
     let Some(port) = &args.port else {
         return Ok(Box::new(
-            SimRig::new(exp).context("cannot build the simulated rig")?,
+            exp.simulated_rig()
+                .context("cannot build the simulated rig")?,
         ));
     };
     let bus = exp
@@ -426,32 +405,8 @@ fn rail_rig(
     Ok(Box::new(rig))
 }
 
-/// A rig the rail command can run, and its loop statistics (hardware only).
-trait RailRigBackend: crate::experiment::Rig {
-    fn rig(&mut self) -> &mut dyn crate::experiment::Rig;
-    fn jitter(&self) -> Option<LoopJitter>;
-}
-
-impl RailRigBackend for SimRig {
-    fn rig(&mut self) -> &mut dyn crate::experiment::Rig {
-        self
-    }
-    fn jitter(&self) -> Option<LoopJitter> {
-        None
-    }
-}
-
-impl RailRigBackend for DynamixelRig {
-    fn rig(&mut self) -> &mut dyn crate::experiment::Rig {
-        self
-    }
-    fn jitter(&self) -> Option<LoopJitter> {
-        Some(DynamixelRig::jitter(self))
-    }
-}
-
 /// One rail run into `path`: the recording, the loop with its progress bar, the summary.
-fn rail_once(
+fn record_rail_run(
     ctx: &Context,
     args: &Args,
     exp: &crate::experiment::RailExperiment,
@@ -459,7 +414,7 @@ fn rail_once(
     path: &Path,
     info: &RunInfo,
 ) -> anyhow::Result<(
-    crate::experiment::run::RailSummary,
+    crate::experiment::summary::RailSummary,
     crate::record::RecorderReport,
     u64,
     Option<LoopJitter>,
@@ -487,7 +442,7 @@ fn rail_once(
     .map_err(usage_if_exists)
     .context("cannot start the recording")?;
     eprintln!("gaze: recording to {}", path.display());
-    let duration_s = exp.motion.duration_s();
+    let duration_s = exp.motion.run_s();
     let bar = ctx.stderr_is_terminal.then(|| {
         let bar = ProgressBar::new((duration_s * 1000.0) as u64);
         bar.set_style(
@@ -497,13 +452,13 @@ fn rail_once(
         bar
     });
     let wall = Instant::now();
-    let pace = args.pace;
+    let elapsed = || wall.elapsed();
+    let pacer = args
+        .pace
+        .map(|factor| plan::Pacer::new(factor, &elapsed, &std::thread::sleep));
     let mut progress = |t_s: f64| {
-        if let Some(factor) = pace {
-            let due = Duration::from_secs_f64(t_s / factor);
-            if let Some(wait) = due.checked_sub(wall.elapsed()) {
-                std::thread::sleep(wait);
-            }
+        if let Some(pacer) = &pacer {
+            pacer.wait_for(t_s);
         }
         if let Some(bar) = &bar {
             bar.set_position((t_s * 1000.0) as u64);
@@ -513,17 +468,22 @@ fn rail_once(
             }
         }
     };
-    let summary = crate::experiment::run::run_with(
-        exp,
-        rig.rig(),
-        live.as_mut(),
-        &mut recorder,
-        &mut progress,
-    )
+    let summary = match live.as_mut() {
+        Some(live) => {
+            crate::experiment::run::run(exp, rig.as_mut(), live, &mut recorder, &mut progress)
+        }
+        None => crate::experiment::run::run_simulated(
+            exp,
+            rig.as_mut(),
+            images,
+            &mut recorder,
+            &mut progress,
+        ),
+    }
     .context("the rail experiment failed")?;
     // The bridge unsubscribes before the servos stop.
     drop(live);
-    let jitter = rig.jitter();
+    let jitter = rig.loop_period();
     // Belt stopped and torque off (the guard's drop) before the recording is closed.
     drop(rig);
     if let Some(bar) = &bar {
@@ -546,7 +506,7 @@ fn rail_once(
 fn print_rail(
     experiment: &Path,
     exp: &crate::experiment::RailExperiment,
-    s: &crate::experiment::run::RailSummary,
+    s: &crate::experiment::summary::RailSummary,
     dropped: u64,
 ) {
     println!(
@@ -573,73 +533,23 @@ fn print_rail(
     println!("images dropped  {dropped}");
 }
 
-/// `20261212T091028Z`: the UTC start time for file names.
-fn compact_stamp(started: SystemTime) -> String {
-    humantime::format_rfc3339_seconds(started)
-        .to_string()
-        .chars()
-        .filter(|c| !matches!(c, '-' | ':'))
-        .collect()
-}
-
-/// One output file per base speed.
-fn output_paths(
-    out: Option<&Path>,
-    name: &str,
-    gaze_on: bool,
-    speeds: &[Option<f64>],
-    started: SystemTime,
-) -> Vec<PathBuf> {
-    let gaze = if gaze_on { "active" } else { "baseline" };
-    let suffix = |speed: &Option<f64>| match (speed, speeds.len()) {
-        (Some(v), n) if n > 1 => format!("-v{v}"),
-        _ => String::new(),
-    };
-    match out {
-        Some(file) if file.extension().is_some_and(|e| e == "mcap") => {
-            let stem = file.file_stem().unwrap_or_default().to_string_lossy();
-            speeds
-                .iter()
-                .map(|v| file.with_file_name(format!("{stem}{}.mcap", suffix(v))))
-                .collect()
-        }
-        Some(dir) => speeds
-            .iter()
-            .map(|v| dir.join(format!("{name}-{gaze}{}.mcap", suffix(v))))
-            .collect(),
-        None => {
-            let stamp = compact_stamp(started);
-            speeds
-                .iter()
-                .map(|v| {
-                    PathBuf::from("runs").join(format!("{name}-{gaze}-{stamp}{}.mcap", suffix(v)))
-                })
-                .collect()
-        }
+/// What the recording says about the run: this build, `backend`, and the start time now.
+fn run_info(backend: &str) -> RunInfo {
+    RunInfo {
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
+        backend: backend.to_string(),
+        start_wall_time: humantime::format_rfc3339_seconds(SystemTime::now()).to_string(),
     }
 }
 
-/// Creates the directories and refuses (or with `force`, removes) existing files, all
-/// before anything runs.
-fn prepare_outputs(paths: &[PathBuf], force: bool) -> anyhow::Result<()> {
-    for path in paths {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
-        }
-        if path.exists() {
-            if !force {
-                let message = format!(
-                    "{}: already exists; a recording is never overwritten without --force",
-                    path.display()
-                );
-                return Err(UsageError(message).into());
-            }
-            std::fs::remove_file(path)
-                .with_context(|| format!("{}: cannot replace", path.display()))?;
-        }
+/// Bad usage (an existing recording, an impossible set) is exit 2.
+fn plan_error(e: plan::PlanError) -> anyhow::Error {
+    if e.is_bad_usage() {
+        UsageError(e.to_string()).into()
+    } else {
+        e.into()
     }
-    Ok(())
 }
 
 /// An existing file found at creation (a race with another run) is bad usage too.
@@ -650,11 +560,10 @@ fn usage_if_exists(e: RecordError) -> anyhow::Error {
     }
 }
 
-/// Holds the study back to `factor` × real time.
+/// Holds the study back to its pacer's multiple of real time.
 struct Paced<'a> {
     inner: &'a mut StudyRecorder,
-    factor: f64,
-    start: Instant,
+    pacer: plan::Pacer<'a>,
 }
 
 impl Sink for Paced<'_> {
@@ -672,10 +581,7 @@ impl Sink for Paced<'_> {
     }
 
     fn row(&mut self, row: &Row) -> Result<(), RecordError> {
-        let due = Duration::from_secs_f64(row.gaze.t_s / self.factor);
-        if let Some(wait) = due.checked_sub(self.start.elapsed()) {
-            std::thread::sleep(wait);
-        }
+        self.pacer.wait_for(row.gaze.t_s);
         self.inner.row(row)
     }
 }

@@ -14,13 +14,15 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-use super::profile::{RigProfile, load_profile};
+use super::profile::load_profile;
 use super::{Checker, ConfigError, parse_toml, read, relative_to};
 use crate::controller::{
     Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
+use crate::profile::RigProfile;
+use crate::record::header::SourceFile;
 use crate::scene::{SceneSpec, Sphere, Torus, Wall};
-use crate::study::{Motion, SourceFile, Study};
+use crate::study::{Motion, Study};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -1,6 +1,8 @@
 //! Configuration: experiment and rig-profile files (TOML) parsed into raw structs that
 //! mirror the file (`deny_unknown_fields`), then validated into the typed configuration the
-//! rest of the library uses.
+//! rest of the library uses — the rig types of [`crate::profile`], the experiments of
+//! [`crate::experiment`] and [`crate::study`]. This room only reads files; no domain room
+//! imports it.
 //!
 //! Invariants of a validated configuration: every number is finite and in range, every
 //! vector that must be a direction is a unit vector, and the profile's joint axes are the
@@ -12,17 +14,10 @@
 mod experiment;
 mod profile;
 mod rail;
-mod servo_model;
 
 pub use experiment::{load_experiment, parse_experiment};
-pub use profile::{
-    BeltSpec, DYNAMIXEL_BAUD_RATES, ImuSpec, RailRig, RigProfile, ServoBus, ServoRole, ServoSpec,
-    StereoSpec, load_profile, parse_profile,
-};
+pub use profile::{load_profile, parse_profile};
 pub use rail::{is_rail_experiment, load_rail_experiment, parse_rail_experiment};
-pub use servo_model::{
-    Access, ControlTable, EEPROM_END, Register, load_control_table, parse_control_table,
-};
 
 use std::path::{Path, PathBuf};
 

@@ -1,4 +1,4 @@
-//! Rig profiles (`profiles/*.toml`): the pan-tilt geometry (joints in physical order with
+//! Rig profiles (`profiles/*.toml`) read into [`crate::profile::RigProfile`]: the pan-tilt geometry (joints in physical order with
 //! their axes at zero configuration, link lengths l1, l2, l3 along the link direction, the
 //! camera mount), joint limits, the camera body (cuboid size and mass, parallel-axis
 //! offsets) and field of view, and the servo speed the controller is tuned to.
@@ -17,15 +17,19 @@
 //! opposite) and zero offset (the Present Position tick at joint zero). Ids and roles are
 //! unique. Without `[[servo]]` the profile describes a simulated rig only.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use serde::Deserialize;
 
-use super::{Checker, ConfigError, ControlTable, parse_toml, read};
+use super::{Checker, ConfigError, parse_toml, read};
 use crate::controller::{CameraBody, JointRole, JointSpec, PanTilt};
 use crate::geometry::{Joint, TwoAxisChain};
 use crate::perception::camera::{Pinhole, StereoCamera};
+use crate::profile::{
+    BeltSpec, ControlTable, DYNAMIXEL_BAUD_RATES, ImuSpec, LiveSettings, OnStale, RailRig,
+    RigProfile, ServoBus, ServoRole, ServoSpec, StereoSpec, isometry,
+};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -173,150 +177,6 @@ struct RawServos {
     max_speed_rad_s: f64,
     /// First-order response of the position servos (rail rigs).
     time_constant_s: Option<f64>,
-}
-
-/// The stereo camera of a rail rig.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct StereoSpec {
-    pub camera: StereoCamera,
-    pub rate_hz: f64,
-}
-
-/// IMU noise (continuous-time densities, as in Kalibr/EuRoC files).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct ImuSpec {
-    pub rate_hz: f64,
-    pub gyroscope_noise_density: f64,
-    pub gyroscope_random_walk: f64,
-    pub accelerometer_noise_density: f64,
-    pub accelerometer_random_walk: f64,
-}
-
-/// The belt drive: a velocity-mode servo turning a pulley.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct BeltSpec {
-    pub pulley_diameter_m: f64,
-    pub max_speed_rad_s: f64,
-    pub max_acceleration_rad_s2: f64,
-    pub ticks_per_rev: u32,
-}
-
-impl BeltSpec {
-    /// v_max of report eq. 5.1 (`ω_max · π · d_p` with ω in rev/s), m/s.
-    pub fn max_speed_m_s(&self) -> f64 {
-        self.max_speed_rad_s * self.pulley_diameter_m / 2.0
-    }
-}
-
-/// What a rail rig adds to the pan-tilt unit.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct RailRig {
-    pub stereo: StereoSpec,
-    pub imu: ImuSpec,
-    pub belt: BeltSpec,
-    pub base_height_m: f64,
-    pub rail_limits_m: [f64; 2],
-    pub servo_time_constant_s: f64,
-}
-
-/// What a servo does on the rig.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ServoRole {
-    Pan,
-    Tilt,
-    Belt,
-}
-
-impl ServoRole {
-    pub fn name(self) -> &'static str {
-        match self {
-            ServoRole::Pan => "pan",
-            ServoRole::Tilt => "tilt",
-            ServoRole::Belt => "belt",
-        }
-    }
-}
-
-/// One servo on the Dynamixel bus.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ServoSpec {
-    pub id: u8,
-    /// The model's control table (compiled in).
-    #[serde(serialize_with = "serialize_model")]
-    pub model: &'static ControlTable,
-    pub role: ServoRole,
-    /// +1: a positive joint angle is increasing ticks; −1: decreasing.
-    pub direction: i8,
-    /// The Present Position tick at joint zero.
-    pub zero_offset_ticks: i64,
-}
-
-fn serialize_model<S: serde::Serializer>(
-    t: &&'static ControlTable,
-    s: S,
-) -> Result<S::Ok, S::Error> {
-    s.serialize_str(&t.key)
-}
-
-/// The Dynamixel bus of a hardware rig.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ServoBus {
-    pub baud_rate: u32,
-    /// A servo that misses this many replies in a row stops the run (default 3).
-    pub missed_replies: u32,
-    /// The wait for each reply, ms; `None`: the reply's wire time + 34 ms.
-    pub reply_timeout_ms: Option<f64>,
-    /// In file order.
-    pub servos: Vec<ServoSpec>,
-}
-
-impl ServoBus {
-    pub fn by_role(&self, role: ServoRole) -> Option<&ServoSpec> {
-        self.servos.iter().find(|s| s.role == role)
-    }
-}
-
-/// The baud rates a Protocol 2.0 servo's Baud Rate register can select.
-pub const DYNAMIXEL_BAUD_RATES: [u32; 8] = [
-    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
-];
-
-/// A validated rig profile.
-#[derive(Clone, Debug)]
-pub struct RigProfile {
-    pub path: PathBuf,
-    /// The file as read, for recording verbatim.
-    pub text: String,
-    pub name: String,
-    pub description: String,
-    pub pan_tilt: PanTilt,
-    pub link_lengths_m: [f64; 3],
-    pub fov_rad: [f64; 2],
-    pub body: CameraBody,
-    /// No-load speed of the pan/tilt servos, rad/s (v_max of report eq. 4.10).
-    pub servo_max_speed_rad_s: f64,
-    /// Present when the profile describes a rail rig (stereo, IMU, belt, mount).
-    pub rail: Option<RailRig>,
-    /// Present when the profile names its Dynamixel servos (`[[servo]]`).
-    pub servo_bus: Option<ServoBus>,
-    /// The ROS 1 bridge (`[ros]`; ROVIO's defaults when absent).
-    pub ros: crate::perception::ros::RosConfig,
-    /// Live perception in the loop (`[live]`).
-    pub live: crate::experiment::live::LiveSettings,
-}
-
-impl RigProfile {
-    /// The same unit with all link lengths zero: the camera turns about one point, as in
-    /// the report's virtual model and studies (§3.1, "l_j = 0").
-    pub fn pan_tilt_without_links(&self) -> PanTilt {
-        let mut p = self.pan_tilt.clone();
-        for j in &mut p.chain.joints {
-            j.point = Vector3::zeros();
-        }
-        p.chain.base_from_camera_zero.translation = Translation3::identity();
-        p
-    }
 }
 
 /// Reads and validates a rig profile.
@@ -661,11 +521,7 @@ fn rail_rig(
     }))
 }
 
-fn live_settings(
-    c: &Checker<'_>,
-    raw: Option<&RawLive>,
-) -> Result<crate::experiment::live::LiveSettings, ConfigError> {
-    use crate::experiment::live::{LiveSettings, OnStale, isometry};
+fn live_settings(c: &Checker<'_>, raw: Option<&RawLive>) -> Result<LiveSettings, ConfigError> {
     let mut live = LiveSettings::default();
     let Some(raw) = raw else {
         return Ok(live);
@@ -701,6 +557,7 @@ fn live_settings(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     const PROFILE: &str = r#"
 name = "t"

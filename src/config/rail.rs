@@ -14,8 +14,10 @@ use serde::Deserialize;
 use super::experiment::{RawController, RawScene, controller, scene, sources};
 use super::profile::load_profile;
 use super::{Checker, ConfigError, parse_toml, read, relative_to};
-use crate::experiment::{RailExperiment, RailMotion, RecordingSettings, VoSettings};
+use crate::experiment::motion::{MotionError, MotionPlan, Trapezoid};
+use crate::experiment::{RailExperiment, RecordingSettings, VoSettings};
 use crate::perception::tracker::TrackerConfig;
+use crate::profile::RigProfile;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -119,7 +121,7 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
     let inertia = profile.body.inertia_kg_m2();
     let controller = controller(&c, &raw.controller, &profile, inertia)?;
     let r = &raw.rail;
-    let motion = RailMotion {
+    let trapezoid = Trapezoid {
         cruise_speed_m_s: c.positive("rail.cruise_speed_m_s", r.cruise_speed_m_s)?,
         acceleration_m_s2: c.positive("rail.acceleration_m_s2", r.acceleration_m_s2)?,
         stroke_m: c.positive("rail.stroke_m", r.stroke_m)?,
@@ -127,50 +129,8 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
         start_s: c.non_negative("rail.start_s", r.start_s)?,
         end_s: c.non_negative("rail.end_s", r.end_s)?,
     };
-    let v_max = rig.belt.max_speed_m_s();
-    if motion.cruise_speed_m_s > v_max {
-        return Err(c.invalid(
-            "rail.cruise_speed_m_s",
-            motion.cruise_speed_m_s,
-            &format!(
-                "exceeds the belt's v_max = ω_max · d_p / 2 = {:.4} m/s (eq. 5.1, profile {})",
-                v_max,
-                profile.path.display()
-            ),
-        ));
-    }
-    let pulley_acceleration = motion.acceleration_m_s2 / (rig.belt.pulley_diameter_m / 2.0);
-    if pulley_acceleration > rig.belt.max_acceleration_rad_s2 {
-        return Err(c.invalid(
-            "rail.acceleration_m_s2",
-            motion.acceleration_m_s2,
-            &format!(
-                "needs {pulley_acceleration:.2} rad/s² at the pulley; the belt servo allows {}",
-                rig.belt.max_acceleration_rad_s2
-            ),
-        ));
-    }
-    let ramp_m = motion.cruise_speed_m_s.powi(2) / motion.acceleration_m_s2;
-    if ramp_m > motion.stroke_m {
-        return Err(c.invalid(
-            "rail.stroke_m",
-            motion.stroke_m,
-            &format!(
-                "too short to reach the cruise speed: accelerating and decelerating take {ramp_m:.3} m"
-            ),
-        ));
-    }
-    if motion.stroke_m > rig.rail_limits_m[1] {
-        return Err(c.invalid(
-            "rail.stroke_m",
-            motion.stroke_m,
-            &format!(
-                "runs past the rail's soft limit at {} m (profile {})",
-                rig.rail_limits_m[1],
-                profile.path.display()
-            ),
-        ));
-    }
+    let motion = MotionPlan::new(trapezoid, &rig.belt, rig.rail_limits_m)
+        .map_err(|e| motion_error(&c, &profile, e))?;
     let t = &raw.tracker;
     let defaults = TrackerConfig::default();
     let tracker = TrackerConfig {
@@ -237,6 +197,51 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
     })
 }
 
+/// A motion the belt cannot run, named by its `[rail]` field.
+fn motion_error(c: &Checker<'_>, profile: &RigProfile, e: MotionError) -> ConfigError {
+    let profile = profile.path.display();
+    match e {
+        MotionError::Value { field, value } => c.invalid(
+            &format!("rail.{field}"),
+            value,
+            "must be a finite number, positive (times: zero or positive)",
+        ),
+        MotionError::AboveMaxSpeed {
+            cruise_m_s,
+            v_max_m_s,
+        } => c.invalid(
+            "rail.cruise_speed_m_s",
+            cruise_m_s,
+            &format!(
+                "exceeds the belt's v_max = ω_max · d_p / 2 = {v_max_m_s:.4} m/s (eq. 5.1, profile {profile})"
+            ),
+        ),
+        MotionError::AboveMaxAcceleration {
+            acceleration_m_s2,
+            pulley_rad_s2,
+            max_rad_s2,
+        } => c.invalid(
+            "rail.acceleration_m_s2",
+            acceleration_m_s2,
+            &format!(
+                "needs {pulley_rad_s2:.2} rad/s² at the pulley; the belt servo allows {max_rad_s2}"
+            ),
+        ),
+        MotionError::StrokeTooShort { stroke_m, needed_m } => c.invalid(
+            "rail.stroke_m",
+            stroke_m,
+            &format!(
+                "too short to reach the cruise speed: accelerating and decelerating take {needed_m:.3} m"
+            ),
+        ),
+        MotionError::StrokeOutsideLimits { stroke_m, limit_m } => c.invalid(
+            "rail.stroke_m",
+            stroke_m,
+            &format!("runs past the rail's soft limit at {limit_m} m (profile {profile})"),
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -252,8 +257,8 @@ mod tests {
         let (path, text) = shipped();
         assert!(is_rail_experiment(&text));
         let e = parse_rail_experiment(&path, &text).unwrap();
-        assert_eq!(e.motion.stroke_s(), 27.0);
-        assert_eq!(e.motion.duration_s(), 58.0);
+        assert!((e.motion.leg_s() - 27.0).abs() < 1e-12);
+        assert!((e.motion.run_s() - 58.0).abs() < 1e-12);
         assert_eq!(e.tracker.max_features, 25);
         assert!(e.profile.rail.is_some());
         assert_eq!(e.sources.len(), 2);

@@ -20,53 +20,20 @@
 //! Time: the bridge stamps arrivals with a monotonic clock started at connect; the first
 //! [`LivePerception::poll`] ties it to the run's time, so `received_ns` maps to the run's ns.
 
-use std::sync::Arc;
-use std::time::Instant;
+use nalgebra::Isometry3;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use serde::Serialize;
-
+use super::perception::StreamChange;
+use super::perception::{PerceivedFrame, Perception};
+use super::run::ExperimentError;
+use super::sink::{CameraImage, RunSink};
+use super::summary::{LiveSummary, LiveTopic};
 use crate::controller::FeatureInCamera;
-use crate::perception::ros::{
-    BridgeStats, ImageMessage, Incoming, RosBridge, RosConfig, RosError, TopicKind,
-};
-
-/// What the loop does when the feature stream stops.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OnStale {
-    /// Hold the gaze (the virtual model pauses; the servos keep the last goals).
-    Hold,
-    /// End the run as a fault (safe stop, exit 3).
-    Stop,
-}
-
-/// The profile's `[live]` settings.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct LiveSettings {
-    pub watchdog_s: f64,
-    pub on_stale: OnStale,
-    /// The camera in the IMU frame (ROVIO's odometry is the IMU's).
-    #[serde(skip)]
-    pub imu_from_cam0: Isometry3<f64>,
-}
-
-impl Default for LiveSettings {
-    fn default() -> Self {
-        LiveSettings {
-            watchdog_s: 0.5,
-            on_stale: OnStale::Hold,
-            imu_from_cam0: Isometry3::identity(),
-        }
-    }
-}
-
-/// A change of the feature stream's health, for an `/events` entry.
-#[derive(Clone, Debug, PartialEq)]
-pub enum StreamChange {
-    Stale { topic: String, silent_s: f64 },
-    Fresh { topic: String },
-}
+use crate::perception::ros::{BridgeStats, Clock, Incoming, RosBridge, RosConfig, RosError};
+use crate::perception::tracker::TrackedFeature;
+use crate::perception::vo::VoEstimate;
+use crate::profile::{LiveSettings, OnStale};
+use crate::record::RecordError;
+use crate::record::messages::EventKind;
 
 /// The live source of the loop's perception.
 pub struct LivePerception {
@@ -83,21 +50,29 @@ pub struct LivePerception {
     rail_world_from_rovio_world: Option<Isometry3<f64>>,
     stale: bool,
     pending: Vec<Incoming>,
-    /// The bridge's clock: ns since this instant.
-    origin: Instant,
+    /// The bridge's clock (monotonic ns).
+    monotonic: Clock,
+    /// The wall clock, ns since the Unix epoch: only for the latency against ROS stamps.
+    unix: Clock,
     /// The ROS stamp of the latest cloud (wall-clock ns of its publisher).
     cloud_ros_stamp_ns: Option<u64>,
+    /// End-to-end latency: a perceived cloud's ROS stamp until the first goals after it.
+    latency_pending: Option<u64>,
+    latencies_ns: Vec<i64>,
 }
 
 impl LivePerception {
     /// Connects to the master and subscribes (fails within `connect_timeout_s` when the
-    /// master cannot be reached: nothing has moved yet).
-    pub fn connect(config: RosConfig, settings: LiveSettings) -> Result<LivePerception, RosError> {
-        let origin = Instant::now();
-        let clock: crate::perception::ros::Clock =
-            Arc::new(move || origin.elapsed().as_nanos() as u64);
+    /// master cannot be reached: nothing has moved yet). `monotonic` stamps arrivals;
+    /// `unix` (ns since the Unix epoch) is compared with the publishers' ROS stamps.
+    pub fn connect(
+        config: RosConfig,
+        settings: LiveSettings,
+        monotonic: Clock,
+        unix: Clock,
+    ) -> Result<LivePerception, RosError> {
         let cloud_topic = config.topics.cloud.clone();
-        let bridge = RosBridge::connect(config, clock)?;
+        let bridge = RosBridge::connect(config, monotonic.clone())?;
         Ok(LivePerception {
             bridge,
             settings,
@@ -110,8 +85,11 @@ impl LivePerception {
             rail_world_from_rovio_world: None,
             stale: false,
             pending: Vec::new(),
-            origin,
+            monotonic,
+            unix,
             cloud_ros_stamp_ns: None,
+            latency_pending: None,
+            latencies_ns: Vec::new(),
         })
     }
 
@@ -119,15 +97,11 @@ impl LivePerception {
         &self.settings
     }
 
-    /// Takes what has arrived. IMU samples and images are handed to `sink` (stamped on the
-    /// run's clock); features and odometry are kept for [`Self::features`] and
+    /// Takes what has arrived. IMU samples and images go to `sink` (stamped on the run's
+    /// clock); features and odometry are kept for [`Self::features`] and
     /// [`Self::vo_world_from_cam0`].
-    pub fn poll(
-        &mut self,
-        t_ns: u64,
-        sink: &mut dyn FnMut(LiveSample<'_>) -> Result<(), crate::record::RecordError>,
-    ) -> Result<(), crate::record::RecordError> {
-        let bridge_now_ns = self.origin.elapsed().as_nanos() as i128;
+    fn take_arrivals(&mut self, t_ns: u64, sink: &mut dyn RunSink) -> Result<(), RecordError> {
+        let bridge_now_ns = (self.monotonic)() as i128;
         let offset = *self.offset_ns.get_or_insert(bridge_now_ns - t_ns as i128);
         let to_run = |received_ns: u64| (received_ns as i128 - offset).max(0) as u64;
         let mut pending = std::mem::take(&mut self.pending);
@@ -135,16 +109,24 @@ impl LivePerception {
         for message in pending.drain(..) {
             let run_ns = to_run(message.received_ns());
             match message {
-                Incoming::Imu(m) => sink(LiveSample::Imu {
-                    stamp_ns: run_ns,
-                    ros_stamp_ns: m.ros_stamp_ns,
-                    angular_velocity_rad_s: m.angular_velocity_rad_s,
-                    linear_acceleration_m_s2: m.linear_acceleration_m_s2,
-                })?,
-                Incoming::Image(m) => sink(LiveSample::Image {
-                    stamp_ns: run_ns,
-                    image: &m,
-                })?,
+                Incoming::Imu(m) => sink.imu(
+                    run_ns,
+                    m.ros_stamp_ns,
+                    &m.angular_velocity_rad_s,
+                    &m.linear_acceleration_m_s2,
+                )?,
+                Incoming::Image(m) => sink.image(
+                    run_ns,
+                    &CameraImage {
+                        camera: m.camera,
+                        header_stamp_ns: m.ros_stamp_ns,
+                        width: m.width,
+                        height: m.height,
+                        encoding: &m.encoding,
+                        step: m.step,
+                        data: &m.data,
+                    },
+                )?,
                 Incoming::Odometry(m) => {
                     let world_from_cam0 = m.world_from_imu * self.settings.imu_from_cam0;
                     self.odometry = Some((run_ns, world_from_cam0));
@@ -166,12 +148,6 @@ impl LivePerception {
         }
         self.pending = pending;
         Ok(())
-    }
-
-    /// The ROS stamp of the latest feature cloud (for the end-to-end latency: the loop
-    /// compares it with the wall clock when the goals it led to are written).
-    pub fn cloud_ros_stamp_ns(&self) -> Option<u64> {
-        self.cloud_ros_stamp_ns
     }
 
     /// The features of the latest cloud (camera 0), in `cam0`, m.
@@ -205,7 +181,7 @@ impl LivePerception {
     /// It starts with the first cloud: a ROS connection takes a second or so to set up,
     /// and until features arrive the gaze has nothing to follow anyway (the summary counts
     /// the clouds; a run that got none says so).
-    pub fn watchdog(&mut self, t_ns: u64) -> Option<StreamChange> {
+    fn watchdog(&mut self, t_ns: u64) -> Option<StreamChange> {
         let since = self.last_cloud_run_ns?;
         let silent_s = t_ns.saturating_sub(since) as f64 * 1e-9;
         let stale = silent_s > self.settings.watchdog_s;
@@ -221,58 +197,113 @@ impl LivePerception {
         })
     }
 
-    pub fn holding(&self) -> bool {
-        self.stale
-    }
-
     pub fn stats(&self) -> BridgeStats {
         self.bridge.stats()
     }
+}
 
-    /// Messages lost on the way (lagged or rejected), per topic with any.
-    pub fn losses(&self) -> Vec<(String, u64, u64)> {
-        self.bridge
+impl LivePerception {
+    /// The summary of what the streams delivered.
+    fn summary(&self) -> LiveSummary {
+        let mut ms: Vec<f64> = self
+            .latencies_ns
+            .iter()
+            .map(|ns| *ns as f64 * 1e-6)
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        let quantile =
+            |p: f64| (!ms.is_empty()).then(|| ms[((ms.len() - 1) as f64 * p).round() as usize]);
+        let topics: Vec<LiveTopic> = self
             .stats()
             .topics
             .iter()
-            .filter(|t| t.lagged > 0 || t.rejected > 0)
-            .map(|t| (t.topic.clone(), t.lagged, t.rejected))
-            .collect()
-    }
-
-    /// Which kinds of stream have gone silent for `timeout_s`.
-    pub fn stale_topics(&self, timeout_s: f64) -> Vec<TopicKind> {
-        let now = self.origin.elapsed().as_nanos() as u64;
-        self.bridge.stale(now, (timeout_s * 1e9) as u64)
+            .map(|t| LiveTopic {
+                topic: t.topic.clone(),
+                received: t.received,
+                decoded: t.decoded,
+                rejected: t.rejected,
+                lagged: t.lagged,
+            })
+            .collect();
+        LiveSummary {
+            clouds: self.clouds,
+            latency_ms_p50: quantile(0.5),
+            latency_ms_p99: quantile(0.99),
+            latency_samples: ms.len(),
+            lost: topics.iter().map(|t| t.lagged + t.rejected).sum(),
+            topics,
+        }
     }
 }
 
-/// A sample for the recording.
-pub enum LiveSample<'a> {
-    Imu {
-        stamp_ns: u64,
-        ros_stamp_ns: u64,
-        angular_velocity_rad_s: Vector3<f64>,
-        linear_acceleration_m_s2: Vector3<f64>,
-    },
-    Image {
-        stamp_ns: u64,
-        image: &'a ImageMessage,
-    },
-}
-
-/// `imu_from_cam0` from a translation and an x, y, z, w quaternion.
-pub fn isometry(translation_m: [f64; 3], rotation_xyzw: [f64; 4]) -> Option<Isometry3<f64>> {
-    let [x, y, z, w] = rotation_xyzw;
-    let q = nalgebra::Quaternion::new(w, x, y, z);
-    let norm = q.norm();
-    if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6)
-        || translation_m.iter().any(|v| !v.is_finite())
-    {
-        return None;
+impl Perception for LivePerception {
+    fn poll(
+        &mut self,
+        t_ns: u64,
+        sink: &mut dyn RunSink,
+    ) -> Result<Option<StreamChange>, RecordError> {
+        self.take_arrivals(t_ns, sink)?;
+        Ok(self.watchdog(t_ns))
     }
-    Some(Isometry3::from_parts(
-        Translation3::new(translation_m[0], translation_m[1], translation_m[2]),
-        UnitQuaternion::from_quaternion(q),
-    ))
+
+    fn holding(&self) -> bool {
+        self.stale
+    }
+
+    fn on_stale(&self) -> OnStale {
+        self.settings.on_stale
+    }
+
+    /// ROVIO's latest features and pose (module doc); before its first odometry the VO is
+    /// initialising at the rig's measured pose.
+    fn frame(
+        &mut self,
+        t_ns: u64,
+        _index: u64,
+        world_from_cam0: &Isometry3<f64>,
+        _sink: &mut dyn RunSink,
+    ) -> Result<PerceivedFrame, ExperimentError> {
+        let tracked: Vec<TrackedFeature> = self
+            .features
+            .iter()
+            .map(|f| TrackedFeature::from_position(f.id, f.position))
+            .collect();
+        let fresh = self.vo_fresh(t_ns);
+        let estimate = match self.vo_world_from_cam0(world_from_cam0) {
+            None => VoEstimate::initialising(*world_from_cam0),
+            Some(pose) => VoEstimate::external(pose, fresh, tracked.len()),
+        };
+        Ok(PerceivedFrame { tracked, estimate })
+    }
+
+    fn perceived(&mut self) {
+        self.latency_pending = self.latency_pending.or(self.cloud_ros_stamp_ns);
+    }
+
+    fn goals_written(&mut self) {
+        // The goals written now are the first to follow that cloud.
+        if let Some(stamp) = self.latency_pending.take() {
+            self.latencies_ns.push((self.unix)() as i64 - stamp as i64);
+        }
+    }
+
+    fn finish(
+        &mut self,
+        t_ns: u64,
+        sink: &mut dyn RunSink,
+    ) -> Result<Option<LiveSummary>, RecordError> {
+        let summary = self.summary();
+        if summary.clouds == 0 {
+            let message = "perception: no feature cloud arrived during the run".to_string();
+            sink.event(t_ns, EventKind::PerceptionStale, message)?;
+        }
+        for topic in summary.topics.iter().filter(|t| t.lagged + t.rejected > 0) {
+            let message = format!(
+                "perception: {}: {} lagged behind, {} undecodable",
+                topic.topic, topic.lagged, topic.rejected
+            );
+            sink.event(t_ns, EventKind::MessagesLost, message)?;
+        }
+        Ok(Some(summary))
+    }
 }

@@ -1,7 +1,7 @@
 //! The rail experiment's recording: every topic of DESIGN.md §5 at its native rate.
 //!
-//! Per camera frame (20 Hz): both images (rendered from the scene, unless images are off),
-//! the calibration, the tracked features with the controller's per-feature terms, the VO
+//! Per camera frame (20 Hz): both images (as the perception renders or receives them,
+//! unless images are off), the calibration, the tracked features with the controller's per-feature terms, the VO
 //! pose and status. Per control tick (20 Hz): the three servo statuses and the rail command.
 //! Per IMU sample (200 Hz): `/imu0`. At the state rate (100 Hz by default): `/gaze/state`,
 //! `/tf` (world → base → joints → cam0, cam0 → cam1, cam0 → imu0) and the true base pose
@@ -13,10 +13,11 @@ use std::path::Path;
 use nalgebra::{Isometry3, Vector3};
 
 use super::RailExperiment;
-use super::run::{Frame, Output, RailTick, world_from_base};
+use super::run::world_from_base;
+use super::sink::{BeltCommand, CameraImage, FrameRecord, RunSink};
 use crate::controller::JointRole;
 use crate::perception::camera::Pinhole;
-use crate::perception::render::Renderer;
+use crate::record::header::{RunInfo, write_run_header};
 use crate::record::messages::{
     CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Imu,
     PanTiltValue, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform, pose_in_frame,
@@ -24,15 +25,12 @@ use crate::record::messages::{
 };
 use crate::record::topics::RigChannels;
 use crate::record::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
-use crate::scene::Scene;
-use crate::study::recording::{RunInfo, write_run_header};
 
 pub struct RailRecorder {
     recorder: Recorder,
-    /// The renderer, when the images are recorded.
-    renderer: Option<Renderer>,
+    /// Whether the images are recorded.
+    images: bool,
     channels: RigChannels,
-    scene: Scene,
     camera: Pinhole,
     baseline_m: f64,
     base_height_m: f64,
@@ -40,15 +38,14 @@ pub struct RailRecorder {
     frames: [&'static str; 2],
     roles: [usize; 2],
     gaze_on: bool,
-    buffer: Vec<u8>,
 }
 
 /// The belt servo's direction (+1 or −1) for the ground truth.
-fn belt_direction(profile: &crate::config::RigProfile) -> i8 {
+fn belt_direction(profile: &crate::profile::RigProfile) -> i8 {
     profile
         .servo_bus
         .as_ref()
-        .and_then(|b| b.by_role(crate::config::ServoRole::Belt))
+        .and_then(|b| b.by_role(crate::profile::ServoRole::Belt))
         .map_or(1, |s| s.direction)
 }
 
@@ -106,16 +103,11 @@ impl RailRecorder {
         write_run_header(&mut b, info, run, ("experiment", exp), &exp.sources)?;
         let recorder = b.start()?;
         let camera = rig.stereo.camera.left;
-        let frames = exp.pan_tilt.joints.map(|j| match j.role {
-            JointRole::Pan => "pan",
-            JointRole::Tilt => "tilt",
-        });
+        let frames = exp.pan_tilt.joints.map(|j| j.role.name());
         Ok(RailRecorder {
             recorder,
-            renderer: (images && !live)
-                .then(|| Renderer::new(camera.width, camera.height, exp.seed ^ 0x696d_6167)),
+            images,
             channels,
-            scene: exp.scene.generate(exp.seed),
             camera,
             baseline_m: rig.stereo.camera.baseline_m,
             base_height_m: rig.base_height_m,
@@ -126,7 +118,6 @@ impl RailRecorder {
                 exp.pan_tilt.joint(JointRole::Tilt),
             ],
             gaze_on: exp.controller.gaze_on,
-            buffer: Vec::new(),
         })
     }
 
@@ -163,34 +154,9 @@ impl RailRecorder {
     }
 }
 
-impl Output for RailRecorder {
-    fn frame(&mut self, f: &Frame<'_>) -> Result<(), RecordError> {
+impl RunSink for RailRecorder {
+    fn frame(&mut self, f: &FrameRecord<'_>) -> Result<(), RecordError> {
         let t = f.stamp_ns;
-        if let Some(renderer) = &self.renderer {
-            let cams = self.channels.images;
-            let cam0_from_world = f.world_from_cam0.inverse();
-            let cam1_from_world =
-                Isometry3::translation(-self.baseline_m, 0.0, 0.0) * cam0_from_world;
-            for (k, camera_from_world) in [cam0_from_world, cam1_from_world].iter().enumerate() {
-                renderer.render(
-                    &self.camera,
-                    camera_from_world,
-                    &self.scene.features,
-                    f.index,
-                    &mut self.buffer,
-                );
-                let image = RawImage {
-                    timestamp: Some(timestamp(t)),
-                    frame_id: format!("cam{k}"),
-                    width: self.camera.width,
-                    height: self.camera.height,
-                    encoding: "mono8".into(),
-                    step: self.camera.width,
-                    data: self.buffer.clone().into(),
-                };
-                self.recorder.log(&cams[k], t, &image)?;
-            }
-        }
         let info = self.calibration(t);
         let channel = self.channels.camera_info;
         self.recorder.log(&channel, t, &info)?;
@@ -245,46 +211,35 @@ impl Output for RailRecorder {
         Ok(())
     }
 
-    fn imu(
-        &mut self,
-        stamp_ns: u64,
-        w: &Vector3<f64>,
-        a: &Vector3<f64>,
-    ) -> Result<(), RecordError> {
-        let message = Imu::sample(stamp_ns, w, a);
-        let channel = self.channels.imu;
-        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
-    }
-
-    fn live_imu(
-        &mut self,
-        stamp_ns: u64,
-        ros_stamp_ns: u64,
-        w: &Vector3<f64>,
-        a: &Vector3<f64>,
-    ) -> Result<(), RecordError> {
-        // Logged at its arrival on the run's clock; the header keeps the sensor's stamp.
-        let message = Imu::sample(ros_stamp_ns, w, a);
-        let channel = self.channels.imu;
-        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
-    }
-
-    fn live_image(
-        &mut self,
-        stamp_ns: u64,
-        image: &crate::perception::ros::ImageMessage,
-    ) -> Result<(), RecordError> {
+    fn image(&mut self, stamp_ns: u64, image: &CameraImage<'_>) -> Result<(), RecordError> {
+        if !self.images {
+            return Ok(());
+        }
         let channel = self.channels.images[usize::from(image.camera.min(1))];
         let message = RawImage {
-            // The camera driver's stamp; the log time is the arrival on the run's clock.
-            timestamp: Some(timestamp(image.ros_stamp_ns)),
+            // The camera's stamp; the log time is the run's clock (a live image's arrival).
+            timestamp: Some(timestamp(image.header_stamp_ns)),
             frame_id: format!("cam{}", image.camera),
             width: image.width,
             height: image.height,
-            encoding: image.encoding.clone(),
+            encoding: image.encoding.to_string(),
             step: image.step,
-            data: image.data.clone().into(),
+            data: image.data.to_vec().into(),
         };
+        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
+    }
+
+    fn imu(
+        &mut self,
+        stamp_ns: u64,
+        header_stamp_ns: u64,
+        w: &Vector3<f64>,
+        a: &Vector3<f64>,
+    ) -> Result<(), RecordError> {
+        // Logged on the run's clock (a live sample's arrival); the header keeps the sensor's
+        // stamp.
+        let message = Imu::sample(header_stamp_ns, w, a);
+        let channel = self.channels.imu;
         self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
     }
 
@@ -292,7 +247,7 @@ impl Output for RailRecorder {
         &mut self,
         stamp_ns: u64,
         status: &[ServoStatus; 3],
-        rail: &RailTick,
+        rail: &BeltCommand,
     ) -> Result<(), RecordError> {
         for (channel, s) in self.channels.servos.iter().zip(status) {
             let mut s = s.clone();

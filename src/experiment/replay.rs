@@ -3,11 +3,10 @@
 //! configuration (`gaze.config`), in the loop's order and at its times, and the setpoints
 //! that come out are compared with the recorded ones (`/gaze/state`), bit for bit.
 //!
-//! The loop's order, reproduced here: at a camera frame the features are replaced and the
-//! controller perceives if a sample is due; between frames it perceives (the held
-//! features) when due; then it steps; a state is recorded after the step at the state
-//! rate. While a live run held the gaze (between an `/events` "gaze held" entry and the
-//! next "gaze resumed"), the controller neither perceives nor steps.
+//! The replay steps the loop's own [`Schedule`] and [`GazeStep`]: at each step's time the
+//! recorded features of that frame (if one was recorded) go in, and after the step the
+//! setpoints are compared with the state recorded then. While a live run held the gaze
+//! (between an `/events` "gaze held" entry and the next "gaze resumed"), the step holds.
 //!
 //! Units: ns of the run's clock, rad. Features travel as JSON, which keeps every f64
 //! exactly (shortest round-trip printing, and `serde_json`'s exact parsing).
@@ -16,8 +15,10 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::schedule::{GazeStep, Schedule};
 use crate::controller::{Controller, ControllerConfig, ControllerError, FeatureInCamera, PanTilt};
-use crate::record::messages::{Event, EventKind, Features, GazeState};
+use crate::record::messages::{Event, EventKind};
+use crate::record::topics;
 use crate::record::{RecordError, Recording};
 
 #[derive(Debug, thiserror::Error)]
@@ -99,7 +100,7 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     let path = recording.path().display().to_string();
     let text = recording
         .metadata()
-        .get("gaze.config")
+        .get(crate::record::header::CONFIG_METADATA)
         .and_then(|m| m.get("experiment"))
         .cloned()
         .ok_or_else(|| ReplayError::Config {
@@ -111,7 +112,7 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         reason: e.to_string(),
     })?;
     let frames: BTreeMap<u64, Vec<FeatureInCamera>> = recording
-        .read::<Features>("/gaze/features", 0..u64::MAX)?
+        .read_topic(topics::GAZE_FEATURES, 0..u64::MAX)?
         .into_iter()
         .map(|f| {
             let features = f
@@ -126,22 +127,25 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
             (f.log_time_ns, features)
         })
         .collect();
-    let states = recording.read::<GazeState>("/gaze/state", 0..u64::MAX)?;
+    let states = recording.read_topic(topics::GAZE_STATE, 0..u64::MAX)?;
     if frames.is_empty() || states.is_empty() {
         let topic = if frames.is_empty() {
-            "/gaze/features"
+            topics::GAZE_FEATURES.name
         } else {
-            "/gaze/state"
+            topics::GAZE_STATE.name
         };
         return Err(ReplayError::Empty { path, topic });
     }
-    let events = recording.read::<Event>("/events", 0..u64::MAX)?;
+    let events = recording.read_topic(topics::EVENTS, 0..u64::MAX)?;
     let held = held_intervals(events.iter().map(|e| &e.message));
 
-    let step_ns = (config.controller.step_s * 1e9).round() as u64;
-    let frame_period_ns = (1e9 / config.rig.stereo.rate_hz).round() as u64;
-    let state_period_ns = ((1e9 / config.recording.state_rate_hz).round() as u64).max(step_ns);
-    let mut controller = Controller::new(config.controller, config.pan_tilt, config.inertia_kg_m2)
+    let schedule = Schedule::new(
+        config.controller.step_s,
+        config.rig.stereo.rate_hz,
+        config.recording.state_rate_hz,
+        0.0,
+    );
+    let controller = Controller::new(config.controller, config.pan_tilt, config.inertia_kg_m2)
         .map_err(|source| ReplayError::Controller {
             path: path.clone(),
             source,
@@ -165,8 +169,9 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         }
         out
     };
+    // The replay runs until the last recorded state.
     let last_ns = *recorded.keys().last().expect("not empty");
-    let mut features: Vec<FeatureInCamera> = Vec::new();
+    let mut gaze = GazeStep::new(controller, false);
     let mut report = ReplayReport {
         frames: frames.len(),
         states: recorded.len(),
@@ -180,31 +185,32 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     let mut t_ns = 0u64;
     while t_ns < last_ns {
         let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
-        if t_ns.is_multiple_of(frame_period_ns) {
-            if let Some(f) = frames.get(&t_ns) {
-                features.clone_from(f);
-            }
-            if controller.sample_due() && !holding {
-                controller.perceive(&features, None);
-            }
-        }
-        if controller.sample_due() && !holding {
-            controller.perceive(&features, None);
-        }
-        let gaze = if holding {
+        // At a frame the loop always hands the gaze features; a frame missing from the
+        // recording (cut short) hands the held ones, as the loop would have seen them.
+        let frame: Option<Vec<FeatureInCamera>> = schedule.frame_due(t_ns).then(|| {
+            frames
+                .get(&t_ns)
+                .cloned()
+                .unwrap_or_else(|| gaze.features().to_vec())
+        });
+        let mut features = frame.iter().flatten().copied();
+        let stepped = gaze.step(
+            frame
+                .is_some()
+                .then_some(&mut features as &mut dyn Iterator<Item = FeatureInCamera>),
+            holding,
+        );
+        if holding {
             report.held_steps += 1;
-            controller.gaze_state()
-        } else {
-            controller.step()
-        };
-        let next_ns = t_ns + step_ns;
-        if next_ns.is_multiple_of(state_period_ns)
+        }
+        let next_ns = t_ns + schedule.step_ns;
+        if schedule.state_due(next_ns)
             && let Some(recorded) = recorded.get(&next_ns)
         {
             matched += 1;
             // With gaze off the loop commands the neutral pose, but it records the
             // virtual model's state, which the replay reproduces all the same.
-            let replayed = by_role(gaze.setpoints_rad);
+            let replayed = by_role(stepped.gaze.setpoints_rad);
             let difference = (recorded[0] - replayed[0])
                 .abs()
                 .max((recorded[1] - replayed[1]).abs());

@@ -88,6 +88,26 @@ pub struct ImuTruth {
 }
 
 impl ImuTruth {
+    /// The IMU's true motion at the middle of three poses `h_s` apart (central
+    /// differences): how the rail loop's simulated IMU measures the camera body.
+    ///
+    /// `h_s` is the IMU period, not the loop step: the acceleration is then the mean over
+    /// the period, so integrating the samples telescopes to the poses' own velocity change.
+    /// A rig whose pose moves in steps (the hardware rig corrects its extrapolation at every
+    /// 20 Hz read) would otherwise show a step as a one-millisecond spike that a 5 ms sample
+    /// blows up fivefold, or misses entirely.
+    pub fn from_poses(poses: &[Isometry3<f64>; 3], h_s: f64) -> ImuTruth {
+        let x = |i: usize| poses[i].translation.vector;
+        let pose = poses[1];
+        let phi = |p: &Isometry3<f64>| (pose.rotation.inverse() * p.rotation).scaled_axis();
+        ImuTruth {
+            world_from_imu: pose,
+            velocity_in_world: (x(2) - x(0)) / (2.0 * h_s),
+            angular_velocity_in_imu: (phi(&poses[2]) - phi(&poses[0])) / (2.0 * h_s),
+            acceleration_in_world: (x(2) - 2.0 * x(1) + x(0)) / (h_s * h_s),
+        }
+    }
+
     /// What a perfect accelerometer reads: `R_imuᵀ (a − g)`, m/s².
     pub fn specific_force_in_imu(&self) -> Vector3<f64> {
         self.world_from_imu
@@ -177,44 +197,6 @@ impl ImuModel {
                 + self.accelerometer_bias_m_s2
                 + accel_white,
         }
-    }
-}
-
-/// The difference step [`imu_truth_at`] is meant for: with its fourth-order stencils the
-/// truncation error is ~h⁴ and rounding ~ε/h², both below 1e-9 for motions of a few metres
-/// and radians per second.
-pub const DEFAULT_DIFFERENCE_STEP_S: f64 = 1e-2;
-
-/// The true IMU motion at `t_s` of a trajectory `world_from_imu(t)`, by fourth-order
-/// central differences with step `h_s` (evaluates the trajectory at t, t ± h, t ± 2h).
-/// The angular velocity is the derivative of `log(R(t)ᵀ R(t + s))` at s = 0, i.e. in the
-/// IMU frame. The trajectory must be smooth over [t − 2h, t + 2h]; across a jump in
-/// acceleration (the rail's trapezoid) the result is smeared over that window, and an
-/// analytic `ImuTruth` is better there.
-pub fn imu_truth_at(
-    world_from_imu: impl Fn(f64) -> Isometry3<f64>,
-    t_s: f64,
-    h_s: f64,
-) -> ImuTruth {
-    let pose = world_from_imu(t_s);
-    let (p_m1, p_p1) = (world_from_imu(t_s - h_s), world_from_imu(t_s + h_s));
-    let (p_m2, p_p2) = (
-        world_from_imu(t_s - 2.0 * h_s),
-        world_from_imu(t_s + 2.0 * h_s),
-    );
-    let x = |p: &Isometry3<f64>| p.translation.vector;
-    let velocity_in_world = (8.0 * (x(&p_p1) - x(&p_m1)) - (x(&p_p2) - x(&p_m2))) / (12.0 * h_s);
-    let acceleration_in_world =
-        (16.0 * (x(&p_p1) + x(&p_m1)) - (x(&p_p2) + x(&p_m2)) - 30.0 * x(&pose))
-            / (12.0 * h_s * h_s);
-    let phi = |p: &Isometry3<f64>| (pose.rotation.inverse() * p.rotation).scaled_axis();
-    let angular_velocity_in_imu =
-        (8.0 * (phi(&p_p1) - phi(&p_m1)) - (phi(&p_p2) - phi(&p_m2))) / (12.0 * h_s);
-    ImuTruth {
-        world_from_imu: pose,
-        velocity_in_world,
-        angular_velocity_in_imu,
-        acceleration_in_world,
     }
 }
 
@@ -309,9 +291,93 @@ impl ImuIntegrator {
     }
 }
 
+/// The rotation a gyro saw: stamped angular velocities (rad/s, in the IMU frame; stamps in
+/// ns of the sensor's clock) integrated by the trapezoid rule between consecutive stamps.
+/// For checks that compare a joint's commanded turn with what the IMU felt (`check-rig`);
+/// a sample not newer than the previous one only replaces it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GyroIntegrator {
+    last: Option<(u64, Vector3<f64>)>,
+    rotation: UnitQuaternion<f64>,
+    samples: usize,
+}
+
+impl Default for GyroIntegrator {
+    fn default() -> Self {
+        GyroIntegrator {
+            last: None,
+            rotation: UnitQuaternion::identity(),
+            samples: 0,
+        }
+    }
+}
+
+impl GyroIntegrator {
+    pub fn push(&mut self, stamp_ns: u64, angular_velocity_rad_s: Vector3<f64>) {
+        if let Some((t0, w0)) = self.last
+            && stamp_ns > t0
+        {
+            let dt_s = (stamp_ns - t0) as f64 * 1e-9;
+            self.rotation *=
+                UnitQuaternion::from_scaled_axis((w0 + angular_velocity_rad_s) * (0.5 * dt_s));
+        }
+        self.last = Some((stamp_ns, angular_velocity_rad_s));
+        self.samples += 1;
+    }
+
+    /// The rotation since the first sample, as a rotation vector in the IMU frame, rad.
+    pub fn rotation_rad(&self) -> Vector3<f64> {
+        self.rotation.scaled_axis()
+    }
+
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The difference step [`imu_truth_at`] is meant for: with its fourth-order stencils the
+    /// truncation error is ~h⁴ and rounding ~ε/h², both below 1e-9 for motions of a few metres
+    /// and radians per second.
+    const DEFAULT_DIFFERENCE_STEP_S: f64 = 1e-2;
+
+    /// The true IMU motion, for the tests, at `t_s` of a smooth trajectory `world_from_imu(t)`, by fourth-order
+    /// central differences with step `h_s` (evaluates the trajectory at t, t ± h, t ± 2h).
+    /// The angular velocity is the derivative of `log(R(t)ᵀ R(t + s))` at s = 0, i.e. in the
+    /// IMU frame. The trajectory must be smooth over [t − 2h, t + 2h]; across a jump in
+    /// acceleration (the rail's trapezoid) the result is smeared over that window, and an
+    /// analytic `ImuTruth` is better there.
+    fn imu_truth_at(
+        world_from_imu: impl Fn(f64) -> Isometry3<f64>,
+        t_s: f64,
+        h_s: f64,
+    ) -> ImuTruth {
+        let pose = world_from_imu(t_s);
+        let (p_m1, p_p1) = (world_from_imu(t_s - h_s), world_from_imu(t_s + h_s));
+        let (p_m2, p_p2) = (
+            world_from_imu(t_s - 2.0 * h_s),
+            world_from_imu(t_s + 2.0 * h_s),
+        );
+        let x = |p: &Isometry3<f64>| p.translation.vector;
+        let velocity_in_world =
+            (8.0 * (x(&p_p1) - x(&p_m1)) - (x(&p_p2) - x(&p_m2))) / (12.0 * h_s);
+        let acceleration_in_world =
+            (16.0 * (x(&p_p1) + x(&p_m1)) - (x(&p_p2) + x(&p_m2)) - 30.0 * x(&pose))
+                / (12.0 * h_s * h_s);
+        let phi = |p: &Isometry3<f64>| (pose.rotation.inverse() * p.rotation).scaled_axis();
+        let angular_velocity_in_imu =
+            (8.0 * (phi(&p_p1) - phi(&p_m1)) - (phi(&p_p2) - phi(&p_m2))) / (12.0 * h_s);
+        ImuTruth {
+            world_from_imu: pose,
+            velocity_in_world,
+            angular_velocity_in_imu,
+            acceleration_in_world,
+        }
+    }
+
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -498,5 +564,49 @@ mod tests {
         let s = model.measure(&truth, 0.005, &mut rng);
         assert_eq!(s.angular_velocity_rad_s, truth.angular_velocity_in_imu);
         assert_eq!(s.linear_acceleration_m_s2, truth.specific_force_in_imu());
+    }
+
+    #[test]
+    fn three_poses_give_the_motion_over_the_period() {
+        // x = ½ a t² and yaw = w t: central differences are exact for both (up to rounding).
+        let (a, w, h) = (0.3, 0.7, 5e-3);
+        let pose = |t: f64| {
+            Isometry3::from_parts(
+                Translation3::new(0.5 * a * t * t, 0.0, 1.0),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, w * t),
+            )
+        };
+        let t = 1.3;
+        let truth = ImuTruth::from_poses(&[pose(t - h), pose(t), pose(t + h)], h);
+        assert!(
+            (truth.acceleration_in_world.x - a).abs() < 1e-9,
+            "{truth:?}"
+        );
+        assert!(
+            (truth.velocity_in_world.x - a * t).abs() < 1e-12,
+            "{truth:?}"
+        );
+        assert!(
+            (truth.angular_velocity_in_imu.z - w).abs() < 1e-12,
+            "{truth:?}"
+        );
+        assert_eq!(truth.world_from_imu, pose(t));
+    }
+
+    #[test]
+    fn a_steady_gyro_integrates_to_its_rate_times_the_time() {
+        let mut gyro = GyroIntegrator::default();
+        let w = Vector3::new(0.0, 0.5, 0.0);
+        for k in 0..=200u64 {
+            gyro.push(k * 5_000_000, w);
+        }
+        // A stale sample does not add time.
+        gyro.push(500_000_000, w);
+        assert_eq!(gyro.samples(), 202);
+        assert!(
+            (gyro.rotation_rad() - w * 1.0).norm() < 1e-12,
+            "{}",
+            gyro.rotation_rad()
+        );
     }
 }

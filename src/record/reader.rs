@@ -23,7 +23,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use serde::Serialize;
 
-use super::messages::{Event, EventKind, RecordMessage};
+use super::messages::{EventKind, RecordMessage};
 use super::writer::{ChunkGrouper, Pending, RecorderOptions, mcap_error};
 use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
 
@@ -311,6 +311,15 @@ impl Recording {
     }
 
     /// Decodes every message on `topic` in `range`. The channel's schema must be `T`'s.
+    /// Every message of a [`Topic`](super::topics::Topic) in `range` (log time, ns).
+    pub fn read_topic<T: RecordMessage>(
+        &mut self,
+        topic: super::topics::Topic<T>,
+        range: Range<u64>,
+    ) -> Result<Vec<Stamped<T>>, RecordError> {
+        self.read(topic.name, range)
+    }
+
     pub fn read<T: RecordMessage>(
         &mut self,
         topic: &str,
@@ -361,10 +370,10 @@ impl Recording {
         {
             return Ok(Some(n));
         }
-        if self.channel("/events").is_none() {
+        if self.channel(super::topics::EVENTS.name).is_none() {
             return Ok(None);
         }
-        let events = self.read::<Event>("/events", 0..u64::MAX)?;
+        let events = self.read_topic(super::topics::EVENTS, 0..u64::MAX)?;
         Ok(Some(
             events
                 .iter()

@@ -22,7 +22,7 @@ use super::messages::{
     timestamp,
 };
 use super::topics::RigChannels;
-use super::{RecordError, RecorderBuilder, RecorderOptions, RecorderReport};
+use super::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
 
 pub const WIDTH: u32 = 752;
 pub const HEIGHT: u32 = 480;
@@ -85,19 +85,7 @@ pub fn write_with_frames(
     options: RecorderOptions,
 ) -> Result<RecorderReport, RecordError> {
     let mut b = RecorderBuilder::create(path, options)?;
-    let RigChannels {
-        images: cam,
-        camera_info: info,
-        imu,
-        servos,
-        features,
-        state,
-        vo_pose,
-        vo_status,
-        rail,
-        tf,
-        ground_truth: truth,
-    } = RigChannels::add(&mut b)?;
+    let ch = RigChannels::add(&mut b)?;
     let mut r = b.start()?;
     r.event(0, EventKind::RunStarted, "synthetic rig-like data", None)?;
     let step_ns = 5_000_000u64; // 200 Hz, the fastest topic
@@ -107,7 +95,7 @@ pub fn write_with_frames(
         let t_s = t as f64 * 1e-9;
         let x = 0.5 * t_s.sin();
         r.log(
-            &imu,
+            &ch.imu,
             t,
             &Imu::sample(
                 t,
@@ -117,7 +105,7 @@ pub fn write_with_frames(
         )?;
         if i % 2 == 0 {
             r.log(
-                &state,
+                &ch.state,
                 t,
                 &GazeState {
                     stamp_ns: t,
@@ -136,59 +124,8 @@ pub fn write_with_frames(
             continue;
         }
         let frame = (i / 10) as usize;
-        for (k, channel) in cam.iter().enumerate() {
-            if let Some(data) = frames.get((frame + k) % frames.len().max(1)) {
-                let image = RawImage {
-                    timestamp: Some(timestamp(t)),
-                    frame_id: format!("cam{k}"),
-                    width: WIDTH,
-                    height: HEIGHT,
-                    encoding: "mono8".into(),
-                    step: WIDTH,
-                    data: data.clone().into(),
-                };
-                r.log(channel, t, &image)?;
-            }
-        }
-        r.log(
-            &info,
-            t,
-            &CameraCalibration {
-                timestamp: Some(timestamp(t)),
-                frame_id: "cam0".into(),
-                width: WIDTH,
-                height: HEIGHT,
-                distortion_model: "plumb_bob".into(),
-                d: vec![0.0; 5],
-                k: vec![458.0, 0.0, 367.0, 0.0, 457.0, 248.0, 0.0, 0.0, 1.0],
-                r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                p: vec![
-                    458.0, 0.0, 367.0, 0.0, 0.0, 457.0, 248.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-                ],
-            },
-        )?;
-        for (k, (channel, name)) in servos.iter().zip(["pan", "tilt", "belt"]).enumerate() {
-            r.log(
-                channel,
-                t,
-                &ServoStatus {
-                    stamp_ns: t,
-                    name: name.into(),
-                    motor_id: k as u8 + 1,
-                    temperature_c: 31.0,
-                    goal_position_rad: (k < 2).then_some(0.3 * t_s.sin()),
-                    goal_velocity_rad_s: (k == 2).then_some(1.0),
-                    present_position_rad: 0.3 * t_s.sin(),
-                    present_position_ticks: (t_s * 650.0) as i64,
-                    error: 0.001,
-                    velocity_rad_s: 0.3 * t_s.cos(),
-                    load: 0.05,
-                    moving: true,
-                    hardware_error_status: 0,
-                    input_voltage_v: 12.1,
-                },
-            )?;
-        }
+        log_camera(&mut r, &ch, t, frame, frames)?;
+        log_servos(&mut r, &ch, t)?;
         let feature_records = (0..25)
             .map(|id| FeatureRecord {
                 id: id + frame as u64 / 10,
@@ -205,7 +142,7 @@ pub fn write_with_frames(
             })
             .collect();
         r.log(
-            &features,
+            &ch.features,
             t,
             &Features {
                 stamp_ns: t,
@@ -215,10 +152,10 @@ pub fn write_with_frames(
             },
         )?;
         let pose = pose_in_frame(t, "world", &Isometry3::translation(x, 0.0, 0.0));
-        r.log(&vo_pose, t, &pose)?;
-        r.log(&truth, t, &pose)?;
+        r.log(&ch.vo_pose, t, &pose)?;
+        r.log(&ch.ground_truth, t, &pose)?;
         r.log(
-            &vo_status,
+            &ch.vo_status,
             t,
             &VoStatus {
                 stamp_ns: t,
@@ -229,7 +166,7 @@ pub fn write_with_frames(
             },
         )?;
         r.log(
-            &rail,
+            &ch.rail,
             t,
             &RailCommand {
                 stamp_ns: t,
@@ -250,7 +187,7 @@ pub fn write_with_frames(
             ("tilt", "cam0", Isometry3::translation(0.0, 0.0, 0.05)),
         ];
         r.log(
-            &tf,
+            &ch.tf,
             t,
             &FrameTransforms {
                 transforms: transforms
@@ -262,4 +199,75 @@ pub fn write_with_frames(
     }
     r.event(steps * step_ns, EventKind::RunFinished, "done", None)?;
     r.finish()
+}
+
+/// The stereo images (cycling through `frames`) and the calibration of camera frame
+/// `frame` at `t` ns.
+fn log_camera(
+    r: &mut Recorder,
+    ch: &RigChannels,
+    t: u64,
+    frame: usize,
+    frames: &[Vec<u8>],
+) -> Result<(), RecordError> {
+    for (k, channel) in ch.images.iter().enumerate() {
+        if let Some(data) = frames.get((frame + k) % frames.len().max(1)) {
+            let image = RawImage {
+                timestamp: Some(timestamp(t)),
+                frame_id: format!("cam{k}"),
+                width: WIDTH,
+                height: HEIGHT,
+                encoding: "mono8".into(),
+                step: WIDTH,
+                data: data.clone().into(),
+            };
+            r.log(channel, t, &image)?;
+        }
+    }
+    r.log(
+        &ch.camera_info,
+        t,
+        &CameraCalibration {
+            timestamp: Some(timestamp(t)),
+            frame_id: "cam0".into(),
+            width: WIDTH,
+            height: HEIGHT,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: vec![458.0, 0.0, 367.0, 0.0, 457.0, 248.0, 0.0, 0.0, 1.0],
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![
+                458.0, 0.0, 367.0, 0.0, 0.0, 457.0, 248.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+        },
+    )?;
+    Ok(())
+}
+
+/// The three servo statuses at `t` ns.
+fn log_servos(r: &mut Recorder, ch: &RigChannels, t: u64) -> Result<(), RecordError> {
+    let t_s = t as f64 * 1e-9;
+    for (k, (channel, name)) in ch.servos.iter().zip(["pan", "tilt", "belt"]).enumerate() {
+        r.log(
+            channel,
+            t,
+            &ServoStatus {
+                stamp_ns: t,
+                name: name.into(),
+                motor_id: k as u8 + 1,
+                temperature_c: 31.0,
+                goal_position_rad: (k < 2).then_some(0.3 * t_s.sin()),
+                goal_velocity_rad_s: (k == 2).then_some(1.0),
+                present_position_rad: 0.3 * t_s.sin(),
+                present_position_ticks: (t_s * 650.0) as i64,
+                error: 0.001,
+                velocity_rad_s: 0.3 * t_s.cos(),
+                load: 0.05,
+                moving: true,
+                hardware_error_status: 0,
+                input_voltage_v: 12.1,
+            },
+        )?;
+    }
+    Ok(())
 }

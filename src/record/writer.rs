@@ -170,7 +170,7 @@ impl RecorderBuilder {
                 _message: PhantomData,
             },
         };
-        builder.events = builder.channel::<Event>("/events", Family::State)?;
+        builder.events = builder.add(super::topics::EVENTS)?;
         Ok(builder)
     }
 
@@ -179,6 +179,14 @@ impl RecorderBuilder {
     }
 
     /// Adds a channel for messages of type `T` on `topic`.
+    /// Adds the channel of a [`Topic`](super::topics::Topic).
+    pub fn add<T: RecordMessage>(
+        &mut self,
+        topic: super::topics::Topic<T>,
+    ) -> Result<Channel<T>, RecordError> {
+        self.channel(topic.name, topic.family)
+    }
+
     pub fn channel<T: RecordMessage>(
         &mut self,
         topic: &str,

@@ -24,9 +24,8 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::config::{RigProfile, ServoRole};
-use crate::experiment::{Rig, RigError};
-use crate::rig::hardware::TICKS_PER_REV;
+use super::{Rig, RigError, RigPose};
+use crate::profile::{RigProfile, ServoRole};
 
 /// How far and how slowly to move.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -165,83 +164,123 @@ pub fn check_rig_with(
     driver.rig.status()?;
     let start = driver.rig.pose();
     let mut moves = Vec::new();
-
     for k in 0..2 {
-        let joint = &profile.pan_tilt.joints[k];
-        let role = match joint.role {
-            crate::controller::JointRole::Pan => ServoRole::Pan,
-            crate::controller::JointRole::Tilt => ServoRole::Tilt,
-        };
-        let servo = profile.servo_bus.as_ref().and_then(|b| b.by_role(role));
-        let [lo, hi] = joint.limits_rad;
-        let q0 = start.q_rad;
-        let step = if q0[k] + options.joint_step_rad <= hi {
-            options.joint_step_rad
-        } else if q0[k] - options.joint_step_rad >= lo {
-            -options.joint_step_rad
-        } else {
-            // A joint range narrower than the step: half the range, towards the middle.
-            0.5 * (hi - lo) * if q0[k] < 0.5 * (lo + hi) { 1.0 } else { -1.0 }
-        };
-        for (leg, from, to) in [("out", q0[k], q0[k] + step), ("back", q0[k] + step, q0[k])] {
-            let mut goal = q0;
-            goal[k] = to;
-            let before = driver.rig.pose();
-            if let Some(sense) = imu.as_deref_mut() {
-                sense.start();
-            }
-            driver.hold(&goal, 0.0, options.settle_s)?;
-            let after = driver.rig.pose();
-            let imu_check = imu.as_deref_mut().map(|sense| {
-                let (seen, samples) = sense.rotation();
-                let expected = expected_imu_rotation(profile, &before.q_rad, &after.q_rad);
-                let agreement = seen.dot(&expected) / (seen.norm() * expected.norm()).max(1e-12);
-                ImuCheck {
-                    seen_rad: seen.into(),
-                    expected_rad: expected.into(),
-                    agreement,
-                    samples,
-                }
-            });
-            let commanded = to - from;
-            let seen = after.q_rad[k] - before.q_rad[k];
-            let other = (after.q_rad[1 - k] - before.q_rad[1 - k]).abs();
-            let tick_rad = std::f64::consts::TAU / TICKS_PER_REV;
-            let servo_ticks =
-                servo.map(|s| (f64::from(s.direction) * seen / tick_rad).round() as i64);
-            let mut problem = None;
-            if (after.q_rad[k] - to).abs() > options.joint_tolerance_rad {
-                problem = Some(format!(
-                    "did not reach its goal: {:+.2}° commanded, {:+.2}° seen",
-                    commanded.to_degrees(),
-                    seen.to_degrees()
-                ));
-            } else if other > options.joint_tolerance_rad {
-                problem = Some(format!(
-                    "the other joint moved {:.2}° as well (one servo answering for two roles?)",
-                    other.to_degrees()
-                ));
-            } else if let Some(c) = &imu_check {
-                problem = imu_problem(c);
-            }
-            let m = MoveCheck {
-                role: role.name(),
-                servo_id: servo.map(|s| s.id),
-                leg,
-                commanded,
-                seen,
-                servo_ticks,
-                other_joint_rad: Some(other),
-                passed: problem.is_none(),
-                expected_motion: optical_axis_motion(profile, &goal_from(&q0, k, from), &goal),
-                problem,
-                imu: imu_check,
-            };
-            progress(&m);
-            moves.push(m);
-        }
+        check_joint(
+            &mut driver,
+            profile,
+            options,
+            k,
+            &start,
+            imu.as_deref_mut(),
+            &mut |m| {
+                progress(&m);
+                moves.push(m);
+            },
+        )?;
     }
+    check_belt(&mut driver, profile, options, &start, &mut |m| {
+        progress(&m);
+        moves.push(m);
+    })?;
+    let passed = moves.iter().all(|m| m.passed);
+    Ok(RigCheck { moves, passed })
+}
 
+/// Moves joint `k` by the step and back from `start`, checking each leg.
+fn check_joint<'s>(
+    driver: &mut Driver<'_>,
+    profile: &RigProfile,
+    options: &CheckOptions,
+    k: usize,
+    start: &RigPose,
+    mut imu: Option<&mut (dyn RotationSense + 's)>,
+    done: &mut dyn FnMut(MoveCheck),
+) -> Result<(), CheckError> {
+    let joint = &profile.pan_tilt.joints[k];
+    let role = match joint.role {
+        crate::controller::JointRole::Pan => ServoRole::Pan,
+        crate::controller::JointRole::Tilt => ServoRole::Tilt,
+    };
+    let servo = profile.servo_bus.as_ref().and_then(|b| b.by_role(role));
+    let [lo, hi] = joint.limits_rad;
+    let q0 = start.q_rad;
+    let step = if q0[k] + options.joint_step_rad <= hi {
+        options.joint_step_rad
+    } else if q0[k] - options.joint_step_rad >= lo {
+        -options.joint_step_rad
+    } else {
+        // A joint range narrower than the step: half the range, towards the middle.
+        0.5 * (hi - lo) * if q0[k] < 0.5 * (lo + hi) { 1.0 } else { -1.0 }
+    };
+    for (leg, from, to) in [("out", q0[k], q0[k] + step), ("back", q0[k] + step, q0[k])] {
+        let mut goal = q0;
+        goal[k] = to;
+        let before = driver.rig.pose();
+        if let Some(sense) = imu.as_deref_mut() {
+            sense.start();
+        }
+        driver.hold(&goal, 0.0, options.settle_s)?;
+        let after = driver.rig.pose();
+        let imu_check = imu.as_deref_mut().map(|sense| {
+            let (seen, samples) = sense.rotation();
+            let expected = expected_imu_rotation(profile, &before.q_rad, &after.q_rad);
+            let agreement = seen.dot(&expected) / (seen.norm() * expected.norm()).max(1e-12);
+            ImuCheck {
+                seen_rad: seen.into(),
+                expected_rad: expected.into(),
+                agreement,
+                samples,
+            }
+        });
+        let commanded = to - from;
+        let seen = after.q_rad[k] - before.q_rad[k];
+        let other = (after.q_rad[1 - k] - before.q_rad[1 - k]).abs();
+        let servo_ticks = servo.map(|s| {
+            let tick_rad = std::f64::consts::TAU / s.model.ticks_per_rev();
+            (f64::from(s.direction) * seen / tick_rad).round() as i64
+        });
+        let mut problem = None;
+        if (after.q_rad[k] - to).abs() > options.joint_tolerance_rad {
+            problem = Some(format!(
+                "did not reach its goal: {:+.2}° commanded, {:+.2}° seen",
+                commanded.to_degrees(),
+                seen.to_degrees()
+            ));
+        } else if other > options.joint_tolerance_rad {
+            problem = Some(format!(
+                "the other joint moved {:.2}° as well (one servo answering for two roles?)",
+                other.to_degrees()
+            ));
+        } else if let Some(c) = &imu_check {
+            problem = imu_problem(c);
+        }
+        let m = MoveCheck {
+            role: role.name(),
+            servo_id: servo.map(|s| s.id),
+            leg,
+            commanded,
+            seen,
+            servo_ticks,
+            other_joint_rad: Some(other),
+            passed: problem.is_none(),
+            expected_motion: optical_axis_motion(profile, &goal_from(&q0, k, from), &goal),
+            problem,
+            imu: imu_check,
+        };
+        done(m);
+    }
+    Ok(())
+}
+
+/// Drives the belt the step out and back from `start`, checking each leg.
+fn check_belt(
+    driver: &mut Driver<'_>,
+    profile: &RigProfile,
+    options: &CheckOptions,
+    start: &RigPose,
+    done: &mut dyn FnMut(MoveCheck),
+) -> Result<(), CheckError> {
+    let rail = profile.rail.ok_or(CheckError::NotARailRig)?;
     let pulley_radius_m = 0.5 * rail.belt.pulley_diameter_m;
     let drive_s = options.belt_step_m / options.belt_speed_m_s;
     let servo = profile
@@ -256,8 +295,7 @@ pub fn check_rig_with(
         let after = driver.rig.pose();
         let commanded = sign * options.belt_step_m;
         let seen = after.base_m - before.base_m;
-        let metres_per_tick =
-            std::f64::consts::PI * rail.belt.pulley_diameter_m / f64::from(rail.belt.ticks_per_rev);
+        let metres_per_tick = rail.belt.metres_per_tick();
         let servo_ticks =
             servo.map(|s| (f64::from(s.direction) * seen / metres_per_tick).round() as i64);
         let problem =
@@ -285,11 +323,9 @@ pub fn check_rig_with(
             },
             problem,
         };
-        progress(&m);
-        moves.push(m);
+        done(m);
     }
-    let passed = moves.iter().all(|m| m.passed);
-    Ok(RigCheck { moves, passed })
+    Ok(())
 }
 
 /// The camera's rotation from joint angles `from` to `to`, as the IMU would see it: the
@@ -389,7 +425,7 @@ fn optical_axis_motion(profile: &RigProfile, from: &[f64; 2], to: &[f64; 2]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::RigPose;
+    use crate::rig::RigPose;
     use std::cell::Cell;
     use std::path::Path;
     use std::rc::Rc;

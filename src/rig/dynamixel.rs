@@ -38,7 +38,7 @@ use std::time::{Duration, Instant};
 use dynamixel2::instructions::{instruction_id, packet_id};
 use dynamixel2::{Bus, InvalidMessage, ReadError, WriteError};
 
-use crate::config::{Access, ControlTable, Register};
+use crate::profile::{Access, ControlTable, Register};
 
 /// The status block read each cycle: Moving (122) through Present Temperature (146).
 pub const STATUS_BLOCK_ADDRESS: u16 = 122;

@@ -25,21 +25,17 @@
 //! - Time comes from a [`Clock`]: [`Rig::advance_to`] sleeps until the run's time, so the
 //!   rig keeps real time; the control ticks' actual times are kept for the jitter report.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::TAU;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::config::{ControlTable, RigProfile, ServoBus, ServoRole, ServoSpec};
-use crate::experiment::{Rig, RigError, RigPose};
+use super::{Rig, RigError, RigPose};
+use crate::profile::{ControlTable, RigProfile, ServoBus, ServoRole, ServoSpec};
 use crate::record::messages::ServoStatus;
 use crate::rig::dynamixel::{DynamixelBus, DynamixelError, LoadReading, StatusBlock};
 
-/// Encoder ticks per turn (X series, MX(2.0)).
-pub const TICKS_PER_REV: f64 = 4096.0;
-/// One Goal/Present Velocity step, rpm.
-pub const VELOCITY_UNIT_RPM: f64 = 0.229;
 /// Position mode and velocity mode (Operating Mode register).
 pub const POSITION_MODE: i64 = 3;
 pub const VELOCITY_MODE: i64 = 1;
@@ -184,11 +180,17 @@ impl Servo {
     }
 
     fn angle_rad(&self, ticks: i64) -> f64 {
-        self.direction * (ticks - self.zero_offset_ticks) as f64 * TAU / TICKS_PER_REV
+        self.direction * (ticks - self.zero_offset_ticks) as f64 * TAU / self.table.ticks_per_rev()
     }
 
     fn ticks(&self, angle_rad: f64) -> i64 {
-        self.zero_offset_ticks + (self.direction * angle_rad * TICKS_PER_REV / TAU).round() as i64
+        self.zero_offset_ticks
+            + (self.direction * angle_rad * self.table.ticks_per_rev() / TAU).round() as i64
+    }
+
+    /// Velocity steps (Goal Velocity, Profile Velocity) for a rate, unrounded.
+    fn velocity_units(&self, rate_rad_s: f64) -> f64 {
+        rate_rad_s * 60.0 / TAU / self.table.velocity_unit_rpm()
     }
 }
 
@@ -433,13 +435,12 @@ impl DynamixelRig {
             servos.iter().map(|s| (s.id, s.table)).collect();
         // From here on the guard stops the servos if start-up fails half-way.
         let mut guard = SafetyGuard::new(bus, all, belt);
-        let profile_velocity_units = profile.servo_max_speed_rad_s * 60.0 / TAU / VELOCITY_UNIT_RPM;
         let joint_limits = |role: ServoRole| {
             let j = profile
                 .pan_tilt
                 .joints
                 .iter()
-                .find(|j| role.name() == joint_role_name(j.role))
+                .find(|j| role.name() == j.role.name())
                 .expect("a pan-tilt unit has a pan and a tilt joint");
             j.limits_rad
         };
@@ -503,7 +504,8 @@ impl DynamixelRig {
                 "max position limit",
                 bus.write_register(s.id, s.table, "max_position_limit", s.limits_ticks[1]),
             )?;
-            let pv = (profile_velocity_units.round() as i64).clamp(1, velocity_limit.max(1));
+            let pv = (s.velocity_units(profile.servo_max_speed_rad_s).round() as i64)
+                .clamp(1, velocity_limit.max(1));
             setup(
                 s,
                 "profile velocity",
@@ -531,7 +533,7 @@ impl DynamixelRig {
             stop: conn.stop,
             missed_limit: bus_spec.missed_replies,
             rail_limits_m: rail.rail_limits_m,
-            metres_per_tick: PI * rail.belt.pulley_diameter_m / f64::from(rail.belt.ticks_per_rev),
+            metres_per_tick: rail.belt.metres_per_tick(),
             base_zero_ticks: None,
             epoch_ns: None,
             t_ns: 0,
@@ -547,11 +549,6 @@ impl DynamixelRig {
     /// The clock times of the control ticks so far, ns.
     pub fn tick_times_ns(&self) -> &[u64] {
         &self.tick_times_ns
-    }
-
-    /// p50/p99/max of the control-tick period so far.
-    pub fn jitter(&self) -> LoopJitter {
-        loop_jitter(&self.tick_times_ns, self.frame_period_ns)
     }
 
     fn epoch(&mut self) -> u64 {
@@ -605,14 +602,12 @@ impl DynamixelRig {
     }
 }
 
-fn joint_role_name(role: crate::controller::JointRole) -> &'static str {
-    match role {
-        crate::controller::JointRole::Pan => "pan",
-        crate::controller::JointRole::Tilt => "tilt",
-    }
-}
-
 impl Rig for DynamixelRig {
+    /// p50/p99/max of the control-tick period so far.
+    fn loop_period(&self) -> Option<LoopJitter> {
+        Some(loop_jitter(&self.tick_times_ns, self.frame_period_ns))
+    }
+
     fn command(&mut self, goals_rad: &[f64; 2], pulley_rate_rad_s: f64) -> Result<(), RigError> {
         let mut positions = Vec::with_capacity(2);
         for (k, goal) in goals_rad.iter().enumerate() {
@@ -628,10 +623,12 @@ impl Rig for DynamixelRig {
             .register("goal_velocity")
             .and_then(|r| r.range)
             .map_or(i64::MAX, |[_, max]| max);
-        let units =
-            (belt.direction * pulley_rate_rad_s * 60.0 / TAU / VELOCITY_UNIT_RPM).round() as i64;
+        let units = belt
+            .velocity_units(belt.direction * pulley_rate_rad_s)
+            .round() as i64;
         let units = units.clamp(-limit, limit);
-        belt.goal = Some(belt.direction * units as f64 * VELOCITY_UNIT_RPM * TAU / 60.0);
+        belt.goal =
+            Some(belt.direction * units as f64 * belt.table.velocity_unit_rpm() * TAU / 60.0);
         let velocity = [(belt.id, belt.table, units)];
         let sent = self
             .guard
@@ -732,7 +729,8 @@ impl Rig for DynamixelRig {
         let zero = *self.base_zero_ticks.get_or_insert(b.position_ticks);
         reading.base_m = belt.direction * (b.position_ticks - zero) as f64 * self.metres_per_tick;
         reading.base_rate_m_s =
-            belt.direction * b.velocity_rad_s * self.metres_per_tick * TICKS_PER_REV / TAU;
+            belt.direction * b.velocity_rad_s * self.metres_per_tick * belt.table.ticks_per_rev()
+                / TAU;
         // Stamped with when it was read, not with the tick's nominal time: a tick that the
         // machine ran late would otherwise put the reading at the wrong place on the run's
         // clock.
@@ -797,8 +795,8 @@ mod tests {
         let s = Servo::new(&spec);
         assert_eq!(s.ticks(0.0), 2048);
         // +90° on a reversed servo is a quarter turn of decreasing ticks.
-        assert_eq!(s.ticks(PI / 2.0), 1024);
-        assert!((s.angle_rad(1024) - PI / 2.0).abs() < 1e-12);
-        assert!((s.angle_rad(s.ticks(0.3)) - 0.3).abs() <= TAU / TICKS_PER_REV / 2.0);
+        assert_eq!(s.ticks(std::f64::consts::PI / 2.0), 1024);
+        assert!((s.angle_rad(1024) - std::f64::consts::PI / 2.0).abs() < 1e-12);
+        assert!((s.angle_rad(s.ticks(0.3)) - 0.3).abs() <= TAU / 4096.0 / 2.0);
     }
 }

@@ -599,7 +599,6 @@ impl VelocityServo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::rail::{RailProfile, RailSpec, Trapezoid};
 
     #[test]
     fn step_response_has_the_time_constant() {
@@ -742,85 +741,5 @@ mod tests {
         }
         let ticks = belt.present_position_ticks();
         assert!(ticks > 2048 + 600 * 4096 * 6 / 7, "{ticks}");
-    }
-
-    #[test]
-    fn belt_ticks_integrate_the_rail_profile() {
-        let rail = RailSpec::new(0.04, REPORT_NO_LOAD_SPEED_RAD_S, (-0.02, 1.6));
-        let profile = RailProfile::new(
-            rail,
-            Trapezoid {
-                cruise_speed_m_s: 0.1,
-                acceleration_m_s2: 0.2,
-                stroke_m: 1.5,
-                dwell_s: 2.0,
-                start_s: 0.5,
-            },
-        )
-        .unwrap();
-        let spec = VelocityServoSpec {
-            ticks_at_power_on: 1_234_567,
-            ..VelocityServoSpec::report("belt", 3)
-        };
-        let accel_limit = spec.acceleration_limit_rad_s2;
-        let mut belt = VelocityServo::new(spec).unwrap();
-        let ticks_at_start = belt.present_position_ticks();
-        let r_m = rail.pulley_radius_m();
-        let dt_s = 1e-3;
-        let n = ((profile.end_s() + 1.0) / dt_s).round() as usize;
-        // The derived bound, accumulated as we go (see below).
-        let mut goal_error_integral_rad = 0.0;
-        let mut previous_goal = 0.0;
-        let mut max_goal_jump: f64 = 0.0;
-        let mut max_err_m: f64 = 0.0;
-        let mut max_excess_m = f64::NEG_INFINITY;
-        let profile_accel_rad_s2 = profile.trapezoid().acceleration_m_s2 / r_m;
-        let peak_rate_rad_s = profile.trapezoid().cruise_speed_m_s / r_m;
-        for k in 0..n {
-            let t_s = k as f64 * dt_s;
-            let wanted = profile.pulley_rate_rad_s(t_s);
-            let goal = belt.set_goal_velocity_rad_s(wanted);
-            max_goal_jump = max_goal_jump.max((goal - previous_goal).abs());
-            previous_goal = goal;
-            goal_error_integral_rad += (goal - wanted).abs() * dt_s;
-            belt.step(dt_s);
-            let t1_s = t_s + dt_s;
-            let x_m =
-                rail.base_position_m_from_ticks(belt.present_position_ticks(), ticks_at_start);
-            let err_m = (x_m - profile.position_m(t1_s)).abs();
-            // While the acceleration limit lets the belt reach each goal within one step,
-            // its velocity is the sampled goal delayed by one step and linear within it:
-            //   |θ_belt − θ_profile| ≤ ω_peak·dt                (one step of delay)
-            //                        + 8 · α·dt²/8              (trapezoid rule at the
-            //                                                    8 kinks of the profile)
-            //                        + ∫|goal_quantised − ω| dt (0.229 rpm goal steps)
-            // and the encoder adds half a tick.
-            let bound_m = r_m
-                * (peak_rate_rad_s * dt_s
-                    + profile_accel_rad_s2 * dt_s * dt_s
-                    + goal_error_integral_rad)
-                + rail.metres_per_tick() / 2.0;
-            max_err_m = max_err_m.max(err_m);
-            max_excess_m = max_excess_m.max(err_m - bound_m);
-        }
-        println!(
-            "belt ground truth: max |x_ticks − x_profile| = {:.3e} m; goal quantisation \
-             drift bound {:.3e} m; half a tick {:.3e} m; max error − bound {:.3e} m",
-            max_err_m,
-            r_m * goal_error_integral_rad,
-            rail.metres_per_tick() / 2.0,
-            max_excess_m
-        );
-        // The bound's premise: every goal change fits in one step of the acceleration limit.
-        assert!(max_goal_jump <= accel_limit * dt_s, "{max_goal_jump}");
-        assert!(
-            max_excess_m <= 1e-12,
-            "error exceeds the derived bound by {max_excess_m}"
-        );
-        // Back at the start, at rest.
-        let end_m = rail.base_position_m_from_ticks(belt.present_position_ticks(), ticks_at_start);
-        println!("end position from ticks {end_m:.3e} m");
-        assert!(end_m.abs() <= r_m * goal_error_integral_rad + rail.metres_per_tick());
-        assert_eq!(belt.velocity_rad_s(), 0.0);
     }
 }

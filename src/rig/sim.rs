@@ -11,8 +11,9 @@
 use super::servo::{
     PositionServo, PositionServoSpec, ServoCommon, VelocityServo, VelocityServoSpec,
 };
-use crate::controller::JointRole;
-use crate::experiment::{RailExperiment, Rig, RigError, RigPose};
+use super::{Rig, RigError, RigPose};
+use crate::controller::{JointRole, PanTilt};
+use crate::profile::RigProfile;
 use crate::record::messages::ServoStatus;
 
 /// The servos' integration step, s.
@@ -30,27 +31,35 @@ pub struct SimRig {
 }
 
 impl SimRig {
-    pub fn new(exp: &RailExperiment) -> Result<SimRig, RigError> {
-        let rail = exp.profile.rail.expect("a rail experiment has a rail rig");
+    /// The rail rig of `profile` with the joints of `pan_tilt` (in its order), starting at
+    /// `initial_angles_rad`.
+    pub fn new(
+        profile: &RigProfile,
+        pan_tilt: &PanTilt,
+        initial_angles_rad: [f64; 2],
+    ) -> Result<SimRig, RigError> {
+        let Some(rail) = profile.rail else {
+            return Err(RigError::Servo {
+                name: "sim".to_string(),
+                reason: format!("profile {}: no rail rig", profile.path.display()),
+            });
+        };
         let servo_error = |e: super::servo::ServoError| RigError::Servo {
             name: "sim".to_string(),
             reason: e.to_string(),
         };
         let mut joints = Vec::new();
-        for (i, spec) in exp.pan_tilt.joints.iter().enumerate() {
-            let name = match spec.role {
-                JointRole::Pan => "pan",
-                JointRole::Tilt => "tilt",
-            };
+        for (i, spec) in pan_tilt.joints.iter().enumerate() {
+            let name = spec.role.name();
             let (lo, hi) = (spec.limits_rad[0], spec.limits_rad[1]);
             let servo_spec = PositionServoSpec {
                 common: ServoCommon::new(name, i as u8 + 1),
                 time_constant_s: rail.servo_time_constant_s,
-                profile_velocity_rad_s: exp.profile.servo_max_speed_rad_s,
-                no_load_speed_rad_s: exp.profile.servo_max_speed_rad_s,
+                profile_velocity_rad_s: profile.servo_max_speed_rad_s,
+                no_load_speed_rad_s: profile.servo_max_speed_rad_s,
                 joint_limits_rad: (lo, hi),
             };
-            let start = exp.controller.initial_angles_rad[i];
+            let start = initial_angles_rad[i];
             joints.push(PositionServo::new(servo_spec, start).map_err(servo_error)?);
         }
         let belt_spec = VelocityServoSpec {
@@ -63,8 +72,8 @@ impl SimRig {
         let joints: [PositionServo; 2] = joints.try_into().expect("two joints");
         Ok(SimRig {
             t_ns: 0,
-            pan: exp.pan_tilt.joint(JointRole::Pan),
-            tilt: exp.pan_tilt.joint(JointRole::Tilt),
+            pan: pan_tilt.joint(JointRole::Pan),
+            tilt: pan_tilt.joint(JointRole::Tilt),
             joints,
             belt,
             pulley_radius_m: rail.belt.pulley_diameter_m / 2.0,

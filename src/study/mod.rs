@@ -148,14 +148,6 @@ impl Motion {
     }
 }
 
-/// A file a study was read from, kept verbatim for the recording.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SourceFile {
-    /// The path as it was given (or resolved relative to the experiment).
-    pub path: std::path::PathBuf,
-    pub text: String,
-}
-
 /// A fully specified study.
 #[derive(Clone, Debug, Serialize)]
 pub struct Study {
@@ -169,7 +161,7 @@ pub struct Study {
     pub motion: Motion,
     /// The experiment file and the profile it names (attached to recordings).
     #[serde(skip)]
-    pub sources: Vec<SourceFile>,
+    pub sources: Vec<crate::record::header::SourceFile>,
 }
 
 /// One row of the time series.

@@ -17,73 +17,21 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 
-use super::{Row, Sink, SourceFile, Study};
+use super::{Row, Sink, Study};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole};
+use crate::record::header::{RunInfo, write_run_header};
 use crate::record::messages::{
     EventKind, FeatureRecord, Features, FrameTransforms, GazeState, PanTiltValue, StudyBase,
     frame_transform, stamp_ns,
 };
+use crate::record::topics;
 use crate::record::{
-    Channel, Family, RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
+    Channel, RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
 };
 
 /// Feature samples are recorded at most this often (the perception rate of the discrete
 /// studies; continuous studies perceive every step).
 pub const FEATURES_RATE_HZ: f64 = 20.0;
-
-/// What the recording says about the run beyond the study itself (the caller knows the
-/// wall clock and the build; this module does not look).
-#[derive(Clone, Debug, Default)]
-pub struct RunInfo {
-    pub tool_version: String,
-    pub git_revision: Option<String>,
-    /// `sim-study` for the chapter-4 studies.
-    pub backend: String,
-    /// RFC 3339, UTC.
-    pub start_wall_time: String,
-}
-
-/// Writes what every recording starts with: the `gaze` metadata record (`run`, completed
-/// with the tool's version, git revision and the experiment file), `gaze.config` (the
-/// resolved configuration as JSON under `config.0`), and the source files as attachments.
-pub fn write_run_header<T: serde::Serialize>(
-    b: &mut RecorderBuilder,
-    info: &RunInfo,
-    mut run: BTreeMap<String, String>,
-    config: (&str, &T),
-    sources: &[SourceFile],
-) -> Result<(), RecordError> {
-    run.insert("tool".to_string(), "gaze".to_string());
-    run.insert("version".to_string(), info.tool_version.clone());
-    run.insert("backend".to_string(), info.backend.clone());
-    run.insert("start_wall_time".to_string(), info.start_wall_time.clone());
-    if let Some(rev) = &info.git_revision {
-        run.insert("git_revision".to_string(), rev.clone());
-    }
-    if let Some(experiment) = sources.first() {
-        run.insert(
-            "experiment".to_string(),
-            experiment.path.display().to_string(),
-        );
-    }
-    b.metadata("gaze", run)?;
-    let json = serde_json::to_string(config.1).map_err(|e| RecordError::Encode {
-        topic: "(metadata gaze.config)".to_string(),
-        reason: e.to_string(),
-    })?;
-    b.metadata(
-        "gaze.config",
-        BTreeMap::from([(config.0.to_string(), json)]),
-    )?;
-    for source in sources {
-        b.attach(
-            &source.path.display().to_string(),
-            "application/toml",
-            source.text.as_bytes(),
-        )?;
-    }
-    Ok(())
-}
 
 /// Writes one run of a study (one base speed).
 pub struct StudyRecorder {
@@ -110,10 +58,10 @@ impl StudyRecorder {
         info: &RunInfo,
     ) -> Result<StudyRecorder, RecordError> {
         let mut b = RecorderBuilder::create(path, options)?;
-        let state = b.channel::<GazeState>("/gaze/state", Family::State)?;
-        let base = b.channel::<StudyBase>("/study/base", Family::State)?;
-        let tf = b.channel::<FrameTransforms>("/tf", Family::State)?;
-        let features = b.channel::<Features>("/gaze/features", Family::State)?;
+        let state = b.add(topics::GAZE_STATE)?;
+        let base = b.add(topics::STUDY_BASE)?;
+        let tf = b.add(topics::TF)?;
+        let features = b.add(topics::GAZE_FEATURES)?;
         let run = BTreeMap::from([
             ("seed".to_string(), study.seed.to_string()),
             ("study".to_string(), study.name.clone()),
@@ -140,10 +88,7 @@ impl StudyRecorder {
             None,
         )?;
         let pan_tilt = &study.pan_tilt;
-        let frames = pan_tilt.joints.map(|j| match j.role {
-            JointRole::Pan => "pan",
-            JointRole::Tilt => "tilt",
-        });
+        let frames = pan_tilt.joints.map(|j| j.role.name());
         Ok(StudyRecorder {
             recorder,
             state,

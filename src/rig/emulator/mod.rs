@@ -35,14 +35,12 @@ use std::str::FromStr;
 use super::protocol::{
     BROADCAST_ID, Decoded, Decoder, Instruction, ProtocolError, Status, instruction, status_error,
 };
-use crate::config::{Access, ControlTable, EEPROM_END, Register, ServoBus};
+use crate::profile::{Access, ControlTable, EEPROM_END, Register, ServoBus};
 
 /// Events kept in the log (the oldest go first).
 pub const LOG_CAPACITY: usize = 100_000;
 /// Hardware Error Status bit 5: Overload Error (e-manual).
 pub const OVERLOAD_ERROR_BIT: u8 = 0x20;
-/// One Present Velocity unit (0.229 rpm) in encoder ticks per second.
-pub const TICKS_PER_S_PER_VELOCITY_UNIT: f64 = 0.229 / 60.0 * 4096.0;
 /// The baud rates selected by Baud Rate register values 0 … 7 (X series, MX(2.0)).
 pub const BAUD_RATES: [u32; 8] = [
     9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
@@ -360,7 +358,7 @@ impl Servo {
         } else {
             // A limit of 0 would stop the servo for good; real servos treat the register as
             // the cap of the profile, so fall back to the model's no-load speed.
-            self.table.no_load_speed_rpm / 0.229
+            self.table.no_load_speed_rpm / self.table.velocity_unit_rpm()
         }
     }
 
@@ -377,7 +375,7 @@ impl Servo {
         match self.get_named("operating_mode") {
             1 => {
                 let goal = (self.get_named("goal_velocity") as f64).clamp(-limit, limit);
-                self.velocity_ticks_s = goal * TICKS_PER_S_PER_VELOCITY_UNIT;
+                self.velocity_ticks_s = goal * self.table.ticks_per_s_per_velocity_unit();
                 self.position_ticks += self.velocity_ticks_s * dt_s;
             }
             3..=5 => {
@@ -387,7 +385,7 @@ impl Servo {
                 } else {
                     limit
                 };
-                let speed = speed_units * TICKS_PER_S_PER_VELOCITY_UNIT;
+                let speed = speed_units * self.table.ticks_per_s_per_velocity_unit();
                 let goal = self.get_named("goal_position") as f64;
                 let error = goal - self.position_ticks;
                 let step = speed * dt_s;
@@ -409,7 +407,8 @@ impl Servo {
         let present = self.position_ticks.round() as i64;
         // The register is 32 bits: a multi-turn position wraps as the servo's does.
         self.set_named("present_position", i64::from(present as i32));
-        let velocity_units = (self.velocity_ticks_s / TICKS_PER_S_PER_VELOCITY_UNIT).round() as i64;
+        let velocity_units =
+            (self.velocity_ticks_s / self.table.ticks_per_s_per_velocity_unit()).round() as i64;
         self.set_named("present_velocity", velocity_units);
         let moving = velocity_units.abs() > self.get_named("moving_threshold");
         self.set_named("moving", i64::from(moving));
@@ -438,7 +437,7 @@ impl Servo {
             }
         }
         // Reboot resets the multi-turn count to the first turn.
-        self.position_ticks = self.position_ticks.rem_euclid(4096.0);
+        self.position_ticks = self.position_ticks.rem_euclid(self.table.ticks_per_rev());
         self.velocity_ticks_s = 0.0;
         self.hold_position();
     }

@@ -4,6 +4,9 @@
 use super::*;
 use crate::rig::protocol::{Instruction, Status, decode_status};
 
+/// One velocity step (0.229 rpm) in ticks per second.
+const UNIT_TICKS_S: f64 = 0.229 / 60.0 * 4096.0;
+
 const S: u64 = 1_000_000_000;
 
 fn table(key: &str) -> &'static ControlTable {
@@ -161,10 +164,7 @@ fn position_mode_moves_toward_the_goal_at_the_profile_velocity() {
     one(&mut e, S, 1, write(112, &0u32.to_le_bytes()));
     one(&mut e, S, 1, write(116, &2048i32.to_le_bytes()));
     let p = read_i32(&mut e, S + S / 10, 1, 132);
-    assert_eq!(
-        p,
-        3072 - (200.0 * TICKS_PER_S_PER_VELOCITY_UNIT * 0.1).round() as i32
-    );
+    assert_eq!(p, 3072 - (200.0 * UNIT_TICKS_S * 0.1).round() as i32);
     // Torque off: it stops where it is.
     one(&mut e, S + S / 10, 1, write(64, &[0]));
     assert_eq!(read_i32(&mut e, 2 * S, 1, 132), p);
@@ -177,7 +177,7 @@ fn velocity_mode_integrates_into_a_multi_turn_position_that_reboot_folds_back() 
     one(&mut e, 0, 3, write(64, &[1]));
     one(&mut e, 0, 3, write(104, &200i32.to_le_bytes()));
     let p = read_i32(&mut e, 10 * S, 3, 132);
-    let expected = 2048.0 + 200.0 * TICKS_PER_S_PER_VELOCITY_UNIT * 10.0;
+    let expected = 2048.0 + 200.0 * UNIT_TICKS_S * 10.0;
     assert_eq!(p, expected.round() as i32);
     assert!(p > 4096 * 7);
     assert_eq!(read_i32(&mut e, 10 * S, 3, 128), 200);
@@ -191,7 +191,7 @@ fn velocity_mode_integrates_into_a_multi_turn_position_that_reboot_folds_back() 
     let back = read_i32(&mut e, 20 * S, 3, 132);
     assert_eq!(
         back,
-        (expected - 230.0 * TICKS_PER_S_PER_VELOCITY_UNIT * 10.0).round() as i32
+        (expected - 230.0 * UNIT_TICKS_S * 10.0).round() as i32
     );
     assert!(back < 0);
     // Reboot: torque off, RAM back to initial values, the position folded into one turn.

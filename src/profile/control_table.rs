@@ -1,9 +1,10 @@
 //! Servo control tables (`profiles/servos/*.toml`): for each Dynamixel model the registers
 //! gaze uses — address, size, access, unit, scale, sign, initial value and accepted range —
 //! parsed from raw structs (`deny_unknown_fields`) into a validated [`ControlTable`]. The
-//! three shipped tables (XM430-W350, XL430-W250, MX-28(2.0)) are also compiled in
+//! three shipped tables (XM430-W350, XL430-W250, MX-28(2.0)) are compiled in
 //! ([`ControlTable::builtin`]), so that the emulator and the rig do not depend on the
-//! working directory.
+//! working directory; they are parsed here, where the type lives, because they are part of
+//! the program rather than input (a rig profile names its servos' models by key).
 //!
 //! Invariants of a validated table: sizes are 1, 2 or 4 bytes; registers do not overlap and
 //! are sorted by address; each initial value fits its size and sign and lies in its range;
@@ -13,12 +14,68 @@
 //! step to `unit` (e.g. 0.229 rpm, 0.087890625° = 360°/4096, 0.1 V, 2.69 mA, 0.1 %).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use serde::Deserialize;
 
-use super::{Checker, ConfigError, parse_toml, read};
+/// A control table that does not validate: the file, the field, the value and why. The
+/// shipped tables always validate (a test says so); the messages are for whoever edits one.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlTableError {
+    #[error("{file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    #[error("{file}: {field} = {value}: {reason}")]
+    Invalid {
+        file: PathBuf,
+        field: String,
+        value: String,
+        reason: String,
+    },
+    #[error("{file}: {field}: {reason}")]
+    Missing {
+        file: PathBuf,
+        field: String,
+        reason: String,
+    },
+}
+
+/// Validation bound to one table file, so that checks read as one line each.
+struct Checker<'a> {
+    file: &'a Path,
+}
+
+impl Checker<'_> {
+    fn invalid(
+        &self,
+        field: &str,
+        value: impl std::fmt::Display,
+        reason: &str,
+    ) -> ControlTableError {
+        ControlTableError::Invalid {
+            file: self.file.to_path_buf(),
+            field: field.to_string(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+
+    fn missing(&self, field: &str, reason: &str) -> ControlTableError {
+        ControlTableError::Missing {
+            file: self.file.to_path_buf(),
+            field: field.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64, ControlTableError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.invalid(field, v, "must be a positive number"))
+        }
+    }
+}
 
 /// Addresses below this are EEPROM: writable only with torque off.
 pub const EEPROM_END: u16 = 64;
@@ -231,21 +288,42 @@ impl ControlTable {
             .unwrap_or(0)
     }
 
+    /// Encoder ticks per turn: 360° over one Present Position step (4096 on the X series
+    /// and the MX(2.0)). The servo units of the rig, the emulator and `check-rig` all come
+    /// from the table's scales through here and [`Self::velocity_unit_rpm`].
+    pub fn ticks_per_rev(&self) -> f64 {
+        360.0 / self.scale_of("present_position")
+    }
+
+    /// One Goal/Present Velocity step, rpm (0.229 on the X series and the MX(2.0)).
+    pub fn velocity_unit_rpm(&self) -> f64 {
+        self.scale_of("goal_velocity")
+    }
+
+    /// One velocity step in encoder ticks per second.
+    pub fn ticks_per_s_per_velocity_unit(&self) -> f64 {
+        self.velocity_unit_rpm() / 60.0 * self.ticks_per_rev()
+    }
+
+    /// The scale of a register every table has (checked when it is parsed).
+    fn scale_of(&self, name: &str) -> f64 {
+        self.register(name)
+            .map(|r| r.scale)
+            .expect("a validated table has its required registers")
+    }
+
     /// Whether register 126 is Present Current (XM430) rather than Present Load.
     pub fn senses_current(&self) -> bool {
         self.at(126).is_some_and(|r| r.name == "present_current")
     }
 }
 
-/// Reads and validates a control table file.
-pub fn load_control_table(path: &Path) -> Result<ControlTable, ConfigError> {
-    let text = read(path)?;
-    parse_control_table(path, &text)
-}
-
 /// Validates a control table given as text (`path` names it in errors and gives the key).
-pub fn parse_control_table(path: &Path, text: &str) -> Result<ControlTable, ConfigError> {
-    let raw: RawTable = parse_toml(path, text)?;
+pub fn parse_control_table(path: &Path, text: &str) -> Result<ControlTable, ControlTableError> {
+    let raw: RawTable = toml::from_str(text).map_err(|e| ControlTableError::Parse {
+        file: path.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
     let c = Checker { file: path };
     let key = path
         .file_stem()
@@ -389,7 +467,7 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("profiles/servos")
             .join(format!("{key}.toml"));
-        load_control_table(&path).unwrap()
+        parse_control_table(&path, &std::fs::read_to_string(&path).unwrap()).unwrap()
     }
 
     #[test]
@@ -432,6 +510,10 @@ mod tests {
             let position = t.register("present_position").unwrap();
             assert_eq!(position.scale * 4096.0, 360.0);
             assert_eq!(t.register("present_velocity").unwrap().scale, 0.229);
+            // The units the rig and the emulator use, from the scales, exactly.
+            assert_eq!(t.ticks_per_rev(), 4096.0);
+            assert_eq!(t.velocity_unit_rpm(), 0.229);
+            assert_eq!(t.ticks_per_s_per_velocity_unit(), 0.229 / 60.0 * 4096.0);
             assert_eq!(t.register("present_input_voltage").unwrap().scale, 0.1);
             assert_eq!(t.memory_len(), 147);
         }

@@ -1,0 +1,302 @@
+//! What the rail loop perceives: the [`Perception`] interface, and the simulated
+//! perception of the simulated (and hardware-in-the-loop) rig — the model tracker, the
+//! stereo VO with its IMU prediction, the IMU and the rendered images.
+//!
+//! The loop hands a perception the rig's camera pose at every camera frame and at every
+//! IMU period, and asks at every step whether live streams arrived; what a perception
+//! produces for the recording (images, IMU samples) it writes to the loop's [`RunSink`].
+//! A second implementation is live perception from a ROS rig ([`super::live`]).
+//!
+//! Simulated perception, in detail: the tracker looks from the camera pose (report
+//! eq. 3.25–3.26) at the scene; the VO estimates from the tracked stereo observations, its
+//! motion predicted by integrating the IMU samples since the previous frame; the IMU
+//! (200 Hz) measures the camera body's motion from central differences of the poses one IMU
+//! period either side, so a sample is emitted one period after its stamp; `imu0` coincides
+//! with `cam0`. The images are rendered only when they are recorded. Everything random
+//! comes from one seeded generator per stream (tracker, IMU, VO), so the same experiment
+//! and seed give the same recording, byte for byte. Units: SI, ns of the run's clock.
+
+use nalgebra::{Isometry3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::RailExperiment;
+use super::run::ExperimentError;
+use super::schedule::Schedule;
+use super::summary::LiveSummary;
+use crate::perception::camera::StereoCamera;
+use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
+use crate::perception::render::Renderer;
+use crate::perception::tracker::{TrackedFeature, Tracker};
+use crate::perception::vo::{
+    Prediction, StereoObservation, StereoVo, TrackingState, VoConfig, VoEstimate,
+};
+use crate::profile::OnStale;
+use crate::record::RecordError;
+use crate::record::messages::EventKind;
+use crate::scene::Scene;
+
+pub use super::sink::{CameraImage, RunSink};
+
+/// A change of a live feature stream's health, for an `/events` entry.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StreamChange {
+    Stale { topic: String, silent_s: f64 },
+    Fresh { topic: String },
+}
+
+/// What a perception saw at a camera frame.
+pub struct PerceivedFrame {
+    pub tracked: Vec<TrackedFeature>,
+    pub estimate: VoEstimate,
+}
+
+/// The loop's source of features, VO poses, IMU samples and images (module doc).
+pub trait Perception {
+    /// Before the step at `t_ns`: what arrived since the last poll (live samples go to
+    /// `sink`), and a change of the feature stream's health if there was one.
+    fn poll(
+        &mut self,
+        t_ns: u64,
+        sink: &mut dyn RunSink,
+    ) -> Result<Option<StreamChange>, RecordError> {
+        let _ = (t_ns, sink);
+        Ok(None)
+    }
+
+    /// Whether the gaze holds (a live stream went silent).
+    fn holding(&self) -> bool {
+        false
+    }
+
+    /// What to do when the feature stream goes stale.
+    fn on_stale(&self) -> OnStale {
+        OnStale::Hold
+    }
+
+    /// The camera frame `index` at `t_ns`, the rig's camera at `world_from_cam0`.
+    fn frame(
+        &mut self,
+        t_ns: u64,
+        index: u64,
+        world_from_cam0: &Isometry3<f64>,
+        sink: &mut dyn RunSink,
+    ) -> Result<PerceivedFrame, ExperimentError>;
+
+    /// An IMU period ended at `t_ns` with the camera at `world_from_cam0`.
+    fn imu_period(
+        &mut self,
+        t_ns: u64,
+        world_from_cam0: &Isometry3<f64>,
+        sink: &mut dyn RunSink,
+    ) -> Result<(), RecordError> {
+        let _ = (t_ns, world_from_cam0, sink);
+        Ok(())
+    }
+
+    /// The controller has just perceived the latest features.
+    fn perceived(&mut self) {}
+
+    /// The rig has just been given new goals.
+    fn goals_written(&mut self) {}
+
+    /// What the perception reports at the end of the run (live streams), after writing
+    /// what it lost to `sink`.
+    fn finish(
+        &mut self,
+        t_ns: u64,
+        sink: &mut dyn RunSink,
+    ) -> Result<Option<LiveSummary>, RecordError> {
+        let _ = (t_ns, sink);
+        Ok(None)
+    }
+}
+
+/// The simulated camera, tracker, IMU and VO (module doc).
+pub struct SimulatedPerception {
+    scene: Scene,
+    camera: StereoCamera,
+    tracker: Tracker,
+    vo: StereoVo,
+    imu: ImuModel,
+    integrator: ImuIntegrator,
+    rng_tracker: ChaCha8Rng,
+    rng_imu: ChaCha8Rng,
+    rng_vo: ChaCha8Rng,
+    frame_period_s: f64,
+    /// Camera poses one IMU period before, at, and after the IMU stamp.
+    imu_poses: [Isometry3<f64>; 3],
+    last_imu: Option<ImuSample>,
+    vo_velocity: Vector3<f64>,
+    last_vo_pose: Isometry3<f64>,
+    /// The renderer, when the images are recorded.
+    renderer: Option<Renderer>,
+    image: Vec<u8>,
+}
+
+impl SimulatedPerception {
+    /// Perception of `exp`'s scene from a rig whose camera starts at `start_pose`;
+    /// `images` renders the stereo images for the recording.
+    pub fn new(
+        exp: &RailExperiment,
+        schedule: &Schedule,
+        start_pose: Isometry3<f64>,
+        images: bool,
+    ) -> Result<SimulatedPerception, ExperimentError> {
+        let rail = &exp.rig;
+        let camera = rail.stereo.camera;
+        let imu = rail.imu;
+        let vo_config = VoConfig {
+            min_inliers: exp.vo.min_inliers,
+            ..VoConfig::default()
+        };
+        // Independent streams: changing one model's draws does not shift another's.
+        Ok(SimulatedPerception {
+            scene: exp.scene.generate(exp.seed),
+            camera,
+            tracker: Tracker::new(camera, exp.tracker),
+            vo: StereoVo::new(camera, vo_config, start_pose)?,
+            imu: ImuModel::new(ImuNoise {
+                gyroscope_noise_density: imu.gyroscope_noise_density,
+                gyroscope_random_walk: imu.gyroscope_random_walk,
+                accelerometer_noise_density: imu.accelerometer_noise_density,
+                accelerometer_random_walk: imu.accelerometer_random_walk,
+                rate_hz: imu.rate_hz,
+            }),
+            integrator: ImuIntegrator::new(start_pose, Vector3::zeros()),
+            rng_tracker: ChaCha8Rng::seed_from_u64(exp.seed ^ 0x7472_6163),
+            rng_imu: ChaCha8Rng::seed_from_u64(exp.seed ^ 0x696d_7530),
+            rng_vo: ChaCha8Rng::seed_from_u64(exp.seed ^ 0x766f_7630),
+            frame_period_s: schedule.frame_period_s(),
+            imu_poses: [start_pose; 3],
+            last_imu: None,
+            vo_velocity: Vector3::zeros(),
+            last_vo_pose: start_pose,
+            renderer: images.then(|| {
+                Renderer::new(
+                    camera.left.width,
+                    camera.left.height,
+                    exp.seed ^ 0x696d_6167,
+                )
+            }),
+            image: Vec::new(),
+        })
+    }
+
+    fn render(
+        &mut self,
+        t_ns: u64,
+        index: u64,
+        world_from_cam0: &Isometry3<f64>,
+        sink: &mut dyn RunSink,
+    ) -> Result<(), RecordError> {
+        let Some(renderer) = &self.renderer else {
+            return Ok(());
+        };
+        let left = &self.camera.left;
+        let cam0_from_world = world_from_cam0.inverse();
+        let cam1_from_world =
+            Isometry3::translation(-self.camera.baseline_m, 0.0, 0.0) * cam0_from_world;
+        for (k, camera_from_world) in [cam0_from_world, cam1_from_world].iter().enumerate() {
+            renderer.render(
+                left,
+                camera_from_world,
+                &self.scene.features,
+                index,
+                &mut self.image,
+            );
+            sink.image(
+                t_ns,
+                &CameraImage {
+                    camera: k as u8,
+                    header_stamp_ns: t_ns,
+                    width: left.width,
+                    height: left.height,
+                    encoding: "mono8",
+                    step: left.width,
+                    data: &self.image,
+                },
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl Perception for SimulatedPerception {
+    fn frame(
+        &mut self,
+        t_ns: u64,
+        index: u64,
+        world_from_cam0: &Isometry3<f64>,
+        sink: &mut dyn RunSink,
+    ) -> Result<PerceivedFrame, ExperimentError> {
+        let tracked =
+            self.tracker
+                .track(world_from_cam0, &self.scene.features, &mut self.rng_tracker);
+        let observations: Vec<StereoObservation> = tracked
+            .iter()
+            .map(|f| StereoObservation {
+                id: f.id,
+                left_px: f.left_px,
+                right_px: f.right_px,
+            })
+            .collect();
+        let prediction = (index > 0).then(|| Prediction {
+            cam0_prev_from_cam0: self.last_vo_pose.inverse() * self.integrator.world_from_imu(),
+            rotation_only: false,
+        });
+        let estimate = self
+            .vo
+            .process(&observations, prediction.as_ref(), &mut self.rng_vo);
+        if estimate.state == TrackingState::Tracking && index > 0 {
+            self.vo_velocity = (estimate.world_from_cam0.translation.vector
+                - self.last_vo_pose.translation.vector)
+                / self.frame_period_s;
+        }
+        self.last_vo_pose = estimate.world_from_cam0;
+        self.integrator.reset(self.last_vo_pose, self.vo_velocity);
+        self.render(t_ns, index, world_from_cam0, sink)?;
+        Ok(PerceivedFrame { tracked, estimate })
+    }
+
+    fn imu_period(
+        &mut self,
+        t_ns: u64,
+        world_from_cam0: &Isometry3<f64>,
+        sink: &mut dyn RunSink,
+    ) -> Result<(), RecordError> {
+        // imu_poses[1] is the pose one IMU period ago: emit the sample stamped then.
+        self.imu_poses = [self.imu_poses[1], self.imu_poses[2], *world_from_cam0];
+        let period_ns = super::schedule::IMU_PERIOD_NS;
+        let stamp_ns = t_ns.saturating_sub(period_ns);
+        if stamp_ns == 0 {
+            return Ok(());
+        }
+        let dt = period_ns as f64 * 1e-9;
+        let truth = ImuTruth::from_poses(&self.imu_poses, dt);
+        let sample = self.imu.measure(&truth, dt, &mut self.rng_imu);
+        if let Some(previous) = &self.last_imu {
+            self.integrator.integrate(previous, &sample, dt);
+        }
+        self.last_imu = Some(sample);
+        sink.imu(
+            stamp_ns,
+            stamp_ns,
+            &sample.angular_velocity_rad_s,
+            &sample.linear_acceleration_m_s2,
+        )
+    }
+}
+
+/// The `/events` entry for a change of the VO's tracking state.
+pub fn tracking_event(estimate: &VoEstimate, tracked: usize) -> (EventKind, String) {
+    let (kind, what) = match estimate.state {
+        TrackingState::Lost => (EventKind::TrackingLost, "tracking lost"),
+        TrackingState::Tracking => (EventKind::TrackingRegained, "tracking"),
+        TrackingState::Initialising => (EventKind::TrackingRegained, "initialising"),
+    };
+    (
+        kind,
+        format!("vo: {what} ({} inliers of {tracked})", estimate.inliers),
+    )
+}

@@ -1,0 +1,182 @@
+//! The rail loop's schedule and the gaze's part of each step, in one place for the two
+//! callers that must agree to the bit: a run ([`super::run`]) and a replay of its recording
+//! ([`super::replay`]).
+//!
+//! Time advances in integer nanoseconds from 0 in steps of the controller's integration
+//! step (1 ms). What is due at a step is a whole-number test on its time: a camera frame
+//! (and with it a control tick) when `t` is a multiple of the camera period, an IMU sample
+//! when the time *after* the step is a multiple of the IMU period (5 ms), a recorded
+//! `/gaze/state` when the time after the step is a multiple of the state period. The run
+//! lasts from 0 to `duration_ns` inclusive.
+//!
+//! [`GazeStep::step`] is the order the controller sees: at a camera frame the features are
+//! replaced and the virtual model perceives if a sample is due; between frames (a perception
+//! rate other than the camera's) it perceives the held features when due; then it integrates
+//! one step — or, while live perception holds the gaze, stays where it is.
+
+use crate::controller::{Controller, FeatureInCamera, FeatureTerm, GazeState};
+
+/// The simulated IMU's period (200 Hz), ns.
+pub const IMU_PERIOD_NS: u64 = 5_000_000;
+
+/// The loop's periods, ns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Schedule {
+    /// The controller's integration step.
+    pub step_ns: u64,
+    /// The camera's frame period, also the control period.
+    pub frame_period_ns: u64,
+    /// The rate of `/gaze/state` and `/tf` (never faster than a step).
+    pub state_period_ns: u64,
+    pub imu_period_ns: u64,
+    /// The last step starts at this time.
+    pub duration_ns: u64,
+}
+
+impl Schedule {
+    /// The schedule from the configuration's rates (s and Hz, as validated).
+    pub fn new(step_s: f64, camera_rate_hz: f64, state_rate_hz: f64, duration_s: f64) -> Self {
+        let step_ns = (step_s * 1e9).round() as u64;
+        Schedule {
+            step_ns,
+            frame_period_ns: (1e9 / camera_rate_hz).round() as u64,
+            state_period_ns: ((1e9 / state_rate_hz).round() as u64).max(step_ns),
+            imu_period_ns: IMU_PERIOD_NS,
+            duration_ns: (duration_s * 1e9).round() as u64,
+        }
+    }
+
+    /// A camera frame and a control tick at the step that starts at `t_ns`.
+    pub fn frame_due(&self, t_ns: u64) -> bool {
+        t_ns.is_multiple_of(self.frame_period_ns)
+    }
+
+    /// An IMU period ends with the step that ends at `next_ns`.
+    pub fn imu_due(&self, next_ns: u64) -> bool {
+        next_ns.is_multiple_of(self.imu_period_ns)
+    }
+
+    /// A state is recorded after the step that ends at `next_ns`.
+    pub fn state_due(&self, next_ns: u64) -> bool {
+        next_ns.is_multiple_of(self.state_period_ns)
+    }
+
+    /// The camera's frame period, s.
+    pub fn frame_period_s(&self) -> f64 {
+        self.frame_period_ns as f64 * 1e-9
+    }
+}
+
+/// The gaze controller with the features it follows.
+pub struct GazeStep {
+    controller: Controller,
+    features: Vec<FeatureInCamera>,
+    terms: Vec<FeatureTerm>,
+    /// Whether the per-feature terms are kept (for the recording; a replay needs none).
+    keep_terms: bool,
+}
+
+/// What one step of the gaze did.
+#[derive(Clone, Copy, Debug)]
+pub struct Stepped {
+    pub gaze: GazeState,
+    /// The score S of each perception sample taken in the step, in order: none, one, or
+    /// two at a camera frame where a sample is due (the frame's, then the between-frames
+    /// check, which is still due: see the note on [`GazeStep::step`]).
+    pub scores: [Option<f64>; 2],
+}
+
+impl Stepped {
+    /// Whether the controller perceived in this step.
+    pub fn perceived(&self) -> bool {
+        self.scores[0].is_some()
+    }
+}
+
+impl GazeStep {
+    pub fn new(controller: Controller, keep_terms: bool) -> GazeStep {
+        GazeStep {
+            controller,
+            features: Vec::new(),
+            terms: Vec::new(),
+            keep_terms,
+        }
+    }
+
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The setpoints the virtual model holds now, in the profile's joint order, rad.
+    pub fn setpoints(&self) -> [f64; 2] {
+        self.controller.setpoints()
+    }
+
+    /// The features last given at a frame.
+    pub fn features(&self) -> &[FeatureInCamera] {
+        &self.features
+    }
+
+    /// The per-feature terms of the latest sample (empty unless kept).
+    pub fn terms(&self) -> &[FeatureTerm] {
+        &self.terms
+    }
+
+    /// One integration step (module doc): `frame` replaces the features at a camera frame
+    /// (`None` keeps them); `holding` pauses the virtual model.
+    ///
+    /// At a frame where a sample is due the model perceives twice: once at the frame and
+    /// once more in the between-frames check, which perceiving does not make undue (only a
+    /// step does). The second sample pushes the same torque through the delay line again, so
+    /// at frames the one-period delay of DESIGN.md §3 is not what the loop applies. Kept as
+    /// the runs so far were made (a redesign must not change behaviour); to be fixed on its
+    /// own, with `analysis/` regenerated.
+    pub fn step(
+        &mut self,
+        frame: Option<&mut dyn Iterator<Item = FeatureInCamera>>,
+        holding: bool,
+    ) -> Stepped {
+        let mut scores = [None; 2];
+        let at_frame = frame.is_some();
+        if let Some(features) = frame {
+            self.features.clear();
+            self.features.extend(features);
+        }
+        // At a frame, then between frames: a perception rate above the camera's samples twice.
+        let mut taken = 0;
+        for due_now in [at_frame, true] {
+            if due_now && self.controller.sample_due() && !holding {
+                let terms = self.keep_terms.then_some(&mut self.terms);
+                scores[taken] = Some(self.controller.perceive(&self.features, terms).score);
+                taken += 1;
+            }
+        }
+        let gaze = if holding {
+            self.controller.gaze_state()
+        } else {
+            self.controller.step()
+        };
+        Stepped { gaze, scores }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_schedule_rounds_periods_to_whole_nanoseconds() {
+        let s = Schedule::new(1e-3, 20.0, 100.0, 12.3456789);
+        assert_eq!(s.step_ns, 1_000_000);
+        assert_eq!(s.frame_period_ns, 50_000_000);
+        assert_eq!(s.state_period_ns, 10_000_000);
+        assert_eq!(s.duration_ns, 12_345_678_900);
+        assert!(s.frame_due(0) && s.frame_due(100_000_000) && !s.frame_due(1_000_000));
+        assert!(s.imu_due(5_000_000) && !s.imu_due(6_000_000));
+        // A state rate above the integration rate records once per step.
+        assert_eq!(
+            Schedule::new(1e-3, 20.0, 5000.0, 1.0).state_period_ns,
+            1_000_000
+        );
+    }
+}

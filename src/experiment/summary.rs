@@ -1,0 +1,121 @@
+//! The rail run's summary ([`RailSummary`], printed by `gaze run` and in its `--json`) and
+//! the statistics the loop keeps to make it ([`RunStats`]).
+//!
+//! Per camera frame: tracked features, whether the VO is lost, its camera position error
+//! against the rig's pose (m), the distance the camera travelled; per step: the gimbal's
+//! travel (rad); per controller sample: S. Errors are against the pose the rig reports: the
+//! truth on the simulated rig, the measured pose on hardware.
+
+use serde::Serialize;
+
+/// The run's summary.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RailSummary {
+    pub duration_s: f64,
+    pub frames: u64,
+    pub tracking_lost_s: f64,
+    pub tracking_lost_intervals: u64,
+    pub tracked_features_mean: f64,
+    pub tracked_features_min: usize,
+    pub score_mean: f64,
+    /// Camera position error of the VO against the simulated truth at the end, m.
+    pub final_vo_error_m: f64,
+    /// RMS of that error over all frames, m.
+    pub rms_vo_error_m: f64,
+    /// Largest error over the run, m.
+    pub max_vo_error_m: f64,
+    /// Distance the camera travelled, m (for drift in %).
+    pub distance_m: f64,
+    pub gimbal_travel_rad: f64,
+    /// The rig fault that ended the run early (hardware runs), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
+    /// Live perception's streams (runs with `--ros`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveSummary>,
+}
+
+/// What live perception delivered.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveSummary {
+    pub clouds: u64,
+    /// From a cloud's ROS stamp to the first goal write after the controller perceived it,
+    /// ms (publisher and gaze on one clock).
+    pub latency_ms_p50: Option<f64>,
+    pub latency_ms_p99: Option<f64>,
+    pub latency_samples: usize,
+    pub topics: Vec<LiveTopic>,
+    /// Messages lagged or rejected over all topics.
+    pub lost: u64,
+}
+
+/// One live topic's counts.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveTopic {
+    pub topic: String,
+    pub received: u64,
+    pub decoded: u64,
+    pub rejected: u64,
+    pub lagged: u64,
+}
+
+/// What the loop counts while it runs (module doc).
+#[derive(Default)]
+pub struct RunStats {
+    pub frames: u64,
+    lost_frames: u64,
+    lost_s: f64,
+    pub lost_intervals: u64,
+    tracked_sum: usize,
+    tracked_min: Option<usize>,
+    score_sum: f64,
+    samples: u64,
+    error_sq_sum: f64,
+    error_max: f64,
+    last_error: f64,
+    pub distance_m: f64,
+    pub gimbal_travel_rad: f64,
+}
+
+impl RunStats {
+    /// A camera frame: `tracked` features, the VO lost or not, its error (m), the frame
+    /// period (s).
+    pub fn frame(&mut self, tracked: usize, lost: bool, error_m: f64, dt_s: f64) {
+        self.frames += 1;
+        if lost {
+            self.lost_frames += 1;
+            self.lost_s += dt_s;
+        }
+        self.tracked_sum += tracked;
+        self.tracked_min = Some(self.tracked_min.map_or(tracked, |m| m.min(tracked)));
+        self.error_sq_sum += error_m * error_m;
+        self.error_max = self.error_max.max(error_m);
+        self.last_error = error_m;
+    }
+
+    /// A controller sample's score S.
+    pub fn sample(&mut self, score: f64) {
+        self.samples += 1;
+        self.score_sum += score;
+    }
+
+    pub fn summary(&self, duration_s: f64, frames: u64) -> RailSummary {
+        let n = self.frames.max(1) as f64;
+        RailSummary {
+            duration_s,
+            frames,
+            tracking_lost_s: self.lost_s,
+            tracking_lost_intervals: self.lost_intervals,
+            tracked_features_mean: self.tracked_sum as f64 / n,
+            tracked_features_min: self.tracked_min.unwrap_or(0),
+            score_mean: self.score_sum / self.samples.max(1) as f64,
+            final_vo_error_m: self.last_error,
+            rms_vo_error_m: (self.error_sq_sum / n).sqrt(),
+            max_vo_error_m: self.error_max,
+            distance_m: self.distance_m,
+            gimbal_travel_rad: self.gimbal_travel_rad,
+            fault: None,
+            live: None,
+        }
+    }
+}
