@@ -1,10 +1,10 @@
 //! ROS message types and the plain structs gaze uses instead of them.
 //!
-//! [`generated`] is roslibrust's code for the `.msg` files vendored in `ros/msgs/` (build.rs runs
-//! the codegen); its MD5 sums are those of ROS 1, so ROS nodes accept the subscriptions.
-//! Nothing outside `perception::ros` needs those types: the bridge converts each message into
-//! [`ImuMessage`], [`ImageMessage`], [`OdometryMessage`] or [`FeatureCloud`] here, checking
-//! what gaze relies on (finite values, a valid stamp, a unit quaternion, mono8 images).
+//! The message types themselves are roslibrust's code in [`generated`], re-exported here by
+//! package. Nothing outside `perception::ros` needs those types: the bridge converts each
+//! message into [`ImuMessage`], [`ImageMessage`], [`OdometryMessage`] or [`FeatureCloud`]
+//! here, checking what gaze relies on (finite values, a valid stamp, a unit quaternion, mono8
+//! images).
 //!
 //! Units and frames: stamps in ns (`ros_stamp_ns` from the message header, `received_ns`
 //! from the run's clock at arrival), SI units everywhere (rad/s, m/s², m, m/s). Odometry
@@ -15,21 +15,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use super::cloud::{RovioFeature, decode_rovio_cloud};
 use super::error::MessageError;
-
-/// roslibrust's generated message types (std_msgs, geometry_msgs, sensor_msgs, nav_msgs).
-#[allow(
-    dead_code,
-    non_snake_case,
-    unused_imports,
-    clippy::all,
-    clippy::pedantic,
-    missing_docs
-)]
-pub mod generated {
-    include!(concat!(env!("OUT_DIR"), "/ros_msgs.rs"));
-}
-
-pub use generated::{geometry_msgs, nav_msgs, sensor_msgs, std_msgs};
+pub use super::generated::{self, geometry_msgs, nav_msgs, sensor_msgs, std_msgs};
 
 /// ROS time of a header stamp, ns since the epoch. ROS 1 time is `uint32 secs, uint32 nsecs`;
 /// the codegen types both as `i32`, so `secs` is read back as unsigned (valid past 2038) and
@@ -258,27 +244,6 @@ impl FeatureCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use roslibrust::RosMessageType;
-
-    #[test]
-    fn md5_sums_are_those_of_ros1() {
-        assert_eq!(
-            <sensor_msgs::Imu as RosMessageType>::DESCRIPTION.md5sum,
-            "6a62c6daae103f4ff57a132d6f95cec2"
-        );
-        assert_eq!(
-            <sensor_msgs::Image as RosMessageType>::DESCRIPTION.md5sum,
-            "060021388200f6f0f447d0fcd9c64743"
-        );
-        assert_eq!(
-            <sensor_msgs::PointCloud2 as RosMessageType>::DESCRIPTION.md5sum,
-            "1158d486dd51d683ce2f1be655c3c181"
-        );
-        assert_eq!(
-            <nav_msgs::Odometry as RosMessageType>::DESCRIPTION.md5sum,
-            "cd5e73d190d741a2f92e81eda573aca7"
-        );
-    }
 
     #[test]
     fn stamps_round_trip_and_reject_bad_nsecs() {

@@ -2,12 +2,13 @@
 //! (roslibrust, no rosbridge), decodes what arrives into plain Rust structs and hands them
 //! to gaze's synchronous control loop through a non-blocking [`RosBridge::drain`].
 //!
-//! Layout: [`messages`] holds the generated ROS message types and the plain structs the rest
-//! of gaze sees; [`cloud`] decodes ROVIO's `rovio/pcl` feature cloud (pure, bytes in, structs
-//! out); [`config`] is the `[ros]` configuration; [`backend`] is the seam between the bridge
-//! and a transport (ROS 1 `NodeHandle`, or any roslibrust `TopicProvider` such as the mock);
-//! [`bridge`] owns the tokio runtime on its own thread, the per-topic statistics, the
-//! watchdog and the recovery from publisher and master restarts.
+//! Layout: [`generated`] is roslibrust's code for the ROS message types; [`messages`]
+//! re-exports them and holds the plain structs the rest of gaze sees; [`cloud`] decodes
+//! ROVIO's `rovio/pcl` feature cloud (pure, bytes in, structs out); [`config`] is the `[ros]`
+//! configuration; [`backend`] is the seam between the bridge and a transport (ROS 1
+//! `NodeHandle`, or any roslibrust `TopicProvider` such as the mock); [`bridge`] owns the
+//! tokio runtime on its own thread, the per-topic statistics, the watchdog and the recovery
+//! from publisher and master restarts.
 //!
 //! Invariants: no message from the network can panic the bridge or stop it; a bad message is
 //! counted and dropped, a lagging consumer is counted, never silent. Time stamps on received
@@ -18,6 +19,7 @@ pub mod bridge;
 pub mod cloud;
 pub mod config;
 pub mod error;
+pub mod generated;
 mod master;
 pub mod messages;
 
