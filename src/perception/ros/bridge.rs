@@ -1,7 +1,8 @@
 //! The bridge: a tokio runtime on its own thread ("gaze-ros") subscribes to the IMU, the two
 //! cameras, ROVIO's odometry and feature cloud, converts every message into the plain structs
-//! of [`super::messages`] and queues it for gaze's synchronous control loop, which takes what
-//! has arrived with [`RosBridge::drain`] (never blocks).
+//! of [`super::messages`] (the feature cloud into [`super::cloud::FeatureCloud`]) and queues it
+//! for gaze's synchronous control loop, which takes what has arrived with
+//! [`RosBridge::drain`] (never blocks).
 //!
 //! Invariants:
 //! * `received_ns` is the run's clock (passed in) read when the message came out of the
@@ -29,12 +30,11 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use super::backend::{Delivery, TopicBackend};
+use super::cloud::FeatureCloud;
 use super::config::RosConfig;
 use super::error::{MessageError, RosError};
 use super::master::{MasterAddress, ProbeError, master_pid};
-use super::messages::{
-    FeatureCloud, ImageMessage, ImuMessage, OdometryMessage, nav_msgs, sensor_msgs,
-};
+use super::messages::{ImageMessage, ImuMessage, OdometryMessage, nav_msgs, sensor_msgs};
 
 /// The run's clock, ns. Called from the bridge thread for every message.
 pub type Clock = Arc<dyn Fn() -> u64 + Send + Sync>;

@@ -1,5 +1,6 @@
-//! Decoding of ROVIO's feature cloud, `rovio/pcl` (sensor_msgs/PointCloud2). Pure: a message
-//! in, features out.
+//! Decoding of ROVIO's feature cloud, `rovio/pcl` (sensor_msgs/PointCloud2), into the
+//! [`FeatureCloud`] the bridge hands on. Pure: a message in, features out. Builds on
+//! `messages` (the generated type, the stamp conversion); `messages` never imports this.
 //!
 //! ROVIO (`RovioNode.hpp`) publishes one point per filter slot (width = its maximum feature
 //! count, 25 by default, height 1) with 18 fields of 4 bytes in this order:
@@ -20,7 +21,7 @@
 use nalgebra::{Matrix3, Unit, UnitVector3, Vector3};
 
 use super::error::MessageError;
-use super::messages::sensor_msgs;
+use super::messages::{sensor_msgs, stamp_ns};
 
 /// sensor_msgs/PointField datatypes.
 const INT8: u8 = 1;
@@ -119,6 +120,38 @@ pub struct DecodedCloud {
     /// Slots with an id ≥ 0 but NaN / infinite values, a negative camera or distance, or a
     /// bearing that is not a unit vector: skipped.
     pub invalid_slots: usize,
+}
+
+/// ROVIO's tracked features at one filter update (`rovio/pcl`), valid slots only.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureCloud {
+    pub ros_stamp_ns: u64,
+    pub received_ns: u64,
+    pub features: Vec<RovioFeature>,
+    /// Slots of the cloud (ROVIO: its maximum feature count, 25 by default).
+    pub slots: usize,
+    /// Empty slots (id < 0).
+    pub empty_slots: usize,
+    /// Slots with an id ≥ 0 but NaN / infinite or degenerate values, skipped.
+    pub invalid_slots: usize,
+}
+
+impl FeatureCloud {
+    pub fn from_ros(
+        msg: &sensor_msgs::PointCloud2,
+        received_ns: u64,
+    ) -> Result<FeatureCloud, MessageError> {
+        let ros_stamp_ns = stamp_ns(&msg.header.stamp)?;
+        let decoded = decode_rovio_cloud(msg)?;
+        Ok(FeatureCloud {
+            ros_stamp_ns,
+            received_ns,
+            features: decoded.features,
+            slots: decoded.slots,
+            empty_slots: decoded.empty_slots,
+            invalid_slots: decoded.invalid_slots,
+        })
+    }
 }
 
 #[derive(Clone, Copy, Debug)]

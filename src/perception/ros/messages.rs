@@ -1,10 +1,11 @@
-//! ROS message types and the plain structs gaze uses instead of them.
+//! The plain structs gaze uses instead of the ROS message types, and their conversions.
 //!
 //! The message types themselves are roslibrust's code in [`generated`], re-exported here by
 //! package. Nothing outside `perception::ros` needs those types: the bridge converts each
-//! message into [`ImuMessage`], [`ImageMessage`], [`OdometryMessage`] or [`FeatureCloud`]
-//! here, checking what gaze relies on (finite values, a valid stamp, a unit quaternion, mono8
-//! images).
+//! message into [`ImuMessage`], [`ImageMessage`] or [`OdometryMessage`] here (and the feature
+//! cloud into `cloud::FeatureCloud`, which builds on [`stamp_ns`]), checking what gaze relies
+//! on (finite values, a valid stamp, a unit quaternion, mono8 images). This file imports
+//! only `error` and `generated`: `cloud` imports it, never the reverse.
 //!
 //! Units and frames: stamps in ns (`ros_stamp_ns` from the message header, `received_ns`
 //! from the run's clock at arrival), SI units everywhere (rad/s, m/s², m, m/s). Odometry
@@ -13,7 +14,6 @@
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use super::cloud::{RovioFeature, decode_rovio_cloud};
 use super::error::MessageError;
 pub use super::generated::{self, geometry_msgs, nav_msgs, sensor_msgs, std_msgs};
 
@@ -205,38 +205,6 @@ impl OdometryMessage {
             twist_covariance: msg.twist.covariance,
             frame_id: msg.header.frame_id,
             child_frame_id: msg.child_frame_id,
-        })
-    }
-}
-
-/// ROVIO's tracked features at one filter update (`rovio/pcl`), valid slots only.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FeatureCloud {
-    pub ros_stamp_ns: u64,
-    pub received_ns: u64,
-    pub features: Vec<RovioFeature>,
-    /// Slots of the cloud (ROVIO: its maximum feature count, 25 by default).
-    pub slots: usize,
-    /// Empty slots (id < 0).
-    pub empty_slots: usize,
-    /// Slots with an id ≥ 0 but NaN / infinite or degenerate values, skipped.
-    pub invalid_slots: usize,
-}
-
-impl FeatureCloud {
-    pub fn from_ros(
-        msg: &sensor_msgs::PointCloud2,
-        received_ns: u64,
-    ) -> Result<FeatureCloud, MessageError> {
-        let ros_stamp_ns = stamp_ns(&msg.header.stamp)?;
-        let decoded = decode_rovio_cloud(msg)?;
-        Ok(FeatureCloud {
-            ros_stamp_ns,
-            received_ns,
-            features: decoded.features,
-            slots: decoded.slots,
-            empty_slots: decoded.empty_slots,
-            invalid_slots: decoded.invalid_slots,
         })
     }
 }

@@ -3,8 +3,9 @@
 //! to gaze's synchronous control loop through a non-blocking [`RosBridge::drain`].
 //!
 //! Layout: [`generated`] is roslibrust's code for the ROS message types; [`messages`]
-//! re-exports them and holds the plain structs the rest of gaze sees; [`cloud`] decodes
-//! ROVIO's `rovio/pcl` feature cloud (pure, bytes in, structs out); [`config`] is the `[ros]`
+//! re-exports them and holds the plain structs the rest of gaze sees (IMU, image, odometry);
+//! [`cloud`] decodes ROVIO's `rovio/pcl` feature cloud into a [`FeatureCloud`] (pure, bytes
+//! in, structs out; it imports `messages`, never the reverse); [`config`] is the `[ros]`
 //! configuration; [`backend`] is the seam between the bridge and a transport (ROS 1
 //! `NodeHandle`, or any roslibrust `TopicProvider` such as the mock); [`bridge`] owns the
 //! tokio runtime on its own thread, the per-topic statistics, the watchdog and the recovery
@@ -25,7 +26,7 @@ pub mod messages;
 
 pub use backend::{Delivery, ProviderBackend, TopicBackend};
 pub use bridge::{BridgeStats, Clock, Incoming, RosBridge, TopicKind, TopicStats};
-pub use cloud::{RovioFeature, RovioStatus, decode_rovio_cloud};
+pub use cloud::{FeatureCloud, RovioFeature, RovioStatus, decode_rovio_cloud};
 pub use config::{RosConfig, RosQueues, RosTopics};
 pub use error::{MessageError, RosError};
-pub use messages::{FeatureCloud, ImageMessage, ImuMessage, OdometryMessage};
+pub use messages::{ImageMessage, ImuMessage, OdometryMessage};
