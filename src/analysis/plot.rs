@@ -824,26 +824,15 @@ fn line_style(line: &Line) -> (RGBAColor, u32) {
     }
 }
 
+/// One panel: its caption, the chart frame and mesh, the bands, the lines,
+/// the "no data" note and the legend, in that order (see the module note).
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     prep: &PreparedPanel,
     y_label_area: u32,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let panel = prep.panel;
-    // The caption is drawn by hand rather than by ChartBuilder::caption so
-    // that the chart can be built twice (to measure the plot area for the
-    // legend headroom) without drawing the title twice.
-    let area = if panel.title.is_empty() {
-        area.clone()
-    } else {
-        let (caption, rest) = area.split_vertically(PANEL_CAPTION_STRIP_PX);
-        let style = TextStyle::from(font(PANEL_TITLE_PX))
-            .color(&BLACK)
-            .pos(Pos::new(HPos::Center, VPos::Center));
-        let (w, h) = caption.dim_in_pixel();
-        caption.draw_text(&panel.title, &style, (w as i32 / 2, h as i32 / 2 + 4))?;
-        rest
-    };
+    let area = draw_caption(area, &panel.title)?;
 
     let visible: Vec<bool> = prep.runs.iter().map(|r| !r.is_empty()).collect();
     let entries = legend_entries(panel, &visible);
@@ -859,6 +848,62 @@ fn draw_panel<DB: DrawingBackend>(
     }
 
     let mut chart = build_chart(&area, (x0, x1), (y0, y1), y_label_area)?;
+    draw_mesh(&mut chart, panel, (x0, x1), (y0, y1))?;
+
+    // Bands first so every line is drawn over them.
+    let band_fill = panel.band_color.to_plotters().mix(BAND_ALPHA).filled();
+    chart.draw_series(panel.bands.iter().filter_map(|b| {
+        let (lo, hi) = (b.start.min(b.end), b.start.max(b.end));
+        let (lo, hi) = (lo.max(x0), hi.min(x1));
+        (lo < hi).then(|| Rectangle::new([(lo, y0), (hi, y1)], band_fill))
+    }))?;
+
+    draw_lines(&chart, prep)?;
+
+    if !prep.has_data {
+        let style = TextStyle::from(font(NO_DATA_PX))
+            .color(&RGBColor(0x77, 0x77, 0x77))
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        chart.plotting_area().draw(&Text::new(
+            "no data",
+            ((x0 + x1) / 2.0, (y0 + y1) / 2.0),
+            style,
+        ))?;
+    }
+
+    if entries.is_empty() {
+        return Ok(());
+    }
+    draw_legend(&mut chart, panel, &entries, band_fill)
+}
+
+/// Draws a non-empty panel title in a strip at the top of `area` and
+/// returns the rest. The caption is drawn by hand rather than by
+/// ChartBuilder::caption so that the chart can be built twice (to measure
+/// the plot area for the legend headroom) without drawing the title twice.
+fn draw_caption<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+) -> Result<DrawingArea<DB, Shift>, DrawingAreaErrorKind<DB::ErrorType>> {
+    if title.is_empty() {
+        return Ok(area.clone());
+    }
+    let (caption, rest) = area.split_vertically(PANEL_CAPTION_STRIP_PX);
+    let style = TextStyle::from(font(PANEL_TITLE_PX))
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    let (w, h) = caption.dim_in_pixel();
+    caption.draw_text(title, &style, (w as i32 / 2, h as i32 / 2 + 4))?;
+    Ok(rest)
+}
+
+/// The axes, their descriptions, tick labels and the major grid.
+fn draw_mesh<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    panel: &Panel,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let x_dec = tick_decimals(x1 - x0, MAX_X_TICKS);
     let y_dec = tick_decimals(y1 - y0, MAX_Y_TICKS);
     let x_fmt = |v: &f64| format_tick(*v, x_dec);
@@ -877,17 +922,17 @@ fn draw_panel<DB: DrawingBackend>(
         // Major grid only: a minor grid made dense data hard to read.
         .light_line_style(TRANSPARENT)
         .axis_style(RGBColor(0x55, 0x55, 0x55))
-        .draw()?;
+        .draw()
+}
 
-    // Bands first so every line is drawn over them.
-    let band_fill = panel.band_color.to_plotters().mix(BAND_ALPHA).filled();
-    chart.draw_series(panel.bands.iter().filter_map(|b| {
-        let (lo, hi) = (b.start.min(b.end), b.start.max(b.end));
-        let (lo, hi) = (lo.max(x0), hi.min(x1));
-        (lo < hi).then(|| Rectangle::new([(lo, y0), (hi, y1)], band_fill))
-    }))?;
-
-    // Lines are drawn in pixel space on the bare plot area (see `brush`).
+/// The panel's lines in [`draw_order`], drawn in pixel space on the bare
+/// plot area (see `brush`): dashed lines cut by [`dash_pieces`], isolated
+/// samples as dots.
+fn draw_lines<DB: DrawingBackend>(
+    chart: &Chart<'_, DB>,
+    prep: &PreparedPanel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let panel = prep.panel;
     let plot = chart.plotting_area().strip_coord_spec();
     let base = plot.get_base_pixel();
     let to_px = |p: &(f64, f64)| {
@@ -923,24 +968,20 @@ fn draw_panel<DB: DrawingBackend>(
             }
         }
     }
+    Ok(())
+}
 
-    if !prep.has_data {
-        let style = TextStyle::from(font(NO_DATA_PX))
-            .color(&RGBColor(0x77, 0x77, 0x77))
-            .pos(Pos::new(HPos::Center, VPos::Center));
-        chart.plotting_area().draw(&Text::new(
-            "no data",
-            ((x0 + x1) / 2.0, (y0 + y1) / 2.0),
-            style,
-        ))?;
-    }
-
-    if entries.is_empty() {
-        return Ok(());
-    }
+/// The legend box in the upper right, one row per [`legend_entries`] item:
+/// a line swatch (dashed lines with a gap) or the band colour.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    panel: &Panel,
+    entries: &[(&str, Option<usize>)],
+    band_fill: ShapeStyle,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     // The legend is built from series annotations; empty series carry them
     // because the lines themselves were drawn outside the series API.
-    for &(label, line) in &entries {
+    for &(label, line) in entries {
         let anno = chart.draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?;
         anno.label(label);
         match line {
