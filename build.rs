@@ -9,20 +9,29 @@ use std::process::Command;
 
 fn main() {
     generate_ros_messages();
-    // `.git/logs/HEAD` grows on every commit and checkout: rebuild the revision then.
-    println!("cargo:rerun-if-changed=.git/logs/HEAD");
-    println!("cargo:rerun-if-changed=.git/HEAD");
-    let revision = Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
+    // The HEAD log grows on every commit and checkout: rebuild the revision then. Asked of
+    // git rather than assumed at `.git/`: in a worktree `.git` is a file, and a path that
+    // never exists would make cargo rerun this script, and rebuild gaze, every time.
+    for name in ["logs/HEAD", "HEAD"] {
+        if let Some(path) = git(&["rev-parse", "--git-path", name]) {
+            println!("cargo:rerun-if-changed={path}");
+        }
+    }
+    if let Some(revision) = git(&["rev-parse", "--short=12", "HEAD"]) {
+        println!("cargo:rustc-env=GAZE_GIT_REVISION={revision}");
+    }
+}
+
+/// What `git ARGS` prints, trimmed; `None` outside a checkout or without git.
+fn git(args: &[&str]) -> Option<String> {
+    Command::new("git")
+        .args(args)
         .output()
         .ok()
         .filter(|o| o.status.success())
         .and_then(|o| String::from_utf8(o.stdout).ok())
         .map(|s| s.trim().to_string())
-        .filter(|s| !s.is_empty());
-    if let Some(revision) = revision {
-        println!("cargo:rustc-env=GAZE_GIT_REVISION={revision}");
-    }
+        .filter(|s| !s.is_empty())
 }
 
 fn generate_ros_messages() {

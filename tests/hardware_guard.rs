@@ -16,7 +16,7 @@ use gaze::record::RecordError;
 use gaze::record::messages::{EventKind, ServoStatus};
 use gaze::rig::emulator::Emulator;
 use gaze::rig::emulator::pty::PtyEmulator;
-use gaze::rig::hardware::{Connection, DynamixelRig, RealClock};
+use gaze::rig::hardware::{DynamixelRig, RealClock, RunControl};
 use nalgebra::Vector3;
 
 fn experiment() -> RailExperiment {
@@ -33,7 +33,7 @@ fn start(exp: &RailExperiment) -> (PtyEmulator, DynamixelRig) {
         pty.path(),
         &exp.profile,
         exp.controller.initial_angles_rad,
-        Connection {
+        RunControl {
             clock: Box::new(RealClock::new()),
             stop: Arc::new(AtomicBool::new(false)),
         },

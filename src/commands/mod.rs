@@ -108,12 +108,17 @@ pub(crate) fn start_servos(
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("cannot install the signal handlers")?;
     }
-    let conn = crate::rig::hardware::Connection {
+    let control = crate::rig::hardware::RunControl {
         clock: Box::new(crate::rig::hardware::RealClock::new()),
         stop,
     };
-    match crate::rig::hardware::DynamixelRig::connect(bus, port, profile, initial_angles_rad, conn)
-    {
+    match crate::rig::hardware::DynamixelRig::connect(
+        bus,
+        port,
+        profile,
+        initial_angles_rad,
+        control,
+    ) {
         Ok(rig) => {
             eprintln!(
                 "gaze: servos started on {} at {} bps",

@@ -284,8 +284,9 @@ pub fn loop_jitter(tick_times_ns: &[u64], nominal_ns: u64) -> LoopJitter {
     }
 }
 
-/// Options of a hardware run beyond the profile.
-pub struct Connection {
+/// What a hardware run is given beyond the profile: the clock it keeps real time by, and
+/// the flag a signal handler sets to stop it.
+pub struct RunControl {
     pub clock: Box<dyn Clock>,
     /// Set (by a signal handler) to end the run early as a fault.
     pub stop: Arc<AtomicBool>,
@@ -322,7 +323,8 @@ pub struct DynamixelRig {
     frame_period_ns: u64,
 }
 
-fn setup<T>(
+/// Names a failed start-up step by its servo and what was being done.
+fn startup_step<T>(
     s: &Servo,
     step: &'static str,
     r: Result<T, DynamixelError>,
@@ -381,7 +383,7 @@ impl DynamixelRig {
         port: &Path,
         profile: &RigProfile,
         initial_angles_rad: [f64; 2],
-        conn: Connection,
+        control: RunControl,
     ) -> Result<DynamixelRig, HardwareError> {
         let rail = profile.rail.ok_or(HardwareError::NotARailRig)?;
         let find = |role: ServoRole| {
@@ -418,7 +420,7 @@ impl DynamixelRig {
                 });
             }
             if reply.alert {
-                let bits = setup(
+                let bits = startup_step(
                     s,
                     "reading hardware error status",
                     bus.read_register(s.id, s.table, "hardware_error_status"),
@@ -446,7 +448,7 @@ impl DynamixelRig {
         };
         for s in servos.iter_mut() {
             let bus = guard.bus();
-            setup(
+            startup_step(
                 s,
                 "torque off",
                 bus.write_register(s.id, s.table, "torque_enable", 0),
@@ -456,18 +458,18 @@ impl DynamixelRig {
             } else {
                 POSITION_MODE
             };
-            setup(
+            startup_step(
                 s,
                 "operating mode",
                 bus.write_register(s.id, s.table, "operating_mode", mode),
             )?;
-            let velocity_limit = setup(
+            let velocity_limit = startup_step(
                 s,
                 "reading velocity limit",
                 bus.read_register(s.id, s.table, "velocity_limit"),
             )?;
             if s.table.senses_current() {
-                let raw = setup(
+                let raw = startup_step(
                     s,
                     "reading current limit",
                     bus.read_register(s.id, s.table, "current_limit"),
@@ -479,7 +481,7 @@ impl DynamixelRig {
                     .filter(|ma| *ma > 0.0);
             }
             if s.role == ServoRole::Belt {
-                setup(
+                startup_step(
                     s,
                     "belt goal velocity 0",
                     bus.write_register(s.id, s.table, "goal_velocity", 0),
@@ -494,26 +496,26 @@ impl DynamixelRig {
                 a.min(b).clamp(reg_min, reg_max),
                 a.max(b).clamp(reg_min, reg_max),
             ];
-            setup(
+            startup_step(
                 s,
                 "min position limit",
                 bus.write_register(s.id, s.table, "min_position_limit", s.limits_ticks[0]),
             )?;
-            setup(
+            startup_step(
                 s,
                 "max position limit",
                 bus.write_register(s.id, s.table, "max_position_limit", s.limits_ticks[1]),
             )?;
             let pv = (s.velocity_units(profile.servo_max_speed_rad_s).round() as i64)
                 .clamp(1, velocity_limit.max(1));
-            setup(
+            startup_step(
                 s,
                 "profile velocity",
                 bus.write_register(s.id, s.table, "profile_velocity", pv),
             )?;
         }
         for s in &servos {
-            setup(
+            startup_step(
                 s,
                 "torque on",
                 guard
@@ -529,8 +531,8 @@ impl DynamixelRig {
             guard,
             servos,
             joint_servo,
-            clock: conn.clock,
-            stop: conn.stop,
+            clock: control.clock,
+            stop: control.stop,
             missed_limit: bus_spec.missed_replies,
             rail_limits_m: rail.rail_limits_m,
             metres_per_tick: rail.belt.metres_per_tick(),
