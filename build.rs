@@ -2,12 +2,13 @@
 //! `GAZE_GIT_REVISION`, so that every recording says exactly which code made it (outside a
 //! checkout, or without git, the variable is simply not set); and generates the ROS 1
 //! message types from the `.msg` files vendored in `ros/msgs/` (roslibrust's codegen), so
-//! that building needs no ROS installation. The `_without_ros_package_path` variant keeps
+//! that building needs no ROS installation (only with the `ros` feature, on by default). The `_without_ros_package_path` variant keeps
 //! whatever ROS_PACKAGE_PATH the environment has out of the build.
 
 use std::process::Command;
 
 fn main() {
+    #[cfg(feature = "ros")]
     generate_ros_messages();
     // The HEAD log grows on every commit and checkout: rebuild the revision then. Asked of
     // git rather than assumed at `.git/`: in a worktree `.git` is a file, and a path that
@@ -34,6 +35,7 @@ fn git(args: &[&str]) -> Option<String> {
         .filter(|s| !s.is_empty())
 }
 
+#[cfg(feature = "ros")]
 fn generate_ros_messages() {
     let manifest = std::path::PathBuf::from(
         std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"),

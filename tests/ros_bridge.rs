@@ -5,6 +5,8 @@
 //! Each test starts its own master on a free port. The tests that measure rates take a lock
 //! so that they do not share the 2 cores with each other; rate bounds are ≥ 90 % of nominal
 //! over a window, and measured numbers are printed (`cargo test -- --nocapture`).
+// The bridge is the `ros` feature (on by default).
+#![cfg(feature = "ros")]
 
 mod ros;
 

@@ -3,6 +3,8 @@
 //! started here and stopped by its PID. The gaze follows the published features, the
 //! recording holds every live topic at its rate, a publisher killed and restarted mid-run
 //! holds the gaze and resumes it, and an unreachable master is exit 2 with nothing moved.
+// The bridge is the `ros` feature (on by default).
+#![cfg(feature = "ros")]
 
 mod common;
 mod ros;

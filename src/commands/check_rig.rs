@@ -6,7 +6,9 @@
 //! profile that does not match the bus.
 
 use std::path::PathBuf;
+#[cfg(feature = "ros")]
 use std::sync::Arc;
+#[cfg(feature = "ros")]
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
@@ -15,7 +17,9 @@ use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::config::load_profile;
+#[cfg(feature = "ros")]
 use crate::perception::imu::GyroIntegrator;
+#[cfg(feature = "ros")]
 use crate::perception::ros::{Incoming, RosBridge};
 use crate::rig::check::{CheckOptions, MoveCheck, RotationSense, check_rig_with};
 
@@ -49,14 +53,58 @@ pub struct Args {
 }
 
 /// How long `--ros` waits for the first IMU sample before moving anything.
+#[cfg(feature = "ros")]
 const IMU_WAIT: Duration = Duration::from_secs(10);
 
+/// The live IMU of `--ros`, subscribed and delivering, before anything moves.
+#[cfg(feature = "ros")]
+fn live_imu(args: &Args, profile: &crate::profile::RigProfile) -> anyhow::Result<BridgeImu> {
+    let mut config = super::ros_config(profile, args.ros_master.as_deref());
+    config.images = false;
+    let origin = Instant::now();
+    let clock: crate::perception::ros::Clock = Arc::new(move || origin.elapsed().as_nanos() as u64);
+    let bridge = RosBridge::connect(config, clock)
+        .map_err(|e| UsageError(format!("{}: --ros: {e}", args.profile.display())))?;
+    let topic = profile.ros.topics.imu.clone();
+    let mut imu = BridgeImu {
+        bridge,
+        gyro: GyroIntegrator::default(),
+    };
+    if !imu.wait_for_samples(IMU_WAIT) {
+        anyhow::bail!(
+            "--ros: no messages on {topic} within {} s (is the VI-sensor driver running?)",
+            IMU_WAIT.as_secs()
+        );
+    }
+    Ok(imu)
+}
+
+#[cfg(not(feature = "ros"))]
+type BridgeImu = super::NoRosBridge;
+
+#[cfg(not(feature = "ros"))]
+fn live_imu(_args: &Args, _profile: &crate::profile::RigProfile) -> anyhow::Result<BridgeImu> {
+    Err(super::NoRosBridge::usage_error("--ros"))
+}
+
+#[cfg(not(feature = "ros"))]
+impl RotationSense for super::NoRosBridge {
+    fn start(&mut self) {
+        match *self {}
+    }
+    fn rotation(&mut self) -> (Vector3<f64>, usize) {
+        match *self {}
+    }
+}
+
 /// The live IMU as a [`RotationSense`]: the gyro integrated between its samples' stamps.
+#[cfg(feature = "ros")]
 struct BridgeImu {
     bridge: RosBridge,
     gyro: GyroIntegrator,
 }
 
+#[cfg(feature = "ros")]
 impl BridgeImu {
     fn take(&mut self) -> Vec<(u64, Vector3<f64>)> {
         self.bridge
@@ -70,6 +118,7 @@ impl BridgeImu {
     }
 }
 
+#[cfg(feature = "ros")]
 impl BridgeImu {
     /// Waits until IMU samples arrive (a ROS connection takes a second or so to set up), so
     /// that no move is checked against a half-integrated IMU.
@@ -85,6 +134,7 @@ impl BridgeImu {
     }
 }
 
+#[cfg(feature = "ros")]
 impl RotationSense for BridgeImu {
     fn start(&mut self) {
         let _ = self.take();
@@ -124,25 +174,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     // The IMU connects before anything moves: an unreachable master is bad input.
     let mut imu = if args.ros {
-        let mut config = super::ros_config(&profile, args.ros_master.as_deref());
-        config.images = false;
-        let origin = Instant::now();
-        let clock: crate::perception::ros::Clock =
-            Arc::new(move || origin.elapsed().as_nanos() as u64);
-        let bridge = RosBridge::connect(config, clock)
-            .map_err(|e| UsageError(format!("{}: --ros: {e}", args.profile.display())))?;
-        let topic = profile.ros.topics.imu.clone();
-        let mut imu = BridgeImu {
-            bridge,
-            gyro: GyroIntegrator::default(),
-        };
-        if !imu.wait_for_samples(IMU_WAIT) {
-            anyhow::bail!(
-                "--ros: no messages on {topic} within {} s (is the VI-sensor driver running?)",
-                IMU_WAIT.as_secs()
-            );
-        }
-        Some(imu)
+        Some(live_imu(&args, &profile)?)
     } else {
         None
     };

@@ -139,6 +139,7 @@ pub(crate) fn start_servos(
 
 /// The profile's `[ros]` settings with the master every ROS tool would use: `flag`
 /// (`--ros-master`), else $ROS_MASTER_URI, else the profile's.
+#[cfg(feature = "ros")]
 pub(crate) fn ros_config(
     profile: &crate::profile::RigProfile,
     flag: Option<&str>,
@@ -150,6 +151,39 @@ pub(crate) fn ros_config(
         config.master_uri = uri;
     }
     config
+}
+
+/// Stands in for live perception in a build without the `ros` feature: it has no values, so
+/// the code that would use one compiles and never runs.
+#[cfg(not(feature = "ros"))]
+pub enum NoRosBridge {}
+
+#[cfg(not(feature = "ros"))]
+impl NoRosBridge {
+    /// `flag` asked for the bridge this build does not have (exit 2).
+    pub fn usage_error(flag: &str) -> anyhow::Error {
+        UsageError(format!(
+            "{flag}: this gaze was built without the ROS bridge (the `ros` cargo feature, \
+             on by default; build with it to use a live rig)"
+        ))
+        .into()
+    }
+}
+
+#[cfg(not(feature = "ros"))]
+impl crate::experiment::perception::Perception for NoRosBridge {
+    fn frame(
+        &mut self,
+        _t_ns: u64,
+        _index: u64,
+        _world_from_cam0: &nalgebra::Isometry3<f64>,
+        _sink: &mut dyn crate::experiment::sink::RunSink,
+    ) -> Result<
+        crate::experiment::perception::PerceivedFrame,
+        crate::experiment::run::ExperimentError,
+    > {
+        match *self {}
+    }
 }
 
 /// A command-line request that cannot be honoured as given (exit code 2).

@@ -359,13 +359,20 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Success)
 }
 
+/// Live perception (`--ros`), or in a build without the ROS bridge a type with no values.
+#[cfg(feature = "ros")]
+type LivePerception = crate::experiment::live::LivePerception;
+#[cfg(not(feature = "ros"))]
+type LivePerception = super::NoRosBridge;
+
 /// Connects live perception (`--ros`): the master from `--ros-master`, else
 /// $ROS_MASTER_URI, else the profile's `ros.master_uri`. A master that cannot be reached is
 /// exit 2, before anything moves.
+#[cfg(feature = "ros")]
 fn live_perception(
     args: &Args,
     exp: &crate::experiment::RailExperiment,
-) -> anyhow::Result<crate::experiment::live::LivePerception> {
+) -> anyhow::Result<LivePerception> {
     let config = super::ros_config(&exp.profile, args.ros_master.as_deref());
     let master = config.master_uri.clone();
     eprintln!("gaze: connecting to the ROS master at {master}");
@@ -385,6 +392,14 @@ fn live_perception(
                 exp.profile.path.display()
             )))
         })
+}
+
+#[cfg(not(feature = "ros"))]
+fn live_perception(
+    _args: &Args,
+    _exp: &crate::experiment::RailExperiment,
+) -> anyhow::Result<LivePerception> {
+    Err(super::NoRosBridge::usage_error("--ros"))
 }
 
 /// The rig of a rail run: simulated, or the Dynamixel servos at `--port` (with Ctrl-C and

@@ -9,6 +9,7 @@
 //! [`RunSink`](sink::RunSink) its output goes to (the recording, [`recording`]) and its
 //! [`summary`]; the belt's [`motion`] plan.
 
+#[cfg(feature = "ros")]
 pub mod live;
 pub mod motion;
 pub mod perception;
