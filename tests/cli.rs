@@ -324,4 +324,11 @@ fn usage_errors_exit_2() {
         Some(2)
     );
     assert_eq!(gaze(&["frobnicate"]).status.code(), Some(2));
+    // A pace that no clock can keep (it panicked in the time conversion, exit 101) or that
+    // is no pace at all.
+    for pace in ["1e-308", "0", "-1", "inf", "1e9"] {
+        let out = gaze(&["run", &seed("beta-on.toml"), &format!("--pace={pace}")]);
+        assert_eq!(out.status.code(), Some(2), "--pace {pace}: {}", stderr(&out));
+        assert!(stderr(&out).contains("--pace"), "{}", stderr(&out));
+    }
 }

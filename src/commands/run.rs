@@ -130,14 +130,23 @@ fn replay(path: &Path, json_out: bool) -> anyhow::Result<Outcome> {
     )
 }
 
+/// The slowest and fastest `--pace`, × real time.
+const PACE_MIN: f64 = 1e-3;
+const PACE_MAX: f64 = 1e6;
+
 pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if let Some(path) = &args.replay {
         return replay(path, args.json);
     }
+    // A pace below 1/1000 of real time turns the rail run's minute into 16 hours, and one
+    // above a million is faster than any run goes: both are typos, not requests.
     if let Some(pace) = args.pace
-        && !(pace.is_finite() && pace > 0.0)
+        && !(pace.is_finite() && (PACE_MIN..=PACE_MAX).contains(&pace))
     {
-        return Err(UsageError(format!("--pace {pace}: must be a positive number")).into());
+        let message = format!(
+            "--pace {pace}: must be a multiple of real time between {PACE_MIN} and {PACE_MAX}"
+        );
+        return Err(UsageError(message).into());
     }
     let text = std::fs::read_to_string(args.experiment()).unwrap_or_default();
     if crate::config::is_rail_experiment(&text) {

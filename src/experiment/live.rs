@@ -13,17 +13,20 @@
 //!   starts at the true pose). `cam0 = imu · imu_from_cam0` (profile `[live]`).
 //! - Images and IMU go to the recording as they arrive, stamped on the run's clock (the
 //!   arrival time), the ROS stamp kept in the message header.
-//! - Watchdog: once features have arrived, when no feature cloud has come for `watchdog_s`, the loop holds the gaze
-//!   (`on_stale = "hold"`: the virtual model stops and the last goals stay) or stops the run
-//!   (`"stop"`); either way an `/events` entry says so, and another when the stream is back.
+//! - Watchdog: once features have arrived, when no feature cloud has come for
+//!   `watchdog_s`, the loop holds the gaze (`on_stale = "hold"`: the virtual model stops and
+//!   the last goals stay) or stops the run (`"stop"`); either way an `/events` entry says
+//!   so, and another when the stream is back.
+//! - Latency: from a perceived cloud's ROS stamp to the first goal write after it, on the
+//!   wall clock the command hands in (publisher and gaze on one clock).
 //!
-//! Time: the bridge stamps arrivals with a monotonic clock started at connect; the first
-//! [`LivePerception::poll`] ties it to the run's time, so `received_ns` maps to the run's ns.
+//! Time: the bridge stamps arrivals with the monotonic clock the command hands in; the first
+//! poll ties it to the run's time, so `received_ns` maps to the run's ns. This module reads
+//! no clock itself.
 
 use nalgebra::Isometry3;
 
-use super::perception::StreamChange;
-use super::perception::{PerceivedFrame, Perception};
+use super::perception::{PerceivedFrame, Perception, StreamChange};
 use super::run::ExperimentError;
 use super::sink::{CameraImage, RunSink};
 use super::summary::{LiveSummary, LiveTopic};

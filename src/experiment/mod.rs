@@ -2,8 +2,8 @@
 //! and back while the gaze controller steers the pan-tilt unit, the tracker follows the
 //! scene's features and the stereo VO estimates the camera's motion; everything is recorded.
 //!
-//! This room holds the experiment's validated configuration, the [`Rig`] interface, and
-//! the control loop ([`run`]) that the simulated and real rigs share: its [`schedule`] and
+//! This room holds the experiment's validated configuration and the control loop ([`run`])
+//! that every [`Rig`](crate::rig::Rig) shares: its [`schedule`] and
 //! gaze step (which [`replay`] steps too), the [`Perception`](perception::Perception) it
 //! perceives through (simulated in [`perception`], live in [`live`]), the
 //! [`RunSink`](sink::RunSink) its output goes to (the recording, [`recording`]) and its

@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use super::RailExperiment;
 use super::run::ExperimentError;
 use super::schedule::Schedule;
+use super::sink::{CameraImage, RunSink};
 use super::summary::LiveSummary;
 use crate::perception::camera::StereoCamera;
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
@@ -35,8 +36,6 @@ use crate::profile::OnStale;
 use crate::record::RecordError;
 use crate::record::messages::EventKind;
 use crate::scene::Scene;
-
-pub use super::sink::{CameraImage, RunSink};
 
 /// A change of a live feature stream's health, for an `/events` entry.
 #[derive(Clone, Debug, PartialEq)]

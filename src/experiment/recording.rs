@@ -1,11 +1,13 @@
 //! The rail experiment's recording: every topic of DESIGN.md §5 at its native rate.
 //!
-//! Per camera frame (20 Hz): both images (as the perception renders or receives them,
-//! unless images are off), the calibration, the tracked features with the controller's per-feature terms, the VO
-//! pose and status. Per control tick (20 Hz): the three servo statuses and the rail command.
-//! Per IMU sample (200 Hz): `/imu0`. At the state rate (100 Hz by default): `/gaze/state`,
-//! `/tf` (world → base → joints → cam0, cam0 → cam1, cam0 → imu0) and the true base pose
-//! `/ground_truth/base`. Metadata and attachments as for the studies, backend `sim`.
+//! The [`RunSink`] the loop writes to. Per camera frame (20 Hz): both images (as the
+//! perception renders or receives them, unless images are off), the calibration, the
+//! tracked features with the controller's per-feature terms, the VO pose and status. Per
+//! control tick (20 Hz): the three servo statuses and the rail command. Per IMU sample
+//! (200 Hz): `/imu0`. At the state rate (100 Hz by default): `/gaze/state`, `/tf` (world →
+//! base → joints → cam0, cam0 → cam1, cam0 → imu0) and the base pose `/ground_truth/base`.
+//! Metadata and attachments as for the studies (`record::header`), backend `sim`,
+//! `dynamixel` on hardware.
 
 use std::collections::BTreeMap;
 use std::path::Path;
