@@ -328,7 +328,12 @@ fn usage_errors_exit_2() {
     // is no pace at all.
     for pace in ["1e-308", "0", "-1", "inf", "1e9"] {
         let out = gaze(&["run", &seed("beta-on.toml"), &format!("--pace={pace}")]);
-        assert_eq!(out.status.code(), Some(2), "--pace {pace}: {}", stderr(&out));
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "--pace {pace}: {}",
+            stderr(&out)
+        );
         assert!(stderr(&out).contains("--pace"), "{}", stderr(&out));
     }
 }
