@@ -96,10 +96,6 @@ impl LivePerception {
         })
     }
 
-    pub fn settings(&self) -> &LiveSettings {
-        &self.settings
-    }
-
     /// Takes what has arrived. IMU samples and images go to `sink` (stamped on the run's
     /// clock); features and odometry are kept for [`Self::features`] and
     /// [`Self::vo_world_from_cam0`].
@@ -151,15 +147,6 @@ impl LivePerception {
         }
         self.pending = pending;
         Ok(())
-    }
-
-    /// The features of the latest cloud (camera 0), in `cam0`, m.
-    pub fn features(&self) -> &[FeatureInCamera] {
-        &self.features
-    }
-
-    pub fn clouds(&self) -> u64 {
-        self.clouds
     }
 
     /// The VO's latest camera pose in the rail's world; `None` before the first odometry.

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::schedule::{GazeStep, Schedule};
+use super::schedule::{FrameInput, GazeStep, Schedule};
 use crate::controller::{Controller, ControllerConfig, ControllerError, FeatureInCamera, PanTilt};
 use crate::record::messages::{Event, EventKind};
 use crate::record::topics;
@@ -185,21 +185,13 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     let mut t_ns = 0u64;
     while t_ns < last_ns {
         let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
-        // At a frame the loop always hands the gaze features; a frame missing from the
-        // recording (cut short) hands the held ones, as the loop would have seen them.
-        let frame: Option<Vec<FeatureInCamera>> = schedule.frame_due(t_ns).then(|| {
-            frames
-                .get(&t_ns)
-                .cloned()
-                .unwrap_or_else(|| gaze.features().to_vec())
-        });
-        let mut features = frame.iter().flatten().copied();
-        let stepped = gaze.step(
-            frame
-                .is_some()
-                .then_some(&mut features as &mut dyn Iterator<Item = FeatureInCamera>),
-            holding,
-        );
+        let mut recorded_features = frames.get(&t_ns).map(|f| f.iter().copied());
+        let frame = match (schedule.frame_due(t_ns), recorded_features.as_mut()) {
+            (false, _) => FrameInput::None,
+            (true, Some(features)) => FrameInput::New(features),
+            (true, None) => FrameInput::Held,
+        };
+        let stepped = gaze.step(frame, holding);
         if holding {
             report.held_steps += 1;
         }

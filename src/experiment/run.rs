@@ -24,7 +24,7 @@ use super::RailExperiment;
 use super::perception::{
     PerceivedFrame, Perception, SimulatedPerception, StreamChange, tracking_event,
 };
-use super::schedule::{GazeStep, Schedule};
+use super::schedule::{FrameInput, GazeStep, Schedule};
 use super::sink::{BeltCommand, FrameRecord, RunSink};
 use super::summary::{RailSummary, RunStats};
 use crate::controller::{Controller, ControllerError, FeatureInCamera};
@@ -186,12 +186,12 @@ impl<'a> RailLoop<'a> {
                 id: f.id,
                 position: f.position_in_cam0_m,
             });
-            let stepped = self.gaze.step(Some(&mut features), holding);
+            let stepped = self.gaze.step(FrameInput::New(&mut features), holding);
             self.record_frame(t_ns, world_from_cam0, &seen, sink)?;
             progress(t_ns as f64 / 1e9);
             stepped
         } else {
-            self.gaze.step(None, holding)
+            self.gaze.step(FrameInput::None, holding)
         };
         for score in stepped.scores.into_iter().flatten() {
             self.stats.sample(score);

@@ -76,6 +76,17 @@ pub struct GazeStep {
     keep_terms: bool,
 }
 
+/// What a step brings the gaze.
+pub enum FrameInput<'a> {
+    /// Between camera frames.
+    None,
+    /// A camera frame with these features (they replace the held ones).
+    New(&'a mut dyn Iterator<Item = FeatureInCamera>),
+    /// A camera frame whose features are not known (a replayed recording cut short): the
+    /// held ones stand in, as the loop would have seen them.
+    Held,
+}
+
 /// What one step of the gaze did.
 #[derive(Clone, Copy, Debug)]
 pub struct Stepped {
@@ -122,8 +133,8 @@ impl GazeStep {
         &self.terms
     }
 
-    /// One integration step (module doc): `frame` replaces the features at a camera frame
-    /// (`None` keeps them); `holding` pauses the virtual model.
+    /// One integration step (module doc) with what the step brings (`frame`); `holding`
+    /// pauses the virtual model.
     ///
     /// At a frame where a sample is due the model perceives twice: once at the frame and
     /// once more in the between-frames check, which perceiving does not make undue (only a
@@ -131,14 +142,10 @@ impl GazeStep {
     /// at frames the one-period delay of DESIGN.md §3 is not what the loop applies. Kept as
     /// the runs so far were made (a redesign must not change behaviour); to be fixed on its
     /// own, with `analysis/` regenerated.
-    pub fn step(
-        &mut self,
-        frame: Option<&mut dyn Iterator<Item = FeatureInCamera>>,
-        holding: bool,
-    ) -> Stepped {
+    pub fn step(&mut self, frame: FrameInput<'_>, holding: bool) -> Stepped {
         let mut scores = [None; 2];
-        let at_frame = frame.is_some();
-        if let Some(features) = frame {
+        let at_frame = !matches!(frame, FrameInput::None);
+        if let FrameInput::New(features) = frame {
             self.features.clear();
             self.features.extend(features);
         }

@@ -62,7 +62,7 @@ pub struct LiveTopic {
 /// What the loop counts while it runs (module doc).
 #[derive(Default)]
 pub struct RunStats {
-    pub frames: u64,
+    frames: u64,
     lost_frames: u64,
     lost_s: f64,
     pub lost_intervals: u64,
