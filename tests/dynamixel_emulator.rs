@@ -173,8 +173,10 @@ fn a_dropped_reply_is_a_timeout_naming_the_servo() {
         results[1].as_ref().unwrap_err().to_string(),
         "servo 2: no reply (timed out)"
     );
-    // The write was still executed, as on a real bus where only the reply is lost.
-    let _ = bus.write_register(2, xl(), "led", 1);
+    // The write was still executed, as on a real bus where only the reply is lost; the
+    // host cannot know that and reports the lost acknowledgement as a timeout.
+    let err = bus.write_register(2, xl(), "led", 1).unwrap_err();
+    assert!(matches!(err, DynamixelError::Timeout { id: 2 }), "{err}");
     assert_eq!(pty.core().register(pty.now_ns(), 2, "led").unwrap(), 1);
 }
 
@@ -272,6 +274,8 @@ fn a_slow_servo_times_out_and_a_disconnected_one_is_silent() {
     assert!(bus.ping(1).is_ok());
     fault(&pty, "3:disconnect");
     assert!(bus.ping(3).unwrap_err().is_timeout());
-    let _ = bus.write_register(3, xm(), "led", 1);
+    // A write to a disconnected servo times out (no acknowledgement) and changes nothing.
+    let err = bus.write_register(3, xm(), "led", 1).unwrap_err();
+    assert!(matches!(err, DynamixelError::Timeout { id: 3 }), "{err}");
     assert_eq!(pty.core().register(pty.now_ns(), 3, "led").unwrap(), 0);
 }

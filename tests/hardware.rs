@@ -4,17 +4,33 @@
 //! the emulator's side (its JSON report on SIGTERM: every Torque Enable and Goal Velocity
 //! write, every dropped reply, ignored instruction and raised hardware error, with times
 //! on the emulator's clock). Both processes are started and stopped by PID.
+//!
+//! Every test here needs real time (a 20 Hz loop, stops within 100 ms), so they take one
+//! lock and run one at a time instead of fighting over the cores. Times that cross the two
+//! processes (a signal sent by the test, the stop the emulator received) are compared on
+//! CLOCK_MONOTONIC, which is one clock for the whole machine on Linux: the emulator's
+//! report gives its time 0 on it (`clock_origin_monotonic_ns`).
 
 mod common;
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
 
 use common::{Emulator, events, root, stderr};
 use gaze::record::Recording;
 use gaze::record::messages::{EventKind, ServoStatus};
+use gaze::rig::emulator::pty::monotonic_ns;
 use serde_json::Value;
+
+/// Held by every test of this file: one real-time run at a time.
+static REAL_TIME: Mutex<()> = Mutex::new(());
+
+fn real_time() -> MutexGuard<'static, ()> {
+    // A test that failed while holding it poisons it; the next may still run.
+    REAL_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
     common::emulate(dir, faults)
@@ -103,6 +119,7 @@ fn fault_event(path: &Path) -> String {
 
 #[test]
 fn a_short_hardware_run_drives_the_emulated_servos_out_and_back() {
+    let _real_time = real_time();
     use gaze::analysis::ground_truth::base_positions;
     let dir = tempfile::tempdir().unwrap();
     let emulator = emulate(dir.path(), &[]);
@@ -221,6 +238,7 @@ fn faulty_run(dir: &Path, faults: &[&str], names: &str) -> Value {
 
 #[test]
 fn dropped_replies_stop_the_run_within_100_ms() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     let report = faulty_run(
         dir.path(),
@@ -238,6 +256,7 @@ fn dropped_replies_stop_the_run_within_100_ms() {
 
 #[test]
 fn a_hardware_error_stops_the_run_within_100_ms() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     let report = faulty_run(
         dir.path(),
@@ -254,6 +273,7 @@ fn a_hardware_error_stops_the_run_within_100_ms() {
 
 #[test]
 fn a_disconnected_servo_stops_the_run_within_100_ms() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     let report = faulty_run(
         dir.path(),
@@ -270,16 +290,20 @@ fn a_disconnected_servo_stops_the_run_within_100_ms() {
     assert!(latency_ms < 100.0, "{latency_ms} ms");
 }
 
-#[test]
-fn sigint_stops_the_run_safely() {
-    let dir = tempfile::tempdir().unwrap();
-    let emulator = emulate(dir.path(), &[]);
-    let path = dir.path().join("sigint.mcap");
+/// `gaze run` on the short experiment against `emulator`, stderr piped; returns once it
+/// says it records (the run's clock starts with the recording), with the rest of stderr.
+fn start_run(
+    emulator: &Emulator,
+    path: &Path,
+) -> (
+    common::Running,
+    std::io::Lines<BufReader<std::process::ChildStderr>>,
+) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
         .args(["run", &experiment("rail-hardware-short.toml"), "--port"])
         .arg(&emulator.link)
         .arg("--out")
-        .arg(&path)
+        .arg(path)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -291,29 +315,178 @@ fn sigint_stops_the_run_safely() {
             break;
         }
     }
+    (common::Running(Some(child)), lines)
+}
+
+/// The events of a run that a fault ended: one fault containing `cause`, and the last
+/// entry says the run stopped for it. Returns the fault's stamp, ns.
+fn assert_ended_by_fault(path: &Path, cause: &str) -> u64 {
+    let events = events(path);
+    let faults: Vec<_> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::Fault)
+        .collect();
+    assert_eq!(faults.len(), 1, "{events:?}");
+    assert!(faults[0].message.contains(cause), "{events:?}");
+    let last = events.last().unwrap();
+    assert_eq!(last.kind, EventKind::RunFinished, "{events:?}");
+    assert_eq!(last.message, format!("stopped: {}", faults[0].message));
+    faults[0].stamp_ns
+}
+
+/// SIGINT or SIGTERM two seconds into a hardware run: the servos are stopped within 100 ms
+/// of the signal (the test's CLOCK_MONOTONIC reading when it signals against the
+/// emulator's time of the stop writes, on the same clock), the run says why and exits 3,
+/// and the recording is complete up to the stop.
+fn a_signal_stops_the_run_safely(signal: libc::c_int, name: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = emulate(dir.path(), &[]);
+    let path = dir.path().join(format!("{name}.mcap"));
+    let (mut running, lines) = start_run(&emulator, &path);
     std::thread::sleep(std::time::Duration::from_secs(2));
+    let mut child = running.0.take().unwrap();
+    let signalled_ns = monotonic_ns();
     // SAFETY: signalling our own child by its PID.
-    assert_eq!(
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) },
-        0
-    );
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, signal) }, 0);
     let status = child.wait().unwrap();
     let rest: Vec<String> = lines.map_while(Result::ok).collect();
     let report = stop(emulator);
-    assert_eq!(status.code(), Some(3), "{rest:?}");
-    assert!(fault_event(&path).contains("stop requested"));
+    assert_eq!(status.code(), Some(3), "{name}: {rest:?}");
+    assert!(
+        rest.iter()
+            .any(|l| l
+                == "gaze: fault: stop requested (SIGINT or SIGTERM); servos stopped, torque off"),
+        "{name}: {rest:?}"
+    );
+    assert_ended_by_fault(&path, "stop requested");
     assert_intact(&path);
     let mut rec = Recording::open(&path).unwrap();
     let duration_s = rec.info().unwrap().duration_s;
     assert!(
         (1.5..4.0).contains(&duration_s),
-        "ended early: {duration_s}"
+        "{name}: ended early or late: {duration_s}"
     );
-    assert_stopped(&report, &[1, 2, 3], 0);
+
+    // The signal on the emulator's time line.
+    let origin_ns = report["clock_origin_monotonic_ns"].as_u64().unwrap();
+    let signal_ns = signalled_ns - origin_ns;
+    for id in [1, 2, 3] {
+        let torque = writes(&servo(&report, id), "torque_enable_writes");
+        let before = torque.iter().rev().find(|w| w.0 < signal_ns);
+        assert_eq!(
+            before.map(|w| w.1),
+            Some(1),
+            "{name}: servo {id}: torque on until the signal: {torque:?}"
+        );
+    }
+    let stopped = assert_stopped(&report, &[1, 2, 3], signal_ns);
+    let velocity = writes(&servo(&report, 3), "goal_velocity_writes");
+    let belt_stop = velocity
+        .iter()
+        .find(|w| w.0 >= signal_ns && w.1 == 0)
+        .expect("the belt's goal velocity 0 after the signal")
+        .0;
+    let torque_ms = (stopped - signal_ns) as f64 / 1e6;
+    let belt_ms = (belt_stop - signal_ns) as f64 / 1e6;
+    eprintln!("{name}: belt goal 0 {belt_ms:.1} ms, torque off {torque_ms:.1} ms after the signal");
+    assert!(
+        belt_ms < 100.0,
+        "{name}: belt stopped {belt_ms} ms after the signal"
+    );
+    assert!(
+        torque_ms < 100.0,
+        "{name}: torque off {torque_ms} ms after the signal"
+    );
+}
+
+#[test]
+fn sigint_stops_the_run_safely() {
+    let _real_time = real_time();
+    a_signal_stops_the_run_safely(libc::SIGINT, "sigint");
+}
+
+#[test]
+fn sigterm_stops_the_run_safely() {
+    let _real_time = real_time();
+    a_signal_stops_the_run_safely(libc::SIGTERM, "sigterm");
+}
+
+/// The port vanishing under a running loop (the emulator killed, so the pseudo-terminal's
+/// other side closes, as an unplugged USB adapter's device does): an i/o error, not a
+/// servo's lost reply. The run stops at once, says the port failed and that the safe stop
+/// could not be sent, keeps the recording up to the failure, and exits 3.
+#[test]
+fn the_serial_port_vanishing_mid_run_stops_it_and_keeps_the_recording() {
+    let _real_time = real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let mut emulator = emulate(dir.path(), &[]);
+    let path = dir.path().join("vanished.mcap");
+    let (mut running, lines) = start_run(&emulator, &path);
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    // SIGKILL: the emulator cannot tidy up, its master side of the pty just closes.
+    let mut killed = emulator.running.0.take().unwrap();
+    killed.kill().unwrap();
+    killed.wait().unwrap();
+    let mut child = running.0.take().unwrap();
+    let status = child.wait().unwrap();
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    assert_eq!(status.code(), Some(3), "{rest:?}");
+    let link = emulator.link.display().to_string();
+    let said = rest
+        .iter()
+        .find(|l| l.starts_with("gaze: fault: "))
+        .unwrap_or_else(|| panic!("no fault line: {rest:?}"));
+    assert!(
+        said.starts_with(&format!("gaze: fault: serial port {link}: ")),
+        "{said}"
+    );
+    assert!(said.contains("Input/output error"), "{said}");
+    assert!(
+        said.ends_with(
+            "; the safe stop could not be sent: the servos keep their last goals (a moving \
+             belt keeps moving), switch the rig's power off"
+        ),
+        "{said}"
+    );
+    assert!(
+        rest.iter().any(|l| l.starts_with("gaze: recorded ")),
+        "{rest:?}"
+    );
+    let fault_ns = assert_ended_by_fault(&path, &format!("serial port {link}: "));
+    assert_intact(&path);
+    // Everything up to the failure is there: the servos' status every tick until the last
+    // one before it.
+    let mut rec = Recording::open(&path).unwrap();
+    let fault_s = fault_ns as f64 / 1e9;
+    assert!((1.5..4.0).contains(&fault_s), "the fault at {fault_s} s");
+    for topic in ["/servo/pan", "/servo/tilt", "/servo/belt"] {
+        let stamps: Vec<u64> = rec
+            .read::<ServoStatus>(topic, 0..u64::MAX)
+            .unwrap()
+            .into_iter()
+            .map(|s| s.message.stamp_ns)
+            .collect();
+        let last = *stamps.last().unwrap();
+        assert!(
+            last <= fault_ns,
+            "{topic}: {last} after the fault {fault_ns}"
+        );
+        assert!(
+            fault_ns - last <= 50_000_000,
+            "{topic}: the last status {last} ns, the fault {fault_ns} ns"
+        );
+        // 20 Hz from the start: no tick is missing.
+        assert_eq!(
+            stamps.len() as u64,
+            last / 50_000_000 + 1,
+            "{topic}: {stamps:?}"
+        );
+    }
 }
 
 #[test]
 fn a_model_mismatch_moves_nothing_and_exits_2() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     // The emulator serves the shipped profile (pan id 1 is an XM430-W350); the run's
     // profile says it is an XL430-W250.
@@ -344,6 +517,7 @@ fn a_model_mismatch_moves_nothing_and_exits_2() {
 
 #[test]
 fn check_rig_moves_each_joint_and_back_then_stops_the_servos() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     let emulator = emulate(dir.path(), &[]);
     let profile = root().join("profiles/rail-hardware.toml");
@@ -391,6 +565,7 @@ fn check_rig_moves_each_joint_and_back_then_stops_the_servos() {
 
 #[test]
 fn check_rig_reports_a_servo_that_does_not_answer() {
+    let _real_time = real_time();
     let dir = tempfile::tempdir().unwrap();
     // The tilt servo stops answering after its start-up: the check stops with the fault,
     // and the others are left with torque off.
@@ -411,6 +586,7 @@ fn check_rig_reports_a_servo_that_does_not_answer() {
 
 #[test]
 fn a_belt_servo_mounted_the_other_way_still_gives_the_ground_truth_along_x() {
+    let _real_time = real_time();
     use gaze::analysis::ground_truth::base_positions;
     let dir = tempfile::tempdir().unwrap();
     let exp_path = common::short_experiment_with_profile(dir.path(), |p| {
@@ -433,6 +609,8 @@ fn a_belt_servo_mounted_the_other_way_still_gives_the_ground_truth_along_x() {
         .expect("the belt moved")
         .1;
     assert!(first < 0, "{velocity:?}");
+    // And was stopped at the end: torque off everywhere, the belt's last goal 0.
+    assert_stopped(&report, &[1, 2, 3], 0);
     let mut rec = Recording::open(&path).unwrap();
     assert_eq!(rec.metadata()["gaze"]["belt_direction"], "-1");
     let truth = base_positions(&mut rec).unwrap();

@@ -1,7 +1,9 @@
 //! The Dynamixel rig in-process, against the emulator on a pseudo-terminal: a panic inside
 //! the shared loop still stops the servos (the safety guard's drop), and the measured base
-//! leaving the rail's soft limits ends the run as a fault with the belt stopped. What the
-//! servos saw is read from the emulator's log.
+//! leaving the rail's soft limits ends the run as a fault with the belt stopped, and the
+//! port vanishing (the emulator's pty closed) is a port fault at the next tick, with no
+//! claim that the safe stop reached anything. What the servos saw is read from the
+//! emulator's log.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
@@ -123,8 +125,10 @@ fn a_panic_inside_the_loop_still_stops_the_servos() {
             at_tick: &|| panic!("a bug in the loop"),
             events: Vec::new(),
         };
-        // The rig moves into the closure: unwinding drops it, and with it the guard.
-        let _ = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {});
+        // The rig moves into the closure: unwinding drops it, and with it the guard. The
+        // probe panics before the run can return; a run that returned anyway would make
+        // `catch_unwind` return Ok, which the assertion below refuses.
+        let _never = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {});
     }));
     assert!(panicked.is_err());
     assert!(pty.core().register_writes(1, "torque_enable").len() > torque_before);
@@ -167,7 +171,49 @@ fn the_base_leaving_the_soft_limits_stops_the_belt() {
         .map(|(_, m)| m)
         .collect();
     assert_eq!(faults, [&fault]);
-    // Stopped at the fault, before the rig is dropped.
+    // Stopped at the fault, before the rig is dropped, and the rig knows it reached them.
     assert_stopped(&pty);
+    assert!(gaze::rig::Rig::stop_reached(&rig));
     drop(rig);
+}
+
+#[test]
+fn the_port_vanishing_is_a_port_fault_and_the_stop_is_not_claimed() {
+    use gaze::rig::Rig;
+    let exp = experiment();
+    let (pty, mut rig) = start(&exp);
+    let path = pty.path().display().to_string();
+    // Stopping the emulator closes the pseudo-terminal's master: the host's next write or
+    // read is an i/o error, as with an unplugged adapter.
+    let emulator = std::cell::RefCell::new(Some(pty));
+    let vanish = || drop(emulator.borrow_mut().take());
+    let mut probe = Probe {
+        ticks: 0,
+        n: 30,
+        at_tick: &vanish,
+        events: Vec::new(),
+    };
+    let summary = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {}).unwrap();
+    assert!(emulator.borrow().is_none(), "the port went at tick 30");
+    let fault = summary.fault.expect("a fault");
+    assert!(
+        fault.starts_with(&format!("serial port {path}: ")),
+        "{fault}"
+    );
+    assert!(fault.contains("Input/output error"), "{fault}");
+    // At the next tick, not after `missed_replies` ticks of timeouts.
+    assert!(
+        (1.45..1.6).contains(&summary.duration_s),
+        "{}",
+        summary.duration_s
+    );
+    let faults: Vec<&String> = probe
+        .events
+        .iter()
+        .filter(|(k, _)| *k == EventKind::Fault)
+        .map(|(_, m)| m)
+        .collect();
+    assert_eq!(faults, [&fault]);
+    // Nothing of the safe stop could go out, and the rig does not claim otherwise.
+    assert!(!rig.stop_reached());
 }

@@ -7,6 +7,7 @@
 //! The logic is in `rig::emulator`; this file parses, wires signals and prints.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -40,23 +41,15 @@ pub struct Args {
     pub json: bool,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    // Only an atomic store: async-signal-safe.
-    STOP.store(true, Ordering::SeqCst);
-}
-
-fn install_signal_handlers() -> anyhow::Result<()> {
-    for signal in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: `on_signal` only stores to an atomic, which is async-signal-safe.
-        let previous =
-            unsafe { libc::signal(signal, on_signal as *const () as libc::sighandler_t) };
-        if previous == libc::SIG_ERR {
-            anyhow::bail!("cannot install the handler for signal {signal}");
-        }
+/// SIGINT and SIGTERM set the returned flag, by the same mechanism as a hardware run's
+/// stop request (`signal-hook`, super::start_servos).
+fn install_signal_handlers() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .with_context(|| format!("cannot install the handler for signal {signal}"))?;
     }
-    Ok(())
+    Ok(stop)
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -82,6 +75,9 @@ struct Report {
     device: PathBuf,
     port_link: Option<PathBuf>,
     baud_rate: u32,
+    /// CLOCK_MONOTONIC (system-wide on Linux) at the emulator's time 0, ns: every time in
+    /// the report plus this is a reading of that clock, comparable with another process's.
+    clock_origin_monotonic_ns: u64,
     servos: Vec<ServoReport>,
 }
 
@@ -107,7 +103,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             .apply_fault(&fault)
             .map_err(|e| UsageError(format!("--fault {spec}: {e}")))?;
     }
-    install_signal_handlers()?;
+    let stop = install_signal_handlers()?;
     let pty = PtyEmulator::start(emulator, args.port_link.as_deref())
         .context("cannot start the emulator")?;
     let servos: Vec<String> = bus
@@ -121,13 +117,14 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         pty.path().display(),
         pty.device().display()
     );
-    while !STOP.load(Ordering::SeqCst) {
+    while !stop.load(Ordering::SeqCst) {
         if !pty.is_running() {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
     let device = pty.device().to_path_buf();
+    let clock_origin_monotonic_ns = pty.origin_monotonic_ns();
     let servos: Vec<ServoReport> = {
         let core = pty.core();
         bus.servos
@@ -149,6 +146,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         device,
         port_link: args.port_link.clone(),
         baud_rate,
+        clock_origin_monotonic_ns,
         servos,
     };
     if args.json {

@@ -300,8 +300,8 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         let (summary, report, dropped, jitter) =
             record_rail_run(ctx, &args, &exp, images, &run.path, &info)?;
         dropped_total += dropped;
-        if let Some(fault) = &summary.fault {
-            eprintln!("gaze: fault: {fault}; servos stopped, torque off");
+        // Said with what the stop reached, in record_rail_run.
+        if summary.fault.is_some() {
             faults += 1;
         }
         if let Some(live) = &summary.live {
@@ -508,10 +508,21 @@ fn record_rail_run(
     // The bridge unsubscribes before the servos stop.
     drop(live);
     let jitter = rig.loop_period();
+    // Whether the fault's safe stop went out: after a port failure it could not.
+    let stop_reached = rig.stop_reached();
     // Belt stopped and torque off (the guard's drop) before the recording is closed.
     drop(rig);
     if let Some(bar) = &bar {
         bar.finish_and_clear();
+    }
+    if let Some(fault) = &summary.fault {
+        let stop = if stop_reached {
+            "servos stopped, torque off"
+        } else {
+            "the safe stop could not be sent: the servos keep their last goals (a moving belt \
+             keeps moving), switch the rig's power off"
+        };
+        eprintln!("gaze: fault: {fault}; {stop}");
     }
     let dropped = recorder.images_dropped();
     let report = recorder

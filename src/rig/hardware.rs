@@ -19,7 +19,9 @@
 //! - Faults (each an error from [`Rig`], which the loop records as an `/events` fault):
 //!   a servo missing `missed_replies` replies in a row, the alert bit with Hardware Error
 //!   Status ≠ 0, the measured base outside the rail's soft limits, a stop request (the
-//!   flag that Ctrl-C/SIGTERM set), a failing port.
+//!   flag that Ctrl-C/SIGTERM set), a failing port ([`RigError::Port`]: an i/o error is
+//!   not a lost reply, it ends the run at once; the safe stop is still tried, and
+//!   [`Rig::stop_reached`] says whether anything of it went out).
 //! - A servo that misses a reply (fewer than `missed_replies` in a row) reports its last
 //!   reading again, stamped with the tick.
 //! - Time comes from a [`Clock`]: [`Rig::advance_to`] sleeps until the run's time, so the
@@ -201,6 +203,8 @@ pub struct SafetyGuard {
     belt: (u8, &'static ControlTable),
     /// How many safe stops were sent (for tests).
     stops: u32,
+    /// Whether any write of the last safe stop went out (true before the first).
+    last_stop_reached: bool,
 }
 
 impl SafetyGuard {
@@ -214,6 +218,7 @@ impl SafetyGuard {
             servos,
             belt,
             stops: 0,
+            last_stop_reached: true,
         }
     }
 
@@ -225,24 +230,43 @@ impl SafetyGuard {
         self.stops
     }
 
+    /// Whether any write of the last safe stop went out on the port (true before the
+    /// first stop): false means the port had failed and the servos keep their last goals.
+    pub fn last_stop_reached(&self) -> bool {
+        self.last_stop_reached
+    }
+
     /// Belt stopped and torque off everywhere: one sync write each first (they reach every
     /// servo at once), then single writes that each servo acknowledges, in case a sync
-    /// write was lost. Errors are not returned: a stop does what it can on every servo.
-    pub fn safe_stop(&mut self) {
+    /// write was lost. Errors are not returned: a stop does what it can on every servo
+    /// (a silent servo must not keep the others from theirs); whether anything went out at
+    /// all is kept ([`SafetyGuard::last_stop_reached`]).
+    pub fn safe_stop(&mut self) -> bool {
         self.stops += 1;
         let (belt_id, belt_table) = self.belt;
-        let _ = self
-            .bus
-            .sync_write_register("goal_velocity", &[(belt_id, belt_table, 0)]);
+        let mut sent = Vec::new();
+        sent.push(
+            self.bus
+                .sync_write_register("goal_velocity", &[(belt_id, belt_table, 0)])
+                .is_ok(),
+        );
         let all: Vec<(u8, &ControlTable, i64)> =
             self.servos.iter().map(|&(id, t)| (id, t, 0)).collect();
-        let _ = self.bus.sync_write_register("torque_enable", &all);
-        let _ = self
-            .bus
-            .write_register(belt_id, belt_table, "goal_velocity", 0);
+        sent.push(self.bus.sync_write_register("torque_enable", &all).is_ok());
+        sent.push(
+            self.bus
+                .write_register(belt_id, belt_table, "goal_velocity", 0)
+                .is_ok(),
+        );
         for &(id, table) in &self.servos {
-            let _ = self.bus.write_register(id, table, "torque_enable", 0);
+            sent.push(
+                self.bus
+                    .write_register(id, table, "torque_enable", 0)
+                    .is_ok(),
+            );
         }
+        self.last_stop_reached = sent.contains(&true);
+        self.last_stop_reached
     }
 }
 
@@ -568,6 +592,14 @@ impl DynamixelRig {
         self.fault(RigError::Servo { name, reason })
     }
 
+    /// The port failed under `what` (no servo can be reached): a fault naming the port
+    /// and the operating system's error, not a servo's missed reply.
+    fn port_fault(&mut self, what: &str, source: &std::io::Error) -> RigError {
+        let path = self.guard.bus().path().display().to_string();
+        let reason = format!("{what} failed: {source} (the port is gone: an unplugged adapter?)");
+        self.fault(RigError::Port { path, reason })
+    }
+
     fn to_status(&self, k: usize) -> ServoStatus {
         let s = &self.servos[k];
         let b = s.last.as_ref().expect("a status before conversion");
@@ -604,10 +636,23 @@ impl DynamixelRig {
     }
 }
 
+/// The operating system's error when the port itself failed (not a timeout, which is a
+/// servo's lost reply).
+fn port_error(e: &DynamixelError) -> Option<&std::io::Error> {
+    match e {
+        DynamixelError::Io { source, .. } => Some(source),
+        _ => None,
+    }
+}
+
 impl Rig for DynamixelRig {
     /// p50/p99/max of the control-tick period so far.
     fn loop_period(&self) -> Option<LoopJitter> {
         Some(loop_jitter(&self.tick_times_ns, self.frame_period_ns))
+    }
+
+    fn stop_reached(&self) -> bool {
+        self.guard.last_stop_reached()
     }
 
     fn command(&mut self, goals_rad: &[f64; 2], pulley_rate_rad_s: f64) -> Result<(), RigError> {
@@ -641,11 +686,12 @@ impl Rig for DynamixelRig {
                     .bus()
                     .sync_write_register("goal_velocity", &velocity)
             });
-        sent.map_err(|e| {
-            self.fault(RigError::Servo {
+        sent.map_err(|e| match port_error(&e) {
+            Some(source) => self.port_fault("the sync write of the goals", source),
+            None => self.fault(RigError::Servo {
                 name: "bus".to_string(),
                 reason: format!("sync write of the goals failed: {e}"),
-            })
+            }),
         })
     }
 
@@ -667,6 +713,9 @@ impl Rig for DynamixelRig {
         let results = match self.guard.bus().sync_read_status(&ids) {
             Ok(r) => r,
             Err(e) => {
+                if let Some(source) = port_error(&e) {
+                    return Err(self.port_fault("the sync read", source));
+                }
                 return Err(self.fault(RigError::Servo {
                     name: "bus".to_string(),
                     reason: format!("sync read failed: {e}"),
@@ -701,6 +750,9 @@ impl Rig for DynamixelRig {
                     }
                 }
                 Err(e) => {
+                    if let Some(source) = port_error(&e) {
+                        return Err(self.port_fault("reading the sync read's replies", source));
+                    }
                     self.servos[k].missed += 1;
                     if self.servos[k].missed >= self.missed_limit {
                         let reason = format!(

@@ -33,6 +33,10 @@ pub enum RigError {
     RailLimit { base_m: f64, lo: f64, hi: f64 },
     #[error("stop requested (SIGINT or SIGTERM)")]
     StopRequested,
+    /// The serial port itself failed (an adapter unplugged, the emulator gone): no servo
+    /// can be reached, so the safe stop cannot be sent either.
+    #[error("serial port {path}: {reason}")]
+    Port { path: String, reason: String },
     /// Live perception failed in a way the profile says stops the run.
     #[error("{0}")]
     Perception(String),
@@ -56,5 +60,11 @@ pub trait Rig {
     /// The real periods of the control ticks so far (a rig that keeps real time).
     fn loop_period(&self) -> Option<hardware::LoopJitter> {
         None
+    }
+    /// Whether the last safe stop reached the servos: false when the port had failed and
+    /// nothing could be sent (the servos then keep their last goals). A rig that needs no
+    /// stop says true.
+    fn stop_reached(&self) -> bool {
+        true
     }
 }

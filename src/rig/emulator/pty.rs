@@ -1,19 +1,21 @@
 //! Serves an [`Emulator`] on a pseudo-terminal, so that host programs open it as they would
 //! open a USB-serial adapter (`/dev/ttyUSB0`): by path, at any baud rate (a pty ignores it).
 //!
-//! One thread reads the master side, hands the bytes and the time since start (ns, from
-//! `Instant`: the only wall clock of the emulator) to the core, and writes the replies back,
-//! sleeping each reply's fault delay first. The thread also holds the slave side open, so
-//! that the master does not see end-of-file while no host is connected and a host may close
-//! and reopen the port. An optional symlink (`--port-link`) gives the slave a stable path;
-//! it is removed when the emulator stops.
+//! One thread reads the master side, hands the bytes and the time since start to the core,
+//! and writes the replies back, sleeping each reply's fault delay first. The time is
+//! CLOCK_MONOTONIC (ns since [`PtyEmulator::origin_monotonic_ns`], the only clock of the
+//! emulator): on Linux that clock is one for the whole system, so another process (a test,
+//! the host) can put its own readings of it on the emulator's time line. The thread also
+//! holds the slave side open, so that the master does not see end-of-file while no host is
+//! connected and a host may close and reopen the port. An optional symlink (`--port-link`)
+//! gives the slave a stable path; it is removed when the emulator stops.
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serialport::{SerialPort, TTYPort};
 
@@ -29,7 +31,8 @@ pub struct PtyEmulator {
     core: Arc<Mutex<Emulator>>,
     device: PathBuf,
     link: Option<PathBuf>,
-    started: Instant,
+    /// CLOCK_MONOTONIC at the emulator's time 0, ns.
+    origin_ns: u64,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<(), EmulatorError>>>,
 }
@@ -56,20 +59,20 @@ impl PtyEmulator {
         };
         let core = Arc::new(Mutex::new(emulator));
         let stop = Arc::new(AtomicBool::new(false));
-        let started = Instant::now();
+        let origin_ns = monotonic_ns();
         let thread = {
             let core = Arc::clone(&core);
             let stop = Arc::clone(&stop);
             std::thread::Builder::new()
                 .name("dynamixel-emulator".to_string())
-                .spawn(move || serve(&mut master, slave, &core, &stop, started))
+                .spawn(move || serve(&mut master, slave, &core, &stop, origin_ns))
                 .map_err(|source| EmulatorError::Io { source })?
         };
         Ok(PtyEmulator {
             core,
             device,
             link,
-            started,
+            origin_ns,
             stop,
             thread: Some(thread),
         })
@@ -87,7 +90,13 @@ impl PtyEmulator {
 
     /// The emulator's clock: ns since it started.
     pub fn now_ns(&self) -> u64 {
-        self.started.elapsed().as_nanos() as u64
+        monotonic_ns().saturating_sub(self.origin_ns)
+    }
+
+    /// CLOCK_MONOTONIC at the emulator's time 0, ns: emulator times plus this are that
+    /// clock's readings, comparable with any other process's on the same machine.
+    pub fn origin_monotonic_ns(&self) -> u64 {
+        self.origin_ns
     }
 
     /// Locks the core, for inspection (the log) or changes (faults) while it runs.
@@ -155,7 +164,7 @@ fn serve(
     _slave: TTYPort,
     core: &Mutex<Emulator>,
     stop: &AtomicBool,
-    started: Instant,
+    origin_ns: u64,
 ) -> Result<(), EmulatorError> {
     let mut buf = [0u8; 1024];
     while !stop.load(Ordering::SeqCst) {
@@ -176,7 +185,7 @@ fn serve(
         if n == 0 {
             continue;
         }
-        let now_ns = started.elapsed().as_nanos() as u64;
+        let now_ns = monotonic_ns().saturating_sub(origin_ns);
         let replies = core
             .lock()
             .unwrap_or_else(|p| p.into_inner())
@@ -191,4 +200,17 @@ fn serve(
         }
     }
     Ok(())
+}
+
+/// CLOCK_MONOTONIC, ns (what `Instant` reads on Linux, but as a number another process can
+/// compare with its own reading).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec, which we own.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    assert_eq!(rc, 0, "CLOCK_MONOTONIC is always there on Linux");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
