@@ -186,10 +186,10 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     while t_ns < last_ns {
         let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
         let mut recorded_features = frames.get(&t_ns).map(|f| f.iter().copied());
+        // A frame the cut recording lacks perceives the held features, as the loop did.
         let frame = match (schedule.frame_due(t_ns), recorded_features.as_mut()) {
-            (false, _) => FrameInput::None,
             (true, Some(features)) => FrameInput::New(features),
-            (true, None) => FrameInput::Held,
+            _ => FrameInput::None,
         };
         let stepped = gaze.step(frame, holding);
         if holding {

@@ -47,7 +47,9 @@ pub enum ExperimentError {
 }
 
 /// Runs the experiment on `rig` with `perception`, sending everything to `sink`.
-/// `progress` is called at every camera frame with the run's time, s.
+/// `progress` is called with the run time (s) of the messages the loop is about to log,
+/// before it logs them — at every camera frame and before each IMU sample or state — so
+/// that a pacer waiting there never lets a message out ahead of its time.
 pub fn run(
     exp: &RailExperiment,
     rig: &mut dyn Rig,
@@ -178,6 +180,7 @@ impl<'a> RailLoop<'a> {
         }
         let holding = perception.holding();
         let stepped = if self.schedule.frame_due(t_ns) {
+            progress(t_ns as f64 / 1e9);
             self.control_tick(t_ns, holding, rig, perception, sink)?;
             let world_from_cam0 = camera_pose(self.exp, rig);
             let seen = perception.frame(t_ns, self.frame_index, &world_from_cam0, sink)?;
@@ -188,12 +191,11 @@ impl<'a> RailLoop<'a> {
             });
             let stepped = self.gaze.step(FrameInput::New(&mut features), holding);
             self.record_frame(t_ns, world_from_cam0, &seen, sink)?;
-            progress(t_ns as f64 / 1e9);
             stepped
         } else {
             self.gaze.step(FrameInput::None, holding)
         };
-        for score in stepped.scores.into_iter().flatten() {
+        if let Some(score) = stepped.score {
             self.stats.sample(score);
         }
         if stepped.perceived() {
@@ -205,10 +207,15 @@ impl<'a> RailLoop<'a> {
         self.stats.gimbal_travel_rad +=
             (q[0] - self.last_q[0]).abs() + (q[1] - self.last_q[1]).abs();
         self.last_q = q;
-        if self.schedule.imu_due(next_ns) {
+        let imu_due = self.schedule.imu_due(next_ns);
+        let state_due = self.schedule.state_due(next_ns);
+        if imu_due || state_due {
+            progress(next_ns as f64 / 1e9);
+        }
+        if imu_due {
             perception.imu_period(next_ns, &camera_pose(self.exp, rig), sink)?;
         }
-        if self.schedule.state_due(next_ns) {
+        if state_due {
             let p = rig.pose();
             let base = world_from_base(p.base_m, self.exp.rig.base_height_m)
                 .translation

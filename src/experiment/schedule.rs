@@ -11,8 +11,8 @@
 //!
 //! [`GazeStep::step`] is the order the controller sees: at a camera frame the features are
 //! replaced and the virtual model perceives if a sample is due; between frames (a perception
-//! rate other than the camera's) it perceives the held features when due; then it integrates
-//! one step — or, while live perception holds the gaze, stays where it is.
+//! rate other than the camera's) it perceives the held features when due — at most once a
+//! step, so the delay line moves one sample per period; then it integrates one step — or, while live perception holds the gaze, stays where it is.
 
 use crate::controller::{Controller, FeatureInCamera, FeatureTerm, GazeState};
 
@@ -78,29 +78,25 @@ pub struct GazeStep {
 
 /// What a step brings the gaze.
 pub enum FrameInput<'a> {
-    /// Between camera frames.
+    /// No new features: between camera frames, or a frame whose features are not known
+    /// (a replayed recording cut short), where the held ones stand in.
     None,
     /// A camera frame with these features (they replace the held ones).
     New(&'a mut dyn Iterator<Item = FeatureInCamera>),
-    /// A camera frame whose features are not known (a replayed recording cut short): the
-    /// held ones stand in, as the loop would have seen them.
-    Held,
 }
 
 /// What one step of the gaze did.
 #[derive(Clone, Copy, Debug)]
 pub struct Stepped {
     pub gaze: GazeState,
-    /// The score S of each perception sample taken in the step, in order: none, one, or
-    /// two at a camera frame where a sample is due (the frame's, then the between-frames
-    /// check, which is still due: see the note on [`GazeStep::step`]).
-    pub scores: [Option<f64>; 2],
+    /// The score S of the perception sample taken in the step, if one was due.
+    pub score: Option<f64>,
 }
 
 impl Stepped {
     /// Whether the controller perceived in this step.
     pub fn perceived(&self) -> bool {
-        self.scores[0].is_some()
+        self.score.is_some()
     }
 }
 
@@ -136,40 +132,83 @@ impl GazeStep {
     /// One integration step (module doc) with what the step brings (`frame`); `holding`
     /// pauses the virtual model.
     ///
-    /// At a frame where a sample is due the model perceives twice: once at the frame and
-    /// once more in the between-frames check, which perceiving does not make undue (only a
-    /// step does). The second sample pushes the same torque through the delay line again, so
-    /// at frames the one-period delay of DESIGN.md §3 is not what the loop applies. Kept as
-    /// the runs so far were made (a redesign must not change behaviour); to be fixed on its
-    /// own, with `analysis/` regenerated.
+    /// The model perceives at most once per step, when its sample is due: at a camera frame
+    /// with the frame's features, between frames (a perception rate above the camera's)
+    /// with the features the last frame gave. Perceiving twice in one step would push the
+    /// same torque through the delay line twice and so skip the one-period delay of
+    /// DESIGN.md §3 (the loop did that at frames until the fix that came with this note).
     pub fn step(&mut self, frame: FrameInput<'_>, holding: bool) -> Stepped {
-        let mut scores = [None; 2];
-        let at_frame = !matches!(frame, FrameInput::None);
         if let FrameInput::New(features) = frame {
             self.features.clear();
             self.features.extend(features);
         }
-        // At a frame, then between frames: a perception rate above the camera's samples twice.
-        let mut taken = 0;
-        for due_now in [at_frame, true] {
-            if due_now && self.controller.sample_due() && !holding {
-                let terms = self.keep_terms.then_some(&mut self.terms);
-                scores[taken] = Some(self.controller.perceive(&self.features, terms).score);
-                taken += 1;
-            }
+        let mut score = None;
+        if self.controller.sample_due() && !holding {
+            let terms = self.keep_terms.then_some(&mut self.terms);
+            score = Some(self.controller.perceive(&self.features, terms).score);
         }
         let gaze = if holding {
             self.controller.gaze_state()
         } else {
             self.controller.step()
         };
-        Stepped { gaze, scores }
+        Stepped { gaze, score }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
+
+    /// The shipped rail experiment's controller (20 Hz sample-and-hold, one period of
+    /// delay), and a schedule at the camera's 20 Hz.
+    fn rail_gaze() -> (GazeStep, Schedule) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
+        let exp = crate::config::load_rail_experiment(&path).unwrap();
+        let controller = Controller::new(
+            exp.controller.clone(),
+            exp.pan_tilt.clone(),
+            exp.inertia_kg_m2,
+        )
+        .unwrap();
+        (
+            GazeStep::new(controller, false),
+            super::super::run::schedule(&exp),
+        )
+    }
+
+    #[test]
+    fn a_frame_is_perceived_once_and_its_torque_applied_one_period_later() {
+        let (mut gaze, schedule) = rail_gaze();
+        // One feature off the optical axis: a torque as soon as the sample is applied.
+        let feature = FeatureInCamera {
+            id: 1,
+            position: Vector3::new(1.0, 0.5, 3.0),
+        };
+        let mut samples = 0;
+        let mut first_torque_ns = None;
+        let mut t_ns = 0;
+        while t_ns < 3 * schedule.frame_period_ns {
+            let mut features = std::iter::once(feature);
+            let frame = if schedule.frame_due(t_ns) {
+                FrameInput::New(&mut features)
+            } else {
+                FrameInput::None
+            };
+            let stepped = gaze.step(frame, false);
+            samples += usize::from(stepped.perceived());
+            if first_torque_ns.is_none() && stepped.gaze.applied_torque_n_m.norm() > 0.0 {
+                first_torque_ns = Some(t_ns);
+            }
+            t_ns += schedule.step_ns;
+        }
+        assert_eq!(samples, 3, "one sample per frame");
+        // The sample at t = 0 has no torque (γ = 0 for a feature of age 0, eq. 3.16); the
+        // one at the second frame has, and it is applied one period later, from the third
+        // frame on (DESIGN.md §3). Sampling twice per frame applied it at once.
+        assert_eq!(first_torque_ns, Some(2 * schedule.frame_period_ns));
+    }
 
     #[test]
     fn the_schedule_rounds_periods_to_whole_nanoseconds() {
