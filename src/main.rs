@@ -13,7 +13,7 @@ fn main() -> ExitCode {
     match commands::dispatch(&ctx, cli.command) {
         Ok(outcome) => outcome.exit_code(),
         Err(error) => {
-            eprintln!("gaze: error: {error:#}");
+            eprintln!("gaze: error: {}", commands::error_message(&error));
             commands::exit_code_for(&error)
         }
     }

@@ -247,10 +247,12 @@ fn missing_profile_is_named() {
     std::fs::write(&path, text).unwrap();
     let o = gaze(&["run", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
+    // The experiment file and its field, then the path it resolved to and why.
+    let e = stderr(&o);
     assert!(
-        stderr(&o).contains("profiles/report-tilt-first.toml: cannot read"),
-        "{}",
-        stderr(&o)
+        e.contains("e.toml: rig.profile = \"../../profiles/report-tilt-first.toml\": cannot read")
+            && e.contains("profiles/report-tilt-first.toml: No such file"),
+        "{e}"
     );
 }
 

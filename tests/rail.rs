@@ -6,7 +6,7 @@ use gaze::record::Recording;
 
 mod common;
 
-use common::{gaze, root, run_and_kill, stderr, validate};
+use common::{gaze, root, run_and_kill, stamps, stderr, validate};
 
 fn rail() -> String {
     root().join("experiments/rail.toml").display().to_string()
@@ -120,33 +120,176 @@ fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
     use std::time::Duration;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("killed.mcap");
-    let elapsed_s = run_and_kill(
+    let killed = run_and_kill(
         &[&rail(), "--pace", "1", "--out", path.to_str().unwrap()],
         Duration::from_secs(3),
     );
     let o = gaze(&["info", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("recovered"), "{}", stderr(&o));
-    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let count = |topic: &str| {
-        info["topics"]
-            .as_array()
-            .unwrap()
+    // On one clock: a paced run stamps each message's publish_time with the wall time it
+    // was logged at, the test took the same clock at the kill. A loop slowed by a busy
+    // machine logs less, but what it logged more than a second before the kill is kept.
+    for topic in ["/imu0", "/cam0/image_raw", "/gaze/state"] {
+        let last_ns = stamps(&path, &[topic])
             .iter()
-            .find(|t| t["topic"] == topic)
-            .map_or(0.0, |t| t["messages"].as_f64().unwrap())
+            .map(|&(_, publish)| publish)
+            .max()
+            .unwrap_or(0);
+        let lost_s = killed.at_wall_ns.saturating_sub(last_ns) as f64 * 1e-9;
+        eprintln!(
+            "{topic}: killed {:.3} s after the start, the last {lost_s:.3} s lost",
+            killed.after_s
+        );
+        assert!(lost_s <= 1.0, "{topic}: the last {lost_s} s were lost");
+    }
+}
+
+/// `--pace F` keeps F × real time, from the wall stamps the run records: no message is
+/// logged before its time (a pacer that does nothing fails), and the loop keeps up (a
+/// pacer that oversleeps falls behind and fails). The run is a short stroke at 2× real
+/// time, a small share of one core even for a debug build beside other tests.
+#[test]
+fn a_paced_run_keeps_its_pace() {
+    let dir = tempfile::tempdir().unwrap();
+    let experiment = short_rail(dir.path());
+    let path = dir.path().join("paced.mcap");
+    let o = gaze(&[
+        "run",
+        experiment.to_str().unwrap(),
+        "--no-images",
+        "--pace",
+        "2",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stamps = stamps(&path, &["/gaze/state"]);
+    assert!(stamps.len() > 100, "{} states", stamps.len());
+    let (log0, publish0) = stamps[0];
+    // How late each message was logged against its due wall time, s (negative: early).
+    let mut lag_s: Vec<f64> = stamps
+        .iter()
+        .map(|&(log, publish)| {
+            (publish as f64 - publish0 as f64) * 1e-9 - (log - log0) as f64 * 1e-9 / 2.0
+        })
+        .collect();
+    lag_s.sort_by(f64::total_cmp);
+    let quantile = |q: f64| lag_s[((lag_s.len() - 1) as f64 * q) as usize];
+    let sim_s = (stamps.last().unwrap().0 - log0) as f64 * 1e-9;
+    eprintln!(
+        "{} states over {sim_s:.2} s simulated: lag min {:.4} s, p50 {:.4} s, p95 {:.4} s, max {:.4} s",
+        stamps.len(),
+        lag_s[0],
+        quantile(0.5),
+        quantile(0.95),
+        lag_s[lag_s.len() - 1]
+    );
+    // Never early, beyond the microseconds between the pacer's and the stamps' clocks.
+    assert!(lag_s[0] > -0.002, "a message {} s early", -lag_s[0]);
+    // Keeping up: half the messages within 50 ms of their time, 95 % within a quarter
+    // second (a loaded machine delays some; a pacer that sleeps too long delays all).
+    assert!(quantile(0.5) < 0.05, "median lag {} s", quantile(0.5));
+    assert!(quantile(0.95) < 0.25, "p95 lag {} s", quantile(0.95));
+}
+
+/// A run in real time whose recorder cannot keep images (a 1 MB budget holds two of them,
+/// and the writer keeps them for half a second before a chunk goes to disk) drops images,
+/// says so, and exits 3 — and keeps every state message, in a file that reads back whole.
+#[test]
+fn dropped_images_are_exit_3_and_the_state_is_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let experiment = short_rail(dir.path());
+    let text = std::fs::read_to_string(&experiment).unwrap().replace(
+        "state_rate_hz = 100.0",
+        "state_rate_hz = 100.0\nimage_budget_mb = 1",
+    );
+    std::fs::write(&experiment, text).unwrap();
+    let path = dir.path().join("dropped.mcap");
+    let o = gaze(&[
+        "run",
+        experiment.to_str().unwrap(),
+        "--pace",
+        "2",
+        "--json",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("images were dropped (the disk did not keep up)"),
+        "{}",
+        stderr(&o)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let dropped = doc["images_dropped"].as_u64().unwrap();
+    let frames = doc["summary"]["frames"].as_u64().unwrap();
+    eprintln!("{dropped} of {} images dropped", 2 * frames);
+    assert!(
+        dropped > 0 && dropped < 2 * frames,
+        "{dropped} of {frames} pairs"
+    );
+
+    validate(&path, false);
+    let mut rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.images_dropped().unwrap(), Some(dropped));
+    let info = rec.info().unwrap();
+    let count = |topic: &str| {
+        info.topics
+            .iter()
+            .find(|t| t.topic == topic)
+            .map_or(0, |t| t.messages)
     };
-    let imu_s = count("/imu0") / 200.0;
-    let images_s = count("/cam0/image_raw") / 20.0;
-    eprintln!("killed after {elapsed_s:.3} s: {imu_s:.3} s of IMU, {images_s:.3} s of images");
+    let images = count("/cam0/image_raw") + count("/cam1/image_raw");
+    assert_eq!(images + dropped, 2 * frames, "every image kept or counted");
+    // State is never dropped: every other topic holds as many messages as in the same run
+    // unpaced and without images, where nothing is dropped (the state depends on neither).
+    let whole = dir.path().join("whole.mcap");
+    let o = gaze(&[
+        "run",
+        experiment.to_str().unwrap(),
+        "--no-images",
+        "--out",
+        whole.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let whole = Recording::open(&whole).unwrap().info().unwrap();
+    for t in &whole.topics {
+        if t.topic.ends_with("/image_raw") || t.topic == "/events" {
+            continue;
+        }
+        assert_eq!(count(&t.topic), t.messages, "{}", t.topic);
+    }
+    assert!(count("/imu0") > 2000 && count("/gaze/state") > 1000);
+    let events = rec
+        .read::<gaze::record::messages::Event>("/events", 0..u64::MAX)
+        .unwrap();
     assert!(
-        imu_s >= elapsed_s - 1.0,
-        "{imu_s} s of IMU after {elapsed_s} s"
+        events
+            .iter()
+            .any(|e| e.message.kind == gaze::record::messages::EventKind::ImagesDropped),
+        "an /events entry for the drops"
     );
-    assert!(
-        images_s >= elapsed_s - 1.0,
-        "{images_s} s of images after {elapsed_s} s"
-    );
+}
+
+/// The shipped rail experiment cut to a short stroke (about 7 s of simulated time), with
+/// the profile named by its absolute path so the file can live in `dir`.
+fn short_rail(dir: &std::path::Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(rail()).unwrap();
+    let profile = root().join("profiles/vi-sensor-rail.toml");
+    let text = text
+        .replace(
+            "profile = \"../profiles/vi-sensor-rail.toml\"",
+            &format!("profile = {:?}", profile.display().to_string()),
+        )
+        .replace("stroke_m = 2.0", "stroke_m = 0.2")
+        .replace("dwell_s = 2.0", "dwell_s = 0.5")
+        .replace("start_s = 1.0", "start_s = 0.5")
+        .replace("end_s = 1.0", "end_s = 0.5");
+    assert!(text.contains("stroke_m = 0.2") && text.contains(&*profile.to_string_lossy()));
+    let path = dir.join("short-rail.toml");
+    std::fs::write(&path, text).unwrap();
+    path
 }
 
 #[test]
@@ -297,4 +440,71 @@ fn a_replay_reproduces_the_recorded_setpoints_and_bad_input_is_exit_2() {
     let o = gaze(&["run", "--replay", text.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("not.mcap"), "{}", stderr(&o));
+
+    // A recorded configuration with a delay line of 2⁶³ samples (it once crashed the
+    // replay) or a camera rate of zero is the file's fault: exit 2, saying what.
+    for (from, to, expected) in [
+        (
+            "\"delay_periods\":1",
+            "\"delay_periods\":9223372036854775807",
+            "delay_periods = 9223372036854776000: must be at most 100",
+        ),
+        (
+            "\"rate_hz\":20.0,",
+            "\"rate_hz\":0.0,",
+            "rate_hz = 0: must be positive",
+        ),
+    ] {
+        let bad = dir.path().join("bad-config.mcap");
+        let _ = std::fs::remove_file(&bad);
+        with_config_edited(&path, &bad, from, to);
+        let o = gaze(&["run", "--replay", bad.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("bad-config.mcap") && stderr(&o).contains(expected),
+            "{}",
+            stderr(&o)
+        );
+    }
+}
+
+/// Copies the recording `from` to `to` record by record with `edit` applied to the
+/// resolved configuration (`gaze.config`, key `experiment`).
+fn with_config_edited(from: &std::path::Path, to: &std::path::Path, old: &str, new: &str) {
+    use mcap::records::Record;
+    let bytes = std::fs::read(from).unwrap();
+    let mut w =
+        mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(to).unwrap())).unwrap();
+    let mut edited = false;
+    for record in mcap::read::ChunkFlattener::new(&bytes).unwrap() {
+        match record.unwrap() {
+            Record::Schema { header, data } => {
+                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                    .unwrap();
+            }
+            Record::Channel(c) => {
+                w.add_channel_with_id(
+                    c.id,
+                    c.schema_id,
+                    &c.topic,
+                    &c.message_encoding,
+                    &c.metadata,
+                )
+                .unwrap();
+            }
+            Record::Message { header, data } => w.write_to_known_channel(&header, &data).unwrap(),
+            Record::Metadata(mut m) => {
+                if m.name == "gaze.config" {
+                    let text = m.metadata.get_mut("experiment").unwrap();
+                    assert!(text.contains(old), "{old} in the recorded configuration");
+                    *text = text.replacen(old, new, 1);
+                    edited = true;
+                }
+                w.write_metadata(&m).unwrap();
+            }
+            _ => {}
+        }
+    }
+    w.finish().unwrap();
+    assert!(edited);
 }

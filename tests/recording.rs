@@ -14,7 +14,7 @@ use gaze::record::{RecorderOptions, Recording, synthetic};
 
 mod common;
 
-use common::{gaze, root, run_and_kill, seed, stderr, validate};
+use common::{gaze, root, run_and_kill, seed, stamps, stderr, validate};
 
 #[test]
 fn every_topic_passes_the_independent_reader() {
@@ -166,7 +166,7 @@ fn a_killed_run_loses_at_most_the_last_second() {
 
     let killed = out.join("killed.mcap");
     let long = long_experiment(dir.path());
-    let elapsed_s = run_and_kill(
+    let run = run_and_kill(
         &[
             long.to_str().unwrap(),
             "--out",
@@ -187,18 +187,20 @@ fn a_killed_run_loses_at_most_the_last_second() {
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(info["indexed"], false);
     assert_eq!(info["complete"], false);
-    let state = info["topics"]
-        .as_array()
-        .unwrap()
+    // On one clock (the paced run's publish_time is the wall time it logged at, the test
+    // took the same clock at the kill): what was logged more than a second before the kill
+    // is in the file, however fast a busy machine let the run go.
+    let last_ns = stamps(&killed, &["/gaze/state"])
         .iter()
-        .find(|t| t["topic"] == "/gaze/state")
-        .unwrap();
-    let recovered_s = state["messages"].as_f64().unwrap() * 1e-3; // one per 1 ms step
-    eprintln!("killed after {elapsed_s:.3} s; recovered {recovered_s:.3} s of state");
-    assert!(
-        recovered_s >= elapsed_s - 1.0,
-        "recovered {recovered_s} s of state after {elapsed_s} s"
+        .map(|&(_, publish)| publish)
+        .max()
+        .unwrap_or(0);
+    let lost_s = run.at_wall_ns.saturating_sub(last_ns) as f64 * 1e-9;
+    eprintln!(
+        "killed {:.3} s after the start; the last {lost_s:.3} s of state lost",
+        run.after_s
     );
+    assert!(lost_s <= 1.0, "the last {lost_s} s of state were lost");
     validate(&killed, true);
 
     let fixed = out.join("fixed.mcap");
@@ -260,20 +262,118 @@ fn bad_files_give_clear_errors_or_warnings() {
     assert!(n > 0 && n < full_n, "{n} of {full_n}");
 
     // Cut anywhere: an error or a warning, never a panic, and never more than was written.
+    // A cut recording keeps its complete chunks: a longer cut never yields fewer messages,
+    // and once a cut opens every longer one does (an error is only for a cut so early that
+    // the file has no channel yet); an error names the file.
+    let mut opened = Vec::new();
+    let mut previous = 0u64;
     for k in 1..40 {
         let at = bytes.len() * k / 40;
         std::fs::write(&cut, &bytes[..at]).unwrap();
-        if let Ok(mut rec) = Recording::open(&cut) {
-            let mut seen = 0u64;
-            rec.for_each(&[], 0..u64::MAX, &mut |_| {
-                seen += 1;
-                Ok(())
-            })
-            .unwrap();
-            assert!(seen <= full_n);
-            assert!(rec.warning().is_some(), "cut at {at} gave no warning");
+        match Recording::open(&cut) {
+            Ok(mut rec) => {
+                let mut seen = 0u64;
+                rec.for_each(&[], 0..u64::MAX, &mut |_| {
+                    seen += 1;
+                    Ok(())
+                })
+                .unwrap();
+                assert!(seen <= full_n, "cut at {at}: {seen} of {full_n} messages");
+                assert!(seen >= previous, "cut at {at}: {seen} after {previous}");
+                assert!(rec.warning().is_some(), "cut at {at} gave no warning");
+                previous = seen;
+                opened.push(k);
+            }
+            Err(e) => {
+                assert!(
+                    opened.is_empty(),
+                    "cut at {at} fails after shorter cuts opened: {e}"
+                );
+                assert!(e.to_string().contains("cut.mcap"), "{e}");
+            }
         }
     }
+    eprintln!("cuts that open: {opened:?}; the longest holds {previous} of {full_n} messages");
+    assert_eq!(
+        opened.len(),
+        39,
+        "every cut past the header opens: {opened:?}"
+    );
+    assert!(previous > full_n / 2, "{previous} of {full_n}");
+}
+
+/// The independent validator is a check only if it can say no: a chunk whose CRC does
+/// not match its records, and a JSON message that breaks its channel's schema, are each
+/// refused with the reason.
+#[test]
+fn the_validator_rejects_a_bad_crc_and_a_schema_violation() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.mcap");
+    let options = RecorderOptions {
+        compress: false,
+        ..RecorderOptions::default()
+    };
+    synthetic::write(&good, 1.0, false, options).unwrap();
+    validate(&good, false);
+    let mut bytes = std::fs::read(&good).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let chunk = summary.chunk_indexes[0].chunk_start_offset as usize;
+    // A chunk record: opcode (1), length (8), start and end time (8 + 8), uncompressed
+    // size (8), then the uncompressed CRC-32 (4).
+    let crc_at = chunk + 1 + 8 + 8 + 8 + 8;
+    bytes[crc_at] ^= 0x01;
+    let bad_crc = dir.path().join("bad-crc.mcap");
+    std::fs::write(&bad_crc, &bytes).unwrap();
+    let refused = validator(&bad_crc);
+    assert_eq!(refused.status.code(), Some(1), "{}", stderr(&refused));
+    assert!(refused.stdout.is_empty());
+    assert!(
+        stderr(&refused).to_lowercase().contains("crc"),
+        "{}",
+        stderr(&refused)
+    );
+
+    // gaze's own /events schema, and a message that gives its count as a string.
+    use gaze::record::messages::RecordMessage;
+    let schema = gaze::record::messages::Event::schema();
+    let bad_schema = dir.path().join("bad-schema.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&bad_schema).unwrap(),
+        ))
+        .unwrap();
+        let schema_id = w
+            .add_schema(&schema.name, schema.encoding, &schema.data)
+            .unwrap();
+        let channel = w
+            .add_channel(schema_id, "/events", "json", &Default::default())
+            .unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: 5,
+            publish_time: 5,
+        };
+        let event = br#"{"stamp_ns": 5, "kind": "phase", "message": "start", "count": "three"}"#;
+        w.write_to_known_channel(&header, event).unwrap();
+        w.finish().unwrap();
+    }
+    let refused = validator(&bad_schema);
+    assert_eq!(refused.status.code(), Some(1), "{}", stderr(&refused));
+    assert!(
+        stderr(&refused).contains("/events") && stderr(&refused).contains("three"),
+        "{}",
+        stderr(&refused)
+    );
+}
+
+/// Runs the independent validator on `path` and returns what it did.
+fn validator(path: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(common::python())
+        .arg(root().join("tests/validate_mcap.py"))
+        .arg(path)
+        .output()
+        .unwrap()
 }
 
 #[test]

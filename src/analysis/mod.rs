@@ -71,6 +71,8 @@ pub enum AnalysisError {
     Plot(#[from] plot::PlotError),
     #[error("{path}: {reason}")]
     Input { path: PathBuf, reason: String },
+    #[error("{path}: already exists; a report is not overwritten without --force")]
+    Exists { path: PathBuf },
 }
 
 impl AnalysisError {
@@ -87,7 +89,8 @@ impl AnalysisError {
             | AnalysisError::BadMessage { .. }
             | AnalysisError::Metadata { .. }
             | AnalysisError::Trajectory { .. }
-            | AnalysisError::Input { .. } => true,
+            | AnalysisError::Input { .. }
+            | AnalysisError::Exists { .. } => true,
             AnalysisError::Write { .. } | AnalysisError::Table { .. } | AnalysisError::Plot(_) => {
                 false
             }

@@ -25,6 +25,9 @@ pub const FRAMES: &str = "frames";
 pub struct ReportParts {
     pub plots: bool,
     pub tables: bool,
+    /// Replace files of an earlier report (`--force`); without it, any file the report
+    /// would write that exists already refuses the whole report, before anything is written.
+    pub overwrite: bool,
 }
 
 /// Writes a run's report into `dir` (created if needed) and returns the files written.
@@ -33,6 +36,21 @@ pub fn write_run_report(
     dir: &Path,
     parts: ReportParts,
 ) -> Result<Vec<PathBuf>, AnalysisError> {
+    let figures = if parts.plots {
+        run_figures(analysis)
+    } else {
+        Vec::new()
+    };
+    let mut outputs = vec![dir.join(SUMMARY), dir.join(REPORT)];
+    if parts.tables {
+        outputs.extend(["parquet", "csv"].map(|ext| dir.join(format!("{FRAMES}.{ext}"))));
+    }
+    outputs.extend(
+        figures
+            .iter()
+            .map(|(name, _)| dir.join("plots").join(format!("{name}.png"))),
+    );
+    refuse_existing(dir, &outputs, parts.overwrite)?;
     create_dir(dir)?;
     let mut written = Vec::new();
     let summary = serde_json::to_string_pretty(&analysis.summary).expect("summaries serialise");
@@ -46,7 +64,7 @@ pub fn write_run_report(
     if parts.plots {
         let plot_dir = dir.join("plots");
         create_dir(&plot_dir)?;
-        for (name, figure) in run_figures(analysis) {
+        for (name, figure) in figures {
             let path = plot_dir.join(format!("{name}.png"));
             render_png(&figure, &path)?;
             plots.push((name, figure.title.clone()));
@@ -58,6 +76,25 @@ pub fn write_run_report(
         &markdown(&analysis.summary, &plots, parts.tables),
     )?);
     Ok(written)
+}
+
+/// Refuses a report directory that is not a directory, or (unless `overwrite`) in which any
+/// of `outputs` exists: an earlier report is never mixed with a new one.
+pub fn refuse_existing(
+    dir: &Path,
+    outputs: &[PathBuf],
+    overwrite: bool,
+) -> Result<(), AnalysisError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(AnalysisError::Input {
+            path: dir.to_path_buf(),
+            reason: "exists and is not a directory; give a directory for the report".to_string(),
+        });
+    }
+    match outputs.iter().find(|p| p.exists()) {
+        Some(path) if !overwrite => Err(AnalysisError::Exists { path: path.clone() }),
+        _ => Ok(()),
+    }
 }
 
 pub(crate) fn create_dir(dir: &Path) -> Result<(), AnalysisError> {

@@ -19,7 +19,7 @@ use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::analysis::metrics::AnalyzeOptions;
-use crate::analysis::report::{ReportParts, SUMMARY, write_run_report};
+use crate::analysis::report::{REPORT, ReportParts, SUMMARY, refuse_existing, write_run_report};
 use crate::analysis::trajectory::{
     Alignment, Association, RpeDelta, RpeOptions, Statistics, Trajectory, TrajectoryError, align,
     ape_translation, associate_with, final_drift, read_euroc_csv, read_tum, rpe_translation,
@@ -163,13 +163,9 @@ fn analyze_recording(path: &Path, alignment: Alignment, args: &Args) -> anyhow::
         min_tracked: args.min_tracked,
     };
     let out = args.out.clone().unwrap_or_else(|| default_report_dir(path));
-    if out.join(SUMMARY).exists() && !args.force {
-        let message = format!(
-            "{}: a report is already there; it is not overwritten without --force",
-            out.display()
-        );
-        return Err(UsageError(message).into());
-    }
+    // Before the analysis, which takes a while: the files every report has. The plots and
+    // tables are checked with the rest when the report is written.
+    refuse_existing(&out, &[out.join(SUMMARY), out.join(REPORT)], args.force)?;
     let analysis = super::analyze_run(path, &options)?;
     let written = write_run_report(
         &analysis,
@@ -177,6 +173,7 @@ fn analyze_recording(path: &Path, alignment: Alignment, args: &Args) -> anyhow::
         ReportParts {
             plots: !args.no_plots,
             tables: !args.no_tables,
+            overwrite: args.force,
         },
     )
     .context("cannot write the report")?;
@@ -230,13 +227,31 @@ fn analyze_files(
     alignment: Alignment,
     args: &Args,
 ) -> anyhow::Result<Outcome> {
+    for (flag, value) in [
+        ("--t-max-diff", args.t_max_diff),
+        ("--t-offset", args.t_offset),
+    ] {
+        if !value.is_finite() || (flag == "--t-max-diff" && value < 0.0) {
+            let message = format!("{flag} {value}: must be a finite number of seconds");
+            return Err(UsageError(message).into());
+        }
+    }
     let reference = read(reference_path)?;
     let estimate = read(estimate_path)?;
+    // A pair that cannot be compared is bad input, named by both files.
+    let pair = format!(
+        "{} against {}",
+        estimate_path.display(),
+        reference_path.display()
+    );
+    let bad_pair = |e: TrajectoryError, hint: &str| -> anyhow::Error {
+        UsageError(format!("{pair}: {e} (hint: {hint})")).into()
+    };
     let (reference, ids) = associate_with(&reference, &estimate, association(args), args.t_offset)
-        .map_err(|e| bad_input(e, "the trajectories do not overlap in time (within --t-max-diff); check the time units and --t-offset"))?;
+        .map_err(|e| bad_pair(e, "the trajectories do not overlap in time (within --t-max-diff); check the time units and --t-offset"))?;
     let estimate = estimate.select(&ids);
     let (aligned, sim3) = align(&reference, &estimate, alignment)
-        .map_err(|e| bad_input(e, "the alignment needs poses that span more than a line"))?;
+        .map_err(|e| bad_pair(e, "the alignment needs poses that span more than a line"))?;
     let delta = match args.delta_unit {
         DeltaUnit::F => {
             if !(args.delta >= 1.0 && args.delta.fract() == 0.0) {
@@ -251,7 +266,7 @@ fn analyze_files(
         },
     };
     let ape = Statistics::from_errors(&ape_translation(&reference, &aligned)?)
-        .context("cannot compute the APE")?;
+        .map_err(|e| bad_pair(e, "no associated poses"))?;
     let rpe_errors = rpe_translation(
         &reference,
         &aligned,
@@ -260,9 +275,14 @@ fn analyze_files(
             ..RpeOptions::default()
         },
     )
-    .context("cannot compute the RPE")?;
+    .map_err(|e| {
+        bad_pair(
+            e,
+            "the RPE needs pose pairs --delta apart: more poses, or a smaller --delta",
+        )
+    })?;
     let rpe = Statistics::from_errors(&rpe_errors)
-        .map_err(|e| bad_input(e, "no pose pairs for this --delta"))?;
+        .map_err(|e| bad_pair(e, "no pose pairs for this --delta"))?;
     let drift = final_drift(&reference, &aligned)?;
     if args.json {
         let doc = json!({

@@ -19,7 +19,7 @@ use crate::analysis::compare::{
 };
 use crate::analysis::metrics::{AnalyzeOptions, RunAnalysis};
 use crate::analysis::plot::render_png;
-use crate::analysis::report::{create_dir, write_text};
+use crate::analysis::report::{create_dir, refuse_existing, write_text};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -102,13 +102,14 @@ fn side(
 
 pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let report = args.out.join("compare.json");
-    if report.exists() && !args.force {
-        let message = format!(
-            "{}: a comparison is already there; it is not overwritten without --force",
-            args.out.display()
-        );
-        return Err(UsageError(message).into());
-    }
+    let markdown_path = args.out.join("compare.md");
+    let tables = ["parquet", "csv"].map(|ext| args.out.join(format!("runs.{ext}")));
+    let fixed: Vec<PathBuf> = [report.clone(), markdown_path.clone()]
+        .into_iter()
+        .chain(tables)
+        .collect();
+    // Before the analyses, which take a while; the plots are checked once they are drawn.
+    refuse_existing(&args.out, &fixed, args.force)?;
     let options = AnalyzeOptions::default();
     let baseline = side(ctx, &args.baseline, false, &options)?;
     let active = side(ctx, &args.active, true, &options)?;
@@ -123,19 +124,30 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             seed: args.seed,
         },
     );
+    let figures = if args.no_plots {
+        Vec::new()
+    } else {
+        overlay_figures(&baseline, &active)
+    };
+    let plot_dir = args.out.join("plots");
+    let plot_paths: Vec<PathBuf> = figures
+        .iter()
+        .map(|(name, _)| plot_dir.join(format!("{name}.png")))
+        .collect();
+    refuse_existing(&args.out, &plot_paths, args.force)?;
     create_dir(&args.out)?;
     runs_table(&b, &a).write(&args.out, "runs")?;
     let mut plots = Vec::new();
-    if !args.no_plots {
-        let dir = args.out.join("plots");
+    if !figures.is_empty() {
+        let dir = plot_dir;
         create_dir(&dir)?;
-        for (name, figure) in overlay_figures(&baseline, &active) {
+        for (name, figure) in figures {
             render_png(&figure, &dir.join(format!("{name}.png")))
                 .context("cannot draw the comparison")?;
             plots.push((name, figure.title.clone()));
         }
     }
-    write_text(&args.out.join("compare.md"), &markdown(&comparison, &plots))?;
+    write_text(&markdown_path, &markdown(&comparison, &plots))?;
     let json = serde_json::to_string_pretty(&comparison)?;
     write_text(&report, &(json.clone() + "\n"))?;
     if args.json {

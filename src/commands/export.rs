@@ -34,6 +34,13 @@ pub struct Args {
 
 pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let names = ["truth.tum", "estimate.tum", "vo_camera.tum"];
+    if args.tum.exists() && !args.tum.is_dir() {
+        let message = format!(
+            "{}: exists and is not a directory; --tum names the directory for the trajectories",
+            args.tum.display()
+        );
+        return Err(UsageError(message).into());
+    }
     let paths: Vec<PathBuf> = names.iter().map(|n| args.tum.join(n)).collect();
     if !args.force
         && let Some(existing) = paths.iter().find(|p| p.exists())

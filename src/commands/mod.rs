@@ -191,6 +191,24 @@ impl crate::experiment::perception::Perception for NoRosBridge {
 #[error("{0}")]
 pub struct UsageError(pub String);
 
+/// The message for an error and its causes, joined by ": " as anyhow's `{:#}` does, but
+/// without a cause whose text the message already holds (errors that print their source
+/// would otherwise say it twice) and without control characters (terminal escapes).
+pub fn error_message(error: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if message.contains(&text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&text);
+    }
+    crate::record::writer::printable(&message)
+}
+
 /// Bad input (a configuration or usage error anywhere in the chain) is exit code 2;
 /// anything else 1.
 pub fn exit_code_for(error: &anyhow::Error) -> ExitCode {

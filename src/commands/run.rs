@@ -17,7 +17,7 @@ use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
 use crate::experiment::recording::RailRecorder;
 use crate::plan;
 use crate::record::header::RunInfo;
-use crate::record::{Overflow, RecordError, RecorderOptions};
+use crate::record::{Overflow, PublishClock, RecordError, RecorderOptions};
 use crate::rig::Rig;
 use crate::rig::hardware::LoopJitter;
 use crate::study::recording::StudyRecorder;
@@ -189,10 +189,15 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let mut summaries = Vec::new();
     let mut reports = Vec::new();
     for (speed, path) in speeds.iter().zip(&paths) {
-        let mut recorder =
-            StudyRecorder::create(path, recorder_options(args.pace), &study, *speed, &info)
-                .map_err(usage_if_exists)
-                .context("cannot start the recording")?;
+        let mut recorder = StudyRecorder::create(
+            path,
+            recorder_options(args.pace, RecorderOptions::default().image_budget_bytes),
+            &study,
+            *speed,
+            &info,
+        )
+        .map_err(usage_if_exists)
+        .context("cannot start the recording")?;
         eprintln!("gaze: recording to {}", path.display());
         let summary = match args.pace {
             Some(factor) => {
@@ -231,17 +236,30 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
 }
 
 /// A paced run keeps real time, so images that the disk cannot take are dropped (and the
-/// run ends with exit code 3); an unpaced simulation runs ahead of real time and waits for
-/// the disk instead, since its clock is its own.
-fn recorder_options(pace: Option<f64>) -> RecorderOptions {
-    let overflow = match pace {
-        Some(_) => Overflow::DropImages,
-        None => Overflow::Wait,
+/// run ends with exit code 3), and each message carries the wall time it was logged at as
+/// its `publish_time`; an unpaced simulation runs ahead of real time and waits for the disk
+/// instead, since its clock is its own, and its file is the same for the same seed.
+fn recorder_options(pace: Option<f64>, image_budget_bytes: usize) -> RecorderOptions {
+    let (overflow, publish_clock) = match pace {
+        Some(_) => (Overflow::DropImages, Some(wall_publish_clock())),
+        None => (Overflow::Wait, None),
     };
     RecorderOptions {
         overflow,
+        publish_clock,
+        image_budget_bytes,
         ..RecorderOptions::default()
     }
+}
+
+/// Wall time in ns since the Unix epoch, read once and carried forward on the monotonic
+/// clock, so that stamps never step back when the system clock is adjusted mid-run.
+fn wall_publish_clock() -> PublishClock {
+    let start = Instant::now();
+    let epoch_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    PublishClock::new(move || epoch_ns + start.elapsed().as_nanos() as u64)
 }
 
 /// The rail experiment on the simulated rig: one run, or with `--gaze both` and/or
@@ -453,7 +471,10 @@ fn record_rail_run(
     // The servos start (or refuse to) before a recording exists.
     let mut rig = rail_rig(args, exp)?;
     // A hardware run keeps real time: images the disk cannot take are dropped.
-    let options = recorder_options(args.pace.or(args.port.as_ref().map(|_| 1.0)));
+    let options = recorder_options(
+        args.pace.or(args.port.as_ref().map(|_| 1.0)),
+        exp.recording.image_budget_bytes,
+    );
     let live_images = live.is_some() && exp.profile.ros.images;
     let mut recorder = RailRecorder::create_for(
         path,

@@ -14,8 +14,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-use super::profile::load_profile;
-use super::{Checker, ConfigError, parse_toml, read, relative_to};
+use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
 use crate::controller::{
     Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
@@ -196,7 +195,7 @@ pub fn parse_experiment(path: &Path, text: &str) -> Result<Study, ConfigError> {
             "the studies support \"neutral-camera\"",
         ));
     }
-    let profile = load_profile(&relative_to(path, &raw.rig.profile))?;
+    let profile = load_named_profile(path, &raw.rig.profile)?;
     if profile
         .pan_tilt
         .chain
@@ -262,7 +261,12 @@ pub(super) fn controller(
             ));
         }
     };
-    let step_s = c.positive("controller.step_s", raw.step_s.unwrap_or(1e-3))?;
+    let step_s = c.within(
+        "controller.step_s",
+        c.positive("controller.step_s", raw.step_s.unwrap_or(1e-3))?,
+        crate::controller::STEP_RANGE_S,
+        "s; the report integrates at 1 ms",
+    )?;
     let timing = match raw.timing.as_deref().unwrap_or("sample-and-hold") {
         "continuous" => Timing::Continuous,
         "sample-and-hold" => {
@@ -272,7 +276,12 @@ pub(super) fn controller(
             )?;
             let timing = Timing::SampleAndHold {
                 rate_hz,
-                delay_periods: raw.delay_periods.unwrap_or(1),
+                delay_periods: c.at_most(
+                    "controller.delay_periods",
+                    raw.delay_periods.unwrap_or(1),
+                    crate::controller::MAX_DELAY_PERIODS,
+                    "perception periods of delay; 5 s at 20 Hz",
+                )?,
             };
             if timing.steps_per_sample(step_s).is_none() {
                 return Err(c.invalid(
@@ -295,7 +304,12 @@ pub(super) fn controller(
         "controller.damping_compensation",
         raw.damping_compensation.unwrap_or([3.0, 2.3]),
     )?;
-    let max_features = raw.max_features.unwrap_or(25);
+    let max_features = c.at_most(
+        "controller.max_features",
+        raw.max_features.unwrap_or(25),
+        crate::controller::MAX_FEATURES,
+        "ROVIO tracks 25",
+    )?;
     if max_features == 0 {
         return Err(c.invalid(
             "controller.max_features",
@@ -413,6 +427,14 @@ pub(super) fn vector(c: &Checker, field: &str, v: [f64; 3]) -> Result<Vector3<f6
     Ok(Vector3::from(c.finite_each(field, v)?))
 }
 
+/// The most features a scene may have.
+pub(super) const MAX_SCENE_FEATURES: usize = 1_000_000;
+
+/// The longest run a file may describe, s of run time: the report's runs last under a
+/// minute and the rail's about one; an hour is beyond any of them, and a typo (a duration
+/// of 4294967296 s) must be an error, not a run that goes on for days.
+pub(super) const MAX_RUN_S: f64 = 3600.0;
+
 pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigError> {
     let mut spec = SceneSpec::default();
     for (i, p) in raw.points.iter().enumerate() {
@@ -424,8 +446,9 @@ pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigErro
         if s.shift_count > s.count {
             return Err(c.invalid(&f("shift_count"), s.shift_count, "is more than count"));
         }
+        let why = "features; a million is minutes per run";
         spec.spheres.push(Sphere {
-            count: s.count,
+            count: c.at_most(&f("count"), s.count, MAX_SCENE_FEATURES, why)?,
             radius_m: c.positive(&f("radius_m"), s.radius_m)?,
             center_m: vector(c, &f("center_m"), s.center_m)?,
             shift_count: s.shift_count,
@@ -440,7 +463,7 @@ pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigErro
             return Err(c.invalid(&f("r2_max_m"), r2, "must be smaller than r1_m"));
         }
         spec.tori.push(Torus {
-            count: t.count,
+            count: c.at_most(&f("count"), t.count, MAX_SCENE_FEATURES, "features")?,
             r1_m: r1,
             r2_max_m: r2,
             offset_m: vector(c, &f("offset_m"), t.offset_m)?,
@@ -457,6 +480,14 @@ pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigErro
                 "must be perpendicular to u_axis",
             ));
         }
+        for (j, n) in w.patch_counts.iter().enumerate() {
+            c.at_most(
+                &f(&format!("patch_counts[{j}]")),
+                *n,
+                MAX_SCENE_FEATURES,
+                "features",
+            )?;
+        }
         if w.patch_counts.is_empty() {
             return Err(c.missing(&f("patch_counts"), "a wall needs at least one patch"));
         }
@@ -468,6 +499,26 @@ pub(super) fn scene(c: &Checker, raw: &RawScene) -> Result<SceneSpec, ConfigErro
             patch_counts: w.patch_counts.clone(),
         });
     }
+    // Each feature is generated and checked at every frame: a million is minutes of
+    // simulation per run; more is a typo (and memory a file should not be able to ask for).
+    let counts = raw
+        .spheres
+        .iter()
+        .map(|s| s.count)
+        .chain(raw.tori.iter().map(|t| t.count))
+        .chain(
+            raw.walls
+                .iter()
+                .flat_map(|w| w.patch_counts.iter().copied()),
+        )
+        .chain([raw.points.len()]);
+    let total = counts.fold(0usize, |sum, n| sum.saturating_add(n));
+    c.at_most(
+        "scene",
+        total,
+        MAX_SCENE_FEATURES,
+        "features in all; counts add up",
+    )?;
     if spec.feature_count() == 0 {
         return Err(c.missing("scene", "the scene has no features"));
     }
@@ -497,7 +548,12 @@ fn motion(c: &Checker, raw: &RawMotion) -> Result<Motion, ConfigError> {
             })?;
             Ok(Motion::Static {
                 position_m: vector(c, "motion.position_m", raw.position_m.unwrap_or([0.0; 3]))?,
-                duration_s: c.positive("motion.duration_s", duration)?,
+                duration_s: c.positive_at_most(
+                    "motion.duration_s",
+                    duration,
+                    MAX_RUN_S,
+                    "s; an hour",
+                )?,
             })
         }
         "line" => {
@@ -538,15 +594,29 @@ fn motion(c: &Checker, raw: &RawMotion) -> Result<Motion, ConfigError> {
                     "a line motion needs at least one average speed",
                 ));
             }
+            let start_s = c.non_negative("motion.start_s", raw.start_s.unwrap_or(0.0))?;
+            let after_s = c.non_negative("motion.after_s", raw.after_s.unwrap_or(0.0))?;
+            let distance_m = (end - start).norm();
             for (i, v) in speeds.iter().enumerate() {
-                c.positive(&format!("motion.speeds_m_s[{i}]"), *v)?;
+                let field = format!("motion.speeds_m_s[{i}]");
+                let v = c.positive(&field, *v)?;
+                let run_s = start_s + distance_m / v + after_s;
+                if !(run_s <= MAX_RUN_S) {
+                    return Err(c.invalid(
+                        &field,
+                        v,
+                        &format!(
+                            "the run would last {run_s:.0} s (start_s + {distance_m:.3} m / speed + after_s); at most {MAX_RUN_S} s"
+                        ),
+                    ));
+                }
             }
             Ok(Motion::Line {
                 start_m: start,
                 end_m: end,
-                start_s: c.non_negative("motion.start_s", raw.start_s.unwrap_or(0.0))?,
+                start_s,
                 speeds_m_s: speeds,
-                after_s: c.non_negative("motion.after_s", raw.after_s.unwrap_or(0.0))?,
+                after_s,
             })
         }
         other => Err(c.invalid(
@@ -554,5 +624,59 @@ fn motion(c: &Checker, raw: &RawMotion) -> Result<Motion, ConfigError> {
             format!("{other:?}"),
             "must be \"static\" or \"line\"",
         )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `name` from the shipped studies with `from` replaced by `to`, parsed.
+    fn study_with(name: &str, from: &str, to: &str) -> Result<Study, ConfigError> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("experiments/seed")
+            .join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(from), "{from} in {name}");
+        parse_experiment(&path, &text.replacen(from, to, 1))
+    }
+
+    /// Sizes a file once turned into a crash (a delay line of 2⁶³ samples, a scene of 2³²
+    /// features) or a run of a century are refused, naming the field and the value.
+    #[test]
+    fn counts_and_durations_beyond_their_bounds_are_refused() {
+        for (name, from, to, expected) in [
+            (
+                "asymmetric-cluster.toml",
+                "delay_periods = 1 ",
+                "delay_periods = 9223372036854775807 ",
+                "controller.delay_periods = 9223372036854775807: must be at most 100",
+            ),
+            (
+                "asymmetric-cluster.toml",
+                "count = 10",
+                "count = 4294967296",
+                "scene.spheres[0].count = 4294967296: must be at most 1000000",
+            ),
+            (
+                "asymmetric-cluster.toml",
+                "duration_s = 5.0",
+                "duration_s = 4294967296",
+                "motion.duration_s = 4294967296: must be at most 3600",
+            ),
+            (
+                "motion-sphere-sweep.toml",
+                "speeds_m_s = [0.5,",
+                "speeds_m_s = [1e-9,",
+                "motion.speeds_m_s[0] = 0.000000001: the run would last",
+            ),
+        ] {
+            let message = match study_with(name, from, to) {
+                Ok(_) => panic!("{to} was accepted"),
+                Err(e) => e.to_string(),
+            };
+            assert!(message.contains(expected), "{message}");
+            assert!(message.contains(name), "{message}");
+        }
     }
 }

@@ -47,6 +47,25 @@ pub enum ConfigError {
     },
 }
 
+/// Loads the profile an experiment file names in `rig.profile`: a profile that cannot be read
+/// is an error of the experiment's field (which file asked for it, and as what), not only of
+/// a path the user never typed.
+pub(crate) fn load_named_profile(
+    experiment: &Path,
+    named: &str,
+) -> Result<crate::profile::RigProfile, ConfigError> {
+    let path = relative_to(experiment, named);
+    profile::load_profile(&path).map_err(|e| match e {
+        ConfigError::Read { source, .. } => ConfigError::Invalid {
+            file: experiment.to_path_buf(),
+            field: "rig.profile".to_string(),
+            value: format!("{named:?}"),
+            reason: format!("cannot read {}: {source}", path.display()),
+        },
+        other => other,
+    })
+}
+
 /// Reads a file, mapping failure to [`ConfigError::Read`].
 pub(crate) fn read(path: &Path) -> Result<String, ConfigError> {
     std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
@@ -111,6 +130,57 @@ impl Checker<'_> {
             Ok(v)
         } else {
             Err(self.invalid(field, v, "must be zero or positive"))
+        }
+    }
+
+    /// A number in `range` (finite); `why` says where the bound comes from.
+    pub fn within(
+        &self,
+        field: &str,
+        v: f64,
+        range: std::ops::RangeInclusive<f64>,
+        why: &str,
+    ) -> Result<f64, ConfigError> {
+        if range.contains(&v) {
+            Ok(v)
+        } else {
+            let reason = format!(
+                "must be between {} and {} ({why})",
+                range.start(),
+                range.end()
+            );
+            Err(self.invalid(field, v, &reason))
+        }
+    }
+
+    /// A positive number of at most `max`; `why` says where the bound comes from.
+    pub fn positive_at_most(
+        &self,
+        field: &str,
+        v: f64,
+        max: f64,
+        why: &str,
+    ) -> Result<f64, ConfigError> {
+        let v = self.positive(field, v)?;
+        if v <= max {
+            Ok(v)
+        } else {
+            Err(self.invalid(field, v, &format!("must be at most {max} ({why})")))
+        }
+    }
+
+    /// A count of at most `max`; `why` says where the bound comes from.
+    pub fn at_most(
+        &self,
+        field: &str,
+        v: usize,
+        max: usize,
+        why: &str,
+    ) -> Result<usize, ConfigError> {
+        if v <= max {
+            Ok(v)
+        } else {
+            Err(self.invalid(field, v, &format!("must be at most {max} ({why})")))
         }
     }
 

@@ -11,9 +11,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use super::experiment::{RawController, RawScene, controller, scene, sources};
-use super::profile::load_profile;
-use super::{Checker, ConfigError, parse_toml, read, relative_to};
+use super::experiment::{MAX_RUN_S, RawController, RawScene, controller, scene, sources};
+use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
 use crate::experiment::motion::{MotionError, MotionPlan, Trapezoid};
 use crate::experiment::{RailExperiment, RecordingSettings, VoSettings};
 use crate::perception::tracker::TrackerConfig;
@@ -90,6 +89,22 @@ struct RawVo {
 struct RawRecording {
     images: Option<bool>,
     state_rate_hz: Option<f64>,
+    image_budget_mb: Option<f64>,
+}
+
+/// `[recording] image_budget_mb`: default 64 MB (three seconds of 752 × 480 stereo at
+/// 20 Hz). At least 1 MB, so that a stereo pair fits; at most 64 GiB, beyond any memory a
+/// rig computer has.
+fn image_budget_bytes(c: &Checker, mb: Option<f64>) -> Result<usize, ConfigError> {
+    const FIELD: &str = "recording.image_budget_mb";
+    let Some(mb) = mb else {
+        return Ok(64 << 20);
+    };
+    let mb = c.finite(FIELD, mb)?;
+    if !(1.0..=65536.0).contains(&mb) {
+        return Err(c.invalid(FIELD, mb, "must be between 1 and 65536 (MB)"));
+    }
+    Ok((mb * (1u64 << 20) as f64) as usize)
 }
 
 /// Whether a file is a rail experiment (it has a `[rail]` table) rather than a study.
@@ -110,7 +125,7 @@ pub fn load_rail_experiment(path: &Path) -> Result<RailExperiment, ConfigError> 
 pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, ConfigError> {
     let raw: RawRailExperiment = parse_toml(path, text)?;
     let c = Checker { file: path };
-    let profile = load_profile(&relative_to(path, &raw.rig.profile))?;
+    let profile = load_named_profile(path, &raw.rig.profile)?;
     let Some(rig) = profile.rail else {
         return Err(c.invalid(
             "rig.profile",
@@ -131,10 +146,26 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
     };
     let motion = MotionPlan::new(trapezoid, &rig.belt, rig.rail_limits_m)
         .map_err(|e| motion_error(&c, &profile, e))?;
+    if !(motion.run_s() <= MAX_RUN_S) {
+        return Err(c.invalid(
+            "rail",
+            format!("{:.0} s", motion.run_s()),
+            &format!(
+                "the run (start_s, two strokes, dwell_s, end_s) must last at most {MAX_RUN_S} s"
+            ),
+        ));
+    }
     let t = &raw.tracker;
     let defaults = TrackerConfig::default();
     let tracker = TrackerConfig {
-        max_features: t.max_features.unwrap_or(defaults.max_features).max(1),
+        max_features: c
+            .at_most(
+                "tracker.max_features",
+                t.max_features.unwrap_or(defaults.max_features),
+                crate::controller::MAX_FEATURES,
+                "ROVIO tracks 25",
+            )?
+            .max(1),
         max_range_m: c.positive(
             "tracker.max_range_m",
             t.max_range_m.unwrap_or(defaults.max_range_m),
@@ -174,10 +205,14 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
     };
     let recording = RecordingSettings {
         images: raw.recording.images.unwrap_or(true),
-        state_rate_hz: c.positive(
+        // Above the 1 kHz integration rate a state is recorded once per step anyway.
+        state_rate_hz: c.positive_at_most(
             "recording.state_rate_hz",
             raw.recording.state_rate_hz.unwrap_or(100.0),
+            1e5,
+            "Hz",
         )?,
+        image_budget_bytes: image_budget_bytes(&c, raw.recording.image_budget_mb)?,
     };
     Ok(RailExperiment {
         name: raw.experiment.name,
@@ -287,6 +322,52 @@ mod tests {
             n += 1;
         }
         assert_eq!(n, 6);
+    }
+
+    /// Bounds that keep a run finite and its memory small, each refused by name.
+    #[test]
+    fn durations_rates_and_budgets_beyond_their_bounds_are_refused() {
+        let (path, text) = shipped();
+        for (from, to, expected) in [
+            (
+                "start_s = 1.0",
+                "start_s = 1e6",
+                "rail = 1000057 s: the run",
+            ),
+            (
+                "state_rate_hz = 100.0",
+                "state_rate_hz = 1e9",
+                "recording.state_rate_hz = 1000000000: must be at most 100000",
+            ),
+            (
+                "state_rate_hz = 100.0",
+                "state_rate_hz = 100.0\nimage_budget_mb = 0.5",
+                "recording.image_budget_mb = 0.5: must be between 1 and 65536",
+            ),
+            (
+                "step_s = 0.001",
+                "step_s = 1e-9",
+                "controller.step_s = 0.000000001: must be between 0.00001 and 0.05",
+            ),
+            (
+                "delay_periods = 1",
+                "delay_periods = 4294967296",
+                "controller.delay_periods = 4294967296: must be at most 100",
+            ),
+            (
+                "max_features = 25  ",
+                "max_features = 18446744073709551615  ",
+                "controller.max_features = 18446744073709551615: must be at most 100000",
+            ),
+        ] {
+            assert!(text.contains(from), "{from}");
+            let edited = text.replacen(from, to, 1);
+            let err = parse_rail_experiment(&path, &edited)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(expected), "{to}: {err}");
+            assert!(err.contains("rail.toml"), "{err}");
+        }
     }
 
     #[test]

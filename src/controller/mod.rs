@@ -38,6 +38,15 @@ pub enum ControllerError {
     },
 }
 
+/// Bounds that keep a controller's memory and work finite whatever a file says: the delay
+/// line holds `delay_periods` samples (100 periods is 5 s at 20 Hz, far beyond any
+/// perception latency), the integration step is between 10 µs and 50 ms (the report uses
+/// 1 ms; below 10 µs a run takes 100× as long for nothing, above 50 ms it is longer than a
+/// perception period), and at most 100 000 features act on the camera (ROVIO tracks 25).
+pub const MAX_DELAY_PERIODS: usize = 100;
+pub const STEP_RANGE_S: std::ops::RangeInclusive<f64> = 1e-5..=0.05;
+pub const MAX_FEATURES: usize = 100_000;
+
 /// When the spring torque is computed and applied.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Timing {
@@ -256,6 +265,29 @@ impl Controller {
             }
         };
         check("step_s", config.step_s)?;
+        if !STEP_RANGE_S.contains(&config.step_s) {
+            return Err(ControllerError::Parameter {
+                field: "step_s",
+                value: config.step_s,
+                reason: "must be between 1e-5 and 0.05 s",
+            });
+        }
+        if config.max_features > MAX_FEATURES {
+            return Err(ControllerError::Parameter {
+                field: "max_features",
+                value: config.max_features as f64,
+                reason: "must be at most 100000",
+            });
+        }
+        if let Timing::SampleAndHold { delay_periods, .. } = config.timing
+            && delay_periods > MAX_DELAY_PERIODS
+        {
+            return Err(ControllerError::Parameter {
+                field: "delay_periods",
+                value: delay_periods as f64,
+                reason: "must be at most 100 perception periods",
+            });
+        }
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;

@@ -42,6 +42,9 @@ pub struct RecordingSettings {
     pub images: bool,
     /// Rate of `/gaze/state` and `/tf`, Hz (the virtual model integrates at 1 kHz).
     pub state_rate_hz: f64,
+    /// Images not yet on disk may take this much memory in a run that keeps real time;
+    /// beyond it images are dropped (exit code 3), never state. Bytes.
+    pub image_budget_bytes: usize,
 }
 
 /// A validated rail experiment.

@@ -42,8 +42,10 @@ impl ReplayError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             ReplayError::Record(e) => e.is_bad_input(),
-            ReplayError::Config { .. } | ReplayError::Empty { .. } => true,
-            ReplayError::Controller { .. } => false,
+            // A controller the recorded configuration cannot rebuild is the file's fault.
+            ReplayError::Config { .. }
+            | ReplayError::Empty { .. }
+            | ReplayError::Controller { .. } => true,
         }
     }
 }
@@ -111,6 +113,18 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         path: path.clone(),
         reason: e.to_string(),
     })?;
+    // The rates set the schedule's periods; the controller checks its own parameters.
+    for (field, rate_hz) in [
+        ("rig.stereo.rate_hz", config.rig.stereo.rate_hz),
+        ("recording.state_rate_hz", config.recording.state_rate_hz),
+    ] {
+        if !(rate_hz > 0.0 && rate_hz <= 1e5) {
+            return Err(ReplayError::Config {
+                path,
+                reason: format!("{field} = {rate_hz}: must be positive and at most 100000 Hz"),
+            });
+        }
+    }
     let frames: BTreeMap<u64, Vec<FeatureInCamera>> = recording
         .read_topic(topics::GAZE_FEATURES, 0..u64::MAX)?
         .into_iter()

@@ -26,7 +26,9 @@ pub mod writer;
 use std::path::PathBuf;
 
 pub use reader::{ChannelInfo, Recording, RecordingInfo, recover};
-pub use writer::{Channel, Overflow, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
+pub use writer::{
+    Channel, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
+};
 
 /// Which chunks a channel's messages go into. Readers of the state topics skip image chunks
 /// through the chunk index, which works only if no chunk mixes the two.
@@ -84,22 +86,30 @@ pub enum RecordError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{path}: is a directory, not a recording")]
+    Directory { path: PathBuf },
     #[error("{path}: the file is empty")]
     Empty { path: PathBuf },
     #[error("{path}: not an MCAP file (the first bytes are not the MCAP magic)")]
     NotMcap { path: PathBuf },
-    #[error("{path}: {source}")]
+    /// Not a `#[source]`: the message carries the mcap error's first line, cleaned (its
+    /// full text can hold a backtrace with terminal escapes).
+    #[error("{path}: {}", writer::mcap_reason(error))]
     Mcap {
         path: PathBuf,
-        source: mcap::McapError,
+        error: mcap::McapError,
     },
     #[error("{path}: cannot read: {source}")]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: no complete record after the header: nothing could be recovered")]
-    NothingRecovered { path: PathBuf },
+    /// A record of the file is broken (a CRC or decompression failure, a malformed record):
+    /// the file's fault.
+    #[error("{path}: corrupt recording: {reason}")]
+    Corrupt { path: PathBuf, reason: String },
+    #[error("{path}: no complete record after the header: nothing could be recovered ({reason})")]
+    NothingRecovered { path: PathBuf, reason: String },
     #[error("{path}: topic {topic}: {reason}")]
     Topic {
         path: PathBuf,
@@ -125,6 +135,8 @@ impl RecordError {
         match self {
             RecordError::Empty { .. }
             | RecordError::NotMcap { .. }
+            | RecordError::Corrupt { .. }
+            | RecordError::Directory { .. }
             | RecordError::NothingRecovered { .. }
             | RecordError::Exists { .. }
             | RecordError::Topic { .. }

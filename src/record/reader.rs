@@ -9,7 +9,12 @@
 //! a file that is not MCAP, a truncated chunk or an unknown schema is an error or a warning.
 //!
 //! All I/O is through `std::fs::File` with seeks, so memory use depends on the chunk size,
-//! not on the file size.
+//! not on the file size. No length read from the file is trusted with memory: before the
+//! linear scan reads a record, [`framed_extent`] checks that the record fits in what the
+//! file still holds and that a chunk's uncompressed size is at most
+//! [`MAX_CHUNK_RATIO`] × its compressed size; a summary whose indexes point outside the
+//! file or claim such sizes is not used (the file is scanned instead). So reading any file
+//! takes memory of the order of its size, never what a corrupt length field asks for.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::fs::File;
@@ -24,10 +29,19 @@ use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use serde::Serialize;
 
 use super::messages::{EventKind, RecordMessage};
-use super::writer::{ChunkGrouper, Pending, RecorderOptions, mcap_error};
+use super::writer::{ChunkGrouper, Pending, RecorderOptions, mcap_error, mcap_reason};
 use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// A chunk may claim at most this many uncompressed bytes per compressed byte. zstd at
+/// level 1 makes about 10× of our state and 2× of images; 1024× leaves room for any real
+/// recording while a corrupt size field cannot make a small file ask for gigabytes.
+pub const MAX_CHUNK_RATIO: u64 = 1024;
+
+/// MCAP opcodes the framing check looks at.
+const OP_FOOTER: u8 = 0x02;
+const OP_CHUNK: u8 = 0x06;
 
 /// A channel as the reader knows it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -111,7 +125,13 @@ impl Recording {
             path: path.to_path_buf(),
             source,
         };
-        let size = file.metadata().map_err(io)?.len();
+        let metadata = file.metadata().map_err(io)?;
+        if metadata.is_dir() {
+            return Err(RecordError::Directory {
+                path: path.to_path_buf(),
+            });
+        }
+        let size = metadata.len();
         if size == 0 {
             return Err(RecordError::Empty {
                 path: path.to_path_buf(),
@@ -138,10 +158,13 @@ impl Recording {
             last_read: ReadStats::default(),
         };
         let why_scan = match read_summary(&mut recording.file, size) {
-            Ok(Some(summary)) if summary.stats.is_some() => {
-                recording.load_summary(summary)?;
-                return Ok(recording);
-            }
+            Ok(Some(summary)) if summary.stats.is_some() => match summary_problem(&summary, size) {
+                None => {
+                    recording.load_summary(summary)?;
+                    return Ok(recording);
+                }
+                Some(problem) => format!("its summary is corrupt ({problem})"),
+            },
             Ok(_) => "it has no summary".to_string(),
             Err(e) => format!("its summary cannot be read ({e})"),
         };
@@ -160,10 +183,13 @@ impl Recording {
             path.display(),
             recording.channels.len(),
         ));
-        if recording.channels.is_empty() && recovered == 0 && scan.stopped.is_some() {
-            return Err(RecordError::NothingRecovered {
-                path: path.to_path_buf(),
-            });
+        if recording.channels.is_empty() && recovered == 0 {
+            if let Some(reason) = scan.stopped {
+                return Err(RecordError::NothingRecovered {
+                    path: path.to_path_buf(),
+                    reason,
+                });
+            }
         }
         Ok(recording)
     }
@@ -264,11 +290,11 @@ impl Recording {
                     options = options.include_topics(topics.iter().map(|t| t.to_string()));
                 }
                 let mut reader = IndexedReader::new_with_options(summary, options)
-                    .map_err(|source| mcap_error(&self.path, source))?;
+                    .map_err(|source| corrupt(&self.path, &source))?;
                 let mut buffer = Vec::new();
                 self.last_read = ReadStats::default();
                 while let Some(event) = reader.next_event() {
-                    match event.map_err(|source| mcap_error(&self.path, source))? {
+                    match event.map_err(|source| corrupt(&self.path, &source))? {
                         IndexedReadEvent::ReadChunkRequest { offset, length } => {
                             self.last_read.chunks += 1;
                             self.last_read.bytes += length as u64;
@@ -276,7 +302,7 @@ impl Recording {
                             read_at(&mut self.file, &self.path, offset, &mut buffer)?;
                             reader
                                 .insert_chunk_record_data(offset, &buffer)
-                                .map_err(|source| mcap_error(&self.path, source))?;
+                                .map_err(|source| corrupt(&self.path, &source))?;
                         }
                         IndexedReadEvent::Message { header, data } => {
                             let Some(channel) = self.channels.get(&header.channel_id) else {
@@ -458,14 +484,15 @@ impl Recording {
 
     /// Reads one record (opcode, length, body) at `offset`.
     fn read_record(&mut self, offset: u64, length: u64) -> Result<Record<'static>, RecordError> {
-        let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX).min(1 << 30)];
+        // The summary's indexes were checked against the file size when it was opened.
+        let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX)];
         read_at(&mut self.file, &self.path, offset, &mut buf)?;
         if buf.len() < 9 {
             return Err(self.corrupt("an index points at a record shorter than its header"));
         }
         mcap::parse_record(buf[0], &buf[9..])
             .map(|r| r.into_owned())
-            .map_err(|source| mcap_error(&self.path, source))
+            .map_err(|source| corrupt(&self.path, &source))
     }
 
     fn corrupt(&self, what: &str) -> RecordError {
@@ -483,12 +510,13 @@ impl Recording {
         &mut self,
         f: &mut dyn FnMut(Record<'_>) -> Result<(), RecordError>,
     ) -> Result<ScanEnd, RecordError> {
-        self.file
-            .seek(SeekFrom::Start(0))
-            .map_err(|source| RecordError::Io {
-                path: self.path.clone(),
-                source,
-            })?;
+        let io = |source| RecordError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        let size = self.file.metadata().map_err(io)?.len();
+        let extent = framed_extent(&mut self.file, size).map_err(io)?;
+        self.file.seek(SeekFrom::Start(0)).map_err(io)?;
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_prevalidate_chunk_crcs(true)
@@ -496,23 +524,34 @@ impl Recording {
         );
         let mut position = 0u64;
         let mut good_up_to = 0u64;
+        // Where the scan stopped and why; a stop at the end of the framed extent is the
+        // framing check's finding, which says more than the reader's end of file.
+        let stop = |e: &mcap::McapError, good_up_to: u64| {
+            let stopped = match (&extent.problem, e) {
+                (Some(problem), mcap::McapError::UnexpectedEof) => problem.clone(),
+                _ => describe_stop(e),
+            };
+            ScanEnd {
+                stopped: Some(stopped),
+                stopped_at: good_up_to,
+            }
+        };
         while let Some(event) = reader.next_event() {
             let event = match event {
                 Ok(e) => e,
-                Err(e) => {
-                    return Ok(ScanEnd {
-                        stopped: Some(describe_stop(&e)),
-                        stopped_at: good_up_to,
-                    });
-                }
+                Err(e) => return Ok(stop(&e, good_up_to)),
             };
             match event {
                 LinearReadEvent::ReadRequest(n) => {
-                    let buf = reader.insert(n.max(1 << 16));
-                    let read = self.file.read(buf).map_err(|source| RecordError::Io {
-                        path: self.path.clone(),
-                        source,
-                    })?;
+                    // Never more than the well-framed part of the file still holds: at its
+                    // end the reader sees the end of the file.
+                    let left = extent.end.saturating_sub(position);
+                    let want = (n.max(1 << 16) as u64).min(left) as usize;
+                    let read = if want == 0 {
+                        0
+                    } else {
+                        self.file.read(reader.insert(want)).map_err(io)?
+                    };
                     reader.notify_read(read);
                     position += read as u64;
                 }
@@ -520,18 +559,13 @@ impl Recording {
                     good_up_to = position;
                     match mcap::parse_record(opcode, data) {
                         Ok(record) => f(record)?,
-                        Err(e) => {
-                            return Ok(ScanEnd {
-                                stopped: Some(describe_stop(&e)),
-                                stopped_at: good_up_to,
-                            });
-                        }
+                        Err(e) => return Ok(stop(&e, good_up_to)),
                     }
                 }
             }
         }
         Ok(ScanEnd {
-            stopped: None,
+            stopped: extent.problem.clone(),
             stopped_at: position,
         })
     }
@@ -637,7 +671,7 @@ fn describe_stop(e: &mcap::McapError) -> String {
         mcap::McapError::UnexpectedEof => {
             "the file ends inside a record (truncated); the rest is lost".to_string()
         }
-        other => format!("{other}; nothing after it is read"),
+        other => format!("{}; nothing after it is read", mcap_reason(other)),
     }
 }
 
@@ -659,6 +693,111 @@ fn channel_info(channel: &mcap::Channel<'_>) -> ChannelInfo {
     }
 }
 
+/// How far a file's top-level records are well framed.
+struct Extent {
+    /// Bytes from the start that hold whole records (the file size if all do).
+    end: u64,
+    /// Why the framing stops before the end of the file, if it does.
+    problem: Option<String>,
+}
+
+/// Walks the top-level records (opcode, length, body) from after the magic without reading
+/// their bodies, and stops at the first one that claims more bytes than the file has left,
+/// or, for a chunk, an uncompressed size beyond [`MAX_CHUNK_RATIO`] × its compressed size.
+fn framed_extent(file: &mut File, size: u64) -> std::io::Result<Extent> {
+    let mut position = MAGIC.len() as u64;
+    let truncated = |at: u64| Extent {
+        end: at,
+        problem: Some(format!(
+            "the file ends inside the record at byte {at} (truncated); the rest is lost"
+        )),
+    };
+    loop {
+        if position == size {
+            return Ok(Extent {
+                end: size,
+                problem: None,
+            });
+        }
+        let mut head = [0u8; 9 + 24];
+        file.seek(SeekFrom::Start(position))?;
+        let got = read_up_to(file, &mut head)?;
+        if got < 9 {
+            return Ok(truncated(position));
+        }
+        let opcode = head[0];
+        let length = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let left = size - position - 9;
+        if length > left {
+            return Ok(Extent {
+                end: position,
+                problem: Some(format!(
+                    "the record at byte {position} (opcode 0x{opcode:02x}) claims {length} bytes \
+                     and the file has {left} left (truncated or corrupt); the rest is lost"
+                )),
+            });
+        }
+        if opcode == OP_CHUNK && got == head.len() {
+            // Chunk body: start time, end time, uncompressed size (u64 each), ...
+            let uncompressed = u64::from_le_bytes(head[25..33].try_into().expect("8 bytes"));
+            if uncompressed > MAX_CHUNK_RATIO.saturating_mul(length.max(1)) {
+                return Ok(Extent {
+                    end: position,
+                    problem: Some(format!(
+                        "the chunk at byte {position} claims {uncompressed} uncompressed bytes \
+                         from {length} (more than {MAX_CHUNK_RATIO}×: corrupt); the rest is lost"
+                    )),
+                });
+            }
+        }
+        position += 9 + length;
+        if opcode == OP_FOOTER {
+            // The closing magic follows the footer; the reader checks it.
+            return Ok(Extent {
+                end: size,
+                problem: None,
+            });
+        }
+    }
+}
+
+/// Why a summary cannot be used on a file of `size` bytes: an index that points outside
+/// the file, or a chunk whose claimed sizes a corrupt file could use to exhaust memory.
+fn summary_problem(summary: &mcap::Summary, size: u64) -> Option<String> {
+    let inside = |offset: u64, length: u64| offset.checked_add(length).is_some_and(|e| e <= size);
+    for c in &summary.chunk_indexes {
+        if !inside(c.chunk_start_offset, c.chunk_length) {
+            return Some(format!(
+                "a chunk index points at bytes {}+{} of {size}",
+                c.chunk_start_offset, c.chunk_length
+            ));
+        }
+        if c.uncompressed_size > MAX_CHUNK_RATIO.saturating_mul(c.compressed_size.max(1)) {
+            return Some(format!(
+                "a chunk index claims {} uncompressed bytes from {}",
+                c.uncompressed_size, c.compressed_size
+            ));
+        }
+    }
+    for m in &summary.metadata_indexes {
+        if !inside(m.offset, m.length) {
+            return Some(format!(
+                "a metadata index points at bytes {}+{} of {size}",
+                m.offset, m.length
+            ));
+        }
+    }
+    for a in &summary.attachment_indexes {
+        if !inside(a.offset, a.length) {
+            return Some(format!(
+                "an attachment index points at bytes {}+{} of {size}",
+                a.offset, a.length
+            ));
+        }
+    }
+    None
+}
+
 fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
     let mut reader = SummaryReader::new_with_options(
         mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(size),
@@ -666,6 +805,11 @@ fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mca
     while let Some(event) = reader.next_event() {
         match event? {
             SummaryReadEvent::ReadRequest(n) => {
+                // A corrupt footer can ask for more than the file holds.
+                let left = size.saturating_sub(file.stream_position()?);
+                if n as u64 > left {
+                    return Err(mcap::McapError::UnexpectedEof);
+                }
                 let read = file.read(reader.insert(n))?;
                 reader.notify_read(read);
             }
@@ -676,6 +820,14 @@ fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mca
         }
     }
     Ok(reader.finish())
+}
+
+/// A failure of the mcap crate while reading: the file is broken.
+fn corrupt(path: &Path, e: &mcap::McapError) -> RecordError {
+    RecordError::Corrupt {
+        path: path.to_path_buf(),
+        reason: mcap_reason(e),
+    }
 }
 
 fn read_at(file: &mut File, path: &Path, offset: u64, buf: &mut [u8]) -> Result<(), RecordError> {
@@ -805,6 +957,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
                             channel_id: header.channel_id,
                             sequence: header.sequence,
                             log_time: header.log_time,
+                            publish_time: header.publish_time,
                             data: data.into_owned(),
                             budget_bytes: 0,
                         },
@@ -859,4 +1012,118 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
     })();
     finish.map_err(|e| mcap_error(output, e))?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A short synthetic recording's bytes, and the offsets of its top-level records.
+    fn recording(dir: &Path) -> (Vec<u8>, Vec<(u64, u8)>) {
+        let path = dir.join("good.mcap");
+        super::super::synthetic::write(&path, 2.0, true, RecorderOptions::default()).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let mut records = Vec::new();
+        let mut at = MAGIC.len();
+        while at + 9 <= bytes.len() {
+            let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap());
+            records.push((at as u64, bytes[at]));
+            if bytes[at] == OP_FOOTER {
+                break;
+            }
+            at += 9 + length as usize;
+        }
+        (bytes, records)
+    }
+
+    /// Opens `bytes` as a file and reads everything a command would: the summary or scan,
+    /// every message, `info`, and `recover` into a new file. Returns whether it opened.
+    fn read_all(dir: &Path, name: &str, bytes: &[u8]) -> bool {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let Ok(mut rec) = Recording::open(&path) else {
+            return false;
+        };
+        let _ = rec.for_each(&[], 0..u64::MAX, &mut |_| Ok(()));
+        let _ = rec.info();
+        let _ = recover(&path, &dir.join(format!("{name}.recovered")));
+        true
+    }
+
+    #[test]
+    fn a_record_length_beyond_the_file_stops_the_scan_and_allocates_nothing_for_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (bytes, records) = recording(dir.path());
+        let (chunk, _) = *records.iter().find(|(_, op)| *op == OP_CHUNK).unwrap();
+        // Lengths that once aborted (2⁴⁰, 2⁶² bytes asked of the allocator) or panicked
+        // (2⁶⁴ − 1 overflowed inside the mcap crate), in a cut file (scanned) and in a
+        // whole one (read through its summary).
+        for length in [1u64 << 40, 1 << 62, u64::MAX] {
+            for cut in [false, true] {
+                let mut b = bytes.clone();
+                let at = chunk as usize + 1;
+                b[at..at + 8].copy_from_slice(&length.to_le_bytes());
+                if cut {
+                    b.truncate(b.len() - 100);
+                }
+                read_all(dir.path(), &format!("len-{length}-{cut}.mcap"), &b);
+            }
+        }
+        // The scan names the record and what it claims.
+        let mut b = bytes.clone();
+        let at = chunk as usize + 1;
+        b[at..at + 8].copy_from_slice(&(1u64 << 40).to_le_bytes());
+        b.truncate(b.len() - 100);
+        let path = dir.path().join("claims.mcap");
+        std::fs::write(&path, &b).unwrap();
+        let message = match Recording::open(&path) {
+            Ok(rec) => rec.warning().unwrap().to_string(),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            message.contains(&format!("the record at byte {chunk}"))
+                && message.contains("claims 1099511627776 bytes"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn a_chunk_claiming_a_huge_uncompressed_size_is_not_decompressed() {
+        let dir = tempfile::tempdir().unwrap();
+        let (bytes, records) = recording(dir.path());
+        let chunks: Vec<u64> = records
+            .iter()
+            .filter(|(_, op)| *op == OP_CHUNK)
+            .map(|(at, _)| *at)
+            .collect();
+        let last = *chunks.last().unwrap();
+        for cut in [false, true] {
+            let mut b = bytes.clone();
+            // Opcode, length, start and end time, then the uncompressed size.
+            let at = last as usize + 9 + 16;
+            b[at..at + 8].copy_from_slice(&(1u64 << 50).to_le_bytes());
+            if cut {
+                b.truncate(b.len() - 100);
+            }
+            assert!(read_all(dir.path(), &format!("huge-{cut}.mcap"), &b));
+        }
+        // Scanned, the chunk is refused before it is decompressed, and the warning says why.
+        let path = dir.path().join("huge-true.mcap");
+        let rec = Recording::open(&path).unwrap();
+        let warning = rec.warning().unwrap();
+        assert!(warning.contains("uncompressed bytes"), "{warning}");
+    }
+
+    #[test]
+    fn a_footer_pointing_outside_the_file_falls_back_to_the_scan() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut bytes, records) = recording(dir.path());
+        let (footer, op) = *records.last().unwrap();
+        assert_eq!(op, OP_FOOTER);
+        // Footer: summary start, summary offset start, summary CRC.
+        let at = footer as usize + 9;
+        bytes[at..at + 8].copy_from_slice(&(u64::MAX - 5).to_le_bytes());
+        bytes[at + 16..at + 20].copy_from_slice(&[0; 4]);
+        assert!(read_all(dir.path(), "footer.mcap", &bytes));
+    }
 }

@@ -19,6 +19,12 @@
 //! when no message has arrived for [`RecorderOptions::idle_flush`] (wall time, for a loop
 //! that stalls). Each chunk write ends with a flush to the OS, so a crash of the process
 //! loses at most the last interval.
+//!
+//! Stamps: a message's MCAP `log_time` is the run's clock (ns since its start); its
+//! `publish_time` is the same unless the caller gives a [`PublishClock`] — runs that keep
+//! real time (paced, hardware, live) do — and then it is the wall time at which the loop
+//! logged it (ns since the Unix epoch). So an unpaced simulation stays byte-for-byte
+//! repeatable, and a real-time run's file shows when each message really happened.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -59,6 +65,28 @@ pub struct RecorderOptions {
     pub idle_flush: Duration,
     /// What an image does when the budget is full.
     pub overflow: Overflow,
+    /// Where `publish_time` comes from; `None`: it equals `log_time`.
+    pub publish_clock: Option<PublishClock>,
+}
+
+/// A wall clock for `publish_time`: ns since the Unix epoch.
+#[derive(Clone)]
+pub struct PublishClock(Arc<dyn Fn() -> u64 + Send + Sync>);
+
+impl PublishClock {
+    pub fn new(clock: impl Fn() -> u64 + Send + Sync + 'static) -> Self {
+        PublishClock(Arc::new(clock))
+    }
+
+    fn now_ns(&self) -> u64 {
+        (self.0)()
+    }
+}
+
+impl std::fmt::Debug for PublishClock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("PublishClock")
+    }
 }
 
 /// What happens to an image that does not fit the image budget.
@@ -85,6 +113,7 @@ impl Default for RecorderOptions {
             state_queue_messages: 1 << 16,
             idle_flush: Duration::from_millis(250),
             overflow: Overflow::DropImages,
+            publish_clock: None,
         }
     }
 }
@@ -300,6 +329,7 @@ impl RecorderBuilder {
             thread: Some(thread),
             image_bytes,
             overflow: self.options.overflow,
+            publish_clock: self.options.publish_clock.clone(),
             image_budget_bytes: self.options.image_budget_bytes,
             flush_interval_ns: self.options.flush_interval_ns,
             sequences: vec![0; self.topics.len()],
@@ -380,6 +410,7 @@ pub struct Recorder {
     thread: Option<JoinHandle<Result<(), RecordError>>>,
     image_bytes: Arc<Budget>,
     overflow: Overflow,
+    publish_clock: Option<PublishClock>,
     image_budget_bytes: usize,
     flush_interval_ns: u64,
     sequences: Vec<u32>,
@@ -487,6 +518,10 @@ impl Recorder {
             channel_id,
             sequence,
             log_time: stamp_ns,
+            publish_time: self
+                .publish_clock
+                .as_ref()
+                .map_or(stamp_ns, PublishClock::now_ns),
             data,
             budget_bytes,
         };
@@ -649,6 +684,7 @@ pub struct Pending {
     pub channel_id: u16,
     pub sequence: u32,
     pub log_time: u64,
+    pub publish_time: u64,
     pub data: Vec<u8>,
     /// Bytes this message holds of the image budget (0 for state).
     pub budget_bytes: usize,
@@ -722,7 +758,7 @@ impl ChunkGrouper {
                 channel_id: m.channel_id,
                 sequence: m.sequence,
                 log_time: m.log_time,
-                publish_time: m.log_time,
+                publish_time: m.publish_time,
             };
             writer.write_to_known_channel(&header, &m.data)?;
             released += m.budget_bytes;
@@ -740,10 +776,38 @@ impl ChunkGrouper {
     }
 }
 
+/// What an mcap error says, for a person: its first line, without the terminal escapes and
+/// source paths some of its errors (binrw's backtraces) carry.
+pub(crate) fn mcap_reason(e: &mcap::McapError) -> String {
+    let text = e.to_string();
+    printable(text.lines().next().unwrap_or("").trim())
+}
+
+/// `text` without terminal escape sequences (ESC [ … letter) and control characters; line
+/// breaks and tabs become spaces. For messages that end up on a user's terminal.
+pub fn printable(text: &str) -> String {
+    let mut clean = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else if c == '\n' || c == '\t' {
+            clean.push(' ');
+        } else if !c.is_control() {
+            clean.push(c);
+        }
+    }
+    clean
+}
+
 pub(crate) fn mcap_error(path: &Path, source: mcap::McapError) -> RecordError {
     RecordError::Mcap {
         path: path.to_path_buf(),
-        source,
+        error: source,
     }
 }
 

@@ -8,17 +8,26 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 
-/// Runs `gaze` in the current directory.
+/// The `gaze` binary the tests run: the one cargo built, or `GAZE_TEST_BINARY` (to run a
+/// test against another build, e.g. to show that it fails on the code before a fix).
+pub fn binary() -> PathBuf {
+    std::env::var_os("GAZE_TEST_BINARY")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_gaze")))
+}
+
+/// Runs `gaze` in a scratch directory of its own, never in the checkout: a regression
+/// that writes a recording or a report where it should not cannot dirty the repository
+/// (and the test sees it nowhere, since the directory goes). Paths in `args` are
+/// absolute.
 pub fn gaze(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(args)
-        .output()
-        .expect("gaze runs")
+    let scratch = tempfile::tempdir().expect("a scratch directory");
+    gaze_in(scratch.path(), args)
 }
 
 /// Runs `gaze` in `cwd` (recordings made without `--out` go to `cwd/runs/`).
 pub fn gaze_in(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gaze"))
+    Command::new(binary())
         .args(args)
         .current_dir(cwd)
         .output()
@@ -71,15 +80,31 @@ pub fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
     serde_json::from_slice(&o.stdout).expect("validator prints JSON")
 }
 
-/// Starts `gaze run ARGS`, waits for its `recording to` line (the run's clock starts with
-/// the recording), lets it run `after`, and kills it with SIGKILL. Returns the seconds
-/// between the line and the kill.
-pub fn run_and_kill(args: &[&str], after: std::time::Duration) -> f64 {
+/// What [`run_and_kill`] saw: the wall time of the kill, ns since the Unix epoch (the
+/// clock a real-time run stamps its messages' `publish_time` with), and the seconds from
+/// the `recording to` line to the kill.
+pub struct Killed {
+    pub at_wall_ns: u64,
+    pub after_s: f64,
+}
+
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+/// Starts `gaze run ARGS` (in a scratch directory), waits for its `recording to` line,
+/// lets it run `after`, and kills it with SIGKILL.
+pub fn run_and_kill(args: &[&str], after: std::time::Duration) -> Killed {
     use std::io::{BufRead, BufReader};
     use std::process::Stdio;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+    let scratch = tempfile::tempdir().expect("a scratch directory");
+    let mut child = Command::new(binary())
         .arg("run")
         .args(args)
+        .current_dir(scratch.path())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -89,10 +114,27 @@ pub fn run_and_kill(args: &[&str], after: std::time::Duration) -> f64 {
     assert!(line.contains("recording to"), "{line}");
     let started = std::time::Instant::now();
     std::thread::sleep(after);
+    let at_wall_ns = wall_ns();
     child.kill().unwrap(); // SIGKILL
-    let elapsed_s = started.elapsed().as_secs_f64();
+    let after_s = started.elapsed().as_secs_f64();
     child.wait().unwrap();
-    elapsed_s
+    Killed {
+        at_wall_ns,
+        after_s,
+    }
+}
+
+/// Every message's `(log_time, publish_time)` on `topics` (all if empty), ns; a truncated
+/// file is read as far as it goes.
+pub fn stamps(path: &Path, topics: &[&str]) -> Vec<(u64, u64)> {
+    let mut rec = gaze::record::Recording::open(path).expect("the recording opens");
+    let mut stamps = Vec::new();
+    rec.for_each(topics, 0..u64::MAX, &mut |m| {
+        stamps.push((m.header.log_time, m.header.publish_time));
+        Ok(())
+    })
+    .expect("the recording reads");
+    stamps
 }
 
 /// A child process that is killed (by PID) and reaped when dropped, unless the test took it
@@ -151,7 +193,7 @@ pub struct Emulator {
 pub fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
     use std::io::{BufRead, BufReader};
     let link = dir.join("ttyDXL");
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    let mut cmd = Command::new(binary());
     cmd.args(["emulate", "--json", "--profile"])
         .arg(root().join("profiles/rail-hardware.toml"))
         .arg("--port-link")

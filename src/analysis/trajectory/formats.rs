@@ -31,6 +31,35 @@ fn pose_from(position_m: [f64; 3], q_wxyz: [f64; 4]) -> Isometry3<f64> {
     )
 }
 
+/// Adds one pose, after the checks every trajectory must pass: stamps that increase (an
+/// association and an RPE need an order in time; equal or falling stamps are a broken file,
+/// not a trajectory) and a quaternion that is a rotation (a zero or non-finite quaternion
+/// has no direction to normalise to, and would make every error NaN).
+fn push_pose(
+    trajectory: &mut Trajectory,
+    (file, line, text): (&Path, usize, &str),
+    stamp_s: f64,
+    position_m: [f64; 3],
+    q_wxyz: [f64; 4],
+) -> Result<(), TrajectoryError> {
+    if let Some(&previous) = trajectory.stamps_s.last()
+        && !(stamp_s > previous)
+    {
+        let reason = format!(
+            "stamp {stamp_s} is not after the previous one ({previous}): stamps must increase"
+        );
+        return Err(parse_error(file, line, text, reason));
+    }
+    let norm = q_wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+    if !(norm > 1e-6) {
+        let reason = format!("the quaternion has norm {norm}: not a rotation");
+        return Err(parse_error(file, line, text, reason));
+    }
+    trajectory.stamps_s.push(stamp_s);
+    trajectory.poses.push(pose_from(position_m, q_wxyz));
+    Ok(())
+}
+
 fn parse_error(file: &Path, line: usize, text: &str, reason: impl Into<String>) -> TrajectoryError {
     TrajectoryError::Parse {
         file: file.to_path_buf(),
@@ -98,11 +127,14 @@ pub fn parse_tum(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError>
         if trajectory.is_empty() {
             first_line = line;
         }
-        trajectory.stamps_s.push(v[0]);
         // TUM stores the quaternion x y z w; w goes first for nalgebra (and evo's np.roll).
-        trajectory
-            .poses
-            .push(pose_from([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
+        push_pose(
+            &mut trajectory,
+            (file, line, trimmed),
+            v[0],
+            [v[1], v[2], v[3]],
+            [v[7], v[4], v[5], v[6]],
+        )?;
     }
     if trajectory.is_empty() {
         return Err(TrajectoryError::Empty {
@@ -180,10 +212,13 @@ pub fn parse_euroc_csv(text: &str, file: &Path) -> Result<Trajectory, Trajectory
             v[k] = parse_f64(file, line, fields[k + 1], NAMES[k])?;
         }
         // Same rounding as evo: the integer becomes the nearest f64, then divides by 1e9.
-        trajectory.stamps_s.push(stamp_ns as f64 / 1e9);
-        trajectory
-            .poses
-            .push(pose_from([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]]));
+        push_pose(
+            &mut trajectory,
+            (file, line, trimmed),
+            stamp_ns as f64 / 1e9,
+            [v[0], v[1], v[2]],
+            [v[3], v[4], v[5], v[6]],
+        )?;
     }
     if trajectory.is_empty() {
         return Err(TrajectoryError::Empty {

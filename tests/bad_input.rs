@@ -1,0 +1,362 @@
+//! Bad input at the process boundary (DESIGN.md §6): every input a fuzz campaign broke gaze
+//! with is exit 2 with a message that names the file (and line, field or offset) and the
+//! value, said once, without Rust `Debug` text or terminal escapes; no corrupt length field
+//! makes gaze ask for more memory than the file is worth; and a report is never mixed into
+//! an earlier one.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use gaze::record::{RecorderOptions, synthetic};
+
+mod common;
+
+use common::{gaze, root, stderr};
+
+/// Exit 2, and stderr holds each of `needles`; no message says a thing twice, carries an
+/// escape code or Debug text.
+fn refused(o: &Output, needles: &[&str]) -> String {
+    let text = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    for needle in needles {
+        assert!(text.contains(needle), "{needle:?} in {text}");
+    }
+    clean(&text);
+    text
+}
+
+fn clean(text: &str) {
+    assert!(!text.contains('\u{1b}'), "an escape code in {text:?}");
+    for debug in ["Some(", "None)", "Err(", "Ok(", "src/"] {
+        assert!(!text.contains(debug), "{debug} in {text}");
+    }
+    // The same cause twice in one line ("…: No such file (os error 2): No such file (os error 2)").
+    for line in text.lines() {
+        let parts: Vec<&str> = line.split(": ").collect();
+        for pair in parts.windows(2) {
+            assert!(pair[0] != pair[1], "said twice: {line}");
+        }
+        if let Some(i) = line.find("(os error") {
+            assert!(!line[i + 1..].contains("(os error"), "said twice: {line}");
+        }
+    }
+}
+
+fn tum(dir: &Path, name: &str, lines: &[&str]) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn degenerate_trajectories_are_bad_input_named_by_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let reference = tum(
+        d,
+        "ref.tum",
+        &["0 0 0 0 0 0 0 1", "1 1 0 0 0 0 0 1", "2 2 0 0 0 0 0 1"],
+    );
+    let cases = [
+        (
+            "one.tum",
+            vec!["0 0 0 0 0 0 0 1"],
+            vec!["one.tum against", "ref.tum", "empty list of pose pairs"],
+        ),
+        (
+            "equal.tum",
+            vec!["0 0 0 0 0 0 0 1", "0 1 0 0 0 0 0 1"],
+            vec!["equal.tum:2", "stamp 0 is not after the previous one"],
+        ),
+        (
+            "falling.tum",
+            vec!["2 0 0 0 0 0 0 1", "1 1 0 0 0 0 0 1"],
+            vec!["falling.tum:2", "stamp 1 is not after the previous one (2)"],
+        ),
+        (
+            "zero-q.tum",
+            vec!["0 0 0 0 0 0 0 0", "1 1 0 0 0 0 0 0"],
+            vec!["zero-q.tum:1", "the quaternion has norm 0"],
+        ),
+    ];
+    for (name, lines, needles) in cases {
+        let estimate = tum(d, name, &lines);
+        let o = gaze(&[
+            "analyze",
+            "--reference",
+            &reference,
+            "--estimate",
+            &estimate,
+        ]);
+        refused(&o, &needles);
+        assert!(o.stdout.is_empty());
+    }
+    // EuRoC CSV: the same checks.
+    let csv = d.join("falling.csv");
+    std::fs::write(
+        &csv,
+        "#t,x,y,z,qw,qx,qy,qz\n2000000000,0,0,0,1,0,0,0\n1000000000,1,0,0,1,0,0,0\n",
+    )
+    .unwrap();
+    let o = gaze(&[
+        "analyze",
+        "--reference",
+        &reference,
+        "--estimate",
+        csv.to_str().unwrap(),
+    ]);
+    refused(&o, &["falling.csv:3", "stamps must increase"]);
+
+    for (flag, value) in [
+        ("--t-max-diff", "-inf"),
+        ("--t-max-diff", "-0.5"),
+        ("--t-offset", "NaN"),
+    ] {
+        let arg = format!("{flag}={value}");
+        let o = gaze(&[
+            "analyze",
+            "--reference",
+            &reference,
+            "--estimate",
+            &reference,
+            &arg,
+        ]);
+        refused(&o, &[&format!("{flag} {value}"), "must be a finite number"]);
+    }
+    let o = gaze(&[
+        "analyze",
+        "--reference",
+        &reference,
+        "--estimate",
+        &reference,
+        "--delta",
+        "100",
+    ]);
+    refused(&o, &["ref.tum against", "rpe delta 100 frames"]);
+}
+
+/// A short rail recording (no images), and its path.
+fn rail_recording(dir: &Path) -> PathBuf {
+    let path = dir.join("short.mcap");
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let o = gaze(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--no-images",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    path
+}
+
+/// The offsets of the top-level chunk records of an MCAP file.
+fn chunks(bytes: &[u8]) -> Vec<usize> {
+    let mut found = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len() {
+        let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        match bytes[at] {
+            0x06 => found.push(at),
+            0x02 => break,
+            _ => {}
+        }
+        at += 9 + length;
+    }
+    found
+}
+
+#[test]
+fn a_corrupt_chunk_is_bad_input_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = rail_recording(dir.path());
+    let mut bytes = std::fs::read(&good).unwrap();
+    let chunk = chunks(&bytes)[1];
+    for b in &mut bytes[chunk + 100..chunk + 140] {
+        *b ^= 0x55;
+    }
+    let bad = dir.path().join("corrupt.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let bad = bad.to_str().unwrap();
+    let out = dir.path().join("out");
+    for args in [
+        vec!["analyze", bad, "--out", out.to_str().unwrap()],
+        vec!["run", "--replay", bad],
+        vec!["export", bad, "--tum", out.to_str().unwrap()],
+    ] {
+        let o = gaze(&args);
+        refused(&o, &["corrupt.mcap: corrupt recording"]);
+    }
+    assert!(!out.exists(), "nothing written for a corrupt recording");
+}
+
+#[test]
+fn a_directory_is_not_a_recording_and_outputs_are_not_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    for args in [
+        vec!["info", d],
+        vec!["analyze", d, "--out", "x"],
+        vec!["run", "--replay", d],
+    ] {
+        let o = gaze(&args);
+        refused(&o, &[d, "is a directory, not a recording"]);
+    }
+    let fresh = dir.path().join("fresh.mcap");
+    let o = gaze(&["recover", d, fresh.to_str().unwrap()]);
+    refused(&o, &["is a directory, not a recording"]);
+    assert!(!fresh.exists());
+
+    let recording = rail_recording(dir.path());
+    let recording = recording.to_str().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "keep me").unwrap();
+    for target in [file.to_str().unwrap(), "/dev/null"] {
+        let o = gaze(&["analyze", recording, "--out", target]);
+        refused(&o, &[target, "is not a directory"]);
+        let o = gaze(&["export", recording, "--tum", target]);
+        refused(&o, &[target, "is not a directory"]);
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
+}
+
+#[test]
+fn a_report_is_refused_if_any_of_its_files_exists() {
+    let dir = tempfile::tempdir().unwrap();
+    let recording = rail_recording(dir.path());
+    let recording = recording.to_str().unwrap();
+    let out = dir.path().join("report");
+    let o = gaze(&["analyze", recording, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Without the summary, the rest of the report is still an earlier report.
+    for gone in ["summary.json", "report.md"] {
+        std::fs::remove_file(out.join(gone)).unwrap();
+    }
+    let plot = std::fs::read_dir(out.join("plots"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let before = std::fs::read(&plot).unwrap();
+    let o = gaze(&["analyze", recording, "--out", out.to_str().unwrap()]);
+    refused(
+        &o,
+        &["already exists; a report is not overwritten without --force"],
+    );
+    assert_eq!(std::fs::read(&plot).unwrap(), before);
+    assert!(!out.join("summary.json").exists());
+    let o = gaze(&[
+        "analyze",
+        recording,
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // The same for a comparison, keyed on any of its files, not compare.json alone.
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    std::fs::copy(recording, runs.join("a.mcap")).unwrap();
+    let runs = runs.to_str().unwrap();
+    let cmp = dir.path().join("cmp");
+    std::fs::create_dir(&cmp).unwrap();
+    std::fs::write(cmp.join("compare.md"), "mine").unwrap();
+    let o = gaze(&["compare", runs, runs, "--out", cmp.to_str().unwrap()]);
+    refused(&o, &["compare.md: already exists"]);
+    assert_eq!(
+        std::fs::read_to_string(cmp.join("compare.md")).unwrap(),
+        "mine"
+    );
+}
+
+#[test]
+fn a_missing_profile_names_the_experiment_and_its_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("experiments/rail.toml"))
+        .unwrap()
+        .replace("../profiles/vi-sensor-rail.toml", "no-such-profile.toml");
+    let exp = dir.path().join("mine.toml");
+    std::fs::write(&exp, text).unwrap();
+    let o = gaze(&["run", exp.to_str().unwrap()]);
+    refused(
+        &o,
+        &[
+            "mine.toml: rig.profile = \"no-such-profile.toml\"",
+            "cannot read",
+            "no-such-profile.toml",
+        ],
+    );
+}
+
+/// `gaze` with its data segment (heap, including mmap'd allocations) limited to `mb`: a
+/// request for terabytes fails at once instead of being granted lazily.
+fn gaze_limited(mb: u64, args: &[&str]) -> Output {
+    let scratch = tempfile::tempdir().unwrap();
+    let limit = mb << 20;
+    let mut cmd = Command::new(common::binary());
+    cmd.args(args).current_dir(scratch.path());
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let rlimit = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(libc::RLIMIT_DATA, &rlimit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.output().unwrap()
+}
+
+/// Length fields of any size (they once aborted `info`, `recover` and the rest asking for a
+/// terabyte, or panicked inside the mcap crate) in a cut and in a whole file: each command
+/// ends with a message and exit 0 or 2, in a heap of 256 MB for a file of a few hundred kB.
+#[test]
+fn no_length_field_makes_gaze_ask_for_more_memory_than_the_file_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.mcap");
+    synthetic::write(&good, 2.0, true, RecorderOptions::default()).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+    let chunk = chunks(&bytes)[0];
+    let mut n = 0;
+    for length in [1u64 << 40, 1 << 62, u64::MAX] {
+        for (field, at) in [
+            ("record length", chunk + 1),
+            ("uncompressed size", chunk + 9 + 16),
+        ] {
+            for cut in [false, true] {
+                let mut b = bytes.clone();
+                b[at..at + 8].copy_from_slice(&length.to_le_bytes());
+                if cut {
+                    b.truncate(b.len() - 100);
+                }
+                n += 1;
+                let path = dir.path().join(format!("bad-{n}.mcap"));
+                std::fs::write(&path, &b).unwrap();
+                let p = path.to_str().unwrap();
+                let fixed = dir.path().join(format!("fixed-{n}.mcap"));
+                for args in [
+                    vec!["info", p, "--json"],
+                    vec!["recover", p, fixed.to_str().unwrap()],
+                    vec!["analyze", p, "--no-plots"],
+                ] {
+                    let o = gaze_limited(256, &args);
+                    let code = o.status.code();
+                    assert!(
+                        matches!(code, Some(0 | 2)),
+                        "{field} {length} (cut: {cut}): {args:?} gave {:?}: {}",
+                        o.status,
+                        stderr(&o)
+                    );
+                    clean(&stderr(&o));
+                }
+            }
+        }
+    }
+}
