@@ -495,3 +495,65 @@ fn time_ranges_select_the_same_messages_indexed_and_scanned() {
     assert!(a.iter().all(|s| range.contains(&s.log_time_ns)));
     assert_eq!(a[0].log_time_ns, 1_000_000_000);
 }
+
+/// A disk that refuses to grow the file mid-run (a file-size limit, with SIGXFSZ ignored
+/// so that `write` fails with EFBIG as on a full disk): the run stops with the system's
+/// reason and says what is kept (exit 1: the run did not complete); the file holds every
+/// message up to the failure, without gaps, and `gaze recover` rebuilds it into a file the
+/// independent reader accepts.
+#[test]
+fn a_disk_that_fails_mid_run_stops_it_and_keeps_what_was_written() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("full.mcap");
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let limit: libc::rlim_t = 300_000;
+    let mut cmd = std::process::Command::new(common::binary());
+    cmd.args([
+        "run",
+        exp.to_str().unwrap(),
+        "--out",
+        path.to_str().unwrap(),
+    ])
+    .current_dir(dir.path());
+    // SAFETY: signal and setrlimit are async-signal-safe; nothing else runs before exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let rlimit = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &rlimit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let o = cmd.output().unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("full.mcap")
+            && e.contains("File too large")
+            && e.contains("keeps what was recorded"),
+        "{e}"
+    );
+    assert!(std::fs::metadata(&path).unwrap().len() <= limit);
+
+    let mut rec = Recording::open(&path).unwrap();
+    assert!(rec.warning().is_some());
+    let imu = stamps(&path, &["/imu0"]);
+    assert!(imu.len() > 100, "{} IMU samples kept", imu.len());
+    // Every sample from the first to the last kept, 5 ms apart: nothing missing in between.
+    for (k, (log, _)) in imu.iter().enumerate() {
+        assert_eq!(*log, 5_000_000 * (k as u64 + 1), "IMU sample {k}");
+    }
+    let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
+    assert!(states.len() > 50);
+    let fixed = dir.path().join("fixed.mcap");
+    let o = gaze(&["recover", path.to_str().unwrap(), fixed.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = validate(&fixed, false);
+    assert_eq!(report["per_topic"]["/imu0"], imu.len());
+}

@@ -525,7 +525,19 @@ fn record_rail_run(
             &mut progress,
         ),
     }
-    .context("the rail experiment failed")?;
+    .map_err(|e| {
+        if let Some(bar) = &bar {
+            bar.finish_and_clear();
+        }
+        e
+    })
+    .with_context(|| {
+        format!(
+            "the rail experiment failed ({} keeps what was recorded before the failure: \
+             gaze info reads it, gaze recover rebuilds its index)",
+            path.display()
+        )
+    })?;
     // The bridge unsubscribes before the servos stop.
     drop(live);
     let jitter = rig.loop_period();

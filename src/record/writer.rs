@@ -779,6 +779,11 @@ impl ChunkGrouper {
 /// What an mcap error says, for a person: its first line, without the terminal escapes and
 /// source paths some of its errors (binrw's backtraces) carry.
 pub(crate) fn mcap_reason(e: &mcap::McapError) -> String {
+    // The I/O variant's own text ("I/O error from writing, or reading a compression
+    // stream") hides the system's reason (a full disk, a file-size limit).
+    if let mcap::McapError::Io(io) = e {
+        return printable(&format!("i/o error: {io}"));
+    }
     let text = e.to_string();
     printable(text.lines().next().unwrap_or("").trim())
 }
