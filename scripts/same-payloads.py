@@ -14,8 +14,13 @@ Metadata records are left out (they carry the tool version and the resolved conf
 whose layout may change without changing the run). Chunking and compression are left out
 too: the same messages may be grouped differently.
 
-Usage: same-payloads.py A B        (two .mcap files, or two directories: every *.mcap of A
+Usage: same-payloads.py [--ignore-publish-time] A B
+                                   (two .mcap files, or two directories: every *.mcap of A
                                     is compared with the file of the same name in B)
+
+--ignore-publish-time leaves the publish time out: a paced or hardware run stamps it with
+the wall time each message was logged at, so a paced run and an unpaced one of the same
+seed differ there and nowhere else.
 Exit 0 when everything is identical, 1 at the first difference (printed), 2 for bad usage.
 """
 
@@ -26,7 +31,7 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Attachment, Channel, Message, Schema
 
 
-def read(path):
+def read(path, publish_time=True):
     schemas, channels, topics, attachments = {}, {}, {}, []
     messages = {}
     with open(path, "rb") as f:
@@ -46,16 +51,21 @@ def read(path):
             elif isinstance(record, Message):
                 topic = channels[record.channel_id]
                 messages.setdefault(topic, []).append(
-                    (record.log_time, record.publish_time, record.sequence, bytes(record.data))
+                    (
+                        record.log_time,
+                        record.publish_time if publish_time else None,
+                        record.sequence,
+                        bytes(record.data),
+                    )
                 )
             elif isinstance(record, Attachment):
                 attachments.append((record.name, record.media_type, bytes(record.data)))
     return topics, messages, attachments
 
 
-def compare(a, b):
-    ta, ma, aa = read(a)
-    tb, mb, ab = read(b)
+def compare(a, b, publish_time=True):
+    ta, ma, aa = read(a, publish_time)
+    tb, mb, ab = read(b, publish_time)
     if set(ta) != set(tb):
         return f"topics differ: only in A {sorted(set(ta) - set(tb))}, only in B {sorted(set(tb) - set(ta))}"
     for topic in sorted(ta):
@@ -74,6 +84,8 @@ def compare(a, b):
 
 
 def main(argv):
+    publish_time = "--ignore-publish-time" not in argv
+    argv = [a for a in argv if a != "--ignore-publish-time"]
     if len(argv) != 3:
         print(__doc__.strip().splitlines()[0], file=sys.stderr)
         print("usage: same-payloads.py A B", file=sys.stderr)
@@ -94,7 +106,7 @@ def main(argv):
             print(f"{x}: missing in {b}")
             failed += 1
             continue
-        difference = compare(x, y)
+        difference = compare(x, y, publish_time)
         if difference:
             print(f"{x}: {difference}")
             failed += 1

@@ -191,6 +191,34 @@ fn a_paced_run_keeps_its_pace() {
     // second (a loaded machine delays some; a pacer that sleeps too long delays all).
     assert!(quantile(0.5) < 0.05, "median lag {} s", quantile(0.5));
     assert!(quantile(0.95) < 0.25, "p95 lag {} s", quantile(0.95));
+
+    // Pacing changes when messages are written, never what they say.
+    let unpaced = dir.path().join("unpaced.mcap");
+    let o = gaze(&[
+        "run",
+        experiment.to_str().unwrap(),
+        "--no-images",
+        "--out",
+        unpaced.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        payloads(&path) == payloads(&unpaced),
+        "paced and unpaced payloads differ"
+    );
+}
+
+/// Every message's topic, log time and bytes, in log-time order.
+fn payloads(path: &std::path::Path) -> Vec<(String, u64, Vec<u8>)> {
+    let mut rec = Recording::open(path).unwrap();
+    let mut all = Vec::new();
+    rec.for_each(&[], 0..u64::MAX, &mut |m| {
+        all.push((m.channel.topic.clone(), m.header.log_time, m.data.to_vec()));
+        Ok(())
+    })
+    .unwrap();
+    all.sort();
+    all
 }
 
 /// A run in real time whose recorder cannot keep images (a 1 MB budget holds two of them,
