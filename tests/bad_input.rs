@@ -123,6 +123,9 @@ fn degenerate_trajectories_are_bad_input_named_by_file_and_line() {
             &arg,
         ]);
         refused(&o, &[&format!("{flag} {value}"), "must be a finite number"]);
+        // A recording's analysis associates too: the same check, before any work.
+        let o = gaze(&["analyze", "/no/such/run.mcap", &arg]);
+        refused(&o, &[&format!("{flag} {value}"), "must be a finite number"]);
     }
     let o = gaze(&[
         "analyze",

@@ -117,6 +117,16 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         AlignArg::Sim3 => Alignment::Sim3,
         AlignArg::Posyaw => Alignment::PosYaw,
     };
+    // For recordings and trajectory files alike (association uses both).
+    for (flag, value) in [
+        ("--t-max-diff", args.t_max_diff),
+        ("--t-offset", args.t_offset),
+    ] {
+        if !value.is_finite() || (flag == "--t-max-diff" && value < 0.0) {
+            let message = format!("{flag} {value}: must be a finite number of seconds");
+            return Err(UsageError(message).into());
+        }
+    }
     match (&args.recording, &args.reference, &args.estimate) {
         (Some(recording), _, _) => analyze_recording(recording, alignment, &args),
         (None, Some(reference), Some(estimate)) => {
@@ -227,15 +237,6 @@ fn analyze_files(
     alignment: Alignment,
     args: &Args,
 ) -> anyhow::Result<Outcome> {
-    for (flag, value) in [
-        ("--t-max-diff", args.t_max_diff),
-        ("--t-offset", args.t_offset),
-    ] {
-        if !value.is_finite() || (flag == "--t-max-diff" && value < 0.0) {
-            let message = format!("{flag} {value}: must be a finite number of seconds");
-            return Err(UsageError(message).into());
-        }
-    }
     let reference = read(reference_path)?;
     let estimate = read(estimate_path)?;
     // A pair that cannot be compared is bad input, named by both files.
