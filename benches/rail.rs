@@ -3,8 +3,9 @@
 //! multiple of real time, and the peak RSS. `scripts/bench-rail.sh` pins it to one core.
 //! Targets: ≥ 200× real time without images, ≥ 20× with, peak RSS < 300 MB.
 //!
-//! Without `--bench` (under `cargo test --all-targets`) it checks that the experiment
-//! loads and that its profile is valid, and stops: the full run is the tests' business.
+//! Without `--bench` (`cargo test --benches`, `--all-targets`) it runs the same body once, in
+//! the test profile: the checks hold, and the numbers it prints are a debug build's — it says
+//! so — not a measurement.
 
 use std::path::Path;
 use std::time::Instant;
@@ -14,13 +15,17 @@ use gaze::record::header::RunInfo;
 use gaze::record::{Overflow, RecorderOptions};
 
 fn main() {
+    // `cargo bench` passes --bench; a harness-less bench run by `cargo test` gets no
+    // arguments but libtest's (none, or a filter).
     let full = std::env::args().any(|a| a == "--bench");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
     let exp = gaze::config::load_rail_experiment(&path).expect("the rail experiment loads");
     let duration_s = exp.motion.run_s();
     if !full {
-        println!("rail: {duration_s} s experiment loads (run with --bench to measure)");
-        return;
+        println!(
+            "rail: test mode — the benchmark's body once, in the test profile (not a measurement; \
+             run `cargo bench --bench rail` or scripts/bench-rail.sh to measure)"
+        );
     }
     let dir = tempfile::tempdir().expect("a temporary directory");
     for images in [false, true] {
@@ -43,12 +48,27 @@ fn main() {
         .expect("the run completes");
         let report = recorder.finish().expect("the recording closes");
         let wall_s = start.elapsed().as_secs_f64();
+        // What a run must hold, measured or not: every camera frame, and images only when asked.
+        let expected_frames = (duration_s * exp.rig.stereo.rate_hz) as u64;
+        assert!(
+            summary.frames + 1 >= expected_frames,
+            "{} frames of {expected_frames}",
+            summary.frames
+        );
+        let recorded_images = report.messages.get("/cam0/image_raw").copied().unwrap_or(0);
+        assert_eq!(recorded_images > 0, images, "{:?}", report.messages);
+        assert_eq!(report.images_dropped, 0);
         println!(
-            "rail, images {images}: {duration_s} s in {wall_s:.3} s = {:.0}x real time ({} frames, {} messages, {:.0} MB)",
+            "rail, images {images}: {duration_s} s in {wall_s:.3} s = {:.0}x real time ({} frames, {} messages, {:.0} MB){}",
             duration_s / wall_s,
             summary.frames,
             report.messages.values().sum::<u64>(),
-            std::fs::metadata(&out).unwrap().len() as f64 / 1e6
+            std::fs::metadata(&out).unwrap().len() as f64 / 1e6,
+            if full {
+                ""
+            } else {
+                " [test profile: not a measurement]"
+            }
         );
     }
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();

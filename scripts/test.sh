@@ -6,15 +6,27 @@
 # Set-up: a temporary virtualenv with the independent MCAP reader (PyPI mcap,
 # mcap-protobuf-support, jsonschema) and evo for tests/recording.rs, rail.rs and
 # analysis.rs, removed on exit; and Debian's ROS 1 (rosmaster, rospy with the sensor and
-# nav messages, the C++ topic_tools relay) for tests/ros_bridge.rs, installed once if
-# missing. GAZE_REQUIRE_ROS=1 makes a missing ROS a test failure rather than a skip.
+# nav messages, the C++ topic_tools relay) for tests/ros_bridge.rs and tests/ros_live.rs,
+# installed once if missing. Without ROS those tests fail. GAZE_SKIP_ROS=1 skips them
+# instead (and skips installing ROS): each skipped test writes `SKIPPED (GAZE_SKIP_ROS=1):
+# <test>` to stderr as it runs, and their names are listed again after cargo's summary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/ros-packages.sh
-export GAZE_REQUIRE_ROS=1
+if [[ "${GAZE_SKIP_ROS:-}" != 1 ]]; then
+    scripts/ros-packages.sh
+fi
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/gaze/target}"
 venv="$(mktemp -d -t gaze-venv.XXXXXX)"
 trap 'rm -rf "$venv"' EXIT
 GAZE_PYTHON="$(scripts/python-venv.sh "$venv")"
 export GAZE_PYTHON
-cargo test --locked --all-targets "$@"
+# The ROS tests append their names here when GAZE_SKIP_ROS=1 makes them skip.
+export GAZE_SKIP_LOG="$venv/skipped-ros-tests.txt"
+status=0
+cargo test --locked --all-targets "$@" || status=$?
+if [[ -s "$GAZE_SKIP_LOG" ]]; then
+    echo >&2
+    echo "SKIPPED (GAZE_SKIP_ROS=1): $(wc -l < "$GAZE_SKIP_LOG") ROS tests did not run:" >&2
+    sort "$GAZE_SKIP_LOG" | sed 's/^/    /' >&2
+fi
+exit "$status"

@@ -2,15 +2,20 @@
 //! ROVIO-like stream (tests/ros/rovio_stream.py), the C++ topic_tools relay, a master that is
 //! down or hung, a publisher and a master that restart, and a slow consumer.
 //!
-//! Each test starts its own master on a free port. The tests that measure rates take a lock
-//! so that they do not share the 2 cores with each other; rate bounds are ≥ 90 % of nominal
-//! over a window, and measured numbers are printed (`cargo test -- --nocapture`).
+//! Each test starts its own master on a free port. Delivery is checked by counting, not by
+//! rates over a window: the stream prints how many messages it handed to rospy and puts each
+//! topic's counter in its stamps (`--seq-in-stamp`), and the bridge must deliver exactly
+//! those, in order — which holds however slowly a loaded machine runs the publisher. Rates
+//! and latencies are measured and printed (`cargo test -- --nocapture`), not asserted. The
+//! streaming tests still take a lock so that they do not share the 2 cores with each other.
+//!
+//! Without ROS 1 installed the tests that need it fail, unless `GAZE_SKIP_ROS=1` (see
+//! `ros::require`).
 // The bridge is the `ros` feature (on by default).
 #![cfg(feature = "ros")]
 
 mod ros;
 
-use std::collections::BTreeMap;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -74,80 +79,164 @@ fn expected_features(k: u64, rate: f64, drift: f64) -> Vec<(u64, u32, Vector3<f6
     out
 }
 
-fn per_kind(messages: &[Incoming]) -> BTreeMap<String, Vec<&Incoming>> {
-    let mut map: BTreeMap<String, Vec<&Incoming>> = BTreeMap::new();
-    for m in messages {
-        map.entry(format!("{:?}", m.kind())).or_default().push(m);
+/// The stream's name for the topic of `kind` (the keys of its `published` line).
+fn stream_topic(kind: TopicKind) -> &'static str {
+    match kind {
+        TopicKind::Imu => "/imu0",
+        TopicKind::Cam0 => "/cam0/image_raw",
+        TopicKind::Cam1 => "/cam1/image_raw",
+        TopicKind::Odometry => "/rovio/odometry",
+        TopicKind::Cloud => "/rovio/pcl",
     }
-    map
 }
 
-fn rate_hz(messages: &[&Incoming]) -> f64 {
-    match (messages.first(), messages.last()) {
-        (Some(a), Some(b)) if messages.len() > 1 => {
-            (messages.len() - 1) as f64 / ((b.received_ns() - a.received_ns()) as f64 * 1e-9)
+/// What arrived of one message, without its payload (8 s of images would be 100 MB).
+struct Arrival {
+    kind: TopicKind,
+    received_ns: u64,
+    ros_stamp_ns: u64,
+}
+
+/// What the bridge delivered: every message as an [`Arrival`], the clouds whole.
+#[derive(Default)]
+struct Collected {
+    arrivals: Vec<Arrival>,
+    clouds: Vec<Incoming>,
+    batch: Vec<Incoming>,
+}
+
+impl Collected {
+    /// One drain; how many messages it brought.
+    fn take(&mut self, bridge: &mut RosBridge) -> usize {
+        bridge.drain_into(&mut self.batch);
+        let n = self.batch.len();
+        for m in self.batch.drain(..) {
+            self.arrivals.push(Arrival {
+                kind: m.kind(),
+                received_ns: m.received_ns(),
+                ros_stamp_ns: m.ros_stamp_ns(),
+            });
+            if m.kind() == TopicKind::Cloud {
+                self.clouds.push(m);
+            }
         }
-        _ => 0.0,
+        n
+    }
+
+    fn count(&self, kind: TopicKind) -> u64 {
+        self.arrivals.iter().filter(|a| a.kind == kind).count() as u64
+    }
+
+    /// Drains every 1 ms (as gaze's control loop does) until `stream` has exited.
+    fn until_exit(&mut self, bridge: &mut RosBridge, stream: &mut ros::Process) {
+        let t0 = Instant::now();
+        while !stream.exited() {
+            self.take(bridge);
+            assert!(
+                t0.elapsed() < Duration::from_secs(120),
+                "the stream did not finish:\n{}",
+                stream.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Then drains until `done` holds, or 10 s pass with nothing new (what is still on its
+    /// way after the publisher exited). The time bound only ends the wait: the assertions
+    /// are on what arrived.
+    fn until(&mut self, bridge: &mut RosBridge, done: &dyn Fn(&Collected) -> bool) {
+        let mut last_new = Instant::now();
+        while !done(self) && last_new.elapsed() < Duration::from_secs(10) {
+            if self.take(bridge) > 0 {
+                last_new = Instant::now();
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 }
 
+/// The counter `--seq-in-stamp` put in each of `arrivals` of `kind`, in arrival order.
+fn seqs(arrivals: &[Arrival], kind: TopicKind) -> Vec<u64> {
+    arrivals
+        .iter()
+        .filter(|a| a.kind == kind)
+        .map(|a| a.ros_stamp_ns % 1000)
+        .collect()
+}
+
+/// Every message the rospy stream published arrives, in order, exactly once, and the clouds
+/// carry the stream's features exactly.
 #[test]
-fn rospy_stream_arrives_at_full_rate_with_correct_features() {
-    if !ros::available() {
+fn rospy_stream_arrives_whole_with_correct_features() {
+    if !ros::require("rospy_stream_arrives_whole_with_correct_features") {
         return;
     }
     let _serial = serial();
     let master = ros::Master::start();
     let mut bridge = RosBridge::connect(config(&master), ros::wall_clock()).expect("connect");
-    let _stream = master.rovio_stream(
+    // It streams once the bridge has subscribed to all five topics, for 8 s of its clock.
+    let mut stream = master.rovio_stream(
         "rovio_stream",
         &[
             "--duration",
-            "14",
+            "8",
             "--seq-in-stamp",
             "--wait-subscribers",
             "1",
         ],
         true,
     );
-    // Skip the first second (connections settle), then a 10 s window.
-    collect(&mut bridge, Duration::from_secs(1));
     let cpu0 = ros::thread_cpu_s(RosBridge::THREAD_NAME);
     let t0 = Instant::now();
-    let messages = collect(&mut bridge, Duration::from_secs(10));
+    let mut collected = Collected::default();
+    collected.until_exit(&mut bridge, &mut stream);
+    let published = stream.published();
+    let expected: Vec<(TopicKind, u64)> = TopicKind::ALL
+        .iter()
+        .map(|k| (*k, published[stream_topic(*k)]))
+        .collect();
+    collected.until(&mut bridge, &|c| {
+        expected.iter().all(|(k, n)| c.count(*k) >= *n)
+    });
     let wall_s = t0.elapsed().as_secs_f64();
     let cpu_s = ros::thread_cpu_s(RosBridge::THREAD_NAME) - cpu0;
-    let kinds = per_kind(&messages);
-    let nominal = [
-        ("Imu", 200.0),
-        ("Cam0", 20.0),
-        ("Cam1", 20.0),
-        ("Odometry", 20.0),
-        ("Cloud", 20.0),
-    ];
-    for (kind, hz) in nominal {
-        let got = kinds.get(kind).map(Vec::as_slice).unwrap_or(&[]);
-        let stamps: Vec<u64> = got.iter().map(|m| m.ros_stamp_ns()).collect();
-        let rate = rate_hz(got);
+    let (arrivals, clouds) = (&collected.arrivals, &collected.clouds);
+    for (kind, n) in &expected {
+        let got = seqs(arrivals, *kind);
+        let times: Vec<u64> = arrivals
+            .iter()
+            .filter(|a| a.kind == *kind)
+            .map(|a| a.received_ns)
+            .collect();
+        let span_s = (times.last().unwrap_or(&0) - times.first().unwrap_or(&0)) as f64 * 1e-9;
         println!(
-            "{kind:9} {:5} msgs in {wall_s:.1} s, {rate:6.1} Hz (nominal {hz}), lost by seq {}",
+            "{kind:?}: published {n}, arrived {} ({:.1} Hz over {span_s:.1} s), lost by seq {}",
             got.len(),
-            losses(&stamps)
+            (got.len().max(1) - 1) as f64 / span_s.max(1e-9),
+            losses(
+                &arrivals
+                    .iter()
+                    .filter(|a| a.kind == *kind)
+                    .map(|a| a.ros_stamp_ns)
+                    .collect::<Vec<_>>()
+            )
         );
-        assert!(rate >= 0.9 * hz, "{kind}: {rate:.1} Hz < 90 % of {hz}");
+        assert!(*n > 0, "{kind:?}: the stream published nothing");
+        // The i-th arrival is the i-th message published: none lost, none repeated, in order.
+        let wrong = got
+            .iter()
+            .enumerate()
+            .find(|(i, s)| **s != *i as u64 % 1000);
+        assert_eq!(wrong, None, "{kind:?}: (arrival, counter) out of sequence");
+        assert_eq!(got.len() as u64, *n, "{kind:?}: arrived vs published");
         assert!(
-            got.len() as f64 >= 0.9 * hz * 10.0,
-            "{kind}: {} msgs",
-            got.len()
-        );
-        assert!(
-            got.windows(2)
-                .all(|w| w[0].received_ns() <= w[1].received_ns())
+            times.windows(2).all(|w| w[0] <= w[1]),
+            "{kind:?}: arrival stamps go back"
         );
     }
     // The clouds carry the stream's features, exactly (float32 precision).
     let mut latencies_ms = Vec::new();
-    for m in &kinds["Cloud"] {
+    for m in clouds {
         let Incoming::Features(cloud) = m else {
             unreachable!()
         };
@@ -172,11 +261,18 @@ fn rospy_stream_arrives_at_full_rate_with_correct_features() {
         }
     }
     let p50 = ros::quantile(&mut latencies_ms.clone(), 0.5);
-    let p99 = ros::quantile(&mut latencies_ms, 0.99);
-    println!("cloud latency publish→received: p50 {p50:.2} ms, p99 {p99:.2} ms");
+    let p99 = ros::quantile(&mut latencies_ms.clone(), 0.99);
+    let min = ros::quantile(&mut latencies_ms, 0.0);
+    println!("cloud latency publish→received: min {min:.3} ms, p50 {p50:.2} ms, p99 {p99:.2} ms");
     println!(
         "bridge thread CPU: {cpu_s:.2} s in {wall_s:.1} s = {:.1} % of one core (debug build)",
         100.0 * cpu_s / wall_s
+    );
+    // The bridge stamps arrivals with the clock it was given (the wall clock rospy stamps
+    // with): never before the publisher's stamp (which is within 1 µs of its clock).
+    assert!(
+        min > -0.01,
+        "a cloud arrived {min} ms before it was stamped"
     );
     let stats = bridge.stats();
     for t in &stats.topics {
@@ -186,14 +282,19 @@ fn rospy_stream_arrives_at_full_rate_with_correct_features() {
         );
         assert_eq!(t.received, t.decoded + t.rejected);
         assert_eq!(t.rejected, 0, "{:?}", t.last_rejection);
+        let n = expected.iter().find(|(k, _)| *k == t.kind).map(|(_, n)| *n);
+        assert_eq!((Some(t.decoded), t.lagged), (n, 0), "{}", t.topic);
     }
-    assert!(p99 < 200.0, "p99 latency {p99:.1} ms");
     assert!(stats.master_reachable);
 }
 
+/// Through the C++ relay every message arrives from the one the relay first passed on to the
+/// last one published. (The relay advertises its output only after its first input, so the
+/// bridge connects to it a little later: what the relay sent before that is lost at the
+/// relay, not by the bridge, and only at the start.)
 #[test]
-fn cpp_relay_is_received_at_full_rate() {
-    if !ros::available() {
+fn cpp_relay_passes_on_every_message_once_connected() {
+    if !ros::require("cpp_relay_passes_on_every_message_once_connected") {
         return;
     }
     let _serial = serial();
@@ -204,35 +305,62 @@ fn cpp_relay_is_received_at_full_rate() {
     let mut bridge = RosBridge::connect(cfg, ros::wall_clock()).expect("connect");
     let _imu_relay = master.relay("relay_imu", "/imu0", "/imu0_relay");
     let _cam_relay = master.relay("relay_cam0", "/cam0/image_raw", "/cam0_relay");
-    let _stream = master.rovio_stream("rovio_stream", &["--duration", "14"], true);
-    // The relay advertises its output only after its first input: allow it 4 s to connect.
-    let t0 = Instant::now();
-    while bridge
-        .stale(ros::wall_ns(), 200_000_000)
-        .contains(&TopicKind::Imu)
-    {
-        bridge.drain();
-        assert!(
-            t0.elapsed() < Duration::from_secs(8),
-            "relayed imu never arrived"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    collect(&mut bridge, Duration::from_secs(1));
-    let messages = collect(&mut bridge, Duration::from_secs(6));
-    let kinds = per_kind(&messages);
-    for (kind, hz) in [("Imu", 200.0), ("Cam0", 20.0)] {
-        let got = kinds.get(kind).map(Vec::as_slice).unwrap_or(&[]);
-        let rate = rate_hz(got);
+    // Streams once every topic has a subscriber: the relays (imu0, cam0) and the bridge.
+    let mut stream = master.rovio_stream(
+        "rovio_stream",
+        &[
+            "--duration",
+            "8",
+            "--seq-in-stamp",
+            "--wait-subscribers",
+            "1",
+        ],
+        true,
+    );
+    let mut collected = Collected::default();
+    collected.until_exit(&mut bridge, &mut stream);
+    let published = stream.published();
+    // Done when the last message published has come through the relay.
+    let last_arrived = |c: &Collected, kind: TopicKind| {
+        let n = published[stream_topic(kind)];
+        seqs(&c.arrivals, kind).last() == Some(&((n + 999) % 1000))
+    };
+    collected.until(&mut bridge, &|c| {
+        last_arrived(c, TopicKind::Imu) && last_arrived(c, TopicKind::Cam0)
+    });
+    for kind in [TopicKind::Imu, TopicKind::Cam0] {
+        let n = published[stream_topic(kind)];
+        let got = seqs(&collected.arrivals, kind);
+        let first = *got
+            .first()
+            .unwrap_or_else(|| panic!("relayed {kind:?}: nothing arrived of {n}"));
         println!(
-            "relayed {kind:5} {:5} msgs, {rate:6.1} Hz (nominal {hz})",
-            got.len()
+            "relayed {kind:?}: published {n}, arrived {} (the first {} went out before the relay's output reached the bridge)",
+            got.len(),
+            n.saturating_sub(got.len() as u64)
         );
-        assert!(rate >= 0.9 * hz, "{kind}: {rate:.1} Hz");
+        // From the first relayed message on, consecutive counters: nothing lost on the way…
+        let wrong = got
+            .iter()
+            .enumerate()
+            .find(|(i, s)| **s != (first + *i as u64) % 1000);
+        assert_eq!(
+            wrong, None,
+            "relayed {kind:?}: (arrival, counter) out of sequence"
+        );
+        // … up to the last one published; the ones missing are those before the first.
         assert!(
-            got.len() as f64 >= 0.9 * hz * 6.0,
-            "{kind}: {} msgs",
-            got.len()
+            last_arrived(&collected, kind),
+            "relayed {kind:?}: the last message"
+        );
+        assert!(
+            got.len() as u64 <= n,
+            "relayed {kind:?}: more arrived than published"
+        );
+        assert_eq!(
+            (n - got.len() as u64) % 1000,
+            first,
+            "relayed {kind:?}: missing only before the first arrival"
         );
     }
 }
@@ -249,7 +377,10 @@ fn assert_fails_in_time(uri: String, expected_reason: &str) {
         .expect("must fail");
     let took = t0.elapsed().as_secs_f64();
     println!("{uri}: failed after {took:.2} s: {error}");
-    assert!(took < 3.5, "took {took:.2} s for a 2 s timeout");
+    // The point is that it fails at all (roslibrust's own connect hangs forever on a master
+    // that never answers): bounded by the timeout plus what a loaded machine may add to
+    // starting and stopping the bridge's runtime thread, not by a tight real-time margin.
+    assert!(took < 2.0 + 8.0, "took {took:.2} s for a 2 s timeout");
     assert_eq!(
         error,
         RosError::MasterUnreachable {
@@ -283,7 +414,7 @@ fn master_down_at_start_is_an_error_within_the_timeout() {
         format!("http://127.0.0.1:{port}"),
         "it accepts connections but sends no xml-rpc reply",
     );
-    let _ = hold.join();
+    hold.join().expect("the listener thread");
 }
 
 /// Waits until `kinds` are all fresh (received within 300 ms); returns the time it took.
@@ -325,7 +456,7 @@ fn wait_stale(
 
 #[test]
 fn publisher_killed_and_restarted_goes_stale_then_fresh() {
-    if !ros::available() {
+    if !ros::require("publisher_killed_and_restarted_goes_stale_then_fresh") {
         return;
     }
     let _serial = serial();
@@ -374,7 +505,7 @@ fn publisher_killed_and_restarted_goes_stale_then_fresh() {
 
 #[test]
 fn master_restart_is_detected_and_the_node_rebuilt() {
-    if !ros::available() {
+    if !ros::require("master_restart_is_detected_and_the_node_rebuilt") {
         return;
     }
     let _serial = serial();
@@ -414,7 +545,7 @@ fn master_restart_is_detected_and_the_node_rebuilt() {
 
 #[test]
 fn slow_consumer_shows_up_as_lag() {
-    if !ros::available() {
+    if !ros::require("slow_consumer_shows_up_as_lag") {
         return;
     }
     let _serial = serial();
@@ -436,41 +567,40 @@ fn slow_consumer_shows_up_as_lag() {
         ],
         true,
     );
-    // The loop stalls for 3 s: nothing drains.
+    // The loop stalls for 3 s: nothing drains. (The stall is the test's input, not a bound:
+    // 3 s of 200 Hz is far more than the 15 messages the queues hold, however slow rospy.)
     std::thread::sleep(Duration::from_secs(3));
-    let mut drained = bridge.drain();
-    assert!(
-        stream.wait_exit(Duration::from_secs(10)),
-        "stream did not finish"
-    );
-    drained.extend(collect(&mut bridge, Duration::from_millis(500)));
-    let published: u64 = stream
-        .log_text()
-        .lines()
-        .find_map(|l| l.strip_prefix("published "))
-        .and_then(|json| {
-            let start = json.find("\"/imu0\": ")? + "\"/imu0\": ".len();
-            json[start..].split([',', '}']).next()?.trim().parse().ok()
-        })
-        .expect("the stream prints what it published");
+    let mut collected = Collected::default();
+    collected.take(&mut bridge);
+    collected.until_exit(&mut bridge, &mut stream);
+    let published = stream.published()["/imu0"];
+    let accounted = |bridge: &RosBridge, c: &Collected| {
+        let imu = bridge.stats().topic(TopicKind::Imu).cloned().expect("imu");
+        c.count(TopicKind::Imu) + imu.lagged
+    };
+    let mut last_new = Instant::now();
+    while accounted(&bridge, &collected) < published && last_new.elapsed() < Duration::from_secs(10)
+    {
+        if collected.take(&mut bridge) > 0 {
+            last_new = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let stats = bridge.stats();
     let imu = stats.topic(TopicKind::Imu).expect("imu");
-    let drained_imu = drained
-        .iter()
-        .filter(|m| m.kind() == TopicKind::Imu)
-        .count() as u64;
+    let drained_imu = collected.count(TopicKind::Imu);
     println!(
         "slow consumer: published {published}, decoded {}, drained {drained_imu}, lagged {}",
         imu.decoded, imu.lagged
     );
     assert!(imu.lagged > 0, "{imu:?}");
     assert_eq!(drained_imu, imu.decoded);
-    // Nothing vanished unaccounted: what was not decoded was counted as lag (the stream's
-    // first messages may precede the connection, hence ≤).
-    assert!(imu.decoded + imu.lagged <= published);
-    assert!(
-        imu.decoded + imu.lagged >= published * 9 / 10,
-        "{} + {} vs {published}",
+    // Nothing vanished unaccounted: every message published (once the bridge had
+    // subscribed: --wait-subscribers) was either delivered or counted as lag.
+    assert_eq!(
+        imu.decoded + imu.lagged,
+        published,
+        "{} decoded + {} lagged vs {published} published",
         imu.decoded,
         imu.lagged
     );

@@ -1,8 +1,17 @@
 //! `gaze run --port … --ros` closed-loop against real ROS nodes and the servo emulator: a
 //! rosmaster, a rospy ROVIO-like stream (tests/ros/rovio_stream.py) and `gaze emulate`, each
 //! started here and stopped by its PID. The gaze follows the published features, the
-//! recording holds every live topic at its rate, a publisher killed and restarted mid-run
-//! holds the gaze and resumes it, and an unreachable master is exit 2 with nothing moved.
+//! recording holds every message of the live topics, a publisher killed and restarted mid-run
+//! holds the gaze and resumes it, messages lost on the way are exit 3 with the recording
+//! kept, and an unreachable master is exit 2 with nothing moved. Every run that moved the
+//! servos must end with them stopped and torque off (the emulator's report says).
+//!
+//! Live topics are checked by counting, not by rates: the stream puts each topic's counter
+//! in its stamps (`--seq-in-stamp`), so the recording shows whether every message published
+//! from the first on arrived, however slowly a loaded machine ran the publisher. Waits for
+//! the stream are on its ready file (written once gaze has subscribed), not fixed sleeps.
+//!
+//! Without ROS 1 installed these tests fail, unless `GAZE_SKIP_ROS=1` (see `ros::require`).
 // The bridge is the `ros` feature (on by default).
 #![cfg(feature = "ros")]
 
@@ -14,8 +23,9 @@ use std::process::{Command, Output};
 use std::time::Duration;
 
 use common::{root, stderr};
+use foxglove::schemas::RawImage;
 use gaze::record::Recording;
-use gaze::record::messages::{Event, EventKind, Features, GazeState};
+use gaze::record::messages::{Event, EventKind, Features, GazeState, Imu};
 use serde_json::Value;
 
 /// The live runs keep real time on 2 cores with two image streams each: one at a time, so
@@ -37,6 +47,53 @@ fn stop(emulator: common::Emulator) -> Value {
     common::stop_emulator(emulator)
 }
 
+/// The end of every run that moved the servos, from the emulator's register log: each
+/// servo's last torque-enable write is 0 (torque off), and the belt's last goal velocity
+/// is 0 (the belt stopped before that).
+fn assert_stopped_safely(report: &Value) {
+    for id in [1, 2, 3] {
+        let s = common::emulated_servo(report, id);
+        let torque = s["torque_enable_writes"].as_array().unwrap();
+        assert_eq!(
+            torque.last().map(|w| &w[1]),
+            Some(&Value::from(0)),
+            "servo {id}: torque not off at the end: {s:#}"
+        );
+    }
+    let belt = common::emulated_servo(report, 3);
+    let velocity = belt["goal_velocity_writes"].as_array().unwrap();
+    assert_eq!(
+        velocity.last().map(|w| &w[1]),
+        Some(&Value::from(0)),
+        "belt not stopped at the end: {belt:#}"
+    );
+}
+
+/// The counters `--seq-in-stamp` put in a recorded live topic's header stamps, in the
+/// publisher's order (its stamps grow with its counter).
+fn recorded_seqs(rec: &mut Recording, topic: &str) -> Vec<u64> {
+    let mut stamps: Vec<u64> = if topic == "/imu0" {
+        let imu = rec.read::<Imu>(topic, 0..u64::MAX).unwrap();
+        imu.iter()
+            .map(|m| {
+                u64::from(m.message.header.stamp.sec) * 1_000_000_000
+                    + u64::from(m.message.header.stamp.nsec)
+            })
+            .collect()
+    } else {
+        let images = rec.read::<RawImage>(topic, 0..u64::MAX).unwrap();
+        images
+            .iter()
+            .map(|m| {
+                let t = m.message.timestamp.expect("an image stamp");
+                u64::from(t.sec()) * 1_000_000_000 + u64::from(t.nsec())
+            })
+            .collect()
+    };
+    stamps.sort_unstable();
+    stamps.iter().map(|s| s % 1000).collect()
+}
+
 fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
     let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
     command
@@ -53,8 +110,8 @@ fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Mast
 }
 
 #[test]
-fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate() {
-    if !ros::available() {
+fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
+    if !ros::require("the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded") {
         return;
     }
     let _serial = one_at_a_time();
@@ -80,12 +137,38 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
     let live = &doc["summary"]["live"];
     eprintln!("{}", serde_json::to_string_pretty(live).unwrap());
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    assert!(live["clouds"].as_u64().unwrap() > 150, "{live:#}");
     assert_eq!(live["lost"], 0, "{live:#}");
+    let topic_stats = |name: &str| {
+        live["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["topic"] == name)
+            .unwrap_or_else(|| panic!("{name} in {live:#}"))
+            .clone()
+    };
+    // Every cloud decoded reached the loop (no more: the bridge may decode one after the
+    // loop's last poll).
+    let clouds = live["clouds"].as_u64().unwrap();
+    let pcl = topic_stats("/rovio/pcl");
+    assert!(
+        clouds > 0 && clouds <= pcl["decoded"].as_u64().unwrap(),
+        "{live:#}"
+    );
 
     let mut rec = Recording::open(&path).unwrap();
     assert_eq!(rec.metadata()["gaze"]["perception"], "ros");
     let info = rec.info().unwrap();
+    // Our reader sees every message the independent one (tests/validate_mcap.py) does.
+    let independent = common::validate(&path, false);
+    for t in &info.topics {
+        assert_eq!(
+            Some(t.messages),
+            independent["per_topic"][&t.topic].as_u64(),
+            "{}: gaze's reader vs the independent validator",
+            t.topic
+        );
+    }
     let rate = |topic: &str| {
         info.topics
             .iter()
@@ -93,19 +176,41 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
             .and_then(|t| t.rate_hz)
             .unwrap_or_else(|| panic!("{topic} is missing"))
     };
+    // gaze's own topics, at the rates of its loop's schedule.
     for (topic, nominal) in [
         ("/servo/pan", 20.0),
         ("/servo/belt", 20.0),
         ("/vo/pose", 20.0),
         ("/gaze/features", 20.0),
-        ("/imu0", 200.0),
-        ("/cam0/image_raw", 20.0),
-        ("/cam1/image_raw", 20.0),
     ] {
         let hz = rate(topic);
         eprintln!("{topic}: {hz:.1} Hz (nominal {nominal})");
-        // The live streams' rates are the publisher's: rospy's timer under load.
         assert!(hz > 0.85 * nominal, "{topic}: {hz} Hz");
+    }
+    // The live streams, by counting: the k-th message recorded is the k-th published (the
+    // stream starts once gaze has subscribed), so every message from the first on was
+    // recorded; their rate is rospy's under load, printed only.
+    for topic in ["/imu0", "/cam0/image_raw", "/cam1/image_raw"] {
+        let seqs = recorded_seqs(&mut rec, topic);
+        let decoded = topic_stats(topic)["decoded"].as_u64().unwrap();
+        eprintln!(
+            "{topic}: {} recorded ({:.1} Hz), {decoded} decoded",
+            seqs.len(),
+            rate(topic)
+        );
+        assert!(!seqs.is_empty(), "{topic}: nothing recorded");
+        let wrong = seqs
+            .iter()
+            .enumerate()
+            .find(|(i, s)| **s != *i as u64 % 1000);
+        assert_eq!(
+            wrong, None,
+            "{topic}: (recorded, counter) out of sequence: a message lost"
+        );
+        assert!(
+            seqs.len() as u64 <= decoded,
+            "{topic}: more recorded than decoded"
+        );
     }
 
     // The setpoints follow the features: while the cluster is left of the optical axis
@@ -205,14 +310,12 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_topic_is_recorded_at_its_rate(
     assert!((furthest - 0.3).abs() < 0.01, "{furthest}");
 
     // The emulator saw the goals, and the servos were stopped at the end.
-    let pan_servo = common::emulated_servo(&report, 1);
-    let torque = pan_servo["torque_enable_writes"].as_array().unwrap();
-    assert_eq!(torque.last().unwrap()[1], 0, "{pan_servo:#}");
+    assert_stopped_safely(&report);
 }
 
 #[test]
 fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
-    if !ros::available() {
+    if !ros::require("a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it") {
         return;
     }
     let _serial = one_at_a_time();
@@ -225,15 +328,18 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
     // Kill the publisher mid-run and start a new node (its ids start again).
     let (o, _again) = std::thread::scope(|scope| {
         let handle = scope.spawn(|| run_live(&master.uri, &link, &path, Some(&master)));
-        std::thread::sleep(Duration::from_secs(3));
+        // Once gaze has subscribed the stream starts; a second of features, then the kill.
+        master.wait_ready("rovio", &mut stream, Duration::from_secs(60));
+        std::thread::sleep(Duration::from_secs(1));
         stream.kill();
         // Silent for at least a second: longer than the watchdog, whatever rospy's start-up.
         std::thread::sleep(Duration::from_secs(1));
         let again = master.rovio_stream("rovio2", &stream_args, false);
         (handle.join().unwrap(), again)
     });
-    let _ = stop(emulator);
+    let report = stop(emulator);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_stopped_safely(&report);
     let mut rec = Recording::open(&path).unwrap();
     let events: Vec<Event> = common::events(&path);
     for e in &events {
@@ -290,9 +396,7 @@ fn a_publisher_killed_and_restarted_mid_run_holds_the_gaze_then_resumes_it() {
 
 #[test]
 fn an_unreachable_master_is_exit_2_and_nothing_moves() {
-    if !ros::available() {
-        return;
-    }
+    // Needs no ROS installation: nothing listens on the port, and the bridge is ours.
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let (emulator, link) = emulate(dir.path());
@@ -311,7 +415,7 @@ fn an_unreachable_master_is_exit_2_and_nothing_moves() {
 
 #[test]
 fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
-    if !ros::available() {
+    if !ros::require("a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops") {
         return;
     }
     let _serial = one_at_a_time();
@@ -338,7 +442,8 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
             master.env(&mut command);
             command.output().expect("gaze runs")
         });
-        std::thread::sleep(Duration::from_secs(4));
+        master.wait_ready("rovio", &mut stream, Duration::from_secs(60));
+        std::thread::sleep(Duration::from_secs(1));
         stream.kill();
         handle.join().unwrap()
     });
@@ -358,19 +463,90 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     assert!(fault.message.contains("stopping"), "{}", fault.message);
     let duration_s = rec.info().unwrap().duration_s;
     assert!(duration_s < 8.0, "stopped early: {duration_s} s");
-    for id in [1, 2, 3] {
-        let s = common::emulated_servo(&report, id);
-        let torque = s["torque_enable_writes"].as_array().unwrap();
-        assert_eq!(torque.last().unwrap()[1], 0, "servo {id}: {s:#}");
+    assert_stopped_safely(&report);
+}
+
+/// DESIGN.md §6: exit 3 is "completed, but data was lost". Three of the stream's clouds are
+/// undecodable (`--bad-clouds 3`: they lack ROVIO's fields from `d` on), so the bridge
+/// rejects them: the run completes, says on stderr that live messages were lost, records
+/// which in `/events`, keeps the recording, stops the servos safely, and exits 3.
+#[test]
+fn live_messages_lost_on_the_way_are_exit_3_and_the_recording_is_kept() {
+    if !ros::require("live_messages_lost_on_the_way_are_exit_3_and_the_recording_is_kept") {
+        return;
     }
-    let belt = common::emulated_servo(&report, 3);
-    let velocity = belt["goal_velocity_writes"].as_array().unwrap();
-    assert_eq!(velocity.last().unwrap()[1], 0, "{belt:#}");
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    let stream_args = [
+        "--duration",
+        "60",
+        "--wait-subscribers",
+        "1",
+        "--no-images",
+        "--bad-clouds",
+        "3",
+    ];
+    let _stream = master.rovio_stream("rovio", &stream_args, false);
+    let (emulator, link) = emulate(dir.path());
+    let path = dir.path().join("lossy.mcap");
+    let o = run_live(&master.uri, &link, &path, Some(&master));
+    let report = stop(emulator);
+    let err = stderr(&o);
+    eprintln!("{err}");
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert_stopped_safely(&report);
+    let doc: Value = serde_json::from_slice(&o.stdout).expect("--json prints the summary");
+    let live = &doc["summary"]["live"];
+    let pcl = live["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/rovio/pcl")
+        .unwrap_or_else(|| panic!("/rovio/pcl in {live:#}"));
+    // The three bad clouds were all that was undecodable; under load some lag may add to
+    // the total, never take from it.
+    assert_eq!(pcl["rejected"], 3, "{live:#}");
+    let lost = live["lost"].as_u64().unwrap();
+    assert!(lost >= 3, "{live:#}");
+    assert!(
+        err.contains(&format!(
+            "gaze: {lost} live messages were lost on the way (see /events)"
+        )),
+        "{err}"
+    );
+    // The recording is kept, whole: it opens with its summary and holds the run to its end.
+    let mut rec = Recording::open(&path).expect("the recording is kept");
+    let info = rec.info().unwrap();
+    let run_s = doc["summary"]["duration_s"].as_f64().unwrap();
+    eprintln!("recording: {:.2} s of a {run_s:.2} s run", info.duration_s);
+    assert!(
+        info.duration_s > 0.9 * run_s,
+        "{} s of {run_s} s",
+        info.duration_s
+    );
+    let events: Vec<Event> = common::events(&path);
+    let lost_events: Vec<&Event> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::MessagesLost)
+        .collect();
+    let on_pcl = lost_events
+        .iter()
+        .find(|e| e.message.contains("/rovio/pcl"))
+        .unwrap_or_else(|| panic!("a MessagesLost event for /rovio/pcl: {events:#?}"));
+    assert!(
+        on_pcl.message.ends_with(", 3 undecodable"),
+        "{}",
+        on_pcl.message
+    );
+    let finished = events.last().expect("events");
+    assert_eq!(finished.kind, EventKind::RunFinished, "{events:#?}");
+    assert_eq!(finished.message, "completed");
 }
 
 #[test]
 fn check_rig_integrates_the_live_imu_over_each_move() {
-    if !ros::available() {
+    if !ros::require("check_rig_integrates_the_live_imu_over_each_move") {
         return;
     }
     let _serial = one_at_a_time();
@@ -399,7 +575,8 @@ fn check_rig_integrates_the_live_imu_over_each_move() {
         ]);
     master.env(&mut command);
     let o = command.output().unwrap();
-    let _ = stop(emulator);
+    let report = stop(emulator);
+    assert_stopped_safely(&report);
     // The fixture's rotation is not the joints': the check fails, and says how.
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -416,9 +593,11 @@ fn check_rig_integrates_the_live_imu_over_each_move() {
             "{} {}: IMU {seen:?} over {samples} samples, agreement {}: {}",
             m["role"], m["leg"], imu["agreement"], m["problem"]
         );
-        // One second of 200 Hz at 0.1 rad/s about z: 0.1 rad, give or take the samples
-        // that straddle the move's ends and rospy's rate under load.
-        assert!(samples > 150, "{samples} samples");
+        // One second at 0.1 rad/s about z: 0.1 rad, give or take the samples that straddle
+        // the move's ends. The gyro is integrated between the samples' stamps, so the
+        // integral does not depend on rospy's rate under load; the count only has to show
+        // that the move's samples were used (nominal 200; 20 is a tenth of it).
+        assert!(samples >= 20, "{samples} samples");
         assert!((seen[2] - 0.1).abs() < 0.025, "{seen:?}");
         assert!(seen[0].abs() < 1e-6 && seen[1].abs() < 1e-6, "{seen:?}");
         assert!(m["problem"].as_str().is_some(), "{m:#}");

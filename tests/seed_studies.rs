@@ -34,14 +34,12 @@ fn run(name: &str, gaze_on: Option<bool>) -> (Study, Vec<RunSummary>, Vec<Vec<f6
 
 /// The features in the camera frame at the run's final angles (static base).
 fn features_at_end(s: &Study, r: &RunSummary) -> Vec<FeatureInCamera> {
-    let mut q = [0.0; 2];
-    q[s.pan_tilt.joint(JointRole::Pan)] = r.r#final.pan_rad;
-    q[s.pan_tilt.joint(JointRole::Tilt)] = r.r#final.tilt_rad;
-    let base = match &s.motion {
-        study::Motion::Static { position_m, .. } => *position_m,
-        study::Motion::Line { end_m, .. } => *end_m,
-    };
-    let camera_from_world = study::world_from_camera(&s.pan_tilt, &base, &q).inverse();
+    features_at(s, r.r#final.pan_rad, r.r#final.tilt_rad)
+}
+
+/// The features in the camera frame at the given angles, the base where the run ends.
+fn features_at(s: &Study, pan_rad: f64, tilt_rad: f64) -> Vec<FeatureInCamera> {
+    let camera_from_world = world_from_camera_at(s, pan_rad, tilt_rad).inverse();
     s.scene
         .generate(s.seed)
         .features
@@ -53,6 +51,35 @@ fn features_at_end(s: &Study, r: &RunSummary) -> Vec<FeatureInCamera> {
                 .coords,
         })
         .collect()
+}
+
+fn world_from_camera_at(s: &Study, pan_rad: f64, tilt_rad: f64) -> nalgebra::Isometry3<f64> {
+    let mut q = [0.0; 2];
+    q[s.pan_tilt.joint(JointRole::Pan)] = pan_rad;
+    q[s.pan_tilt.joint(JointRole::Tilt)] = tilt_rad;
+    let base = match &s.motion {
+        study::Motion::Static { position_m, .. } => *position_m,
+        study::Motion::Line { end_m, .. } => *end_m,
+    };
+    study::world_from_camera(&s.pan_tilt, &base, &q)
+}
+
+/// The angle between the optical axis at the given angles and the neutral one (the study
+/// files' world z, `coordinates = "neutral-camera"`), rad.
+fn off_neutral_rad(s: &Study, pan_rad: f64, tilt_rad: f64) -> f64 {
+    let axis = world_from_camera_at(s, pan_rad, tilt_rad).rotation * Vector3::z();
+    axis.angle(&Vector3::z())
+}
+
+/// The mean angular error (eq. 3.10) over every feature, field of view or not: the spring
+/// torque's direction when α, β, γ and δ are off, zero where the springs balance.
+fn mean_error(features: &[FeatureInCamera]) -> [f64; 2] {
+    let n = features.len() as f64;
+    let sum = features.iter().fold([0.0; 2], |acc, f| {
+        let e = angular_error(&f.position);
+        [acc[0] + e[0], acc[1] + e[1]]
+    });
+    [sum[0] / n, sum[1] / n]
 }
 
 /// Same hand computation as the unit test in `controller::model`, here from the shipped
@@ -174,8 +201,14 @@ fn asymmetric_cluster_ends_at_ten_elevenths() {
 fn two_clusters_with_field_of_view_pull_further() {
     let (_, two, _) = run("two-clusters-fov", None);
     let (_, one, _) = run("asymmetric-cluster", None);
+    println!(
+        "two clusters: final pan {:.4} rad, the cluster alone {:.4}",
+        two[0].r#final.pan_rad, one[0].r#final.pan_rad
+    );
+    // Further by at least 0.03 rad: our own output is 0.780 vs 0.712 (the report shows the
+    // curves, fig. 4.19, without the final angle); a camera that does not move fails both.
     assert!(
-        two[0].r#final.pan_rad > one[0].r#final.pan_rad,
+        two[0].r#final.pan_rad > one[0].r#final.pan_rad + 0.03,
         "{} vs {}",
         two[0].r#final.pan_rad,
         one[0].r#final.pan_rad
@@ -184,16 +217,42 @@ fn two_clusters_with_field_of_view_pull_further() {
 
 /// Report §4.3.1: without the field of view the camera turns to the torus centre (small
 /// angles); with it and no offset nothing is in view and nothing moves; with the 0.2 rad
-/// offset S rises over time.
+/// offset the features in the corner draw the camera toward that side of the torus, and S
+/// rises over time.
 #[test]
 fn torus_field_of_view_and_offset() {
-    let (_, free, _) = run("torus-no-fov", None);
-    assert!(
-        free[0].r#final.pan_rad.abs() < 0.2 && free[0].r#final.tilt_rad.abs() < 0.2,
-        "{:?}",
-        free[0].r#final
+    let (s, free, _) = run("torus-no-fov", None);
+    let f = &free[0].r#final;
+    let start = mean_error(&features_at(&s, 0.0, 0.0));
+    let end = mean_error(&features_at_end(&s, &free[0]));
+    println!(
+        "torus-no-fov: final pan {:.4} tilt {:.4}; mean error at the start {start:?}, at the end {end:?}",
+        f.pan_rad, f.tilt_rad
     );
-    let (_, fov, _) = run("torus-fov", None);
+    // "The resulting angles should be minimal" (the torus's axis is the optical axis) …
+    assert!(f.pan_rad.abs() < 0.2 && f.tilt_rad.abs() < 0.2, "{f:?}");
+    // … but not zero: "eccentricities of the generated torus skew this result". The camera
+    // ends where the features' springs balance (α, β, γ, δ off: the torque is proportional to
+    // the mean error, eq. 3.11–3.12), which the starting pose is not — so it moved there.
+    assert!(
+        end[0].abs() < 1e-3 && end[1].abs() < 1e-3,
+        "the springs balance at the end: mean error {end:?}"
+    );
+    assert!(
+        start[0].abs().max(start[1].abs()) > 1e-2,
+        "the neutral pose is not the balance: mean error {start:?}"
+    );
+
+    let (s, fov, _) = run("torus-fov", None);
+    // The torus is placed so that it is just outside the field of view in the neutral pose
+    // (r1 − r2,max > |(4.02, 2.58)| at z = 3.5, §4.3.1): no feature pulls, nothing moves.
+    let in_view = |q: (f64, f64)| {
+        features_at(&s, q.0, q.1)
+            .iter()
+            .filter(|f| in_field_of_view(&f.position, &s.controller.field_of_view_rad))
+            .count()
+    };
+    assert_eq!(in_view((0.0, 0.0)), 0);
     assert_eq!(
         (fov[0].r#final.pan_rad, fov[0].r#final.tilt_rad),
         (0.0, 0.0)
@@ -202,18 +261,60 @@ fn torus_field_of_view_and_offset() {
         fov[0].max_speed_rad_s.pan + fov[0].max_speed_rad_s.tilt,
         0.0
     );
-    let (_, offset, scores) = run("torus-fov-offset", None);
+
+    let (s, offset, scores) = run("torus-fov-offset", None);
+    let r = &offset[0];
+    let (pan0, tilt0) = (0.2, 0.2); // the file's initial_angles_rad (§4.3.1: 0.2 rad about x and y)
     let first = scores[0][0];
+    // The torus's tube seen from the camera: its centre line at atan(r1 / z) off the
+    // neutral axis, its features between atan((r1 − r2,max) / z) and atan((r1 + r2,max) / z)
+    // (r1 = 6.35, r2,max = 0.4, z = 3.5 m: 1.039 … 1.092 rad).
+    let ring_rad = (6.35f64 / 3.5).atan();
+    let (off0, off1) = (
+        off_neutral_rad(&s, pan0, tilt0),
+        off_neutral_rad(&s, r.r#final.pan_rad, r.r#final.tilt_rad),
+    );
+    // The side: the optical axis's direction across the view, at the start and the end.
+    let across = |pan: f64, tilt: f64| {
+        let axis = world_from_camera_at(&s, pan, tilt).rotation * Vector3::z();
+        nalgebra::Vector2::new(axis.x, axis.y).normalize()
+    };
+    let same_side = across(pan0, tilt0).dot(&across(r.r#final.pan_rad, r.r#final.tilt_rad));
+    println!(
+        "torus-fov-offset: final {:?}; optical axis {off0:.3} rad off neutral at the start, {off1:.3} at the end \
+         (ring at {ring_rad:.3}); same side {same_side:.3}; S {first} -> {}, in view {} -> {}",
+        r.r#final,
+        r.score.r#final,
+        in_view((pan0, tilt0)),
+        in_view((r.r#final.pan_rad, r.r#final.tilt_rad)),
+    );
     assert!(first > 0.0, "some features in the corner at the start");
+    // Drawn onto the torus: the optical axis ends within 0.1 rad of the ring (the geometry
+    // above, not a number the report prints; our own output is 1.031 rad, just inside the
+    // tube's inner edge), from 0.28 rad at the start …
     assert!(
-        offset[0].score.r#final > 2.0 * first,
+        (off1 - ring_rad).abs() < 0.1,
+        "the optical axis ends {off1:.3} rad off neutral, the ring is at {ring_rad:.3}"
+    );
+    // … on the side of the corner it started toward: the optical axis's direction across
+    // the view within 60° of the initial one (cos > 0.5). The report notes the camera
+    // "changes direction during its motion"; our own output is 0.748 (≈ 42°: it starts at
+    // 45° between x and y and ends mostly panned).
+    assert!(same_side > 0.5, "ended on another side: {same_side}");
+    assert!(
+        r.score.r#final > 2.0 * first,
         "S {first} -> {}",
-        offset[0].score.r#final
+        r.score.r#final
     );
     let (_, off, _) = run("torus-fov-offset", Some(false));
     assert_eq!(
         off[0].score.r#final, first,
         "gaze off: the score does not change"
+    );
+    assert_eq!(
+        (off[0].r#final.pan_rad, off[0].r#final.tilt_rad),
+        (pan0, tilt0),
+        "gaze off: the camera stays where it started"
     );
 }
 
@@ -254,10 +355,18 @@ fn distance_penalty_prefers_the_near_torus() {
     );
     assert!(torus_in_view(&with[0]) > 3 * torus_in_view(&without[0]).max(1));
     let (sw, so, sf) = (with[0].score.mean, without[0].score.mean, off[0].score.mean);
+    println!(
+        "distance: mean S with α {sw:.2}, without {so:.2}, gaze off {sf:.2}; torus features in view {} with α, {} without",
+        torus_in_view(&with[0]),
+        torus_in_view(&without[0])
+    );
     assert!(
         sw > so && so > sf,
         "S with α {sw}, without {so}, gaze off {sf}"
     );
+    // "The influence of α improves the performance metric": by at least 5 (our own output
+    // is 19.0 vs 6.9; the report's figure shows the gap, not its size).
+    assert!(sw > so + 5.0, "S with α {sw}, without {so}");
     assert!((off[0].score.r#final - 6.0).abs() < 1e-9);
 }
 
@@ -321,32 +430,63 @@ fn stroke_scores(name: &str) -> Vec<(f64, f64, f64)> {
     on.iter()
         .zip(&off)
         .map(|(a, b)| {
-            (
+            let row = (
                 a.base_speed_m_s.unwrap(),
                 a.score.mean_over_stroke.unwrap(),
                 b.score.mean_over_stroke.unwrap(),
-            )
+            );
+            println!(
+                "{name}: v = {} m/s: S over the stroke, gaze on {:.2}, off {:.2} ({:.3}x)",
+                row.0,
+                row.1,
+                row.2,
+                row.1 / row.2
+            );
+            row
         })
         .collect()
 }
 
+/// Gaze on beats the baseline at speed `v`: S over the stroke at least `factor` times the
+/// baseline's (a controller that does not move scores exactly the baseline).
+fn assert_beats(v: f64, on: f64, off: f64, factor: f64) {
+    assert!(
+        on >= factor * off,
+        "v = {v} m/s: gaze on {on:.3} is not {factor} × the baseline {off:.3} ({:.3}x)",
+        on / off
+    );
+}
+
 /// Report §4.5.1, fig. 4.53: moving past the sphere, gaze on keeps more in view over the
 /// stroke than the baseline at the slow speeds.
+///
+/// The margin is ours: the report gives curves, not numbers. Our S over the stroke, gaze on
+/// vs off (seed 1), is 92.6 vs 55.4 (1.67×) at 0.5 m/s, 80.5 vs 55.3 (1.45×) at 5 and 66.1
+/// vs 54.9 (1.20×) at 15; 1.10× is half the smallest of these gains. (At 25 and 35 m/s,
+/// past the inertia limit the report finds between 25 and 35, the gain is 1.03× and 1.01×.)
 #[test]
 fn motion_past_sphere_beats_baseline_when_slow() {
-    for (v, on, off) in stroke_scores("motion-sphere-sweep") {
+    let rows = stroke_scores("motion-sphere-sweep");
+    assert_eq!(rows.len(), 5, "the report's five speeds");
+    for (v, on, off) in rows {
         if v <= 15.0 {
-            assert!(on >= off, "v = {v}: gaze on {on} < off {off}");
+            assert_beats(v, on, off, 1.10);
         }
     }
 }
 
 /// Report §4.5.2, fig. 4.61: through the torus, gaze on beats the baseline when slow.
+///
+/// The margin is ours: S over the stroke, gaze on vs off (seed 1), is 42.5 vs 31.5 (1.35×)
+/// at 0.25 m/s, 39.9 vs 31.4 (1.27×) at 0.5 and 35.6 vs 31.1 (1.14×) at 1; 1.07× is half
+/// the smallest gain. (At 2 and 4 m/s it is 1.03× and 1.02×.)
 #[test]
 fn motion_through_torus_beats_baseline_when_slow() {
-    for (v, on, off) in stroke_scores("motion-torus-sweep") {
+    let rows = stroke_scores("motion-torus-sweep");
+    assert!(rows.iter().filter(|r| r.0 <= 1.0).count() >= 3, "{rows:?}");
+    for (v, on, off) in rows {
         if v <= 1.0 {
-            assert!(on >= off, "v = {v}: gaze on {on} < off {off}");
+            assert_beats(v, on, off, 1.07);
         }
     }
 }
@@ -354,14 +494,31 @@ fn motion_through_torus_beats_baseline_when_slow() {
 /// Report §4.5.3, fig. 4.74: under the patched wall with δ, gaze on beats the baseline
 /// below the tipping point (between 0.8 and 2 m/s in the report, and here), and at 2 and
 /// 4 m/s it does a little worse than the baseline, as the report found for 4 and 8 m/s.
+///
+/// The margins are ours. S over the stroke, gaze on vs off (seed 1): 49.8 vs 24.1 (2.06×)
+/// at 0.2 m/s, 50.6 vs 24.2 (2.10×) at 0.4, 33.6 vs 24.2 (1.39×) at 0.8 — 1.2× is about
+/// half the smallest gain; 23.8 vs 24.3 (0.977×) at 2 and 23.8 vs 24.9 (0.956×) at 4 —
+/// worse, strictly (a camera that does not move scores the baseline exactly), but "a
+/// little": within 10 %.
 #[test]
 fn motion_under_wall_has_a_tipping_point() {
-    for (v, on, off) in stroke_scores("motion-wall-delta-sweep") {
+    let rows = stroke_scores("motion-wall-delta-sweep");
+    assert!(
+        [0.8, 2.0, 4.0]
+            .iter()
+            .all(|v| rows.iter().any(|r| r.0 == *v)),
+        "{rows:?}"
+    );
+    for (v, on, off) in rows {
         if v <= 0.8 {
-            assert!(on >= off, "v = {v}: gaze on {on} < off {off}");
+            assert_beats(v, on, off, 1.2);
         }
         if v == 2.0 || v == 4.0 {
             assert!(on < off, "v = {v}: gaze on {on} vs off {off}");
+            assert!(
+                on > 0.9 * off,
+                "v = {v}: gaze on {on} is not a little below {off}"
+            );
         }
     }
 }
@@ -383,7 +540,17 @@ fn single_speed_motion_studies_match_their_sweeps() {
     }
     let (_, wall, _) = run("motion-wall", None);
     let (_, base, _) = run("motion-wall", Some(false));
-    assert!(wall[0].score.mean_over_stroke > base[0].score.mean_over_stroke);
+    let (on, off) = (
+        wall[0].score.mean_over_stroke.unwrap(),
+        base[0].score.mean_over_stroke.unwrap(),
+    );
+    println!(
+        "motion-wall: S over the stroke {on:.2} vs {off:.2}; final {:?}, peak {:?}",
+        wall[0].r#final, wall[0].peak_rad
+    );
+    // Report fig. 4.66: "valuable features remain in view for a longer period of time".
+    // Our own output is 47.9 vs 24.2 (1.98×); 1.5× leaves room.
+    assert_beats(0.4, on, off, 1.5);
     // Report: the pan swings to ≈ −1.22 rad as the first patch recedes and ends at ≈ −1.1.
     assert!(
         (wall[0].r#final.pan_rad + 1.1).abs() < 0.05,

@@ -4,8 +4,9 @@
 //! handle drops; nothing is found or killed by name.
 //!
 //! Needs Debian's ROS 1 (`ros-core python3-rospy python3-sensor-msgs python3-nav-msgs
-//! topic-tools`): `available()` is false without it, and a test then skips with a note,
-//! unless GAZE_REQUIRE_ROS=1 makes that a failure (CI).
+//! topic-tools`). A ROS test starts with [`require`]: without ROS it fails, saying how to
+//! install it, unless `GAZE_SKIP_ROS=1` asks for the ROS tests to be skipped — then it
+//! returns false, and the test passes having said, on the terminal, that it was skipped.
 
 #![allow(dead_code)]
 
@@ -19,19 +20,54 @@ pub const PYTHON: &str = "/usr/bin/python3";
 pub const ROSMASTER: &str = "/usr/bin/rosmaster";
 pub const RELAY: &str = "/usr/lib/topic_tools/relay";
 
-/// Whether ROS 1 is installed; panics when it is not and GAZE_REQUIRE_ROS=1.
-pub fn available() -> bool {
-    let ok = [PYTHON, ROSMASTER, RELAY]
-        .iter()
-        .all(|p| Path::new(p).exists());
-    if !ok {
-        assert!(
-            std::env::var("GAZE_REQUIRE_ROS").as_deref() != Ok("1"),
-            "GAZE_REQUIRE_ROS=1 but ROS 1 is not installed ({PYTHON}, {ROSMASTER}, {RELAY})"
-        );
-        eprintln!("skipped: ROS 1 is not installed");
+/// What a ROS test needs: the interpreter with rospy, the master and the C++ relay.
+fn missing() -> Vec<&'static str> {
+    [PYTHON, ROSMASTER, RELAY]
+        .into_iter()
+        .filter(|p| !Path::new(p).exists())
+        .collect()
+}
+
+/// Call first in every test that needs ROS 1: true when the test should run.
+///
+/// - `GAZE_SKIP_ROS=1`: false, after a `SKIPPED (GAZE_SKIP_ROS=1): <test>` line written
+///   straight to the process's stderr — libtest captures `eprintln!` of a passing test, not
+///   writes to the stderr handle, so the line shows in a plain `cargo test` — and, when
+///   `GAZE_SKIP_LOG` names a file, the test's name appended to it (scripts/test.sh prints
+///   that list after the summary).
+/// - ROS 1 installed: true.
+/// - otherwise: panics, naming what is missing and the two ways out.
+pub fn require(test: &str) -> bool {
+    let missing = missing();
+    if std::env::var("GAZE_SKIP_ROS").as_deref() == Ok("1") {
+        let why = if missing.is_empty() {
+            "ROS 1 is installed, but skipping was asked for".to_string()
+        } else {
+            format!("ROS 1 is not installed ({})", missing.join(", "))
+        };
+        let line = format!("SKIPPED (GAZE_SKIP_ROS=1): {test}: {why}\n");
+        // Not eprintln!: that goes to the test's captured output and is shown only on failure.
+        std::io::Write::write_all(&mut std::io::stderr(), line.as_bytes())
+            .expect("the skip line reaches stderr");
+        if let Some(log) = std::env::var_os("GAZE_SKIP_LOG") {
+            let appended = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&log)
+                .and_then(|mut f| {
+                    std::io::Write::write_all(&mut f, format!("{test}\n").as_bytes())
+                });
+            appended.unwrap_or_else(|e| panic!("GAZE_SKIP_LOG {log:?}: {e}"));
+        }
+        return false;
     }
-    ok
+    assert!(
+        missing.is_empty(),
+        "{test} needs ROS 1, which is not installed ({} missing): install it with \
+         scripts/ros-packages.sh, or set GAZE_SKIP_ROS=1 to skip the ROS tests (each says so)",
+        missing.join(", ")
+    );
+    true
 }
 
 /// A loopback port that was free a moment ago.
@@ -91,6 +127,17 @@ impl Process {
         }
     }
 
+    /// Whether the process has exited (checked once, without waiting).
+    pub fn exited(&mut self) -> bool {
+        match self.child.as_mut().map(Child::try_wait) {
+            Some(Ok(Some(_))) | None => {
+                self.child = None;
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Waits for the process to exit by itself, up to `timeout`.
     pub fn wait_exit(&mut self, timeout: Duration) -> bool {
         let t0 = Instant::now();
@@ -108,6 +155,17 @@ impl Process {
 
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// What a finished rovio_stream.py published, per topic: the `published {json}` line it
+    /// prints at exit (counted at each `publish` call).
+    pub fn published(&self) -> std::collections::BTreeMap<String, u64> {
+        let log = self.log_text();
+        let json = log
+            .lines()
+            .find_map(|l| l.strip_prefix("published "))
+            .unwrap_or_else(|| panic!("{} printed no \"published\" line:\n{log}", self.name));
+        serde_json::from_str(json).unwrap_or_else(|e| panic!("{}: {e}: {json}", self.name))
     }
 }
 
@@ -192,19 +250,27 @@ impl Master {
         self.env(&mut command);
         let mut process = Process::spawn(tag, command, self.home.path());
         if wait_ready {
-            let t0 = Instant::now();
-            while !ready.exists() {
-                if process.wait_exit(Duration::from_millis(20)) {
-                    panic!("{tag} exited before it was ready:\n{}", process.log_text());
-                }
-                assert!(
-                    t0.elapsed() < Duration::from_secs(30),
-                    "{tag} not ready after 30 s:\n{}",
-                    process.log_text()
-                );
-            }
+            self.wait_ready(tag, &mut process, Duration::from_secs(30));
         }
         process
+    }
+
+    /// Waits until the stream `tag` (started with `wait_ready = false`) has written its ready
+    /// file: with `--wait-subscribers N` that is when every one of its topics has N
+    /// subscribers, i.e. the code under test has connected. Panics if it exits first.
+    pub fn wait_ready(&self, tag: &str, process: &mut Process, timeout: Duration) {
+        let ready = self.home.path().join(format!("{tag}.ready"));
+        let t0 = Instant::now();
+        while !ready.exists() {
+            if process.wait_exit(Duration::from_millis(20)) {
+                panic!("{tag} exited before it was ready:\n{}", process.log_text());
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "{tag} not ready after {timeout:?}:\n{}",
+                process.log_text()
+            );
+        }
     }
 
     /// The C++ relay, `/usr/lib/topic_tools/relay INPUT OUTPUT`, as node `name`.

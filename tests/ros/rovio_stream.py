@@ -21,7 +21,15 @@ Odometry: world_from_imu = yaw 0.1 t about z, position (0.1 t, 0, 0); twist in t
 --seq-in-stamp: rospy overwrites header.seq, so each topic's counter n goes into the stamp:
   stamp_ns = floor(now_ns / 1000) * 1000 + n % 1000 (the stamp stays within 1 us of now).
 --wait-subscribers N: do not stream until every publisher has N subscribers.
---ready-file PATH: written when streaming starts. On exit a line "published {json}" is printed.
+--bad-clouds N: N of the clouds (frames 10, 30, 50, ...) lack the fields from "d" on, so that a
+  decoder must reject them: messages lost on the way, deterministically.
+--ready-file PATH: written when streaming starts. On exit a line "published {json}" is printed:
+  per topic, how many messages were handed to rospy ("/rovio/pcl" includes the bad clouds,
+  which are also counted under "/rovio/pcl bad").
+
+rospy drops a publisher's oldest message silently when its queue is full (a loaded machine,
+a slow subscriber): the queues hold 10 s of IMU and 3 s of images, so that what was handed to
+rospy is what was sent, and a test can count what arrived against it.
 """
 import argparse, json, math, os, struct, sys, threading, time
 
@@ -110,6 +118,7 @@ def main():
     ap.add_argument("--drift", type=float, default=0.05, help="bearing drift, rad/s")
     ap.add_argument("--no-images", action="store_true")
     ap.add_argument("--seq-in-stamp", action="store_true")
+    ap.add_argument("--bad-clouds", type=int, default=0)
     ap.add_argument("--wait-subscribers", type=int, default=0)
     ap.add_argument("--wait-timeout", type=float, default=20.0)
     ap.add_argument("--ready-file")
@@ -118,14 +127,14 @@ def main():
 
     rospy.init_node(args.name, disable_signals=True)
     stamper = Stamper(args.seq_in_stamp)
-    pub_imu = rospy.Publisher("/imu0", Imu, queue_size=400)
-    pub_odom = rospy.Publisher("/rovio/odometry", Odometry, queue_size=40)
-    pub_pcl = rospy.Publisher("/rovio/pcl", PointCloud2, queue_size=40)
+    pub_imu = rospy.Publisher("/imu0", Imu, queue_size=2000)
+    pub_odom = rospy.Publisher("/rovio/odometry", Odometry, queue_size=200)
+    pub_pcl = rospy.Publisher("/rovio/pcl", PointCloud2, queue_size=200)
     pubs = [pub_imu, pub_odom, pub_pcl]
     cams = []
     if not args.no_images:
-        cams = [rospy.Publisher("/cam0/image_raw", Image, queue_size=8),
-                rospy.Publisher("/cam1/image_raw", Image, queue_size=8)]
+        cams = [rospy.Publisher("/cam0/image_raw", Image, queue_size=60),
+                rospy.Publisher("/cam1/image_raw", Image, queue_size=60)]
         pubs += cams
 
     if args.wait_subscribers > 0:
@@ -141,7 +150,7 @@ def main():
         os.rename(args.ready_file + ".tmp", args.ready_file)
 
     t_end = time.monotonic() + args.duration
-    published = {"/imu0": 0, "/rovio/odometry": 0, "/rovio/pcl": 0}
+    published = {"/imu0": 0, "/rovio/odometry": 0, "/rovio/pcl": 0, "/rovio/pcl bad": 0}
 
     def imu(n):
         m = Imu()
@@ -172,6 +181,9 @@ def main():
         c.header.frame_id = "imu"
         c.height, c.width = 1, SLOTS
         c.fields = FIELDS
+        bad = n % 20 == 10 and published["/rovio/pcl bad"] < args.bad_clouds
+        if bad:
+            c.fields = FIELDS[:NAMES.index("d")]
         c.is_bigendian = False
         c.point_step = 72
         c.row_step = 72 * SLOTS
@@ -179,6 +191,8 @@ def main():
         c.is_dense = False
         pub_pcl.publish(c)
         published["/rovio/pcl"] += 1
+        if bad:
+            published["/rovio/pcl bad"] += 1
 
     pixels = bytearray(range(256)) * (752 * 480 // 256)
 
