@@ -20,6 +20,8 @@ pub enum PlanError {
     SetNeedsDirectory { path: PathBuf },
     #[error("{path}: already exists; a recording is never overwritten without --force")]
     Exists { path: PathBuf },
+    #[error("{path}: exists and is not a directory; --out names a directory or a .mcap file")]
+    NotADirectory { path: PathBuf },
     #[error("{path}: cannot create the directory")]
     CreateDirectory {
         path: PathBuf,
@@ -39,7 +41,10 @@ impl PlanError {
     pub fn is_bad_usage(&self) -> bool {
         matches!(
             self,
-            PlanError::NoRuns | PlanError::SetNeedsDirectory { .. } | PlanError::Exists { .. }
+            PlanError::NoRuns
+                | PlanError::SetNeedsDirectory { .. }
+                | PlanError::Exists { .. }
+                | PlanError::NotADirectory { .. }
         )
     }
 }
@@ -149,6 +154,11 @@ pub fn study_paths(
 pub fn prepare_outputs(paths: &[PathBuf], force: bool) -> Result<(), PlanError> {
     for path in paths {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if dir.exists() && !dir.is_dir() {
+                return Err(PlanError::NotADirectory {
+                    path: dir.to_path_buf(),
+                });
+            }
             std::fs::create_dir_all(dir).map_err(|source| PlanError::CreateDirectory {
                 path: dir.to_path_buf(),
                 source,

@@ -363,3 +363,74 @@ fn no_length_field_makes_gaze_ask_for_more_memory_than_the_file_holds() {
         }
     }
 }
+
+/// What the fuzz campaign found after the first fixes: devices read until memory runs out,
+/// a camera body whose inertia overflows the tuning at run time, `--out` naming a device,
+/// and a path said twice.
+#[test]
+fn devices_huge_bodies_and_device_outputs_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let rail = std::fs::read_to_string(root().join("experiments/rail.toml")).unwrap();
+    let exp = dir.path().join("zero.toml");
+    std::fs::write(
+        &exp,
+        rail.replace("../profiles/vi-sensor-rail.toml", "/dev/zero"),
+    )
+    .unwrap();
+    let o = gaze(&["run", exp.to_str().unwrap()]);
+    refused(
+        &o,
+        &[
+            "zero.toml: rig.profile = \"/dev/zero\"",
+            "not a regular file",
+        ],
+    );
+    let reference = tum(
+        dir.path(),
+        "ref.tum",
+        &["0 0 0 0 0 0 0 1", "1 1 0 0 0 0 0 1"],
+    );
+    let o = gaze(&[
+        "analyze",
+        "--reference",
+        "/dev/zero",
+        "--estimate",
+        &reference,
+    ]);
+    refused(&o, &["/dev/zero", "not a regular file"]);
+
+    let profile = std::fs::read_to_string(root().join("profiles/vi-sensor-rail.toml")).unwrap();
+    assert!(profile.contains("size_m = [0.145, 0.065, 0.06]"));
+    let huge = dir.path().join("huge-body.toml");
+    std::fs::write(
+        &huge,
+        profile.replace(
+            "size_m = [0.145, 0.065, 0.06]",
+            "size_m = [1e308, 1e308, 1e308]",
+        ),
+    )
+    .unwrap();
+    let exp = dir.path().join("huge.toml");
+    std::fs::write(
+        &exp,
+        rail.replace("../profiles/vi-sensor-rail.toml", huge.to_str().unwrap()),
+    )
+    .unwrap();
+    let out = dir.path().join("never.mcap");
+    let o = gaze(&["run", exp.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    refused(
+        &o,
+        &["huge-body.toml: camera.body.size_m[0]", "must be at most 1"],
+    );
+    assert!(!out.exists(), "refused before a recording exists");
+
+    let short = root().join("experiments/rail-hardware-short.toml");
+    let o = gaze(&["run", short.to_str().unwrap(), "--out", "/dev/null"]);
+    refused(&o, &["/dev/null: exists and is not a directory"]);
+
+    let nothing = dir.path().join("nothing.mcap");
+    std::fs::write(&nothing, b"\x89MCAP0\r\n\x01\xff\xff\xff\xff").unwrap();
+    let o = gaze(&["run", "--replay", nothing.to_str().unwrap()]);
+    let text = refused(&o, &["nothing.mcap"]);
+    assert_eq!(text.matches("nothing.mcap").count(), 1, "{text}");
+}

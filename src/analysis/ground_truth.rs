@@ -19,13 +19,22 @@ pub enum GroundTruthError {
     )]
     NoBelt { path: String },
     #[error(
-        "{path}: metadata gaze.{key} is missing or invalid ({value:?}); it is needed to turn belt ticks into metres"
+        "{path}: metadata gaze.{key} {}; it is needed to turn belt ticks into metres",
+        describe(value)
     )]
     Metadata {
         path: String,
         key: &'static str,
         value: Option<String>,
     },
+}
+
+/// "is missing", or "= "…" is not valid" with the value escaped (it comes from the file).
+fn describe(value: &Option<String>) -> String {
+    match value {
+        None => "is missing".to_string(),
+        Some(v) => format!("= \"{}\" is not valid", v.escape_default()),
+    }
 }
 
 /// The base position at one belt status.

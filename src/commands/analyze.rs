@@ -246,7 +246,7 @@ fn analyze_files(
         reference_path.display()
     );
     let bad_pair = |e: TrajectoryError, hint: &str| -> anyhow::Error {
-        UsageError(format!("{pair}: {e} (hint: {hint})")).into()
+        UsageError(format!("{pair}: {} (hint: {hint})", super::full_text(&e))).into()
     };
     let (reference, ids) = associate_with(&reference, &estimate, association(args), args.t_offset)
         .map_err(|e| bad_pair(e, "the trajectories do not overlap in time (within --t-max-diff); check the time units and --t-offset"))?;
@@ -334,5 +334,5 @@ fn read(path: &Path) -> anyhow::Result<Trajectory> {
 
 /// Bad trajectories are bad input (exit 2), with a hint.
 fn bad_input(e: TrajectoryError, hint: &str) -> anyhow::Error {
-    UsageError(format!("{e} (hint: {hint})")).into()
+    UsageError(format!("{} (hint: {hint})", super::full_text(&e))).into()
 }

@@ -195,8 +195,18 @@ pub struct UsageError(pub String);
 /// without a cause whose text the message already holds (errors that print their source
 /// would otherwise say it twice) and without control characters (terminal escapes).
 pub fn error_message(error: &anyhow::Error) -> String {
+    join_causes(error.chain())
+}
+
+/// An error and its sources as one line (as [`error_message`]), for errors that become a
+/// [`UsageError`]'s text: `e.to_string()` alone drops the sources ("cannot read", but why).
+pub fn full_text(error: &(dyn std::error::Error + 'static)) -> String {
+    join_causes(std::iter::successors(Some(error), |e| e.source()))
+}
+
+fn join_causes<'a>(causes: impl Iterator<Item = &'a (dyn std::error::Error + 'static)>) -> String {
     let mut message = String::new();
-    for cause in error.chain() {
+    for cause in causes {
         let text = cause.to_string();
         if message.contains(&text) {
             continue;
@@ -238,7 +248,7 @@ pub fn analyze_run(
     let mut warn = |warning: &str| eprintln!("gaze: warning: {warning}");
     match crate::analysis::analyze_recording(path, options, &mut warn) {
         Ok(analysis) => Ok(analysis),
-        Err(e) if e.is_bad_input() => Err(UsageError(e.to_string()).into()),
+        Err(e) if e.is_bad_input() => Err(UsageError(full_text(&e)).into()),
         Err(e) => {
             Err(anyhow::Error::from(e).context(format!("{}: cannot analyse", path.display())))
         }

@@ -94,8 +94,8 @@ impl Args {
 
 /// `--replay RUN.mcap`: the recorded features through the recorded controller again.
 fn replay(path: &Path, json_out: bool) -> anyhow::Result<Outcome> {
-    let mut recording = crate::record::Recording::open(path)
-        .with_context(|| format!("{}: cannot open the recording", path.display()))?;
+    let mut recording =
+        crate::record::Recording::open(path).context("cannot open the recording")?;
     let report = crate::experiment::replay::replay(&mut recording)?;
     if json_out {
         let doc = json!({

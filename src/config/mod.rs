@@ -66,12 +66,29 @@ pub(crate) fn load_named_profile(
     })
 }
 
-/// Reads a file, mapping failure to [`ConfigError::Read`].
+/// The largest configuration file read: ours are a few kB; a device (`/dev/zero`) or a
+/// mistaken path to a recording would otherwise be read until memory runs out.
+const MAX_CONFIG_BYTES: u64 = 16 << 20;
+
+/// Reads a file, mapping failure to [`ConfigError::Read`]. Only a regular file of at most
+/// 16 MiB is read.
 pub(crate) fn read(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let fail = |source| ConfigError::Read {
         file: path.to_path_buf(),
         source,
-    })
+    };
+    let metadata = std::fs::metadata(path).map_err(fail)?;
+    if !metadata.is_file() {
+        return Err(fail(std::io::Error::other("not a regular file")));
+    }
+    if metadata.len() > MAX_CONFIG_BYTES {
+        let why = format!(
+            "{} bytes: more than a configuration file holds (16 MiB)",
+            metadata.len()
+        );
+        return Err(fail(std::io::Error::other(why)));
+    }
+    std::fs::read_to_string(path).map_err(fail)
 }
 
 /// Parses TOML into a raw struct. The `toml` error already names the line, column and key

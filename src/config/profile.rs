@@ -291,8 +291,16 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
         }
     }
     let body = CameraBody {
-        size_m: c.positive_each("camera.body.size_m", raw.camera.body.size_m)?,
-        mass_kg: c.positive("camera.body.mass_kg", raw.camera.body.mass_kg)?,
+        // A camera on a pan-tilt unit: at most 1 m and 100 kg; beyond, the inertia (and
+        // the tuning from it) overflows or means a typo.
+        size_m: {
+            let size = c.positive_each("camera.body.size_m", raw.camera.body.size_m)?;
+            for (i, s) in size.iter().enumerate() {
+                c.positive_at_most(&format!("camera.body.size_m[{i}]"), *s, 1.0, "m")?;
+            }
+            size
+        },
+        mass_kg: c.positive_at_most("camera.body.mass_kg", raw.camera.body.mass_kg, 100.0, "kg")?,
         pivot_offset_m: c
             .finite_each("camera.body.pivot_offset_m", raw.camera.body.pivot_offset_m)?,
     };

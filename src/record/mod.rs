@@ -16,6 +16,7 @@
 //! the wall clock); a file is created with `create_new`, so an earlier recording is never
 //! overwritten; what has been flushed stays readable whatever happens later.
 
+pub mod framing;
 pub mod header;
 pub mod messages;
 pub mod reader;

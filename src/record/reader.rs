@@ -12,7 +12,7 @@
 //! not on the file size. No length read from the file is trusted with memory: before the
 //! linear scan reads a record, [`framed_extent`] checks that the record fits in what the
 //! file still holds and that a chunk's uncompressed size is at most
-//! [`MAX_CHUNK_RATIO`] × its compressed size; a summary whose indexes point outside the
+//! [`max_uncompressed`] of its compressed size; a summary whose indexes point outside the
 //! file or claim such sizes is not used (the file is scanned instead). So reading any file
 //! takes memory of the order of its size, never what a corrupt length field asks for.
 
@@ -34,14 +34,27 @@ use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-/// A chunk may claim at most this many uncompressed bytes per compressed byte. zstd at
-/// level 1 makes about 10× of our state and 2× of images; 1024× leaves room for any real
-/// recording while a corrupt size field cannot make a small file ask for gigabytes.
+/// A chunk may claim at most this many uncompressed bytes per compressed byte, or
+/// [`ANY_CHUNK_BYTES`], whichever is more. zstd at level 1 makes about 10× of our state and
+/// 2× of textured images, but dark or synthetic frames compress far more (40 black 752 × 480
+/// frames, 14.4 MB, become 509 bytes: 28 000×), so below 64 MiB any ratio is believed; above
+/// it, a chunk of more than 1024× its compressed size is taken for a corrupt size field,
+/// which must not make a small file ask for gigabytes. Our writer's chunks are 1 MB (state)
+/// and 8 MB (images).
 pub const MAX_CHUNK_RATIO: u64 = 1024;
+pub const ANY_CHUNK_BYTES: u64 = 64 << 20;
+
+/// The most uncompressed bytes a chunk of `compressed` bytes may claim.
+pub fn max_uncompressed(compressed: u64) -> u64 {
+    MAX_CHUNK_RATIO
+        .saturating_mul(compressed)
+        .max(ANY_CHUNK_BYTES)
+}
 
 /// MCAP opcodes the framing check looks at.
 const OP_FOOTER: u8 = 0x02;
 const OP_CHUNK: u8 = 0x06;
+const OP_DATA_END: u8 = 0x0F;
 
 /// A channel as the reader knows it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -157,16 +170,20 @@ impl Recording {
             warning: None,
             last_read: ReadStats::default(),
         };
-        let why_scan = match read_summary(&mut recording.file, size) {
-            Ok(Some(summary)) if summary.stats.is_some() => match summary_problem(&summary, size) {
-                None => {
-                    recording.load_summary(summary)?;
-                    return Ok(recording);
+        let fits = summary_fits(&mut recording.file, size).map_err(io)?;
+        let why_scan = match fits.map(|()| read_summary(&mut recording.file, size)) {
+            Ok(Ok(Some(summary))) if summary.stats.is_some() => {
+                match summary_problem(&summary, size) {
+                    None => {
+                        recording.load_summary(summary)?;
+                        return Ok(recording);
+                    }
+                    Some(problem) => format!("its summary is corrupt ({problem})"),
                 }
-                Some(problem) => format!("its summary is corrupt ({problem})"),
-            },
-            Ok(_) => "it has no summary".to_string(),
-            Err(e) => format!("its summary cannot be read ({e})"),
+            }
+            Ok(Ok(_)) => "it has no summary".to_string(),
+            Ok(Err(e)) => format!("its summary cannot be read ({})", mcap_reason(&e)),
+            Err(problem) => format!("its summary is corrupt ({problem})"),
         };
         let scan = recording.scan(&BTreeSet::new(), 0..u64::MAX, &mut |_| Ok(()))?;
         recording.counts = scan.counts;
@@ -418,7 +435,8 @@ impl Recording {
     /// Everything `gaze info` shows.
     pub fn info(&mut self) -> Result<RecordingInfo, RecordError> {
         let (start, end) = self.time_range_ns.unwrap_or((0, 0));
-        let duration_s = (end - start) as f64 * 1e-9;
+        // Corrupt statistics may end before they start: no duration rather than a panic.
+        let duration_s = end.saturating_sub(start) as f64 * 1e-9;
         let channels = self
             .channels
             .values()
@@ -490,6 +508,7 @@ impl Recording {
         if buf.len() < 9 {
             return Err(self.corrupt("an index points at a record shorter than its header"));
         }
+        super::framing::fields_fit(buf[0], &buf[9..]).map_err(|why| self.corrupt(&why))?;
         mcap::parse_record(buf[0], &buf[9..])
             .map(|r| r.into_owned())
             .map_err(|source| corrupt(&self.path, &source))
@@ -517,10 +536,13 @@ impl Recording {
         let size = self.file.metadata().map_err(io)?.len();
         let extent = framed_extent(&mut self.file, size).map_err(io)?;
         self.file.seek(SeekFrom::Start(0)).map_err(io)?;
+        // A record in a chunk is at most what the chunk may decompress to.
+        let record_limit = usize::try_from(max_uncompressed(size)).unwrap_or(usize::MAX);
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_prevalidate_chunk_crcs(true)
-                .with_validate_data_section_crc(true),
+                .with_validate_data_section_crc(true)
+                .with_record_length_limit(record_limit),
         );
         let mut position = 0u64;
         let mut good_up_to = 0u64;
@@ -557,6 +579,20 @@ impl Recording {
                 }
                 LinearReadEvent::Record { data, opcode } => {
                     good_up_to = position;
+                    // The data section ends here; what follows is the summary, which a scan
+                    // does not need (and which is why the file is scanned, if it is corrupt).
+                    if opcode == OP_DATA_END {
+                        return Ok(ScanEnd {
+                            stopped: None,
+                            stopped_at: position,
+                        });
+                    }
+                    if let Err(why) = super::framing::fields_fit(opcode, data) {
+                        return Ok(ScanEnd {
+                            stopped: Some(format!("{why} (corrupt); nothing after it is read")),
+                            stopped_at: good_up_to,
+                        });
+                    }
                     match mcap::parse_record(opcode, data) {
                         Ok(record) => f(record)?,
                         Err(e) => return Ok(stop(&e, good_up_to)),
@@ -703,7 +739,7 @@ struct Extent {
 
 /// Walks the top-level records (opcode, length, body) from after the magic without reading
 /// their bodies, and stops at the first one that claims more bytes than the file has left,
-/// or, for a chunk, an uncompressed size beyond [`MAX_CHUNK_RATIO`] × its compressed size.
+/// or, for a chunk, an uncompressed size beyond [`max_uncompressed`] of its compressed size.
 fn framed_extent(file: &mut File, size: u64) -> std::io::Result<Extent> {
     let mut position = MAGIC.len() as u64;
     let truncated = |at: u64| Extent {
@@ -719,7 +755,8 @@ fn framed_extent(file: &mut File, size: u64) -> std::io::Result<Extent> {
                 problem: None,
             });
         }
-        let mut head = [0u8; 9 + 24];
+        // Opcode and length, and for a chunk its header up to the compression's length.
+        let mut head = [0u8; 9 + 32];
         file.seek(SeekFrom::Start(position))?;
         let got = read_up_to(file, &mut head)?;
         if got < 9 {
@@ -738,14 +775,26 @@ fn framed_extent(file: &mut File, size: u64) -> std::io::Result<Extent> {
             });
         }
         if opcode == OP_CHUNK && got == head.len() {
-            // Chunk body: start time, end time, uncompressed size (u64 each), ...
+            // Chunk body: start time, end time, uncompressed size (u64 each), CRC (u32),
+            // compression (u32 length + name), records (u64 length + bytes).
             let uncompressed = u64::from_le_bytes(head[25..33].try_into().expect("8 bytes"));
-            if uncompressed > MAX_CHUNK_RATIO.saturating_mul(length.max(1)) {
+            let compression = u32::from_le_bytes(head[37..41].try_into().expect("4 bytes"));
+            if 32 + u64::from(compression) + 8 > length {
+                return Ok(Extent {
+                    end: position,
+                    problem: Some(format!(
+                        "the chunk at byte {position} names a compression of {compression} bytes \
+                         in a record of {length} (corrupt); the rest is lost"
+                    )),
+                });
+            }
+            if uncompressed > max_uncompressed(length) {
                 return Ok(Extent {
                     end: position,
                     problem: Some(format!(
                         "the chunk at byte {position} claims {uncompressed} uncompressed bytes \
-                         from {length} (more than {MAX_CHUNK_RATIO}×: corrupt); the rest is lost"
+                         from {length} (more than {MAX_CHUNK_RATIO}× and 64 MiB: corrupt); the rest \
+                         is lost"
                     )),
                 });
             }
@@ -772,7 +821,13 @@ fn summary_problem(summary: &mcap::Summary, size: u64) -> Option<String> {
                 c.chunk_start_offset, c.chunk_length
             ));
         }
-        if c.uncompressed_size > MAX_CHUNK_RATIO.saturating_mul(c.compressed_size.max(1)) {
+        if c.compressed_size > c.chunk_length {
+            return Some(format!(
+                "a chunk index claims {} compressed bytes in a chunk of {}",
+                c.compressed_size, c.chunk_length
+            ));
+        }
+        if c.uncompressed_size > max_uncompressed(c.compressed_size) {
             return Some(format!(
                 "a chunk index claims {} uncompressed bytes from {}",
                 c.uncompressed_size, c.compressed_size
@@ -796,6 +851,57 @@ fn summary_problem(summary: &mcap::Summary, size: u64) -> Option<String> {
         }
     }
     None
+}
+
+/// Walks the summary section (from the footer's summary start to the footer) and checks
+/// that each record fits in it and its fields in the record ([`super::framing`]) before the
+/// mcap crate's summary reader parses them: that reader trusts every length it reads.
+/// `Ok(())` also when there is no footer or no summary (the reader then says so).
+fn summary_fits(file: &mut File, size: u64) -> std::io::Result<Result<(), String>> {
+    // Footer: opcode, length (20), summary start, summary offset start, CRC; then the magic.
+    let footer_len = 9 + 20;
+    let Some(footer_at) = size.checked_sub((MAGIC.len() + footer_len) as u64) else {
+        return Ok(Ok(()));
+    };
+    let mut footer = [0u8; 9 + 20];
+    file.seek(SeekFrom::Start(footer_at))?;
+    if read_up_to(file, &mut footer)? < footer.len() || footer[0] != OP_FOOTER {
+        return Ok(Ok(()));
+    }
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+    if summary_start == 0 {
+        return Ok(Ok(()));
+    }
+    if summary_start < MAGIC.len() as u64 || summary_start > footer_at {
+        return Ok(Err(format!(
+            "the footer puts the summary at byte {summary_start} of {size}"
+        )));
+    }
+    let mut at = summary_start;
+    let mut body = Vec::new();
+    while at < footer_at {
+        let mut head = [0u8; 9];
+        file.seek(SeekFrom::Start(at))?;
+        if footer_at - at < 9 || read_up_to(file, &mut head)? < 9 {
+            return Ok(Err(format!(
+                "the summary ends inside the record at byte {at}"
+            )));
+        }
+        let length = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        if length > footer_at - at - 9 {
+            return Ok(Err(format!(
+                "the summary record at byte {at} claims {length} bytes and the summary has {} left",
+                footer_at - at - 9
+            )));
+        }
+        body.resize(length as usize, 0);
+        file.read_exact(&mut body)?;
+        if let Err(why) = super::framing::fields_fit(head[0], &body) {
+            return Ok(Err(format!("the summary record at byte {at}: {why}")));
+        }
+        at += 9 + length;
+    }
+    Ok(Ok(()))
 }
 
 fn read_summary(file: &mut File, size: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
@@ -991,7 +1097,17 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
         Ok(())
     })?;
     if let Some(e) = failure {
-        return Err(mcap_error(output, e));
+        // The half-written copy goes (it was ours); the input is never touched.
+        drop(writer);
+        let _ = std::fs::remove_file(output);
+        return Err(match e {
+            // Records of the input that contradict each other: the input's fault.
+            mcap::McapError::ConflictingSchemas(_)
+            | mcap::McapError::ConflictingChannels(_)
+            | mcap::McapError::UnknownChannel(..)
+            | mcap::McapError::UnknownSchema(..) => corrupt(input, &e),
+            other => mcap_error(output, other),
+        });
     }
     report.stopped = end.stopped;
     let finish = (|| -> Result<(), mcap::McapError> {
@@ -1112,6 +1228,31 @@ mod tests {
         let rec = Recording::open(&path).unwrap();
         let warning = rec.warning().unwrap();
         assert!(warning.contains("uncompressed bytes"), "{warning}");
+    }
+
+    /// Dark frames compress far beyond any fixed ratio: a real recording of them is read
+    /// whole, through its summary and by the scan.
+    #[test]
+    fn chunks_of_dark_frames_are_not_taken_for_corrupt() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("dark.mcap");
+        let black = vec![vec![0u8; 752 * 480]];
+        super::super::synthetic::write_with_frames(&path, 3.0, &black, RecorderOptions::default())
+            .unwrap();
+        let mut rec = Recording::open(&path).unwrap();
+        assert!(
+            rec.indexed() && rec.warning().is_none(),
+            "{:?}",
+            rec.warning()
+        );
+        let whole = rec.info().unwrap().messages;
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("dark-cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+        let mut rec = Recording::open(&cut).unwrap();
+        let warning = rec.warning().unwrap().to_string();
+        assert!(!warning.contains("uncompressed"), "{warning}");
+        assert!(rec.info().unwrap().messages > whole / 2, "{warning}");
     }
 
     #[test]

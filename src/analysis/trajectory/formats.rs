@@ -228,11 +228,17 @@ pub fn parse_euroc_csv(text: &str, file: &Path) -> Result<Trajectory, Trajectory
     Ok(trajectory)
 }
 
+/// A regular file's text; a device or a pipe (`/dev/zero`) is refused, since it would be
+/// read until memory runs out.
 fn read_text(path: &Path) -> Result<String, TrajectoryError> {
-    std::fs::read_to_string(path).map_err(|source| TrajectoryError::Read {
+    let fail = |source| TrajectoryError::Read {
         file: path.to_path_buf(),
         source,
-    })
+    };
+    if !std::fs::metadata(path).map_err(fail)?.is_file() {
+        return Err(fail(std::io::Error::other("not a regular file")));
+    }
+    std::fs::read_to_string(path).map_err(fail)
 }
 
 pub fn read_tum(path: &Path) -> Result<Trajectory, TrajectoryError> {
