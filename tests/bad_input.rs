@@ -4,9 +4,8 @@
 //! makes gaze ask for more memory than the file is worth; and a report is never mixed into
 //! an earlier one.
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use gaze::record::{RecorderOptions, synthetic};
 
@@ -298,23 +297,7 @@ fn a_missing_profile_names_the_experiment_and_its_field() {
 /// request for terabytes fails at once instead of being granted lazily.
 fn gaze_limited(mb: u64, args: &[&str]) -> Output {
     let scratch = tempfile::tempdir().unwrap();
-    let limit = mb << 20;
-    let mut cmd = Command::new(common::binary());
-    cmd.args(args).current_dir(scratch.path());
-    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            let rlimit = libc::rlimit {
-                rlim_cur: limit,
-                rlim_max: limit,
-            };
-            if libc::setrlimit(libc::RLIMIT_DATA, &rlimit) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    cmd.output().unwrap()
+    common::gaze_limited(scratch.path(), libc::RLIMIT_DATA, mb << 20, args)
 }
 
 /// Length fields of any size (they once aborted `info`, `recover` and the rest asking for a

@@ -131,16 +131,7 @@ fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
     // was logged at, the test took the same clock at the kill. A loop slowed by a busy
     // machine logs less, but what it logged more than a second before the kill is kept.
     for topic in ["/imu0", "/cam0/image_raw", "/gaze/state"] {
-        let last_ns = stamps(&path, &[topic])
-            .iter()
-            .map(|&(_, publish)| publish)
-            .max()
-            .unwrap_or(0);
-        let lost_s = killed.at_wall_ns.saturating_sub(last_ns) as f64 * 1e-9;
-        eprintln!(
-            "{topic}: killed {:.3} s after the start, the last {lost_s:.3} s lost",
-            killed.after_s
-        );
+        let lost_s = killed.lost_s(&path, topic);
         assert!(lost_s <= 1.0, "{topic}: the last {lost_s} s were lost");
     }
 }
@@ -166,14 +157,20 @@ fn a_paced_run_keeps_its_pace() {
     assert!(o.status.success(), "{}", stderr(&o));
     let stamps = stamps(&path, &["/gaze/state"]);
     assert!(stamps.len() > 100, "{} states", stamps.len());
-    let (log0, publish0) = stamps[0];
-    // How late each message was logged against its due wall time, s (negative: early).
-    let mut lag_s: Vec<f64> = stamps
+    let log0 = stamps[0].0;
+    // The wall time each message implies for run time 0 (its stamp minus its run time at
+    // 2×); a pacer holds every message to at least its due time, so each implies the start
+    // or later. The start is taken from the most punctual message of the first second: one
+    // of its hundred states is logged on time even on a loaded machine, whereas a reference
+    // message that happened to be late would make every later one look early.
+    let implied_s = |&(log, publish): &(u64, u64)| publish as f64 * 1e-9 - log as f64 * 1e-9 / 2.0;
+    let start_s = stamps
         .iter()
-        .map(|&(log, publish)| {
-            (publish as f64 - publish0 as f64) * 1e-9 - (log - log0) as f64 * 1e-9 / 2.0
-        })
-        .collect();
+        .take_while(|&&(log, _)| log - log0 <= 1_000_000_000)
+        .map(implied_s)
+        .fold(f64::INFINITY, f64::min);
+    // How late each message was logged against its due wall time, s (negative: early).
+    let mut lag_s: Vec<f64> = stamps.iter().map(|m| implied_s(m) - start_s).collect();
     lag_s.sort_by(f64::total_cmp);
     let quantile = |q: f64| lag_s[((lag_s.len() - 1) as f64 * q) as usize];
     let sim_s = (stamps.last().unwrap().0 - log0) as f64 * 1e-9;
@@ -185,7 +182,7 @@ fn a_paced_run_keeps_its_pace() {
         quantile(0.95),
         lag_s[lag_s.len() - 1]
     );
-    // Never early, beyond the microseconds between the pacer's and the stamps' clocks.
+    // Never early: a pacer that does nothing writes the later messages seconds ahead.
     assert!(lag_s[0] > -0.002, "a message {} s early", -lag_s[0]);
     // Keeping up: half the messages within 50 ms of their time, 95 % within a quarter
     // second (a loaded machine delays some; a pacer that sleeps too long delays all).

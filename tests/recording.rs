@@ -190,16 +190,7 @@ fn a_killed_run_loses_at_most_the_last_second() {
     // On one clock (the paced run's publish_time is the wall time it logged at, the test
     // took the same clock at the kill): what was logged more than a second before the kill
     // is in the file, however fast a busy machine let the run go.
-    let last_ns = stamps(&killed, &["/gaze/state"])
-        .iter()
-        .map(|&(_, publish)| publish)
-        .max()
-        .unwrap_or(0);
-    let lost_s = run.at_wall_ns.saturating_sub(last_ns) as f64 * 1e-9;
-    eprintln!(
-        "killed {:.3} s after the start; the last {lost_s:.3} s of state lost",
-        run.after_s
-    );
+    let lost_s = run.lost_s(&killed, "/gaze/state");
     assert!(lost_s <= 1.0, "the last {lost_s} s of state were lost");
     validate(&killed, true);
 
@@ -503,34 +494,17 @@ fn time_ranges_select_the_same_messages_indexed_and_scanned() {
 /// independent reader accepts.
 #[test]
 fn a_disk_that_fails_mid_run_stops_it_and_keeps_what_was_written() {
-    use std::os::unix::process::CommandExt;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("full.mcap");
     let exp = root().join("experiments/rail-hardware-short.toml");
     let limit: libc::rlim_t = 300_000;
-    let mut cmd = std::process::Command::new(common::binary());
-    cmd.args([
+    let args = [
         "run",
         exp.to_str().unwrap(),
         "--out",
         path.to_str().unwrap(),
-    ])
-    .current_dir(dir.path());
-    // SAFETY: signal and setrlimit are async-signal-safe; nothing else runs before exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            let rlimit = libc::rlimit {
-                rlim_cur: limit,
-                rlim_max: limit,
-            };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &rlimit) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let o = cmd.output().unwrap();
+    ];
+    let o = common::gaze_limited(dir.path(), libc::RLIMIT_FSIZE, limit, &args);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(

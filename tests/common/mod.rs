@@ -88,6 +88,24 @@ pub struct Killed {
     pub after_s: f64,
 }
 
+impl Killed {
+    /// Seconds of `topic` lost to the kill: from the last message's `publish_time` (the
+    /// wall time a real-time run logged it at) to the kill, on that one clock.
+    pub fn lost_s(&self, path: &Path, topic: &str) -> f64 {
+        let last_ns = stamps(path, &[topic])
+            .iter()
+            .map(|&(_, publish)| publish)
+            .max()
+            .unwrap_or(0);
+        let lost_s = self.at_wall_ns.saturating_sub(last_ns) as f64 * 1e-9;
+        eprintln!(
+            "{topic}: killed {:.3} s after the start, the last {lost_s:.3} s lost",
+            self.after_s
+        );
+        lost_s
+    }
+}
+
 pub fn wall_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -266,4 +284,36 @@ pub fn analyze_json(recording: &Path, out: &Path) -> serde_json::Value {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     serde_json::from_slice(&o.stdout).expect("one JSON document")
+}
+
+/// Runs `gaze ARGS` in `cwd` with the resource limit `resource` (`libc::RLIMIT_*`) set to
+/// `limit`; with `RLIMIT_FSIZE`, SIGXFSZ is ignored, so that a write past the limit fails
+/// with EFBIG (as on a full disk) instead of killing the process.
+pub fn gaze_limited(
+    cwd: &Path,
+    resource: libc::__rlimit_resource_t,
+    limit: libc::rlim_t,
+    args: &[&str],
+) -> Output {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(binary());
+    cmd.args(args).current_dir(cwd);
+    let file_size = resource == libc::RLIMIT_FSIZE;
+    // SAFETY: signal and setrlimit are async-signal-safe; nothing else runs before exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            if file_size {
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            }
+            let rlimit = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(resource, &rlimit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.output().expect("gaze runs")
 }
