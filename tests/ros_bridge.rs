@@ -475,7 +475,8 @@ fn publisher_killed_and_restarted_goes_stale_then_fresh() {
     println!("stale {down:.2} s after the kill (300 ms watchdog)");
     let before = bridge.stats();
     // Same node name, as a restarted ROVIO would have.
-    let _second = master.rovio_stream("rovio_stream", &["--duration", "60", "--no-images"], false);
+    let mut second =
+        master.rovio_stream("rovio_stream", &["--duration", "60", "--no-images"], false);
     let t0 = Instant::now();
     let back = wait_fresh(&mut bridge, &kinds, Duration::from_secs(20), &mut seen);
     println!(
@@ -498,8 +499,13 @@ fn publisher_killed_and_restarted_goes_stale_then_fresh() {
         assert_eq!(a.rejected, 0);
         assert!(a.received > b.received || a.kind == TopicKind::Cam0 || a.kind == TopicKind::Cam1);
     }
-    // Every decoded message was drained.
-    let decoded: u64 = after.topics.iter().map(|t| t.decoded).sum();
+    // Every decoded message was drained: with the publisher stopped and the stream stale
+    // (nothing more on the way), the last drain takes all the bridge decoded. Counted while
+    // the stream still ran, one message could arrive between the drain and the count.
+    second.kill();
+    wait_stale(&mut bridge, &kinds, Duration::from_secs(5), &mut seen).expect("stale again");
+    bridge.drain_into(&mut seen);
+    let decoded: u64 = bridge.stats().topics.iter().map(|t| t.decoded).sum();
     assert_eq!(seen.len() as u64, decoded);
 }
 

@@ -288,6 +288,31 @@ impl Controller {
                 reason: "must be at most 100 perception periods",
             });
         }
+        // Every number the dynamics divide or multiply by (a recorded configuration on
+        // replay is checked here too: a NaN there made the replay NaN, not an error).
+        for (field, value) in [
+            ("damping_n_m_s_rad[0]", config.tuning.damping_n_m_s_rad[0]),
+            ("damping_n_m_s_rad[1]", config.tuning.damping_n_m_s_rad[1]),
+            ("damping_compensation[0]", config.damping_compensation[0]),
+            ("damping_compensation[1]", config.damping_compensation[1]),
+            ("inertia_kg_m2[0]", inertia_kg_m2[0]),
+            ("inertia_kg_m2[1]", inertia_kg_m2[1]),
+            ("inertia_kg_m2[2]", inertia_kg_m2[2]),
+        ] {
+            check(field, value)?;
+        }
+        for (field, value) in [
+            ("initial_angles_rad[0]", config.initial_angles_rad[0]),
+            ("initial_angles_rad[1]", config.initial_angles_rad[1]),
+        ] {
+            if !(value.abs() <= std::f64::consts::TAU) {
+                return Err(ControllerError::Parameter {
+                    field,
+                    value,
+                    reason: "must be an angle within one turn",
+                });
+            }
+        }
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;
