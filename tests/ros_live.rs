@@ -95,10 +95,21 @@ fn recorded_seqs(rec: &mut Recording, topic: &str) -> Vec<u64> {
 }
 
 fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
+    // These tests are about the live stream, not the servos' reply timing: on a machine
+    // busy with other builds the emulator (a process like any other) can answer late, so
+    // the servos may miss 10 replies of 200 ms in a row here instead of the shipped 3 of
+    // wire time + 34 ms (a run once stopped on that: "servo 1 (pan): 3 replies in a row
+    // missed"). tests/hardware.rs tests the shipped limits.
+    let experiment = common::short_experiment_with_profile(out.parent().unwrap(), |p| {
+        p.replace(
+            "missed_replies = 3",
+            "missed_replies = 10\nreply_timeout_ms = 200",
+        )
+    });
     let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
     command
         .args(["run"])
-        .arg(root().join("experiments/rail-hardware-short.toml"))
+        .arg(experiment)
         .arg("--port")
         .arg(link)
         .args(["--ros", "--ros-master", master_uri, "--json", "--out"])
