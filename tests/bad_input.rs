@@ -4,7 +4,7 @@
 //! makes gaze ask for more memory than the file is worth; and a report is never mixed into
 //! an earlier one.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Output;
 
 use gaze::record::{RecorderOptions, synthetic};
@@ -138,21 +138,6 @@ fn degenerate_trajectories_are_bad_input_named_by_file_and_line() {
     refused(&o, &["ref.tum against", "rpe delta 100 frames"]);
 }
 
-/// A short rail recording (no images), and its path.
-fn rail_recording(dir: &Path) -> PathBuf {
-    let path = dir.join("short.mcap");
-    let exp = root().join("experiments/rail-hardware-short.toml");
-    let o = gaze(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--no-images",
-        "--out",
-        path.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    path
-}
-
 /// The offsets of the top-level chunk records of an MCAP file.
 fn chunks(bytes: &[u8]) -> Vec<usize> {
     let mut found = Vec::new();
@@ -172,7 +157,7 @@ fn chunks(bytes: &[u8]) -> Vec<usize> {
 #[test]
 fn a_corrupt_chunk_is_bad_input_said_once() {
     let dir = tempfile::tempdir().unwrap();
-    let good = rail_recording(dir.path());
+    let good = common::short_rail_recording(dir.path());
     let mut bytes = std::fs::read(&good).unwrap();
     let chunk = chunks(&bytes)[1];
     for b in &mut bytes[chunk + 100..chunk + 140] {
@@ -210,7 +195,7 @@ fn a_directory_is_not_a_recording_and_outputs_are_not_files() {
     refused(&o, &["is a directory, not a recording"]);
     assert!(!fresh.exists());
 
-    let recording = rail_recording(dir.path());
+    let recording = common::short_rail_recording(dir.path());
     let recording = recording.to_str().unwrap();
     let file = dir.path().join("a-file");
     std::fs::write(&file, "keep me").unwrap();
@@ -226,7 +211,7 @@ fn a_directory_is_not_a_recording_and_outputs_are_not_files() {
 #[test]
 fn a_report_is_refused_if_any_of_its_files_exists() {
     let dir = tempfile::tempdir().unwrap();
-    let recording = rail_recording(dir.path());
+    let recording = common::short_rail_recording(dir.path());
     let recording = recording.to_str().unwrap();
     let out = dir.path().join("report");
     let o = gaze(&["analyze", recording, "--out", out.to_str().unwrap()]);

@@ -432,16 +432,7 @@ fn a_set_of_runs_gaze_both_and_repeated_seeds() {
 #[test]
 fn a_replay_reproduces_the_recorded_setpoints_and_bad_input_is_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("short.mcap");
-    let exp = root().join("experiments/rail-hardware-short.toml");
-    let o = gaze(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--no-images",
-        "--out",
-        path.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let path = common::short_rail_recording(dir.path());
     let o = gaze(&["run", "--replay", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -317,3 +317,19 @@ pub fn gaze_limited(
     }
     cmd.output().expect("gaze runs")
 }
+
+/// `experiments/rail-hardware-short.toml` on the simulated rig, without images, recorded to
+/// `dir/short.mcap` (a tenth of a second of work): its path.
+pub fn short_rail_recording(dir: &Path) -> PathBuf {
+    let path = dir.join("short.mcap");
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let o = gaze(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--no-images",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    path
+}
