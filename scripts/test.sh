@@ -7,7 +7,8 @@
 # mcap-protobuf-support, jsonschema) and evo for tests/recording.rs, rail.rs and
 # analysis.rs, removed on exit; and Debian's ROS 1 (rosmaster, rospy with the sensor and
 # nav messages, the C++ topic_tools relay) for tests/ros_bridge.rs and tests/ros_live.rs,
-# installed once if missing. Without ROS those tests fail. GAZE_SKIP_ROS=1 skips them
+# installed once if missing; Chromium and the npm packages of scripts/foxglove/ for
+# tests/foxglove.rs, likewise. Without ROS those tests fail. GAZE_SKIP_ROS=1 skips them
 # instead (and skips installing ROS): each skipped test writes `SKIPPED (GAZE_SKIP_ROS=1):
 # <test>` to stderr as it runs, and their names are listed again after cargo's summary.
 set -euo pipefail
@@ -15,6 +16,9 @@ cd "$(dirname "$0")/.."
 if [[ "${GAZE_SKIP_ROS:-}" != 1 ]]; then
     scripts/ros-packages.sh
 fi
+# Foxglove Studio 1.48.0, Foxglove's JavaScript MCAP libraries and Debian's Chromium for
+# tests/foxglove.rs (into ~/.cache/gaze/foxglove, once).
+scripts/foxglove-packages.sh >/dev/null
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/gaze/target}"
 venv="$(mktemp -d -t gaze-venv.XXXXXX)"
 trap 'rm -rf "$venv"' EXIT
