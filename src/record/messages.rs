@@ -7,7 +7,8 @@
 //!
 //! Units are SI and in the field names; `stamp_ns` is the run's clock (ns since the start
 //! of the run, the same as the MCAP log time). JSON cannot hold NaN: fields that may be
-//! unknown are `Option`s (`null`), never NaN.
+//! unknown are `Option`s, left out of the message when absent (never `null`, which
+//! Foxglove's schema reader cannot type, and never NaN).
 
 use std::sync::OnceLock;
 
@@ -16,8 +17,9 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 pub use foxglove::schemas::{
-    CameraCalibration, FrameTransform, FrameTransforms, Pose, PoseInFrame, Quaternion, RawImage,
-    Timestamp, Vector3,
+    CameraCalibration, CircleAnnotation, Color, FrameTransform, FrameTransforms, ImageAnnotations,
+    Point2, PointsAnnotation, Pose, PoseInFrame, PosesInFrame, Quaternion, RawImage,
+    TextAnnotation, Timestamp, Vector3, points_annotation,
 };
 
 /// A schema as it goes into the file.
@@ -63,13 +65,82 @@ impl<T: JsonMessage> RecordMessage for T {
     }
 }
 
-/// The JSON Schema of `T` as text: draft 7 with every sub-schema inlined (no `$ref`).
+/// The JSON Schema of `T` as text: draft 7 with every sub-schema inlined (no `$ref`), in
+/// the subset Foxglove's and Lichtblick's `parseJsonSchema` accept ([`foxglove_subset`]).
 pub fn json_schema<T: JsonSchema>() -> String {
     let settings = schemars::generate::SchemaSettings::draft07().with(|s| {
         s.inline_subschemas = true;
     });
     let schema = settings.into_generator().into_root_schema_for::<T>();
-    serde_json::to_string(&schema).expect("a schema serialises")
+    let mut value = schema.to_value();
+    foxglove_subset(&mut value);
+    serde_json::to_string(&value).expect("a schema serialises")
+}
+
+/// Rewrites a schema into what Foxglove reads. Its `parseJsonSchema` drops a whole topic
+/// ("Unsupported type") for a union type — `["number", "null"]`, which schemars writes for
+/// an `Option` — and for `oneOf` of string constants, schemars' form of an enum whose
+/// variants carry docs. So an optional field becomes its plain type (such fields are left
+/// out of a message when absent, never `null`: `skip_serializing_if`, and out of
+/// `required`), and a `oneOf` of string constants (or of enums of them) becomes
+/// `"type": "string"` with `enum`, the variants' docs joined into the description. Everything else is kept as it is.
+fn foxglove_subset(schema: &mut serde_json::Value) {
+    use serde_json::Value;
+    let Value::Object(map) = schema else {
+        return;
+    };
+    if let Some(Value::Array(types)) = map.get("type") {
+        let kept: Vec<Value> = types.iter().filter(|t| *t != "null").cloned().collect();
+        if let [only] = kept.as_slice() {
+            map.insert("type".to_string(), only.clone());
+        }
+    }
+    if let Some(Value::Array(variants)) = map.get("oneOf") {
+        // Each alternative is one string constant (a variant with docs) or an `enum` of
+        // them (schemars groups the variants without docs).
+        let consts: Option<Vec<Vec<(Value, Option<Value>)>>> = variants
+            .iter()
+            .map(|v| {
+                if v.get("type").is_some_and(|t| t != "string") {
+                    return None;
+                }
+                let doc = v.get("description").cloned();
+                match (v.get("const"), v.get("enum")) {
+                    (Some(c @ Value::String(_)), None) => Some(vec![(c.clone(), doc)]),
+                    (None, Some(Value::Array(names))) if names.iter().all(Value::is_string) => {
+                        Some(names.iter().map(|n| (n.clone(), doc.clone())).collect())
+                    }
+                    _ => None,
+                }
+            })
+            .collect();
+        if let Some(consts) = consts.map(|c| c.concat()) {
+            let docs: Vec<String> = consts
+                .iter()
+                .filter_map(|(name, doc)| {
+                    Some(format!("{}: {}", name.as_str()?, doc.as_ref()?.as_str()?))
+                })
+                .collect();
+            map.remove("oneOf");
+            map.insert("type".to_string(), Value::from("string"));
+            let names: Vec<Value> = consts.into_iter().map(|(name, _)| name).collect();
+            map.insert("enum".to_string(), Value::Array(names));
+            if !docs.is_empty() {
+                let joined = docs.join("; ");
+                let description = match map.get("description").and_then(Value::as_str) {
+                    Some(own) => format!("{own} ({joined})"),
+                    None => joined,
+                };
+                map.insert("description".to_string(), Value::from(description));
+            }
+        }
+    }
+    for value in map.values_mut() {
+        match value {
+            Value::Array(items) => items.iter_mut().for_each(foxglove_subset),
+            other => foxglove_subset(other),
+        }
+    }
 }
 
 macro_rules! foxglove_message {
@@ -96,7 +167,14 @@ macro_rules! foxglove_message {
     )*};
 }
 
-foxglove_message!(RawImage, CameraCalibration, PoseInFrame, FrameTransforms);
+foxglove_message!(
+    RawImage,
+    CameraCalibration,
+    PoseInFrame,
+    FrameTransforms,
+    ImageAnnotations,
+    PosesInFrame
+);
 
 /// A Foxglove timestamp from the run's clock. Run clocks start at zero, and 2³² s is 136
 /// years, so the seconds always fit.
@@ -289,9 +367,11 @@ pub struct ServoStatus {
     pub name: String,
     pub motor_id: u8,
     pub temperature_c: f64,
-    /// Goal position (position mode); `null` in velocity mode.
+    /// Goal position (position mode); absent in velocity mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub goal_position_rad: Option<f64>,
-    /// Goal velocity (velocity mode); `null` in position mode.
+    /// Goal velocity (velocity mode); absent in position mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub goal_velocity_rad_s: Option<f64>,
     pub present_position_rad: f64,
     pub present_position_ticks: i64,
@@ -378,7 +458,8 @@ pub struct StudyBase {
     /// Distance along the stroke, m.
     pub stroke_m: f64,
     pub moving: bool,
-    /// The sweep's base speed; `null` for a static base.
+    /// The sweep's base speed; absent for a static base.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_m_s: Option<f64>,
 }
 
@@ -409,8 +490,14 @@ pub struct VoStatus {
     pub state: String,
     pub tracked: usize,
     pub inliers: usize,
-    /// RMS reprojection error of the inliers, px; `null` when nothing was estimated.
+    /// RMS reprojection error of the inliers, px; absent when nothing was estimated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reprojection_rms_px: Option<f64>,
+    /// Distance from the VO's camera position to the true one, m: in simulation only,
+    /// where the rig's pose is the truth (absent on hardware, whose ground truth is the
+    /// belt servo's, for `gaze analyze`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_error_m: Option<f64>,
 }
 
 impl JsonMessage for VoStatus {
@@ -445,7 +532,8 @@ pub struct Event {
     pub stamp_ns: u64,
     pub kind: EventKind,
     pub message: String,
-    /// A count that goes with the event (dropped images so far), or `null`.
+    /// A count that goes with the event (dropped images so far); absent when none does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub count: Option<u64>,
 }
 
@@ -485,6 +573,102 @@ mod tests {
             assert!(!text.contains("$ref"), "{name} has a $ref: {text}");
             assert_eq!(v["type"], "object", "{name}");
         }
+    }
+
+    /// Every keyword and type that Foxglove's `parseJsonSchema` would refuse, anywhere in
+    /// the schema (module doc of [`foxglove_subset`]).
+    fn foxglove_refusals(path: &str, v: &serde_json::Value, out: &mut Vec<String>) {
+        use serde_json::Value;
+        match v {
+            Value::Object(map) => {
+                for keyword in ["oneOf", "anyOf", "allOf", "not", "$ref"] {
+                    if map.contains_key(keyword) {
+                        out.push(format!("{path}: {keyword}"));
+                    }
+                }
+                match map.get("type") {
+                    Some(Value::String(t))
+                        if ["object", "array", "string", "number", "integer", "boolean"]
+                            .contains(&t.as_str()) => {}
+                    None => {}
+                    Some(other) => out.push(format!("{path}: type {other}")),
+                }
+                for (key, value) in map {
+                    foxglove_refusals(&format!("{path}/{key}"), value, out);
+                }
+            }
+            Value::Array(items) => {
+                for (i, item) in items.iter().enumerate() {
+                    foxglove_refusals(&format!("{path}/{i}"), item, out);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn json_schemas_use_only_types_foxglove_reads() {
+        for (name, text) in json_schemas() {
+            let v: serde_json::Value = serde_json::from_str(text).unwrap();
+            let mut refused = Vec::new();
+            foxglove_refusals("", &v, &mut refused);
+            assert!(refused.is_empty(), "{name}: {refused:?} in {text}");
+        }
+        // The enum keeps its names and its variants' docs.
+        let event: serde_json::Value = serde_json::from_str(&json_schema::<Event>()).unwrap();
+        let kind = &event["properties"]["kind"];
+        assert_eq!(kind["type"], "string", "{kind}");
+        let names = kind["enum"].as_array().expect("an enum");
+        assert_eq!(names.len(), 11, "{kind}");
+        assert!(names.contains(&"images_dropped".into()), "{kind}");
+        let doc = kind["description"].as_str().unwrap_or_default();
+        assert!(doc.contains("images_dropped: Images dropped"), "{kind}");
+    }
+
+    #[test]
+    fn absent_values_are_left_out_never_null() {
+        let optional = [
+            (json_schema::<ServoStatus>(), "goal_position_rad", "number"),
+            (
+                json_schema::<ServoStatus>(),
+                "goal_velocity_rad_s",
+                "number",
+            ),
+            (json_schema::<StudyBase>(), "speed_m_s", "number"),
+            (json_schema::<VoStatus>(), "reprojection_rms_px", "number"),
+            (json_schema::<VoStatus>(), "position_error_m", "number"),
+            (json_schema::<Event>(), "count", "integer"),
+        ];
+        for (text, field, kind) in &optional {
+            let v: serde_json::Value = serde_json::from_str(text).unwrap();
+            assert_eq!(v["properties"][field]["type"], *kind, "{field}: {text}");
+            let required = v["required"].as_array().cloned().unwrap_or_default();
+            assert!(
+                !required.contains(&(*field).into()),
+                "{field} is required: {text}"
+            );
+        }
+        let mut texts = Vec::new();
+        for message in [
+            serde_json::to_string(&ServoStatus::default()).unwrap(),
+            serde_json::to_string(&StudyBase::default()).unwrap(),
+            serde_json::to_string(&VoStatus::default()).unwrap(),
+        ] {
+            assert!(!message.contains("null"), "{message}");
+            texts.push(message);
+        }
+        let back: VoStatus = serde_json::from_str(&texts[2]).unwrap();
+        assert_eq!(back.reprojection_rms_px, None);
+        let event = Event {
+            stamp_ns: 1,
+            kind: EventKind::Phase,
+            message: "cruise".into(),
+            count: None,
+        };
+        let mut buf = Vec::new();
+        event.encode(&mut buf).unwrap();
+        assert!(!String::from_utf8_lossy(&buf).contains("count"));
+        assert_eq!(Event::decode(&buf).unwrap(), event);
     }
 
     #[test]

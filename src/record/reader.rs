@@ -1028,7 +1028,11 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
         let step = (|| -> Result<(), mcap::McapError> {
             match record {
                 Record::Schema { header, data } => {
-                    writer.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
+                    if header.id == 0 {
+                        return Err(mcap::McapError::InvalidSchemaId);
+                    }
+                    // Into the first chunk with messages, as the recorder does.
+                    grouper.define_schema(header.id, &header.name, &header.encoding, &data);
                     known_schemas.insert(header.id);
                 }
                 Record::Channel(c) => {
@@ -1038,19 +1042,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
                     } else {
                         0
                     };
-                    writer.add_channel_with_id(
-                        c.id,
-                        schema_id,
-                        &c.topic,
-                        &c.message_encoding,
-                        &c.metadata,
-                    )?;
                     let family = c
                         .metadata
                         .get(FAMILY_KEY)
                         .and_then(|s| Family::parse(s))
                         .unwrap_or(Family::State);
                     families.insert(c.id, family);
+                    grouper.define_channel(mcap::records::Channel { schema_id, ..c });
                     report.channels += 1;
                 }
                 Record::Message { header, data } => {
@@ -1103,6 +1101,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecordError
         return Err(match e {
             // Records of the input that contradict each other: the input's fault.
             mcap::McapError::ConflictingSchemas(_)
+            | mcap::McapError::InvalidSchemaId
             | mcap::McapError::ConflictingChannels(_)
             | mcap::McapError::UnknownChannel(..)
             | mcap::McapError::UnknownSchema(..) => corrupt(input, &e),

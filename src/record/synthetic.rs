@@ -85,7 +85,7 @@ pub fn write_with_frames(
     options: RecorderOptions,
 ) -> Result<RecorderReport, RecordError> {
     let mut b = RecorderBuilder::create(path, options)?;
-    let ch = RigChannels::add(&mut b)?;
+    let ch = RigChannels::add(&mut b, super::topics::GROUND_TRUTH_BASE)?;
     let mut r = b.start()?;
     r.event(0, EventKind::RunStarted, "synthetic rig-like data", None)?;
     let step_ns = 5_000_000u64; // 200 Hz, the fastest topic
@@ -153,7 +153,7 @@ pub fn write_with_frames(
         )?;
         let pose = pose_in_frame(t, "world", &Isometry3::translation(x, 0.0, 0.0));
         r.log(&ch.vo_pose, t, &pose)?;
-        r.log(&ch.ground_truth, t, &pose)?;
+        r.log(&ch.base_pose, t, &pose)?;
         r.log(
             &ch.vo_status,
             t,
@@ -163,6 +163,7 @@ pub fn write_with_frames(
                 tracked: 25,
                 inliers: 22,
                 reprojection_rms_px: Some(0.4),
+                position_error_m: Some(0.0),
             },
         )?;
         r.log(

@@ -2,8 +2,9 @@
 //! waits for the disk.
 //!
 //! Set-up happens on the caller's thread ([`RecorderBuilder`]): the file is created (never
-//! over an existing one), channels, metadata and attachments are written and flushed, so a
-//! file that exists has its header and set-up on disk. [`RecorderBuilder::start`] hands the
+//! over an existing one), metadata and attachments are written and flushed, so a file that
+//! exists has its header and set-up on disk; the channels go into the first chunk, ahead of
+//! its messages ([`ChunkGrouper`]: no chunk without messages). [`RecorderBuilder::start`] hands the
 //! MCAP writer to the writer thread; from then on [`Recorder::log`] encodes a message on
 //! the caller's thread and queues the bytes.
 //!
@@ -178,6 +179,10 @@ impl<T> Copy for Channel<T> {}
 pub struct RecorderBuilder {
     path: PathBuf,
     writer: McapWriter,
+    /// Holds the schemas and channels until the first chunk with messages.
+    grouper: ChunkGrouper,
+    /// Schema ids by content, as the mcap writer would give them (from 1).
+    schema_ids: Vec<(super::messages::SchemaDef, u16)>,
     topics: Vec<(String, Family)>,
     options: RecorderOptions,
     events: Channel<Event>,
@@ -190,6 +195,8 @@ impl RecorderBuilder {
         let mut builder = RecorderBuilder {
             path: path.to_path_buf(),
             writer,
+            grouper: ChunkGrouper::new(&options),
+            schema_ids: Vec::new(),
             topics: Vec::new(),
             options,
             events: Channel {
@@ -222,15 +229,27 @@ impl RecorderBuilder {
         family: Family,
     ) -> Result<Channel<T>, RecordError> {
         let schema = T::schema();
-        let schema_id = self
-            .writer
-            .add_schema(&schema.name, schema.encoding, &schema.data)
-            .map_err(|source| mcap_error(&self.path, source))?;
+        let schema_id = match self.schema_ids.iter().find(|(known, _)| *known == schema) {
+            Some(&(_, id)) => id,
+            None => {
+                let id = u16::try_from(self.schema_ids.len() + 1)
+                    .map_err(|_| mcap_error(&self.path, mcap::McapError::TooManySchemas))?;
+                self.grouper
+                    .define_schema(id, &schema.name, schema.encoding, &schema.data);
+                self.schema_ids.push((schema, id));
+                id
+            }
+        };
+        let id = u16::try_from(self.topics.len() + 1)
+            .map_err(|_| mcap_error(&self.path, mcap::McapError::TooManyChannels))?;
         let metadata = BTreeMap::from([(FAMILY_KEY.to_string(), family.as_str().to_string())]);
-        let id = self
-            .writer
-            .add_channel(schema_id, topic, T::ENCODING, &metadata)
-            .map_err(|source| mcap_error(&self.path, source))?;
+        self.grouper.define_channel(mcap::records::Channel {
+            id,
+            schema_id,
+            topic: topic.to_string(),
+            message_encoding: T::ENCODING.to_string(),
+            metadata,
+        });
         self.topics.push((topic.to_string(), family));
         Ok(Channel {
             id,
@@ -267,7 +286,8 @@ impl RecorderBuilder {
             .map_err(|source| mcap_error(&self.path, source))
     }
 
-    /// Puts the set-up on disk and starts the writer thread.
+    /// Puts the set-up on disk (header, metadata, attachments: no chunk is open yet) and
+    /// starts the writer thread.
     pub fn start(mut self) -> Result<Recorder, RecordError> {
         self.writer
             .flush()
@@ -276,7 +296,7 @@ impl RecorderBuilder {
         let jobs = (self.options.state_queue_messages / STATE_BATCH).max(16);
         let (tx, rx) = mpsc::sync_channel::<Job>(jobs);
         let image_bytes = Arc::new(Budget::default());
-        let mut grouper = ChunkGrouper::new(&self.options);
+        let mut grouper = self.grouper;
         let path = self.path.clone();
         let thread_image_bytes = Arc::clone(&image_bytes);
         let idle_flush = self.options.idle_flush;
@@ -697,13 +717,33 @@ struct Group {
     oldest_ns: u64,
 }
 
+/// A schema or channel record waiting for a chunk with messages ([`ChunkGrouper`]).
+enum Definition {
+    Schema {
+        id: u16,
+        name: String,
+        encoding: String,
+        data: Vec<u8>,
+    },
+    Channel(mcap::records::Channel),
+}
+
 /// Buffers messages per [`Family`] and writes each group as its own chunk. Shared by the
 /// recorder and `recover`, so that a recovered file keeps images apart from state.
+///
+/// Schemas and channels are held back until a chunk with messages is written, and go into
+/// that chunk ahead of its messages. The mcap writer puts them into a chunk of their own
+/// otherwise, ended by the next metadata record or flush, and a chunk without messages has
+/// no message index, which `@mcap/core` 1.x (Foxglove Studio 1.48) refuses for the whole
+/// file. So every chunk has messages and their indexes; a reader of a file cut short finds
+/// each channel before its first message; and a file that never got a message holds no
+/// channel (there is nothing to show).
 pub struct ChunkGrouper {
     groups: [Group; 2],
     targets: [usize; 2],
     interval_ns: u64,
     newest_ns: u64,
+    unwritten: Vec<Definition>,
 }
 
 impl ChunkGrouper {
@@ -713,7 +753,23 @@ impl ChunkGrouper {
             targets: [options.state_chunk_bytes, options.image_chunk_bytes],
             interval_ns: options.flush_interval_ns,
             newest_ns: 0,
+            unwritten: Vec::new(),
         }
+    }
+
+    /// A schema for the next chunk with messages (id as in the file, from 1).
+    pub fn define_schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) {
+        self.unwritten.push(Definition::Schema {
+            id,
+            name: name.to_string(),
+            encoding: encoding.to_string(),
+            data: data.to_vec(),
+        });
+    }
+
+    /// A channel for the next chunk with messages.
+    pub fn define_channel(&mut self, channel: mcap::records::Channel) {
+        self.unwritten.push(Definition::Channel(channel));
     }
 
     /// Buffers a message and writes whatever groups are due. Returns the image-budget bytes
@@ -746,10 +802,32 @@ impl ChunkGrouper {
 
     /// Writes one group as a chunk and flushes the file.
     fn flush(&mut self, family: Family, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
-        let group = &mut self.groups[family.index()];
-        if group.messages.is_empty() {
+        if self.groups[family.index()].messages.is_empty() {
             return Ok(0);
         }
+        // Into the chunk these messages open (type doc).
+        for definition in self.unwritten.drain(..) {
+            match definition {
+                Definition::Schema {
+                    id,
+                    name,
+                    encoding,
+                    data,
+                } => {
+                    writer.add_schema_with_id(id, &name, &encoding, &data)?;
+                }
+                Definition::Channel(c) => {
+                    writer.add_channel_with_id(
+                        c.id,
+                        c.schema_id,
+                        &c.topic,
+                        &c.message_encoding,
+                        &c.metadata,
+                    )?;
+                }
+            }
+        }
+        let group = &mut self.groups[family.index()];
         group.bytes = 0;
         let mut released = 0;
         // Drained, not replaced: the buffer keeps its capacity from chunk to chunk.
@@ -836,18 +914,27 @@ mod tests {
         }
     }
 
-    fn recorder(dir: &Path, budget: usize) -> (Recorder, Channel<RawImage>, Channel<GazeState>) {
-        let options = RecorderOptions {
-            image_budget_bytes: budget,
-            ..RecorderOptions::default()
-        };
-        let mut b = RecorderBuilder::create(&dir.join("r.mcap"), options).unwrap();
+    /// A recording at `path` with a camera and a state channel, not started.
+    fn builder(
+        path: &Path,
+        options: RecorderOptions,
+    ) -> (RecorderBuilder, Channel<RawImage>, Channel<GazeState>) {
+        let mut b = RecorderBuilder::create(path, options).unwrap();
         let cam = b
             .channel::<RawImage>("/cam0/image_raw", Family::Image)
             .unwrap();
         let state = b
             .channel::<GazeState>("/gaze/state", Family::State)
             .unwrap();
+        (b, cam, state)
+    }
+
+    fn recorder(dir: &Path, budget: usize) -> (Recorder, Channel<RawImage>, Channel<GazeState>) {
+        let options = RecorderOptions {
+            image_budget_bytes: budget,
+            ..RecorderOptions::default()
+        };
+        let (b, cam, state) = builder(&dir.join("r.mcap"), options);
         (b.start().unwrap(), cam, state)
     }
 
@@ -897,6 +984,130 @@ mod tests {
                 .len(),
             13
         );
+    }
+
+    /// Chunks of the file at `path` (from its summary) that have no message index: those
+    /// `@mcap/core` 1.x refuses the whole file for.
+    fn chunks_without_messages(path: &Path) -> (usize, usize) {
+        let bytes = std::fs::read(path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        let empty = summary
+            .chunk_indexes
+            .iter()
+            .filter(|c| c.message_index_offsets.is_empty() || c.message_index_length == 0)
+            .count();
+        (empty, summary.chunk_indexes.len())
+    }
+
+    /// The topic of each channel record and message of the data section, in file order
+    /// (inside the chunks), as a reader of a file cut short meets them.
+    fn record_order(path: &Path) -> Vec<String> {
+        use mcap::records::Record;
+        let bytes = std::fs::read(path).unwrap();
+        let mut topics = BTreeMap::new();
+        let mut order = Vec::new();
+        for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+            let inner: Vec<Record> = match record.unwrap() {
+                Record::Chunk { header, data } => mcap::read::ChunkReader::new(header, &data)
+                    .unwrap()
+                    .map(|r| r.unwrap().into_owned())
+                    .collect(),
+                Record::DataEnd(_) => break,
+                other => vec![other.into_owned()],
+            };
+            for r in inner {
+                match r {
+                    Record::Channel(c) => {
+                        order.push(format!("channel {}", c.topic));
+                        topics.insert(c.id, c.topic);
+                    }
+                    Record::Message { header, .. } => {
+                        order.push(format!("message {}", topics[&header.channel_id]));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        order
+    }
+
+    #[test]
+    fn every_chunk_has_messages_and_each_channel_comes_before_its_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let (mut b, cam, state) = builder(&path, RecorderOptions::default());
+        // As a run does: metadata and attachments after the channels (each ended the
+        // chunk the channels were in, which then had no message).
+        b.metadata("gaze.run", BTreeMap::from([("seed".into(), "1".into())]))
+            .unwrap();
+        b.attach("experiment.toml", "application/toml", b"seed = 1")
+            .unwrap();
+        let mut r = b.start().unwrap();
+        for i in 0..200u64 {
+            let t = i * 10_000_000;
+            r.log(&state, t, &GazeState::default()).unwrap();
+            if i % 10 == 0 {
+                r.log(&cam, t, &image(t)).unwrap();
+            }
+        }
+        r.finish().unwrap();
+        let (empty, chunks) = chunks_without_messages(&path);
+        assert!(chunks >= 4, "{chunks} chunks");
+        assert_eq!(empty, 0, "{empty} of {chunks} chunks have no messages");
+        let order = record_order(&path);
+        // /events got no message, but its channel is in the file.
+        assert!(order.contains(&"channel /events".to_string()), "{order:?}");
+        for topic in ["/cam0/image_raw", "/gaze/state"] {
+            let defined = order.iter().position(|r| *r == format!("channel {topic}"));
+            let first = order.iter().position(|r| *r == format!("message {topic}"));
+            assert!(defined.is_some() && defined < first, "{topic}: {order:?}");
+        }
+        // The mcap crate's own summary agrees with ours on every channel.
+        let rec = Recording::open(&path).unwrap();
+        assert_eq!(
+            rec.message_count(rec.channel("/cam0/image_raw").unwrap().id),
+            20
+        );
+
+        // A file with a message-less chunk (how recordings were written before) comes out
+        // of recover without one.
+        let old = dir.path().join("old.mcap");
+        {
+            let mut w = mcap::WriteOptions::new()
+                .create(BufWriter::new(File::create(&old).unwrap()))
+                .unwrap();
+            let schema = GazeState::schema();
+            let schema_id = w
+                .add_schema(&schema.name, schema.encoding, &schema.data)
+                .unwrap();
+            let meta = BTreeMap::from([(FAMILY_KEY.to_string(), "state".to_string())]);
+            let channel = w
+                .add_channel(schema_id, "/gaze/state", "json", &meta)
+                .unwrap();
+            w.flush().unwrap();
+            w.write_metadata(&Metadata {
+                name: "gaze.run".into(),
+                metadata: BTreeMap::new(),
+            })
+            .unwrap();
+            let mut data = Vec::new();
+            GazeState::default().encode(&mut data).unwrap();
+            for i in 0..5 {
+                let header = MessageHeader {
+                    channel_id: channel,
+                    sequence: i,
+                    log_time: u64::from(i),
+                    publish_time: u64::from(i),
+                };
+                w.write_to_known_channel(&header, &data).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        assert_eq!(chunks_without_messages(&old).0, 1, "the old layout");
+        let new = dir.path().join("new.mcap");
+        let report = crate::record::recover(&old, &new).unwrap();
+        assert_eq!((report.messages, report.channels), (5, 1));
+        assert_eq!(chunks_without_messages(&new), (0, 1));
     }
 
     #[test]
