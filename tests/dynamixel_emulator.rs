@@ -226,14 +226,14 @@ fn short_status_packets_are_errors_not_panics_and_the_bus_recovers() {
         let err = bus.ping(2).expect_err("a malformed reply is not a success");
         assert!(!err.is_timeout(), "LEN {len}: {err}");
         assert!(err.to_string().starts_with("servo 2: "), "LEN {len}: {err}");
-        // LEN 2 and 3 reach the crate's out-of-bounds slice in every build, LEN 0 and 1 its
-        // subtraction overflow in builds with overflow checks (tests): the guard caught it.
-        if len >= 2 || cfg!(debug_assertions) {
-            assert!(
-                matches!(&err, DynamixelError::Malformed { reason, .. } if reason.contains("panicked")),
-                "LEN {len}: {err}"
-            );
-        }
+        // These panicked inside dynamixel2's status read (LEN 2 and 3 an out-of-bounds
+        // slice in every build, LEN 0 and 1 a subtraction overflow with overflow checks);
+        // replies are read with our own decoder now, which names the length.
+        assert!(
+            matches!(&err, DynamixelError::Malformed { reason, .. }
+                if reason.contains(&format!("has length {len}"))),
+            "LEN {len}: {err}"
+        );
         pty.core().set_faults(2, Default::default()).unwrap();
         assert_eq!(bus.ping(2).unwrap().model_number, 1060, "LEN {len}");
     }

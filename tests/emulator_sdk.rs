@@ -18,7 +18,7 @@ fn the_robotis_sdk_pings_reads_and_writes_the_emulator() {
     let link = dir.path().join("ttyDXL");
     let profile = root().join("profiles/rail-hardware.toml");
     let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(["emulate", "--json", "--profile"])
+        .args(["emulate", "--json", "--realtime", "--profile"])
         .arg(&profile)
         .arg("--port-link")
         .arg(&link)

@@ -107,10 +107,27 @@ fn assert_stopped(report: &Value, ids: &[u64], after_ns: u64) -> u64 {
     first_off
 }
 
+/// The short hardware experiment against the emulator with `faults`, recorded to `path`:
+/// gaze's output and the emulator's report.
+fn short_run(dir: &Path, faults: &[&str], path: &Path) -> (Output, Value) {
+    let emulator = emulate(dir, faults);
+    let o = run(
+        &experiment("rail-hardware-short.toml"),
+        &emulator.link,
+        path,
+    );
+    (o, stop(emulator))
+}
+
+/// Whether a fault event is a missed reply the run survived (not the fault that ended it).
+fn is_miss(message: &str) -> bool {
+    message.contains("reply missed")
+}
+
 fn fault_event(path: &Path) -> String {
     let faults: Vec<String> = events(path)
         .into_iter()
-        .filter(|e| e.kind == EventKind::Fault)
+        .filter(|e| e.kind == EventKind::Fault && !is_miss(&e.message))
         .map(|e| e.message)
         .collect();
     assert_eq!(faults.len(), 1, "{faults:?}");
@@ -122,14 +139,8 @@ fn a_short_hardware_run_drives_the_emulated_servos_out_and_back() {
     let _real_time = real_time();
     use gaze::analysis::ground_truth::base_positions;
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulate(dir.path(), &[]);
     let path = dir.path().join("short.mcap");
-    let o = run(
-        &experiment("rail-hardware-short.toml"),
-        &emulator.link,
-        &path,
-    );
-    let report = stop(emulator);
+    let (o, report) = short_run(dir.path(), &[], &path);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("control loop period over"),
@@ -221,19 +232,215 @@ fn a_short_hardware_run_drives_the_emulated_servos_out_and_back() {
 /// Runs the short experiment against an emulator with `faults`; exit code 3, one fault
 /// event containing `names`, the file intact. Returns the recording path and the report.
 fn faulty_run(dir: &Path, faults: &[&str], names: &str) -> Value {
-    let emulator = emulate(dir, faults);
     let path = dir.join("fault.mcap");
-    let o = run(
-        &experiment("rail-hardware-short.toml"),
-        &emulator.link,
-        &path,
-    );
-    let report = stop(emulator);
+    let (o, report) = short_run(dir, faults, &path);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let fault = fault_event(&path);
     assert!(fault.contains(names), "{fault}");
     assert_intact(&path);
     report
+}
+
+/// Every 10th reply of the tilt servo lost (never 3 in a row): the run completes (exit 0),
+/// and each lost reply of the run is an `/events` fault entry naming the servo and the
+/// misses in a row so far — as many as the emulator dropped while the loop was reading.
+/// The recording has no `/ground_truth/base` (the measured pose is `/rig/measured_base`),
+/// and `gaze analyze` still finds the ground truth (the belt servo's `/servo/belt`).
+#[test]
+fn replies_missed_below_the_limit_are_events_and_the_run_goes_on() {
+    let _real_time = real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("misses.mcap");
+    let (o, report) = short_run(dir.path(), &["2:drop-every=10"], &path);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let faults: Vec<_> = events(&path)
+        .into_iter()
+        .filter(|e| e.kind == EventKind::Fault)
+        .collect();
+    // Every fault entry is a miss the run survived. Another servo may miss one too on a
+    // busy machine (a late reply taken for the next): said, not hidden, but not counted.
+    assert!(faults.iter().all(|e| is_miss(&e.message)), "{faults:?}");
+    let misses: Vec<_> = faults
+        .iter()
+        .filter(|e| e.message.starts_with("servo 2 (tilt): "))
+        .collect();
+    for m in &misses {
+        assert!(
+            m.message
+                .starts_with("servo 2 (tilt): reply missed, 1 in a row (the run stops at 3)"),
+            "{m:?}"
+        );
+    }
+    // The emulator's drops between the first and the last status read of the run (the
+    // start-up's and the stop's transfers are not the loop's reads).
+    let tilt = servo(&report, 2);
+    let torque = writes(&tilt, "torque_enable_writes");
+    let on = torque.iter().find(|w| w.1 == 1).unwrap().0;
+    let off = torque.iter().find(|w| w.0 > on && w.1 == 0).unwrap().0;
+    let dropped = fault_times(&tilt)
+        .into_iter()
+        .filter(|t| (on..off).contains(t))
+        .count();
+    eprintln!("{} misses recorded, {dropped} dropped", misses.len());
+    assert!(dropped >= 5, "the fault was exercised: {tilt:#}");
+    assert_eq!(misses.len(), dropped, "{misses:?}");
+    // Stamped at their ticks: increasing, inside the run.
+    assert!(misses.windows(2).all(|w| w[0].stamp_ns < w[1].stamp_ns));
+
+    let mut rec = Recording::open(&path).unwrap();
+    let topics: Vec<String> = rec
+        .info()
+        .unwrap()
+        .topics
+        .into_iter()
+        .map(|t| t.topic)
+        .collect();
+    assert!(
+        !topics.iter().any(|t| t == "/ground_truth/base"),
+        "{topics:?}"
+    );
+    assert!(
+        topics.iter().any(|t| t == "/rig/measured_base"),
+        "{topics:?}"
+    );
+    let analysis = common::analyze_json(&path, &dir.path().join("analysis"));
+    assert!(analysis.is_object(), "{analysis:#}");
+}
+
+/// `gaze run` of the short experiment against servos that answer 400 ms late (a profile
+/// that waits up to 1 s for them), stderr lines collected; returns once it records.
+struct SlowRun {
+    emulator: Emulator,
+    path: std::path::PathBuf,
+    running: common::Running,
+    pid: libc::pid_t,
+    lines: std::io::Lines<BufReader<std::process::ChildStderr>>,
+    seen: Vec<String>,
+}
+
+impl SlowRun {
+    fn start(dir: &Path) -> SlowRun {
+        let profile = std::fs::read_to_string(root().join("profiles/rail-hardware.toml"))
+            .unwrap()
+            .replace(
+                "baud_rate = 1000000",
+                "baud_rate = 1000000\nreply_timeout_ms = 1000",
+            );
+        assert!(profile.contains("reply_timeout_ms = 1000"));
+        std::fs::write(dir.join("slow.toml"), profile).unwrap();
+        let exp = std::fs::read_to_string(experiment("rail-hardware-short.toml"))
+            .unwrap()
+            .replace("../profiles/rail-hardware.toml", "slow.toml");
+        let exp_path = dir.join("slow-exp.toml");
+        std::fs::write(&exp_path, exp).unwrap();
+        let emulator = emulate(dir, &["all:slow=400"]);
+        let path = dir.join("slow.mcap");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
+            .arg("run")
+            .arg(&exp_path)
+            .arg("--port")
+            .arg(&emulator.link)
+            .arg("--out")
+            .arg(&path)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let pid = child.id() as libc::pid_t;
+        let mut run = SlowRun {
+            emulator,
+            path,
+            running: common::Running(Some(child)),
+            pid,
+            lines,
+            seen: Vec::new(),
+        };
+        run.wait_for("recording to");
+        run
+    }
+
+    fn wait_for(&mut self, what: &str) {
+        loop {
+            let line = self
+                .lines
+                .next()
+                .unwrap_or_else(|| panic!("no {what:?} line: {:?}", self.seen))
+                .unwrap();
+            self.seen.push(line.clone());
+            if line.contains(what) {
+                return;
+            }
+        }
+    }
+
+    fn signal(&self, signal: libc::c_int) {
+        // SAFETY: signalling our own child by its PID.
+        assert_eq!(unsafe { libc::kill(self.pid, signal) }, 0);
+    }
+
+    /// Waits for gaze to end: its exit code, every stderr line, the emulator's report.
+    fn finish(mut self) -> (Option<i32>, Vec<String>, Value, std::path::PathBuf) {
+        let status = self.running.0.take().unwrap().wait().unwrap();
+        self.seen.extend(self.lines.map_while(Result::ok));
+        (status.code(), self.seen, stop(self.emulator), self.path)
+    }
+}
+
+/// A signal that lands while the loop waits for a (late) reply ends that wait with EINTR:
+/// it is the stop requested, not a failed port (it was, and the run then claimed "the port
+/// is gone").
+#[test]
+fn a_signal_during_a_reply_wait_is_a_stop_request_not_a_port_failure() {
+    let _real_time = real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let mut run = SlowRun::start(dir.path());
+    // Reads take 400 ms of each 50 ms tick: the loop is nearly always waiting for one.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    run.signal(libc::SIGINT);
+    run.wait_for("a second Ctrl-C exits at once");
+    let (code, seen, _report, path) = run.finish();
+    assert_eq!(code, Some(3), "{seen:?}");
+    assert!(
+        seen.iter()
+            .any(|l| l
+                == "gaze: fault: stop requested (SIGINT or SIGTERM); servos stopped, torque off"),
+        "{seen:?}"
+    );
+    assert_ended_by_fault(&path, "stop requested");
+}
+
+/// A second signal exits at once, after sending the stop: against the slow servos, the
+/// first SIGINT starts a stop that takes seconds (each acknowledged torque-off write waits
+/// 400 ms for its reply, twice over); a SIGTERM then ends gaze at once with exit 1, the
+/// stop sent by the emergency sync writes after it (on the emulator's clock), and the
+/// recording left without its footer — which the slow stop, had it been waited for, would
+/// have written.
+#[test]
+fn a_second_signal_exits_at_once_after_sending_the_stop() {
+    let _real_time = real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let mut run = SlowRun::start(dir.path());
+    run.signal(libc::SIGINT);
+    run.wait_for("a second Ctrl-C exits at once");
+    let second_ns = monotonic_ns();
+    run.signal(libc::SIGTERM);
+    let (code, seen, report, path) = run.finish();
+    assert_eq!(code, Some(1), "{seen:?}");
+    assert!(
+        seen.iter().any(|l| l.starts_with(
+            "gaze: second signal: the servos were sent the stop (belt goal velocity 0, torque off)"
+        )),
+        "{seen:?}"
+    );
+    let origin_ns = report["clock_origin_monotonic_ns"].as_u64().unwrap();
+    assert_stopped(&report, &[1, 2, 3], second_ns - origin_ns);
+    let o = common::gaze(&["info", path.to_str().unwrap(), "--json"]);
+    let info: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
+    assert_ne!(
+        info["complete"], true,
+        "the slow stop was not waited for: {info:#}"
+    );
 }
 
 #[test]
@@ -324,7 +531,7 @@ fn assert_ended_by_fault(path: &Path, cause: &str) -> u64 {
     let events = events(path);
     let faults: Vec<_> = events
         .iter()
-        .filter(|e| e.kind == EventKind::Fault)
+        .filter(|e| e.kind == EventKind::Fault && !is_miss(&e.message))
         .collect();
     assert_eq!(faults.len(), 1, "{events:?}");
     assert!(faults[0].message.contains(cause), "{events:?}");

@@ -2,12 +2,13 @@
 //! the shared loop still stops the servos (the safety guard's drop), and the measured base
 //! leaving the rail's soft limits ends the run as a fault with the belt stopped, and the
 //! port vanishing (the emulator's pty closed) is a port fault at the next tick, with no
-//! claim that the safe stop reached anything. What the servos saw is read from the
+//! claim that the safe stop reached anything; on a clock of the test's own, the loop sleeps
+//! to absolute deadlines and counts the overrun a stall causes. What the servos saw is read from the
 //! emulator's log.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 use gaze::config::load_rail_experiment;
 use gaze::controller::GazeState;
@@ -18,7 +19,7 @@ use gaze::record::RecordError;
 use gaze::record::messages::{EventKind, ServoStatus};
 use gaze::rig::emulator::Emulator;
 use gaze::rig::emulator::pty::PtyEmulator;
-use gaze::rig::hardware::{DynamixelRig, RealClock, RunControl};
+use gaze::rig::hardware::{Clock, DynamixelRig, RealClock, RunControl};
 use nalgebra::Vector3;
 
 fn experiment() -> RailExperiment {
@@ -38,6 +39,7 @@ fn start(exp: &RailExperiment) -> (PtyEmulator, DynamixelRig) {
         RunControl {
             clock: Box::new(RealClock::new()),
             stop: Arc::new(AtomicBool::new(false)),
+            emergency: None,
         },
     )
     .unwrap();
@@ -216,4 +218,84 @@ fn the_port_vanishing_is_a_port_fault_and_the_stop_is_not_claimed() {
     assert_eq!(faults, [&fault]);
     // Nothing of the safe stop could go out, and the rig does not claim otherwise.
     assert!(!rig.stop_reached());
+}
+
+/// A clock of its own time: it moves only when the rig sleeps (to the deadline asked for)
+/// or when the test stalls it (the machine busy elsewhere), and it keeps every deadline.
+struct StallClock {
+    now_ns: Arc<AtomicU64>,
+    deadlines: Arc<Mutex<Vec<u64>>>,
+}
+
+impl Clock for StallClock {
+    fn now_ns(&self) -> u64 {
+        self.now_ns.load(Ordering::SeqCst)
+    }
+    fn sleep_until(&self, t_ns: u64) {
+        self.deadlines.lock().unwrap().push(t_ns);
+        self.now_ns.fetch_max(t_ns, Ordering::SeqCst);
+    }
+}
+
+/// The loop sleeps to absolute deadlines (epoch + t, on the 1 ms grid of the steps) and a
+/// stall does not shift them: after a 130.4 ms stall at the 30th control tick the deadlines
+/// are still on the grid, every step's deadline is asked for once, and the one tick that
+/// began a whole period late is the run's one overrun (the next is 30.4 ms late: on
+/// time enough). Time here is the clock's own, so nothing depends on the machine.
+#[test]
+fn the_loop_sleeps_to_absolute_deadlines_and_counts_the_overrun_a_stall_causes() {
+    use gaze::rig::Rig;
+    let mut exp = experiment();
+    // On this clock the loop never really sleeps: its ticks go back to back against the
+    // emulator's thread, which a build beside the tests starves (a run failed with "servo
+    // 3 (belt): 3 replies in a row missed"). The replies are not what this test is about,
+    // so it allows 10 misses of 200 ms; tests/hardware.rs keeps the shipped limits.
+    let bus = exp.profile.servo_bus.as_mut().unwrap();
+    bus.missed_replies = 10;
+    bus.reply_timeout_ms = Some(200.0);
+    let bus = exp.profile.servo_bus.as_ref().unwrap();
+    let pty = PtyEmulator::start(Emulator::from_servo_bus(bus).unwrap(), None).unwrap();
+    let now_ns = Arc::new(AtomicU64::new(1_000_000_000));
+    let deadlines = Arc::new(Mutex::new(Vec::new()));
+    let clock = StallClock {
+        now_ns: Arc::clone(&now_ns),
+        deadlines: Arc::clone(&deadlines),
+    };
+    let mut rig = DynamixelRig::connect(
+        bus,
+        pty.path(),
+        &exp.profile,
+        exp.controller.initial_angles_rad,
+        RunControl {
+            clock: Box::new(clock),
+            stop: Arc::new(AtomicBool::new(false)),
+            emergency: None,
+        },
+    )
+    .unwrap();
+    let stall = || {
+        now_ns.fetch_add(130_400_000, Ordering::SeqCst);
+    };
+    let mut probe = Probe {
+        ticks: 0,
+        n: 30,
+        at_tick: &stall,
+        events: Vec::new(),
+    };
+    let summary = run_simulated(&exp, &mut rig, false, &mut probe, &mut |_| {}).unwrap();
+    assert!(summary.fault.is_none(), "{:?}", summary.fault);
+    let deadlines = deadlines.lock().unwrap().clone();
+    let epoch = deadlines[0];
+    assert!(deadlines.len() > 1000, "{}", deadlines.len());
+    for (k, d) in deadlines.iter().enumerate() {
+        assert_eq!(
+            d - epoch,
+            k as u64 * 1_000_000,
+            "deadline {k}: off the grid of epoch + k ms"
+        );
+    }
+    let jitter = rig.loop_period().unwrap();
+    assert_eq!(jitter.overruns, 1, "{jitter:?}");
+    // The stalled tick's period and the catch-up after it.
+    assert!(jitter.max_ns >= 130_000_000, "{jitter:?}");
 }

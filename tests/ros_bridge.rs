@@ -166,6 +166,16 @@ fn seqs(arrivals: &[Arrival], kind: TopicKind) -> Vec<u64> {
 
 /// Every message the rospy stream published arrives, in order, exactly once, and the clouds
 /// carry the stream's features exactly.
+/// The stream's arguments: 8 s of its clock, sequence numbers in the stamps, once the
+/// topics have subscribers.
+const EIGHT_SECONDS_ONCE_SUBSCRIBED: [&str; 5] = [
+    "--duration",
+    "8",
+    "--seq-in-stamp",
+    "--wait-subscribers",
+    "1",
+];
+
 #[test]
 fn rospy_stream_arrives_whole_with_correct_features() {
     if !ros::require("rospy_stream_arrives_whole_with_correct_features") {
@@ -175,17 +185,7 @@ fn rospy_stream_arrives_whole_with_correct_features() {
     let master = ros::Master::start();
     let mut bridge = RosBridge::connect(config(&master), ros::wall_clock()).expect("connect");
     // It streams once the bridge has subscribed to all five topics, for 8 s of its clock.
-    let mut stream = master.rovio_stream(
-        "rovio_stream",
-        &[
-            "--duration",
-            "8",
-            "--seq-in-stamp",
-            "--wait-subscribers",
-            "1",
-        ],
-        true,
-    );
+    let mut stream = master.rovio_stream("rovio_stream", &EIGHT_SECONDS_ONCE_SUBSCRIBED, true);
     let cpu0 = ros::thread_cpu_s(RosBridge::THREAD_NAME);
     let t0 = Instant::now();
     let mut collected = Collected::default();
@@ -306,17 +306,7 @@ fn cpp_relay_passes_on_every_message_once_connected() {
     let _imu_relay = master.relay("relay_imu", "/imu0", "/imu0_relay");
     let _cam_relay = master.relay("relay_cam0", "/cam0/image_raw", "/cam0_relay");
     // Streams once every topic has a subscriber: the relays (imu0, cam0) and the bridge.
-    let mut stream = master.rovio_stream(
-        "rovio_stream",
-        &[
-            "--duration",
-            "8",
-            "--seq-in-stamp",
-            "--wait-subscribers",
-            "1",
-        ],
-        true,
-    );
+    let mut stream = master.rovio_stream("rovio_stream", &EIGHT_SECONDS_ONCE_SUBSCRIBED, true);
     let mut collected = Collected::default();
     collected.until_exit(&mut bridge, &mut stream);
     let published = stream.published();

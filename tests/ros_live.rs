@@ -120,6 +120,19 @@ fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Mast
     command.output().expect("gaze runs")
 }
 
+/// A live run against the emulator and `master`'s stream, recorded to `dir/file`: gaze's
+/// output, the emulator's report and the recording's path.
+fn live_run(
+    master: &ros::Master,
+    dir: &Path,
+    file: &str,
+) -> (std::process::Output, Value, PathBuf) {
+    let (emulator, link) = emulate(dir);
+    let path = dir.join(file);
+    let o = run_live(&master.uri, &link, &path, Some(master));
+    (o, stop(emulator), path)
+}
+
 #[test]
 fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
     if !ros::require("the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded") {
@@ -140,10 +153,7 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
         "1",
     ];
     let _stream = master.rovio_stream("rovio", &stream_args, false);
-    let (emulator, link) = emulate(dir.path());
-    let path = dir.path().join("live.mcap");
-    let o = run_live(&master.uri, &link, &path, Some(&master));
-    let report = stop(emulator);
+    let (o, report, path) = live_run(&master, dir.path(), "live.mcap");
     let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
     let live = &doc["summary"]["live"];
     eprintln!("{}", serde_json::to_string_pretty(live).unwrap());
@@ -499,10 +509,7 @@ fn live_messages_lost_on_the_way_are_exit_3_and_the_recording_is_kept() {
         "3",
     ];
     let _stream = master.rovio_stream("rovio", &stream_args, false);
-    let (emulator, link) = emulate(dir.path());
-    let path = dir.path().join("lossy.mcap");
-    let o = run_live(&master.uri, &link, &path, Some(&master));
-    let report = stop(emulator);
+    let (o, report, path) = live_run(&master, dir.path(), "lossy.mcap");
     let err = stderr(&o);
     eprintln!("{err}");
     assert_eq!(o.status.code(), Some(3), "{err}");

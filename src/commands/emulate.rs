@@ -1,9 +1,11 @@
-//! `gaze emulate --profile PROFILE [--port-link PATH] [--baud N] [--fault SPEC]… [--json]`:
+//! `gaze emulate --profile PROFILE [--port-link PATH] [--baud N] [--fault SPEC]… [--json]
+//! [--realtime]`:
 //! serves the Dynamixel servos a rig profile names (`[[servo]]`) on a pseudo-terminal, so
 //! that a host program — `gaze` itself later, the ROBOTIS SDK, Dynamixel Wizard under
 //! Wine — can be dry-run against the hardware profile without servos. Runs until SIGINT
 //! (Ctrl-C) or SIGTERM, then removes the link and reports what the host did per servo
-//! (counts of each instruction, and every Torque Enable write with its time).
+//! (counts of each instruction, and every Torque Enable write with its time). A second
+//! signal exits at once (exit 1, no report).
 //! The logic is in `rig::emulator`; this file parses, wires signals and prints.
 
 use std::path::PathBuf;
@@ -39,17 +41,27 @@ pub struct Args {
     /// Print one JSON document (the per-servo report) on stdout when stopped.
     #[arg(long)]
     pub json: bool,
+    /// Serve real-time (SCHED_FIFO, memory locked; rig::realtime), so that the emulated
+    /// servos answer in time as real ones do while the machine is busy (a build beside a
+    /// test). Refused (no privileges): a warning, and it serves without.
+    #[arg(long)]
+    pub realtime: bool,
 }
 
-/// SIGINT and SIGTERM set the returned flag, by the same mechanism as a hardware run's
-/// stop request (`signal-hook`, super::start_servos).
-fn install_signal_handlers() -> anyhow::Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .with_context(|| format!("cannot install the handler for signal {signal}"))?;
-    }
-    Ok(stop)
+/// SIGINT and SIGTERM as for a hardware run (super::stop_on_signals): the first stops the
+/// emulator with its report; a second exits at once without one, removing the link first
+/// (a stale link would point the next host at a pseudo-terminal that is gone).
+fn install_signal_handlers(port_link: Option<PathBuf>) -> anyhow::Result<Arc<AtomicBool>> {
+    super::stop_on_signals(
+        "stopping the emulator",
+        Box::new(move || match &port_link {
+            Some(link) => match std::fs::remove_file(link) {
+                Ok(()) => format!("removed {}, no report", link.display()),
+                Err(e) => format!("cannot remove {}: {e}; no report", link.display()),
+            },
+            None => "no report".to_string(),
+        }),
+    )
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -103,8 +115,10 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             .apply_fault(&fault)
             .map_err(|e| UsageError(format!("--fault {spec}: {e}")))?;
     }
-    let stop = install_signal_handlers()?;
-    let pty = PtyEmulator::start(emulator, args.port_link.as_deref())
+    let stop = install_signal_handlers(args.port_link.clone())?;
+    // Before the serving thread starts, which inherits it (the signal watcher does not).
+    let realtime = args.realtime.then(crate::rig::realtime::enter);
+    let mut pty = PtyEmulator::start(emulator, args.port_link.as_deref())
         .context("cannot start the emulator")?;
     let servos: Vec<String> = bus
         .servos
@@ -117,6 +131,15 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         pty.path().display(),
         pty.device().display()
     );
+    // After the ready line, which hosts and tests wait for as the first.
+    match realtime {
+        Some(Ok(())) => eprintln!(
+            "gaze: serving real-time (SCHED_FIFO priority {}, memory locked)",
+            crate::rig::realtime::PRIORITY
+        ),
+        Some(Err(e)) => eprintln!("gaze: warning: --realtime: {e}; serving without it"),
+        None => {}
+    }
     while !stop.load(Ordering::SeqCst) {
         if !pty.is_running() {
             break;
@@ -125,6 +148,8 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     let device = pty.device().to_path_buf();
     let clock_origin_monotonic_ns = pty.origin_monotonic_ns();
+    // Stopped before the report is taken, so that it holds what the host sent last.
+    let ended = pty.halt();
     let servos: Vec<ServoReport> = {
         let core = pty.core();
         bus.servos
@@ -140,7 +165,8 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             })
             .collect()
     };
-    pty.stop().context("the emulator stopped with an error")?;
+    drop(pty);
+    ended.context("the emulator stopped with an error")?;
     let report = Report {
         profile: args.profile.clone(),
         device,

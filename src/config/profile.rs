@@ -11,7 +11,8 @@
 //!
 //! A hardware rig adds its Dynamixel bus: `[bus]` (baud rate; `missed_replies`, the
 //! replies in a row a servo may miss before a run stops, default 3; `reply_timeout_ms`, the
-//! wait for each reply, default its wire time + 34 ms) and one `[[servo]]` per servo
+//! wait for each reply, default its wire time + 34 ms; `realtime`, SCHED_FIFO and mlockall
+//! for a hardware run's loop, default false) and one `[[servo]]` per servo
 //! with its id, model (a compiled-in control table, [`ControlTable::builtin`]), role (pan,
 //! tilt or belt), direction (+1: positive joint angle is increasing ticks, −1: the
 //! opposite) and zero offset (the Present Position tick at joint zero). Ids and roles are
@@ -76,6 +77,8 @@ struct RawBus {
     missed_replies: Option<u32>,
     /// How long to wait for each reply, ms (default: its wire time + 34 ms).
     reply_timeout_ms: Option<f64>,
+    /// SCHED_FIFO and mlockall for a hardware run's loop (default false).
+    realtime: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -290,20 +293,7 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
             return Err(c.invalid(&format!("camera.fov_deg[{i}]"), f, "must be below 180°"));
         }
     }
-    let body = CameraBody {
-        // A camera on a pan-tilt unit: at most 1 m and 100 kg; beyond, the inertia (and
-        // the tuning from it) overflows or means a typo.
-        size_m: {
-            let size = c.positive_each("camera.body.size_m", raw.camera.body.size_m)?;
-            for (i, s) in size.iter().enumerate() {
-                c.positive_at_most(&format!("camera.body.size_m[{i}]"), *s, 1.0, "m")?;
-            }
-            size
-        },
-        mass_kg: c.positive_at_most("camera.body.mass_kg", raw.camera.body.mass_kg, 100.0, "kg")?,
-        pivot_offset_m: c
-            .finite_each("camera.body.pivot_offset_m", raw.camera.body.pivot_offset_m)?,
-    };
+    let body = camera_body(&c, &raw)?;
     let rail = rail_rig(&c, &raw, [fov[0].to_radians(), fov[1].to_radians()])?;
     let servo_bus = servo_bus(&c, &raw)?;
     let ros = raw.ros.clone().unwrap_or_default();
@@ -334,6 +324,32 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
         servo_bus,
         ros,
         live,
+    })
+}
+/// The camera body (`[camera.body]`): its size, mass and pivot offset, bounded.
+fn camera_body(c: &Checker, raw: &RawProfile) -> Result<CameraBody, ConfigError> {
+    Ok(CameraBody {
+        // A camera on a pan-tilt unit: at most 1 m and 100 kg, its pivot at most 1 m
+        // away; beyond, the inertia (and the tuning from it) overflows or means a typo.
+        size_m: {
+            let size = c.positive_each("camera.body.size_m", raw.camera.body.size_m)?;
+            for (i, s) in size.iter().enumerate() {
+                c.positive_at_most(&format!("camera.body.size_m[{i}]"), *s, 1.0, "m")?;
+            }
+            size
+        },
+        mass_kg: c.positive_at_most("camera.body.mass_kg", raw.camera.body.mass_kg, 100.0, "kg")?,
+        pivot_offset_m: {
+            let offset =
+                c.finite_each("camera.body.pivot_offset_m", raw.camera.body.pivot_offset_m)?;
+            for (i, x) in offset.iter().enumerate() {
+                if x.abs() > 1.0 {
+                    let field = format!("camera.body.pivot_offset_m[{i}]");
+                    return Err(c.invalid(&field, x, "must be within ±1 m"));
+                }
+            }
+            offset
+        },
     })
 }
 
@@ -439,6 +455,7 @@ fn servo_bus(c: &Checker, raw: &RawProfile) -> Result<Option<ServoBus>, ConfigEr
         baud_rate,
         missed_replies,
         reply_timeout_ms,
+        realtime: raw.bus.as_ref().and_then(|b| b.realtime).unwrap_or(false),
         servos,
     }))
 }
@@ -655,6 +672,19 @@ max_speed_rad_s = 6.18
         let bus = p.servo_bus.expect("a servo bus");
         assert_eq!(bus.baud_rate, 1_000_000);
         assert_eq!((bus.missed_replies, bus.reply_timeout_ms), (3, None));
+        assert!(
+            !bus.realtime,
+            "real-time mode is asked for, never the default"
+        );
+        let path = root.join("rail-hardware.toml");
+        let text = std::fs::read_to_string(&path).unwrap().replace(
+            "baud_rate = 1000000",
+            "baud_rate = 1000000\nrealtime = true",
+        );
+        let bus = parse_profile(&path, &text).unwrap().servo_bus.unwrap();
+        assert!(bus.realtime);
+        let bad = text.replace("realtime = true", "realtime = 1");
+        assert!(parse_profile(&path, &bad).is_err());
         let ids: Vec<_> = bus
             .servos
             .iter()

@@ -130,6 +130,10 @@ pub struct ServoBus {
     pub missed_replies: u32,
     /// The wait for each reply, ms; `None`: the reply's wire time + 34 ms.
     pub reply_timeout_ms: Option<f64>,
+    /// Run a hardware run's loop real-time: SCHED_FIFO (priority 50) and all memory locked
+    /// (`mlockall`), for a rig whose PC is busy with other work. A system that refuses it is
+    /// bad input (`gaze run` exits 2 before the servos start).
+    pub realtime: bool,
     /// In file order.
     pub servos: Vec<ServoSpec>,
 }

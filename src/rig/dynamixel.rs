@@ -25,6 +25,8 @@
 //!   numbers: a reply that comes later than the wait, while the next instruction to the
 //!   same servo is waiting, is taken as that instruction's answer. The crate discards
 //!   pending input before each instruction, which removes replies that came in between.
+//!   Its status reads mis-unstuff `FF FF FF FD FD` and time out a reply that is waiting at
+//!   the port: replies are read with our own decoder instead ([`read_reply`]).
 //!
 //! Units: positions in encoder ticks (4096 per turn, multi-turn, as the register holds
 //! them), velocities in rad/s (from 0.229 rpm steps), voltage V, temperature °C, current
@@ -36,7 +38,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use dynamixel2::instructions::{instruction_id, packet_id};
-use dynamixel2::{Bus, InvalidMessage, ReadError, WriteError};
+use dynamixel2::{Bus, WriteError};
 
 use crate::profile::{Access, ControlTable, Register};
 
@@ -140,37 +142,6 @@ pub fn status_error_meaning(error_number: u8) -> &'static str {
     }
 }
 
-fn read_error(id: u8, e: ReadError) -> DynamixelError {
-    match e {
-        ReadError::Io(source) if source.kind() == std::io::ErrorKind::TimedOut => {
-            DynamixelError::Timeout { id }
-        }
-        ReadError::Io(source) => DynamixelError::Io { id, source },
-        ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(c)) => DynamixelError::BadCrc {
-            id,
-            received: c.message,
-            computed: c.computed,
-        },
-        ReadError::InvalidMessage(m) => DynamixelError::Malformed {
-            id,
-            reason: m.to_string(),
-        },
-        ReadError::MotorError(m) => {
-            let error = m.raw & 0x7F;
-            DynamixelError::Status {
-                id,
-                error,
-                meaning: status_error_meaning(error),
-            }
-        }
-        // In a release build a LEN < 2 wraps to a huge length and lands here.
-        ReadError::BufferFull(b) => DynamixelError::Malformed {
-            id,
-            reason: format!("reply longer than the read buffer ({b})"),
-        },
-    }
-}
-
 fn write_error(id: u8, e: WriteError) -> DynamixelError {
     match e {
         WriteError::DiscardBuffer(source) | WriteError::Write(source) => {
@@ -236,6 +207,9 @@ pub struct StatusBlock {
 /// A Dynamixel bus on a serial port.
 pub struct DynamixelBus {
     bus: Bus<Vec<u8>, Vec<u8>>,
+    /// Bytes read from the port and not yet used ([`read_reply`]); emptied with the port's
+    /// input buffer before each instruction.
+    input: Vec<u8>,
     path: PathBuf,
     baud_rate: u32,
     /// `None`: the wire time of the reply + 34 ms.
@@ -265,6 +239,143 @@ impl std::fmt::Debug for DynamixelBus {
 }
 
 /// Runs a bus call, turning a panic inside `dynamixel2` into an error naming the servo.
+/// A status packet as read: its id, its alert bit and its parameters.
+type Reply = (u8, bool, Vec<u8>);
+
+/// Reads the next status packet by `deadline` from the port, with this crate's own Protocol
+/// 2.0 decoder (`rig::protocol`, the emulator's), into `input` (bytes read, not yet used);
+/// `Ok(None)` when none came in time. Errors name `id`, the servo whose reply was due.
+///
+/// Not dynamixel2's `read_status_response_deadline`, for two faults of 0.9.1: its
+/// unstuffing restarts its match on a third `FF` without looking at that byte again, so the
+/// stuffed `FF FF FF FD FD` — a status block with a velocity of −1 tick (`FF FF FF FF`)
+/// before a position whose low byte is `FD` — keeps its stuffing byte and reads as one
+/// parameter byte too many ("26 data bytes, expected 25"), reply after reply while the
+/// servo stays there; and it compares the deadline with the clock before reading, so a
+/// reply that arrived while our thread was not running (a busy PC) timed out unread. Here
+/// the bytes at the port are always read before the deadline is looked at.
+fn read_reply(
+    bus: &Bus<Vec<u8>, Vec<u8>>,
+    input: &mut Vec<u8>,
+    id: u8,
+    deadline: Instant,
+) -> Result<Option<Reply>, DynamixelError> {
+    use crate::rig::protocol::{HEADER, ProtocolError, decode_status};
+    let mut buf = [0u8; 512];
+    loop {
+        // Anything before a header is noise (or the tail of a reply given up on).
+        match input.windows(HEADER.len()).position(|w| w == HEADER) {
+            Some(at) => {
+                input.drain(..at);
+            }
+            // The last bytes may be the start of a header.
+            None => {
+                input.drain(..input.len().saturating_sub(HEADER.len() - 1));
+            }
+        }
+        if input.len() >= HEADER.len() {
+            match decode_status(input) {
+                Ok((status, used)) => {
+                    input.drain(..used);
+                    if status.error_number() != 0 {
+                        return Err(DynamixelError::Status {
+                            id,
+                            error: status.error_number(),
+                            meaning: status_error_meaning(status.error_number()),
+                        });
+                    }
+                    return Ok(Some((status.id, status.alert(), status.params)));
+                }
+                Err(ProtocolError::Truncated { .. }) => {}
+                Err(e) => {
+                    // Past this header, so that the next read looks for the next packet.
+                    input.drain(..HEADER.len());
+                    return Err(match e {
+                        ProtocolError::BadCrc {
+                            received, computed, ..
+                        } => DynamixelError::BadCrc {
+                            id,
+                            received,
+                            computed,
+                        },
+                        other => DynamixelError::Malformed {
+                            id,
+                            reason: other.to_string(),
+                        },
+                    });
+                }
+            }
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        // Past the deadline, only what is already at the port is still read (the ioctl
+        // only then: the poll below returns at once for waiting bytes).
+        if left.is_zero() && input_waiting(bus) == 0 {
+            return Ok(None);
+        }
+        match read_port(bus, &mut buf, left) {
+            Ok(n) => input.extend_from_slice(&buf[..n]),
+            Err(source) => return Err(DynamixelError::Io { id, source }),
+        }
+    }
+}
+
+/// Reads what the port has, waiting up to `wait` (at least 1 ms) for the first byte: 0
+/// bytes when none came. poll(2) and read(2) on the port's descriptor (the crate's port
+/// handle keeps its timeout to itself).
+fn read_port(
+    bus: &Bus<Vec<u8>, Vec<u8>>,
+    buf: &mut [u8],
+    wait: Duration,
+) -> std::io::Result<usize> {
+    use std::os::unix::io::AsRawFd;
+    let fd = bus.serial_port().as_raw_fd();
+    let mut poll = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let wait_ms = wait.as_millis().clamp(1, i32::MAX as u128) as libc::c_int;
+    // SAFETY: one pollfd we own.
+    let ready = unsafe { libc::poll(&mut poll, 1, wait_ms) };
+    if ready < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if ready == 0 {
+        return Ok(0);
+    }
+    if poll.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0
+        && poll.revents & libc::POLLIN == 0
+    {
+        return Err(std::io::Error::other(format!(
+            "the port reports {}",
+            if poll.revents & libc::POLLHUP != 0 {
+                "a hang-up"
+            } else {
+                "an error"
+            }
+        )));
+    }
+    // SAFETY: writes at most buf.len() bytes into buf.
+    let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+    if n < 0 {
+        let e = std::io::Error::last_os_error();
+        return match e.kind() {
+            std::io::ErrorKind::WouldBlock => Ok(0),
+            _ => Err(e),
+        };
+    }
+    Ok(n as usize)
+}
+
+/// Bytes in the port's input buffer, not yet read (0 if the port cannot say).
+fn input_waiting(bus: &Bus<Vec<u8>, Vec<u8>>) -> usize {
+    use std::os::unix::io::AsRawFd;
+    let mut n: libc::c_int = 0;
+    // SAFETY: FIONREAD writes one int we own; the descriptor is the bus's open port.
+    let rc = unsafe { libc::ioctl(bus.serial_port().as_raw_fd(), libc::FIONREAD, &mut n) };
+    if rc == 0 { n.max(0) as usize } else { 0 }
+}
+
 fn guarded<T>(id: u8, f: impl FnOnce() -> Result<T, DynamixelError>) -> Result<T, DynamixelError> {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(result) => result,
@@ -318,6 +429,26 @@ fn checked_bytes(id: u8, r: &Register, value: i64) -> Result<Vec<u8>, DynamixelE
     Ok(r.encode(value))
 }
 
+/// The parameters of a sync write of register `name` (address, size, then id and value per
+/// servo) and the first servo's id (for errors); `None` for no values.
+fn sync_write_params(
+    name: &str,
+    values: &[(u8, &ControlTable, i64)],
+) -> Result<Option<(u8, Vec<u8>)>, DynamixelError> {
+    let Some(&(first_id, first_table, _)) = values.first() else {
+        return Ok(None);
+    };
+    let first = register(first_table, first_id, name)?;
+    let mut params = first.address.to_le_bytes().to_vec();
+    params.extend_from_slice(&u16::from(first.size).to_le_bytes());
+    for &(id, table, value) in values {
+        let r = same_layout(id, table, name, (first.address, first.size))?;
+        params.push(id);
+        params.extend_from_slice(&checked_bytes(id, r, value)?);
+    }
+    Ok(Some((first_id, params)))
+}
+
 impl DynamixelBus {
     /// Opens `path` at `baud_rate` (8N1, raw, exclusive).
     pub fn open(path: &Path, baud_rate: u32) -> Result<DynamixelBus, DynamixelError> {
@@ -341,6 +472,7 @@ impl DynamixelBus {
         })?;
         Ok(DynamixelBus {
             bus,
+            input: Vec::new(),
             path: path.to_path_buf(),
             baud_rate,
             reply_timeout: None,
@@ -373,17 +505,19 @@ impl DynamixelBus {
         expected_params: u16,
     ) -> Result<(bool, Vec<u8>), DynamixelError> {
         let timeout = self.reply_timeout(expected_params);
-        let bus = &mut self.bus;
+        let (bus, input) = (&mut self.bus, &mut self.input);
+        // The crate discards the port's input before it writes; so do we.
+        input.clear();
         guarded(id, || {
             bus.write_instruction(id, instruction, params.len(), |b| b.copy_from_slice(params))
                 .map_err(|e| write_error(id, e))?;
             let deadline = Instant::now() + timeout;
             loop {
-                let status = bus
-                    .read_status_response_deadline(deadline)
-                    .map_err(|e| read_error(id, e))?;
-                if status.packet_id() == id {
-                    return Ok((status.alert(), status.parameters().to_vec()));
+                let Some((from, alert, params)) = read_reply(bus, input, id, deadline)? else {
+                    return Err(DynamixelError::Timeout { id });
+                };
+                if from == id {
+                    return Ok((alert, params));
                 }
             }
         })
@@ -392,6 +526,7 @@ impl DynamixelBus {
     /// Broadcasts an instruction that gets no reply of its own (sync read and write).
     fn broadcast(&mut self, id: u8, instruction: u8, params: &[u8]) -> Result<(), DynamixelError> {
         let bus = &mut self.bus;
+        self.input.clear();
         guarded(id, || {
             bus.write_instruction(packet_id::BROADCAST, instruction, params.len(), |b| {
                 b.copy_from_slice(params)
@@ -498,18 +633,39 @@ impl DynamixelBus {
         name: &str,
         values: &[(u8, &ControlTable, i64)],
     ) -> Result<(), DynamixelError> {
-        let Some(&(first_id, first_table, _)) = values.first() else {
+        let Some((first_id, params)) = sync_write_params(name, values)? else {
             return Ok(());
         };
-        let first = register(first_table, first_id, name)?;
-        let mut params = first.address.to_le_bytes().to_vec();
-        params.extend_from_slice(&u16::from(first.size).to_le_bytes());
-        for &(id, table, value) in values {
-            let r = same_layout(id, table, name, (first.address, first.size))?;
-            params.push(id);
-            params.extend_from_slice(&checked_bytes(id, r, value)?);
-        }
         self.broadcast(first_id, instruction_id::SYNC_WRITE, &params)
+    }
+
+    /// The sync write of [`DynamixelBus::sync_write_register`] as the bytes on the wire,
+    /// for a writer that cannot go through the bus (the emergency stop of a second signal,
+    /// while the bus may be busy waiting for a reply). `None` for no values.
+    pub fn sync_write_packet(
+        name: &str,
+        values: &[(u8, &ControlTable, i64)],
+    ) -> Result<Option<Vec<u8>>, DynamixelError> {
+        Ok(sync_write_params(name, values)?.map(|(_, params)| {
+            crate::rig::protocol::encode_raw(
+                packet_id::BROADCAST,
+                instruction_id::SYNC_WRITE,
+                &params,
+            )
+        }))
+    }
+
+    /// A second descriptor of the port (dup), which writes to the same tty as the bus.
+    pub fn clone_port(&self) -> std::io::Result<std::fs::File> {
+        use std::os::unix::io::{AsRawFd, FromRawFd};
+        // SAFETY: dup of a descriptor the bus owns and keeps open; the new descriptor is
+        // ours and the File closes it.
+        let fd = unsafe { libc::dup(self.bus.serial_port().as_raw_fd()) };
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: `fd` is a fresh descriptor nothing else owns.
+        Ok(unsafe { std::fs::File::from_raw_fd(fd) })
     }
 
     /// Sync-reads the status block (122 … 146) of several servos; one result per servo, in
@@ -558,22 +714,12 @@ impl DynamixelBus {
         params.extend_from_slice(ids);
         self.broadcast(first_id, instruction_id::SYNC_READ, &params)?;
         let timeout = self.reply_timeout(length);
-        let bus = &mut self.bus;
+        let (bus, input) = (&self.bus, &mut self.input);
         let mut results: Vec<Option<SyncReadResult>> = (0..ids.len()).map(|_| None).collect();
         while let Some(due) = results.iter().position(Option::is_none) {
             let due_id = ids[due];
             let deadline = Instant::now() + timeout;
-            let outcome = guarded(due_id, || {
-                match bus.read_status_response_deadline(deadline) {
-                    Ok(status) => Ok(Some((
-                        status.packet_id(),
-                        status.alert(),
-                        status.parameters().to_vec(),
-                    ))),
-                    Err(ReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => Ok(None),
-                    Err(e) => Err(read_error(due_id, e)),
-                }
-            });
+            let outcome = read_reply(bus, input, due_id, deadline);
             match outcome {
                 Ok(Some((id, alert, data))) => {
                     let Some(k) = ids
@@ -680,5 +826,129 @@ fn decode_status_block(id: u8, table: &ControlTable, alert: bool, data: &[u8]) -
         position_ticks: field("present_position").0,
         input_voltage_v: field("present_input_voltage").1,
         temperature_c: field("present_temperature").1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dynamixel2::ReadError;
+    use serialport::SerialPort as _;
+    use std::io::Write as _;
+
+    /// A bus on one side of a pseudo-terminal, the other side to play the servos.
+    fn bus() -> (serialport::TTYPort, serialport::TTYPort, DynamixelBus) {
+        let (master, slave) = serialport::TTYPort::pair().unwrap();
+        let path = PathBuf::from(slave.name().unwrap());
+        let bus = DynamixelBus::open(&path, 57_600).unwrap();
+        (master, slave, bus)
+    }
+
+    fn arrive(master: &mut serialport::TTYPort, bus: &DynamixelBus, bytes: &[u8]) {
+        master.write_all(bytes).unwrap();
+        let waited = Instant::now();
+        while input_waiting(&bus.bus) < bytes.len() {
+            assert!(waited.elapsed() < Duration::from_secs(5), "never arrived");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// A reply at the port when the deadline has passed (the host thread was not running
+    /// when it came) is read: dynamixel2 alone times out on it; with nothing at the port
+    /// the deadline holds.
+    #[test]
+    fn a_reply_waiting_at_the_port_after_the_deadline_is_read_not_missed() {
+        let (mut master, _slave, mut bus) = bus();
+        // Servo 1's ping reply: error 0, model 1030 (XM430-W350), firmware 38.
+        let reply = crate::rig::protocol::encode_raw(1, 0x55, &[0x00, 0x06, 0x04, 0x26]);
+        arrive(&mut master, &bus, &reply);
+        let passed = Instant::now();
+        let crate_alone = bus.bus.read_status_response_deadline(passed).map(|_| ());
+        assert!(
+            matches!(&crate_alone, Err(ReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut),
+            "{crate_alone:?}"
+        );
+        let mut input = Vec::new();
+        let read = read_reply(&bus.bus, &mut input, 1, passed).unwrap();
+        assert_eq!(read, Some((1, false, vec![0x06, 0x04, 0x26])));
+        let started = Instant::now();
+        let nothing = read_reply(&bus.bus, &mut input, 1, started + Duration::from_millis(20));
+        assert!(matches!(nothing, Ok(None)), "{nothing:?}");
+        // It waited (the wait is poll's, in whole ms).
+        let waited = started.elapsed();
+        assert!(waited >= Duration::from_millis(19), "{waited:?}");
+    }
+
+    /// A status block holding `FF FF FF FF FD` (Present Velocity −1 tick, then a Present
+    /// Position whose low byte is 0xFD) goes on the wire stuffed as `FF FF FF FF FD FD`:
+    /// read back whole here, while dynamixel2 0.9.1 keeps the stuffing byte.
+    #[test]
+    fn a_stuffed_status_block_reads_back_whole() {
+        let (mut master, _slave, mut bus) = bus();
+        let mut block = vec![0u8; 25];
+        block[6..10].copy_from_slice(&(-1i32).to_le_bytes()); // Present Velocity, 128
+        block[10..14].copy_from_slice(&0x0000_07FDi32.to_le_bytes()); // Present Position, 132
+        let mut payload = vec![0x00];
+        payload.extend_from_slice(&block);
+        let reply = crate::rig::protocol::encode_raw(3, 0x55, &payload);
+        assert!(
+            reply
+                .windows(6)
+                .any(|w| w == [0xFF, 0xFF, 0xFF, 0xFF, 0xFD, 0xFD])
+        );
+        arrive(&mut master, &bus, &reply);
+        let by_crate = bus
+            .bus
+            .read_status_response_deadline(Instant::now() + Duration::from_secs(1))
+            .map(|s| s.parameters().len());
+        assert_eq!(
+            by_crate.unwrap(),
+            26,
+            "the crate's unstuffing (if fixed, drop this)"
+        );
+        arrive(&mut master, &bus, &reply);
+        let mut input = Vec::new();
+        let read = read_reply(
+            &bus.bus,
+            &mut input,
+            3,
+            Instant::now() + Duration::from_secs(1),
+        );
+        assert_eq!(read.unwrap(), Some((3, false, block)));
+    }
+
+    /// Noise before a reply is skipped, a corrupted reply is a CRC error naming the servo
+    /// that was due and the next one still reads, and an error number is the servo's error.
+    #[test]
+    fn noise_bad_crcs_and_error_numbers() {
+        let (mut master, _slave, bus) = bus();
+        let good = crate::rig::protocol::encode_raw(2, 0x55, &[0x00, 0x2A]);
+        let mut bad = good.clone();
+        let last = bad.len() - 1;
+        bad[last] ^= 0xFF;
+        let refused = crate::rig::protocol::encode_raw(2, 0x55, &[0x07]);
+        let mut bytes = vec![0x00, 0xFF, 0x13];
+        bytes.extend_from_slice(&bad);
+        bytes.extend_from_slice(&good);
+        bytes.extend_from_slice(&refused);
+        arrive(&mut master, &bus, &bytes);
+        let mut input = Vec::new();
+        let soon = || Instant::now() + Duration::from_secs(1);
+        let e = read_reply(&bus.bus, &mut input, 2, soon()).unwrap_err();
+        assert!(matches!(e, DynamixelError::BadCrc { id: 2, .. }), "{e:?}");
+        let read = read_reply(&bus.bus, &mut input, 2, soon()).unwrap();
+        assert_eq!(read, Some((2, false, vec![0x2A])));
+        let e = read_reply(&bus.bus, &mut input, 2, soon()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                DynamixelError::Status {
+                    id: 2,
+                    error: 7,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
     }
 }

@@ -23,17 +23,30 @@
 //!   not a lost reply, it ends the run at once; the safe stop is still tried, and
 //!   [`Rig::stop_reached`] says whether anything of it went out).
 //! - A servo that misses a reply (fewer than `missed_replies` in a row) reports its last
-//!   reading again, stamped with the tick.
-//! - Time comes from a [`Clock`]: [`Rig::advance_to`] sleeps until the run's time, so the
-//!   rig keeps real time; the control ticks' actual times are kept for the jitter report.
+//!   reading again, stamped with the tick, and says so: a [`RigNote`] per miss, naming the
+//!   servo and the misses in a row so far, which the loop records as an `/events` fault
+//!   entry (the run goes on).
+//! - A stop request during start-up ends it before the next step (the guard, once it
+//!   exists, stops the servos); [`RunControl::emergency`] is given the safe stop as bytes
+//!   on a second descriptor of the port ([`EmergencyStop`]) before the first write, so that
+//!   a second signal can stop the servos while the loop is stuck in a reply wait.
+//! - Time comes from a [`Clock`]: [`Rig::advance_to`] sleeps until the run's time, an
+//!   absolute deadline (epoch + t, never "a period after the work"), so the rig keeps real
+//!   time and a late tick does not delay the ones after it; the control ticks' actual times
+//!   are kept for the jitter report, and a tick that starts a whole period or more after
+//!   its deadline is an overrun (counted). After an overrun the loop catches up at once:
+//!   the steps it is behind run without sleeping until it is back on its deadlines, so the
+//!   run's clock stays the wall clock (the recording's stamps and the measured readings
+//!   agree) and no tick is skipped.
 
 use std::f64::consts::TAU;
+use std::io::Write as _;
 use std::path::Path;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use super::{Rig, RigError, RigPose};
+use super::{Rig, RigError, RigNote, RigPose};
 use crate::profile::{ControlTable, RigProfile, ServoBus, ServoRole, ServoSpec};
 use crate::record::messages::ServoStatus;
 use crate::rig::dynamixel::{DynamixelBus, DynamixelError, LoadReading, StatusBlock};
@@ -51,15 +64,18 @@ pub trait Clock {
     fn sleep_until(&self, t_ns: u64);
 }
 
-/// The wall clock (monotonic).
+/// The wall clock: CLOCK_MONOTONIC (what `Instant` reads on Linux), slept on to absolute
+/// deadlines with `clock_nanosleep(TIMER_ABSTIME)`, so that a preemption between reading
+/// the clock and going to sleep cannot lengthen the sleep (as `sleep(deadline − now)`
+/// would).
 pub struct RealClock {
-    origin: Instant,
+    origin_ns: u64,
 }
 
 impl RealClock {
     pub fn new() -> RealClock {
         RealClock {
-            origin: Instant::now(),
+            origin_ns: crate::rig::emulator::pty::monotonic_ns(),
         }
     }
 }
@@ -72,13 +88,29 @@ impl Default for RealClock {
 
 impl Clock for RealClock {
     fn now_ns(&self) -> u64 {
-        self.origin.elapsed().as_nanos() as u64
+        crate::rig::emulator::pty::monotonic_ns().saturating_sub(self.origin_ns)
     }
 
     fn sleep_until(&self, t_ns: u64) {
-        let now = self.now_ns();
-        if t_ns > now {
-            std::thread::sleep(Duration::from_nanos(t_ns - now));
+        let deadline = self.origin_ns.saturating_add(t_ns);
+        let ts = libc::timespec {
+            tv_sec: (deadline / 1_000_000_000) as libc::time_t,
+            tv_nsec: (deadline % 1_000_000_000) as libc::c_long,
+        };
+        loop {
+            // SAFETY: reads one timespec we own; no remainder is asked for (absolute).
+            let rc = unsafe {
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &ts,
+                    std::ptr::null_mut(),
+                )
+            };
+            // A signal (the stop request) wakes it early; the deadline stays the same.
+            if rc != libc::EINTR {
+                break;
+            }
         }
     }
 }
@@ -117,6 +149,14 @@ pub enum HardwareError {
         id: u8,
         role: &'static str,
         bits: u8,
+    },
+    #[error("stop requested (SIGINT or SIGTERM) during start-up, before {step}")]
+    StopRequested { step: String },
+    #[error("{path}: cannot open a second descriptor of the port for the emergency stop")]
+    EmergencyPort {
+        path: String,
+        #[source]
+        source: std::io::Error,
     },
     #[error("servo {id} ({role}): start-up failed at {step}")]
     Setup {
@@ -276,6 +316,58 @@ impl Drop for SafetyGuard {
     }
 }
 
+impl SafetyGuard {
+    /// The safe stop's sync writes (belt Goal Velocity 0, Torque Enable 0 to all) as bytes
+    /// on a second descriptor of the port: they need no reply, so another thread can send
+    /// them while the loop's thread waits for one (a second Ctrl-C).
+    pub fn emergency_stop(&self) -> Result<EmergencyStop, HardwareError> {
+        let (belt_id, belt_table) = self.belt;
+        let all: Vec<(u8, &ControlTable, i64)> =
+            self.servos.iter().map(|&(id, t)| (id, t, 0)).collect();
+        let packets = [
+            DynamixelBus::sync_write_packet("goal_velocity", &[(belt_id, belt_table, 0)]),
+            DynamixelBus::sync_write_packet("torque_enable", &all),
+        ]
+        .into_iter()
+        .filter_map(Result::transpose)
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(HardwareError::Bus)?;
+        let port = self
+            .bus
+            .clone_port()
+            .map_err(|source| HardwareError::EmergencyPort {
+                path: self.bus.path().display().to_string(),
+                source,
+            })?;
+        Ok(EmergencyStop { port, packets })
+    }
+}
+
+/// The safe stop as ready bytes on its own descriptor of the port ([`SafetyGuard::emergency_stop`]).
+/// Sent from another thread it may interleave with a packet the loop is writing at that
+/// moment; a servo then drops both for their CRC, which is why [`EmergencyStop::send`]
+/// sends everything twice.
+pub struct EmergencyStop {
+    port: std::fs::File,
+    packets: Vec<Vec<u8>>,
+}
+
+impl EmergencyStop {
+    /// Writes the stop; whether any of it went out.
+    pub fn send(&self) -> bool {
+        let mut sent = false;
+        for _ in 0..2 {
+            for packet in &self.packets {
+                sent |= (&self.port).write_all(packet).is_ok();
+            }
+        }
+        sent
+    }
+}
+
+/// Where [`DynamixelRig::connect`] leaves the [`EmergencyStop`] for a signal handler.
+pub type EmergencySlot = Arc<Mutex<Option<EmergencyStop>>>;
+
 /// The control ticks' periods over a run, ns.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct LoopJitter {
@@ -285,6 +377,8 @@ pub struct LoopJitter {
     pub p99_ns: u64,
     pub max_ns: u64,
     pub min_ns: u64,
+    /// Ticks that started a whole period or more after their deadline (module doc).
+    pub overruns: u32,
 }
 
 /// The percentiles (nearest rank) of the periods between consecutive tick times.
@@ -305,6 +399,7 @@ pub fn loop_jitter(tick_times_ns: &[u64], nominal_ns: u64) -> LoopJitter {
         p99_ns: rank(0.99),
         max_ns: periods.last().copied().unwrap_or(0),
         min_ns: periods.first().copied().unwrap_or(0),
+        overruns: 0,
     }
 }
 
@@ -314,6 +409,8 @@ pub struct RunControl {
     pub clock: Box<dyn Clock>,
     /// Set (by a signal handler) to end the run early as a fault.
     pub stop: Arc<AtomicBool>,
+    /// Given the [`EmergencyStop`] as soon as the servos may move (for a second signal).
+    pub emergency: Option<EmergencySlot>,
 }
 
 /// The rail rig on a Dynamixel bus.
@@ -344,6 +441,10 @@ pub struct DynamixelRig {
     /// The base as last read (the soft rail limits apply to it, not to the blend).
     base_m_measured: f64,
     tick_times_ns: Vec<u64>,
+    /// Ticks a whole period or more late.
+    overruns: u32,
+    /// Missed replies the run survived, for the loop's `/events`.
+    notes: Vec<RigNote>,
     frame_period_ns: u64,
 }
 
@@ -427,8 +528,17 @@ impl DynamixelRig {
                 .reply_timeout_ms
                 .map(|ms| Duration::from_secs_f64(ms / 1e3)),
         );
+        // A stop request (Ctrl-C) is answered between start-up steps: a hang at start-up
+        // (a servo slow to answer) is not a reason to carry on.
+        let stopped = |step: String| -> Result<(), HardwareError> {
+            if control.stop.load(Ordering::SeqCst) {
+                return Err(HardwareError::StopRequested { step });
+            }
+            Ok(())
+        };
         // Every servo is checked before anything is written: a mismatch moves nothing.
         for s in &servos {
+            stopped(format!("pinging servo {}", s.name()))?;
             let reply = bus.ping(s.id).map_err(|source| HardwareError::Absent {
                 id: s.id,
                 role: s.role.name(),
@@ -461,6 +571,10 @@ impl DynamixelRig {
             servos.iter().map(|s| (s.id, s.table)).collect();
         // From here on the guard stops the servos if start-up fails half-way.
         let mut guard = SafetyGuard::new(bus, all, belt);
+        if let Some(slot) = &control.emergency {
+            let stop = guard.emergency_stop()?;
+            *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(stop);
+        }
         let joint_limits = |role: ServoRole| {
             let j = profile
                 .pan_tilt
@@ -471,6 +585,7 @@ impl DynamixelRig {
             j.limits_rad
         };
         for s in servos.iter_mut() {
+            stopped(format!("setting up servo {}", s.name()))?;
             let bus = guard.bus();
             startup_step(
                 s,
@@ -539,6 +654,7 @@ impl DynamixelRig {
             )?;
         }
         for s in &servos {
+            stopped(format!("torque on for servo {}", s.name()))?;
             startup_step(
                 s,
                 "torque on",
@@ -568,6 +684,8 @@ impl DynamixelRig {
             read_t_ns: 0,
             base_m_measured: 0.0,
             tick_times_ns: Vec::new(),
+            overruns: 0,
+            notes: Vec::new(),
             frame_period_ns: (1e9 / rail.stereo.rate_hz).round() as u64,
         })
     }
@@ -637,18 +755,33 @@ impl DynamixelRig {
 }
 
 /// The operating system's error when the port itself failed (not a timeout, which is a
-/// servo's lost reply).
+/// servo's lost reply, nor a signal interrupting the wait: the reply wait polls, which a
+/// signal ends with EINTR whatever SA_RESTART says).
 fn port_error(e: &DynamixelError) -> Option<&std::io::Error> {
     match e {
-        DynamixelError::Io { source, .. } => Some(source),
+        DynamixelError::Io { source, .. } if source.kind() != std::io::ErrorKind::Interrupted => {
+            Some(source)
+        }
         _ => None,
     }
+}
+
+/// Whether `e` is a wait that a signal interrupted.
+fn interrupted(e: &DynamixelError) -> bool {
+    matches!(e, DynamixelError::Io { source, .. } if source.kind() == std::io::ErrorKind::Interrupted)
 }
 
 impl Rig for DynamixelRig {
     /// p50/p99/max of the control-tick period so far.
     fn loop_period(&self) -> Option<LoopJitter> {
-        Some(loop_jitter(&self.tick_times_ns, self.frame_period_ns))
+        Some(LoopJitter {
+            overruns: self.overruns,
+            ..loop_jitter(&self.tick_times_ns, self.frame_period_ns)
+        })
+    }
+
+    fn take_notes(&mut self) -> Vec<RigNote> {
+        std::mem::take(&mut self.notes)
     }
 
     fn stop_reached(&self) -> bool {
@@ -686,6 +819,12 @@ impl Rig for DynamixelRig {
                     .bus()
                     .sync_write_register("goal_velocity", &velocity)
             });
+        if let Err(e) = &sent
+            && interrupted(e)
+            && self.stop.load(Ordering::SeqCst)
+        {
+            return Err(self.fault(RigError::StopRequested));
+        }
         sent.map_err(|e| match port_error(&e) {
             Some(source) => self.port_fault("the sync write of the goals", source),
             None => self.fault(RigError::Servo {
@@ -707,12 +846,20 @@ impl Rig for DynamixelRig {
 
     fn status(&mut self) -> Result<[ServoStatus; 3], RigError> {
         let epoch = self.epoch();
-        self.tick_times_ns.push(self.clock.now_ns() - epoch);
+        let started_ns = self.clock.now_ns() - epoch;
+        self.tick_times_ns.push(started_ns);
+        if started_ns.saturating_sub(self.t_ns) >= self.frame_period_ns {
+            self.overruns += 1;
+        }
 
         let ids: Vec<(u8, &ControlTable)> = self.servos.iter().map(|s| (s.id, s.table)).collect();
         let results = match self.guard.bus().sync_read_status(&ids) {
             Ok(r) => r,
             Err(e) => {
+                // Ctrl-C during the wait: the stop it asked for, not a failed read.
+                if interrupted(&e) && self.stop.load(Ordering::SeqCst) {
+                    return Err(self.fault(RigError::StopRequested));
+                }
                 if let Some(source) = port_error(&e) {
                     return Err(self.port_fault("the sync read", source));
                 }
@@ -750,6 +897,9 @@ impl Rig for DynamixelRig {
                     }
                 }
                 Err(e) => {
+                    if interrupted(&e) && self.stop.load(Ordering::SeqCst) {
+                        return Err(self.fault(RigError::StopRequested));
+                    }
                     if let Some(source) = port_error(&e) {
                         return Err(self.port_fault("reading the sync read's replies", source));
                     }
@@ -766,6 +916,18 @@ impl Rig for DynamixelRig {
                         let reason = format!("no status at the first tick ({e})");
                         return Err(self.servo_fault(k, reason));
                     }
+                    let s = &self.servos[k];
+                    let message = format!(
+                        "servo {}: reply missed, {} in a row (the run stops at {}); its last \
+                         reading is repeated ({e})",
+                        s.name(),
+                        s.missed,
+                        self.missed_limit
+                    );
+                    self.notes.push(RigNote {
+                        stamp_ns: self.t_ns,
+                        message,
+                    });
                 }
             }
         }
@@ -835,6 +997,18 @@ mod tests {
         assert_eq!(j.p99_ns, 60_000_000);
         assert_eq!(j.max_ns, 60_000_000);
         assert_eq!(j.min_ns, 49_000_000);
+    }
+
+    #[test]
+    fn the_real_clock_never_wakes_before_its_deadline() {
+        let clock = RealClock::new();
+        for wait_ns in [0, 1_000_000, 20_000_000] {
+            let deadline = clock.now_ns() + wait_ns;
+            clock.sleep_until(deadline);
+            assert!(clock.now_ns() >= deadline, "woke early for {wait_ns} ns");
+        }
+        // A deadline passed long ago returns (it does not sleep the difference).
+        clock.sleep_until(0);
     }
 
     #[test]

@@ -4,13 +4,15 @@
 //! rig ([`sim`]); Dynamixel Protocol 2.0 ([`protocol`], bytes in and out), the host bus
 //! over dynamixel2 ([`dynamixel`]) and the safety guard make the Dynamixel rig
 //! ([`hardware`]; the only clock reading is its `RealClock`), checked by `gaze check-rig`
-//! ([`check`]) and dry-run against the servo emulator ([`emulator`]).
+//! ([`check`]; the USB-serial adapter's latency timer: [`latency`]) and dry-run against the servo emulator ([`emulator`]).
 
 pub mod check;
 pub mod dynamixel;
 pub mod emulator;
 pub mod hardware;
+pub mod latency;
 pub mod protocol;
+pub mod realtime;
 pub mod servo;
 pub mod sim;
 
@@ -42,6 +44,15 @@ pub enum RigError {
     Perception(String),
 }
 
+/// Something the rig saw that is not a fault but belongs in the run's `/events` (a servo's
+/// missed reply that the run survives): the loop records each as it drains them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigNote {
+    /// The run's time of the tick that saw it, ns.
+    pub stamp_ns: u64,
+    pub message: String,
+}
+
 /// A rig: two pan/tilt servos in position mode and a belt servo in velocity mode. The
 /// simulated rig and the Dynamixel rig ([`hardware`]) implement it; the rail loop
 /// (`experiment::run`) is the same for both. An error from any method is a fault: the
@@ -66,5 +77,9 @@ pub trait Rig {
     /// stop says true.
     fn stop_reached(&self) -> bool {
         true
+    }
+    /// The notes since the last call, oldest first (a rig that never has any: none).
+    fn take_notes(&mut self) -> Vec<RigNote> {
+        Vec::new()
     }
 }

@@ -207,12 +207,16 @@ pub struct Emulator {
     pub link: PathBuf,
 }
 
-/// Starts the emulator with `faults` (`--fault` specs) and waits for its ready line.
+/// Starts the emulator with `faults` (`--fault` specs) and waits for its ready line. It
+/// serves real-time where the system allows (`--realtime`): the emulated servos stand in
+/// for real ones, which answer in their reply time however busy the host PC is, and a build
+/// beside the tests must not make them late (it did: "servo 1 (pan): 3 replies in a row
+/// missed" in a run of the shipped profile while a release build ran).
 pub fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
     use std::io::{BufRead, BufReader};
     let link = dir.join("ttyDXL");
     let mut cmd = Command::new(binary());
-    cmd.args(["emulate", "--json", "--profile"])
+    cmd.args(["emulate", "--json", "--realtime", "--profile"])
         .arg(root().join("profiles/rail-hardware.toml"))
         .arg("--port-link")
         .arg(&link);

@@ -2,7 +2,8 @@
 //! open a USB-serial adapter (`/dev/ttyUSB0`): by path, at any baud rate (a pty ignores it).
 //!
 //! One thread reads the master side, hands the bytes and the time since start to the core,
-//! and writes the replies back, sleeping each reply's fault delay first. The time is
+//! and writes the replies back, sleeping each reply's fault delay first; when stopped, it
+//! handles what is still buffered (without replying) so the report holds it. The time is
 //! CLOCK_MONOTONIC (ns since [`PtyEmulator::origin_monotonic_ns`], the only clock of the
 //! emulator): on Linux that clock is one for the whole system, so another process (a test,
 //! the host) can put its own readings of it on the emulator's time line. The thread also
@@ -115,6 +116,12 @@ impl PtyEmulator {
         self.shutdown()
     }
 
+    /// As [`PtyEmulator::stop`], keeping the core to be read: its log then holds every
+    /// instruction the host sent before the stop (the thread handles what was buffered).
+    pub fn halt(&mut self) -> Result<(), EmulatorError> {
+        self.shutdown()
+    }
+
     fn shutdown(&mut self) -> Result<(), EmulatorError> {
         self.stop.store(true, Ordering::SeqCst);
         let result = match self.thread.take() {
@@ -198,6 +205,15 @@ fn serve(
                 .write_all(&reply.bytes)
                 .map_err(|source| EmulatorError::Io { source })?;
         }
+    }
+    // What the host sent before the stop is still handled, unanswered (the host is done):
+    // a host that wrote its last instructions — a stop — while a slow reply was being
+    // served, and exited, is reported with them.
+    while let Ok(n @ 1..) = master.read(&mut buf) {
+        let now_ns = monotonic_ns().saturating_sub(origin_ns);
+        core.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .handle(now_ns, &buf[..n]);
     }
     Ok(())
 }
