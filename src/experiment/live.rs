@@ -263,7 +263,11 @@ impl Perception for LivePerception {
             None => VoEstimate::initialising(*world_from_cam0),
             Some(pose) => VoEstimate::external(pose, fresh, tracked.len()),
         };
-        Ok(PerceivedFrame { tracked, estimate })
+        Ok(PerceivedFrame {
+            tracked,
+            estimate,
+            vo_matches: Vec::new(),
+        })
     }
 
     fn perceived(&mut self) {

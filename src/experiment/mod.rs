@@ -12,6 +12,8 @@
 #[cfg(feature = "ros")]
 pub mod live;
 pub mod motion;
+pub mod overlay;
+pub mod paths;
 pub mod perception;
 pub mod recording;
 pub mod replay;

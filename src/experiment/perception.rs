@@ -48,6 +48,9 @@ pub enum StreamChange {
 pub struct PerceivedFrame {
     pub tracked: Vec<TrackedFeature>,
     pub estimate: VoEstimate,
+    /// The VO's verdict on each feature it matched (id, inlier); empty when it gave none
+    /// (initialising, lost, or an external VO).
+    pub vo_matches: Vec<(u64, bool)>,
 }
 
 /// The loop's source of features, VO poses, IMU samples and images (module doc).
@@ -255,7 +258,11 @@ impl Perception for SimulatedPerception {
         self.last_vo_pose = estimate.world_from_cam0;
         self.integrator.reset(self.last_vo_pose, self.vo_velocity);
         self.render(t_ns, index, world_from_cam0, sink)?;
-        Ok(PerceivedFrame { tracked, estimate })
+        Ok(PerceivedFrame {
+            tracked,
+            estimate,
+            vo_matches: self.vo.last_matches().to_vec(),
+        })
     }
 
     fn imu_period(

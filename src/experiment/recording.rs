@@ -2,10 +2,17 @@
 //!
 //! The [`RunSink`] the loop writes to. Per camera frame (20 Hz): both images (as the
 //! perception renders or receives them, unless images are off), the calibration, the
-//! tracked features with the controller's per-feature terms, the VO pose and status. Per
+//! tracked features with the controller's per-feature terms, with images their overlays
+//! on `/cam0/features` and `/cam1/features` (`experiment::overlay`), the VO pose and status
+//! (in simulation with its position error against the truth), and once a second the
+//! camera's path by the VO and (simulation) in truth (`experiment::paths`). Per
 //! control tick (20 Hz): the three servo statuses and the rail command. Per IMU sample
 //! (200 Hz): `/imu0`. At the state rate (100 Hz by default): `/gaze/state`, `/tf` (world →
-//! base → joints → cam0, cam0 → cam1, cam0 → imu0) and the base pose `/ground_truth/base`.
+//! base → joints → cam0, cam0 → cam1, cam0 → imu0) and the base pose: `/ground_truth/base`
+//! in simulation (where the rig's pose is the truth), `/rig/measured_base` on hardware
+//! (backend `dynamixel`), where it is only what the loop believed (the belt servo's last
+//! reading, extrapolated and blended between reads): the ground truth of a hardware run is
+//! the belt servo's position on `/servo/belt`, which `gaze analyze` reads (DESIGN.md §4).
 //! Metadata and attachments as for the studies (`record::header`), backend `sim`,
 //! `dynamixel` on hardware.
 
@@ -40,7 +47,16 @@ pub struct RailRecorder {
     frames: [&'static str; 2],
     roles: [usize; 2],
     gaze_on: bool,
+    /// The rig's camera pose is the ground truth (simulation), so `/vo/status` carries the
+    /// VO's position error; on hardware it is only measured, and the error is left to
+    /// `gaze analyze` (the belt servo's ground truth).
+    truth: bool,
+    /// The VO's and the true camera path (`experiment::paths`).
+    paths: [crate::experiment::paths::PathHistory; 2],
 }
+
+/// The backend of a run on the Dynamixel servos (`RunInfo::backend`).
+pub const HARDWARE_BACKEND: &str = "dynamixel";
 
 /// The belt servo's direction (+1 or −1) for the ground truth.
 fn belt_direction(profile: &crate::profile::RigProfile) -> i8 {
@@ -74,7 +90,13 @@ impl RailRecorder {
     ) -> Result<RailRecorder, RecordError> {
         let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
         let mut b = RecorderBuilder::create(path, options)?;
-        let channels = RigChannels::add(&mut b)?;
+        // On hardware the base pose is only what the loop measured (module doc).
+        let base_topic = if info.backend == HARDWARE_BACKEND {
+            crate::record::topics::MEASURED_BASE
+        } else {
+            crate::record::topics::GROUND_TRUTH_BASE
+        };
+        let channels = RigChannels::add(&mut b, base_topic)?;
         let run = BTreeMap::from([
             ("seed".to_string(), exp.seed.to_string()),
             ("experiment_name".to_string(), exp.name.clone()),
@@ -108,6 +130,11 @@ impl RailRecorder {
         let frames = exp.pan_tilt.joints.map(|j| j.role.name());
         Ok(RailRecorder {
             recorder,
+            truth: info.backend != HARDWARE_BACKEND,
+            paths: [
+                crate::experiment::paths::PathHistory::new(),
+                crate::experiment::paths::PathHistory::new(),
+            ],
             images,
             channels,
             camera,
@@ -193,6 +220,18 @@ impl RunSink for RailRecorder {
         };
         let channel = self.channels.features;
         self.recorder.log(&channel, t, &features)?;
+        // Overlays only go with the images they are drawn on.
+        if self.images {
+            for (camera, channel) in self.channels.overlays.iter().enumerate() {
+                let overlay = crate::experiment::overlay::feature_annotations(
+                    t,
+                    camera as u8,
+                    f.tracked,
+                    f.vo_matches,
+                );
+                self.recorder.log(channel, t, &overlay)?;
+            }
+        }
         let pose = pose_in_frame(t, "world", &f.vo_world_from_cam0);
         let channel = self.channels.vo_pose;
         self.recorder.log(&channel, t, &pose)?;
@@ -207,9 +246,21 @@ impl RunSink for RailRecorder {
             tracked: f.tracked.len(),
             inliers: f.vo_inliers,
             reprojection_rms_px: f.vo_rms_px,
+            position_error_m: self.truth.then(|| {
+                (f.vo_world_from_cam0.translation.vector - f.world_from_cam0.translation.vector)
+                    .norm()
+            }),
         };
         let channel = self.channels.vo_status;
         self.recorder.log(&channel, t, &status)?;
+        let poses = [f.vo_world_from_cam0, f.world_from_cam0];
+        let kinds = if self.truth { 2 } else { 1 };
+        for k in 0..kinds {
+            if let Some(path) = self.paths[k].frame(t, f.index, &poses[k]) {
+                let channel = self.channels.paths[k];
+                self.recorder.log(&channel, t, &path)?;
+            }
+        }
         Ok(())
     }
 
@@ -317,7 +368,7 @@ impl RunSink for RailRecorder {
         let channel = self.channels.tf;
         self.recorder.log(&channel, stamp_ns, &tf)?;
         let truth = pose_in_frame(stamp_ns, "world", &world_from_base);
-        let channel = self.channels.ground_truth;
+        let channel = self.channels.base_pose;
         self.recorder.log(&channel, stamp_ns, &truth).map(|_| ())
     }
 

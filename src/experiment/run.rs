@@ -12,8 +12,11 @@
 //!
 //! An error from the rig ends the run as a fault: an `/events` fault entry naming the cause,
 //! then `RunFinished` ("stopped: …"), and the summary carries it (`fault`); the caller
-//! finishes the recording as usual. The simulated rig never fails. A live feature stream
-//! that goes stale with `on_stale = "stop"` is a fault too.
+//! finishes the recording as usual. The simulated rig never fails. What a rig survived (a
+//! servo's missed reply, [`crate::rig::RigNote`]) is an `/events` fault entry too, written
+//! at the tick that saw it; only the last fault of a stopped run is followed by
+//! `RunFinished` ("stopped: …"). A live feature stream that goes stale with
+//! `on_stale = "stop"` is a fault too.
 //!
 //! Nothing here reads a clock: the run's time is the step count, and what a perception
 //! needs of the wall clock (live latencies) it was given by its caller.
@@ -80,6 +83,10 @@ pub fn run(
     let live = perception.finish(t_ns, sink)?;
     let mut summary = match fault {
         Some(e) => {
+            // Notes of the tick that failed (another servo's miss) come before its fault.
+            for note in rig.take_notes() {
+                sink.event(note.stamp_ns, EventKind::Fault, note.message)?;
+            }
             let message = e.to_string();
             sink.event(t_ns, EventKind::Fault, message.clone())?;
             sink.event(t_ns, EventKind::RunFinished, format!("stopped: {message}"))?;
@@ -265,6 +272,10 @@ impl<'a> RailLoop<'a> {
     ) -> Result<(), ExperimentError> {
         let t_s = t_ns as f64 / 1e9;
         let status = rig.status()?;
+        // What the rig survived (a servo's missed reply) is said, not repeated silently.
+        for note in rig.take_notes() {
+            sink.event(note.stamp_ns, EventKind::Fault, note.message)?;
+        }
         let goals = if !self.exp.controller.gaze_on {
             self.neutral
         } else if holding {
@@ -339,6 +350,7 @@ impl<'a> RailLoop<'a> {
             vo_state: estimate.state,
             vo_inliers: estimate.inliers,
             vo_rms_px: estimate.reprojection_rms_px,
+            vo_matches: &seen.vo_matches,
         })?;
         self.stats.distance_m +=
             (world_from_cam0.translation.vector - self.last_frame_pose.translation.vector).norm();

@@ -7,8 +7,8 @@
 use std::marker::PhantomData;
 
 use super::messages::{
-    CameraCalibration, Event, Features, FrameTransforms, GazeState, Imu, PoseInFrame, RailCommand,
-    RawImage, ServoStatus, StudyBase, VoStatus,
+    CameraCalibration, Event, Features, FrameTransforms, GazeState, ImageAnnotations, Imu,
+    PoseInFrame, PosesInFrame, RailCommand, RawImage, ServoStatus, StudyBase, VoStatus,
 };
 use super::{Channel, Family, RecordError, RecorderBuilder};
 
@@ -50,6 +50,9 @@ pub const EVENTS: Topic<Event> = Topic::state("/events");
 pub const CAM0_IMAGE: Topic<RawImage> = Topic::image("/cam0/image_raw");
 pub const CAM1_IMAGE: Topic<RawImage> = Topic::image("/cam1/image_raw");
 pub const CAM0_INFO: Topic<CameraCalibration> = Topic::state("/cam0/camera_info");
+/// The tracked features drawn over each camera's image (`experiment::overlay`).
+pub const CAM0_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam0/features");
+pub const CAM1_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam1/features");
 pub const IMU: Topic<Imu> = Topic::state("/imu0");
 pub const SERVO_PAN: Topic<ServoStatus> = Topic::state("/servo/pan");
 pub const SERVO_TILT: Topic<ServoStatus> = Topic::state("/servo/tilt");
@@ -58,9 +61,16 @@ pub const GAZE_FEATURES: Topic<Features> = Topic::state("/gaze/features");
 pub const GAZE_STATE: Topic<GazeState> = Topic::state("/gaze/state");
 pub const VO_POSE: Topic<PoseInFrame> = Topic::state("/vo/pose");
 pub const VO_STATUS: Topic<VoStatus> = Topic::state("/vo/status");
+/// The camera's path so far, by the VO and (simulation) in truth (`experiment::paths`).
+pub const VO_PATH: Topic<PosesInFrame> = Topic::state("/vo/path");
+pub const GROUND_TRUTH_PATH: Topic<PosesInFrame> = Topic::state("/ground_truth/path");
 pub const RAIL_COMMAND: Topic<RailCommand> = Topic::state("/rail/command");
 pub const TF: Topic<FrameTransforms> = Topic::state("/tf");
 pub const GROUND_TRUTH_BASE: Topic<PoseInFrame> = Topic::state("/ground_truth/base");
+/// The base pose a hardware run's loop measured (the belt servo's last reading,
+/// extrapolated and blended between reads): recorded in place of `/ground_truth/base`,
+/// which it is not.
+pub const MEASURED_BASE: Topic<PoseInFrame> = Topic::state("/rig/measured_base");
 /// The studies' base motion.
 pub const STUDY_BASE: Topic<StudyBase> = Topic::state("/study/base");
 
@@ -70,6 +80,8 @@ pub struct RigChannels {
     /// `/cam0/image_raw`, `/cam1/image_raw`.
     pub images: [Channel<RawImage>; 2],
     pub camera_info: Channel<CameraCalibration>,
+    /// `/cam0/features`, `/cam1/features`.
+    pub overlays: [Channel<ImageAnnotations>; 2],
     pub imu: Channel<Imu>,
     /// `/servo/pan`, `/servo/tilt`, `/servo/belt`.
     pub servos: [Channel<ServoStatus>; 3],
@@ -77,25 +89,35 @@ pub struct RigChannels {
     pub state: Channel<GazeState>,
     pub vo_pose: Channel<PoseInFrame>,
     pub vo_status: Channel<VoStatus>,
+    /// `/vo/path`, `/ground_truth/path` (the latter has no messages on hardware).
+    pub paths: [Channel<PosesInFrame>; 2],
     pub rail: Channel<RailCommand>,
     pub tf: Channel<FrameTransforms>,
-    pub ground_truth: Channel<PoseInFrame>,
+    /// The base pose on `base_topic` of [`RigChannels::add`].
+    pub base_pose: Channel<PoseInFrame>,
 }
 
 impl RigChannels {
-    pub fn add(b: &mut RecorderBuilder) -> Result<RigChannels, RecordError> {
+    /// Every rail-rig topic, the base pose on `base_topic` ([`GROUND_TRUTH_BASE`] in
+    /// simulation, [`MEASURED_BASE`] on hardware).
+    pub fn add(
+        b: &mut RecorderBuilder,
+        base_topic: Topic<PoseInFrame>,
+    ) -> Result<RigChannels, RecordError> {
         Ok(RigChannels {
             images: [b.add(CAM0_IMAGE)?, b.add(CAM1_IMAGE)?],
             camera_info: b.add(CAM0_INFO)?,
+            overlays: [b.add(CAM0_FEATURES)?, b.add(CAM1_FEATURES)?],
             imu: b.add(IMU)?,
             servos: [b.add(SERVO_PAN)?, b.add(SERVO_TILT)?, b.add(SERVO_BELT)?],
             features: b.add(GAZE_FEATURES)?,
             state: b.add(GAZE_STATE)?,
             vo_pose: b.add(VO_POSE)?,
             vo_status: b.add(VO_STATUS)?,
+            paths: [b.add(VO_PATH)?, b.add(GROUND_TRUTH_PATH)?],
             rail: b.add(RAIL_COMMAND)?,
             tf: b.add(TF)?,
-            ground_truth: b.add(GROUND_TRUTH_BASE)?,
+            base_pose: b.add(base_topic)?,
         })
     }
 }

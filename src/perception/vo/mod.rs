@@ -223,6 +223,9 @@ pub struct StereoVo {
     /// No landmarks to track against: the next frame with enough stereo features
     /// (re)initialises.
     needs_init: bool,
+    /// The last frame's correspondences (feature id, inlier) when it was tracked; empty
+    /// after an initialisation or a loss (no verdict on any feature).
+    matches: Vec<(u64, bool)>,
 }
 
 /// A landmark: the information-weighted mean of its stereo triangulations in the world.
@@ -283,7 +286,14 @@ impl StereoVo {
             world_from_cam0: world_from_cam0_start,
             landmarks: HashMap::new(),
             needs_init: true,
+            matches: Vec::new(),
         })
+    }
+
+    /// The last processed frame's correspondences: each matched feature's id and whether
+    /// it was an inlier of the pose (empty unless that frame was `Tracking`).
+    pub fn last_matches(&self) -> &[(u64, bool)] {
+        &self.matches
     }
 
     pub fn world_from_cam0(&self) -> Isometry3<f64> {
@@ -305,6 +315,7 @@ impl StereoVo {
         rng: &mut impl rand::Rng,
     ) -> VoEstimate {
         let observations = sanitise(observations);
+        self.matches.clear();
         let world_from_cam0_predicted = match prediction {
             Some(p) if p.rotation_only => {
                 self.world_from_cam0
@@ -364,6 +375,7 @@ impl StereoVo {
         // jump): forget them, so that the feature is re-triangulated below.
         let mut inlier_ids = HashSet::new();
         for ((id, _), inlier) in correspondences.iter().zip(&inlier_mask) {
+            self.matches.push((*id, *inlier));
             if *inlier {
                 inlier_ids.insert(*id);
             } else {
