@@ -280,11 +280,18 @@ fn dropped_images_are_exit_3_and_the_state_is_kept() {
     assert!(o.status.success(), "{}", stderr(&o));
     let whole = Recording::open(&whole).unwrap().info().unwrap();
     for t in &whole.topics {
-        if t.topic.ends_with("/image_raw") || t.topic == "/events" {
+        // The overlays exist only with images (below).
+        let overlay = t.topic.starts_with("/cam") && t.topic.ends_with("/features");
+        if t.topic.ends_with("/image_raw") || t.topic == "/events" || overlay {
             continue;
         }
         assert_eq!(count(&t.topic), t.messages, "{}", t.topic);
     }
+    // The overlays are state: one per frame and camera, though their images were dropped.
+    assert_eq!(
+        count("/cam0/features") + count("/cam1/features"),
+        2 * frames
+    );
     assert!(count("/imu0") > 2000 && count("/gaze/state") > 1000);
     let events = rec
         .read::<gaze::record::messages::Event>("/events", 0..u64::MAX)

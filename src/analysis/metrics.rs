@@ -580,6 +580,7 @@ mod tests {
                         tracked: 0,
                         inliers: 0,
                         reprojection_rms_px: None,
+                        position_error_m: None,
                     },
                 )
             })

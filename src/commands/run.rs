@@ -292,7 +292,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     let first_seed = args.seed.unwrap_or(base.seed);
     let info = run_info(if args.port.is_some() {
-        "dynamixel"
+        crate::experiment::recording::HARDWARE_BACKEND
     } else {
         "sim"
     });
@@ -341,12 +341,18 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         }
         if let Some(j) = &jitter {
             eprintln!(
-                "gaze: control loop period over {} ticks: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (nominal {:.0} ms)",
+                "gaze: control loop period over {} ticks: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (nominal {:.0} ms); {} overruns{}",
                 j.ticks,
                 j.p50_ns as f64 / 1e6,
                 j.p99_ns as f64 / 1e6,
                 j.max_ns as f64 / 1e6,
-                j.nominal_ns as f64 / 1e6
+                j.nominal_ns as f64 / 1e6,
+                j.overruns,
+                if realtime(&exp.profile) {
+                    "; real-time mode"
+                } else {
+                    ""
+                }
             );
         }
         let mut result = json!({
@@ -360,6 +366,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         // Hardware runs only: the control ticks' real periods.
         if let Some(j) = &jitter {
             result["loop_period"] = json!(j);
+            result["realtime"] = json!(realtime(&exp.profile));
         }
         results.push(result);
         if !args.json {
@@ -384,6 +391,11 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         return Ok(Outcome::DataLost);
     }
     Ok(Outcome::Success)
+}
+
+/// Whether the profile asks for real-time mode (`[bus] realtime`).
+fn realtime(profile: &crate::profile::RigProfile) -> bool {
+    profile.servo_bus.as_ref().is_some_and(|b| b.realtime)
 }
 
 /// Live perception (`--ros`), or in a build without the ROS bridge a type with no values.
@@ -443,6 +455,16 @@ fn rail_rig(args: &Args, exp: &crate::experiment::RailExperiment) -> anyhow::Res
         .servo_bus
         .as_ref()
         .expect("checked: the profile has a bus");
+    // Refused real-time mode is found out before anything moves.
+    if bus.realtime
+        && let Err(refusal) = crate::rig::realtime::probe()
+    {
+        let message = format!(
+            "{}: [bus] realtime = true: {refusal}; or set realtime = false",
+            exp.profile.path.display()
+        );
+        return Err(UsageError(message).into());
+    }
     let rig = super::start_servos(bus, port, &exp.profile, exp.controller.initial_angles_rad)?;
     Ok(Box::new(rig))
 }
@@ -487,6 +509,17 @@ fn record_rail_run(
     .map_err(usage_if_exists)
     .context("cannot start the recording")?;
     eprintln!("gaze: recording to {}", path.display());
+    // After the recorder's threads exist, which would otherwise inherit SCHED_FIFO; only the
+    // loop's thread runs real-time.
+    if args.port.is_some() && realtime(&exp.profile) {
+        match crate::rig::realtime::enter() {
+            Ok(()) => eprintln!(
+                "gaze: real-time mode: the loop runs SCHED_FIFO priority {}, memory locked",
+                crate::rig::realtime::PRIORITY
+            ),
+            Err(refusal) => eprintln!("gaze: warning: real-time mode refused: {refusal}"),
+        }
+    }
     let duration_s = exp.motion.run_s();
     let bar = ctx.stderr_is_terminal.then(|| {
         let bar = ProgressBar::new((duration_s * 1000.0) as u64);
