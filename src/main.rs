@@ -9,6 +9,9 @@ use gaze::commands::{self, Cli, Context};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.only_reads() {
+        commands::end_on_closed_stdout();
+    }
     let ctx = Context::from_process();
     match commands::dispatch(&ctx, cli.command) {
         Ok(outcome) => outcome.exit_code(),

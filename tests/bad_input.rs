@@ -11,7 +11,7 @@ use gaze::record::{RecorderOptions, synthetic};
 
 mod common;
 
-use common::{gaze, root, stderr};
+use common::{gaze, root, seed, stderr};
 
 /// Exit 2, and stderr holds each of `needles`; no message says a thing twice, carries an
 /// escape code or Debug text.
@@ -389,6 +389,43 @@ fn devices_huge_bodies_and_device_outputs_are_refused_at_once() {
     refused(
         &o,
         &["huge-body.toml: camera.body.size_m[0]", "must be at most 1"],
+    );
+    assert!(!out.exists(), "refused before a recording exists");
+    // The pivot far away: the derived damping was inf, and a study stopped with exit 1
+    // ("controller: damping_n_m_s_rad[0] = inf"; found by the campaign, seed 4242).
+    let study_profile =
+        std::fs::read_to_string(root().join("profiles/report-tilt-first.toml")).unwrap();
+    assert!(study_profile.contains("pivot_offset_m = [0.1165, 0.052, 0.0]"));
+    let far = dir.path().join("far-pivot.toml");
+    std::fs::write(
+        &far,
+        study_profile.replace(
+            "pivot_offset_m = [0.1165, 0.052, 0.0]",
+            "pivot_offset_m = [1e308, 1e308, 1e308]",
+        ),
+    )
+    .unwrap();
+    let study = std::fs::read_to_string(seed("distance-alpha.toml")).unwrap();
+    assert!(
+        study.contains("../../profiles/report-tilt-first.toml"),
+        "{study}"
+    );
+    let exp = dir.path().join("far.toml");
+    std::fs::write(
+        &exp,
+        study.replace(
+            "../../profiles/report-tilt-first.toml",
+            far.to_str().unwrap(),
+        ),
+    )
+    .unwrap();
+    let o = gaze(&["run", exp.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    refused(
+        &o,
+        &[
+            "far-pivot.toml: camera.body.pivot_offset_m[0]",
+            "within ±1 m",
+        ],
     );
     assert!(!out.exists(), "refused before a recording exists");
 

@@ -339,3 +339,44 @@ fn usage_errors_exit_2() {
         assert!(stderr(&out).contains("--pace"), "{}", stderr(&out));
     }
 }
+
+/// `gaze info RUN.mcap | head`: a reader that stops reading ends gaze as it ends `cat`
+/// (SIGPIPE, nothing on stderr); it was a panic, "failed printing to stdout: Broken pipe".
+#[test]
+fn a_closed_stdout_ends_a_reading_command_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    let o = gaze(&[
+        "run",
+        &seed("single-feature-discrete.toml"),
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A pipe whose read end is closed before gaze starts, so that its first write fails.
+    let mut fds = [0; 2];
+    // SAFETY: pipe writes two descriptors into the array we own.
+    assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+    // SAFETY: both descriptors are fresh and ours; each is owned once.
+    let (read_end, write_end) = unsafe {
+        use std::os::fd::{FromRawFd, OwnedFd};
+        (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1]))
+    };
+    drop(read_end);
+    let o = Command::new(common::binary())
+        .args(["info", path.to_str().unwrap()])
+        .stdout(Stdio::from(write_end))
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {}",
+        o.status,
+        stderr(&o)
+    );
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+}

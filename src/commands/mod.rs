@@ -26,7 +26,7 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run an experiment file (the report's chapter-4 studies for now) and record it.
+    /// Run an experiment file (a rail run, or one of the report's chapter-4 studies) and record it.
     Run(run::Args),
     /// Analyse a rail run (VO error against the belt's ground truth, perception metrics,
     /// plots, tables), or an estimated trajectory file against a reference (as evo does).
@@ -44,6 +44,29 @@ pub enum Command {
     /// Move each joint of a powered rig a small step and back, and report what the
     /// encoders saw and which way each move should have gone.
     CheckRig(check_rig::Args),
+}
+
+impl Command {
+    /// Whether the command only reads and prints: a reader that closes its stdout early
+    /// (`gaze info RUN.mcap | head`) then ends it as it ends `cat` (SIGPIPE), not with a
+    /// panic inside `println!` ("failed printing to stdout: Broken pipe"). The commands
+    /// that drive a run or servos keep Rust's default (SIGPIPE ignored): they must get to
+    /// their safe stop and close their recording whatever happens to stdout.
+    pub fn only_reads(&self) -> bool {
+        matches!(
+            self,
+            Command::Analyze(_) | Command::Compare(_) | Command::Export(_) | Command::Info(_)
+        )
+    }
+}
+
+/// SIGPIPE back to the system's default (the process ends when its stdout is closed), for
+/// commands that [`Command::only_reads`].
+pub fn end_on_closed_stdout() {
+    // SAFETY: sets a signal's disposition to the default; no handler runs our code.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
 }
 
 /// What a command may know about the process it runs in.
@@ -91,27 +114,101 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     }
 }
 
+/// The exit code of a command ended at once by a second SIGINT or SIGTERM (a failure: it did
+/// not finish what it was doing).
+pub(crate) const SECOND_SIGNAL_EXIT: i32 = 1;
+
+/// SIGINT and SIGTERM, handled one way for every command that runs until stopped (`run` on
+/// hardware, `check-rig`, `emulate`): the first sets the returned flag, which the command
+/// answers in its own time (a hardware run: a safe stop at its next tick) and says on
+/// stderr (`first`); a second exits at once with [`SECOND_SIGNAL_EXIT`], after
+/// `on_second` has done what must come first (the emergency stop of the servos) and said
+/// what it did. The handlers only count (async-signal-safe); a watcher thread acts.
+pub(crate) fn stop_on_signals(
+    first: &'static str,
+    on_second: Box<dyn Fn() -> String + Send>,
+) -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use anyhow::Context as _;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let stop = Arc::new(AtomicBool::new(false));
+    let count = Arc::new(AtomicUsize::new(0));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let (stop, count) = (Arc::clone(&stop), Arc::clone(&count));
+        // SAFETY: the handler only does atomic stores and adds (lock-free here), which are
+        // async-signal-safe; it allocates nothing and takes no lock.
+        unsafe {
+            signal_hook::low_level::register(signal, move || {
+                count.fetch_add(1, Ordering::SeqCst);
+                stop.store(true, Ordering::SeqCst);
+            })
+        }
+        .with_context(|| format!("cannot install the handler for signal {signal}"))?;
+    }
+    std::thread::Builder::new()
+        .name("gaze-signals".to_string())
+        .spawn(move || {
+            let mut said = false;
+            loop {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                let n = count.load(Ordering::SeqCst);
+                if n >= 2 {
+                    let done = on_second();
+                    eprintln!("gaze: second signal: {done}; exiting at once");
+                    std::process::exit(SECOND_SIGNAL_EXIT);
+                }
+                if n == 1 && !said {
+                    eprintln!("gaze: {first} (a second Ctrl-C exits at once)");
+                    said = true;
+                }
+            }
+        })
+        .context("cannot start the signal watcher")?;
+    Ok(stop)
+}
+
 /// Starts the Dynamixel servos of `profile` at `port` (DynamixelRig::connect), with
-/// SIGINT and SIGTERM turned into a stop request the rig answers with a safe stop. A
-/// profile that does not match the bus is bad input (exit 2).
+/// SIGINT and SIGTERM turned into a stop request the rig answers with a safe stop, and a
+/// second signal into the emergency stop (sync writes on a second descriptor of the port,
+/// sent even while the loop waits for a reply) and an exit at once ([`stop_on_signals`]).
+/// Warns when the port's USB-serial adapter holds replies back (`latency_timer` > 1 ms).
+/// A profile that does not match the bus is bad input (exit 2).
 pub(crate) fn start_servos(
     bus: &crate::profile::ServoBus,
     port: &std::path::Path,
     profile: &crate::profile::RigProfile,
     initial_angles_rad: [f64; 2],
 ) -> anyhow::Result<crate::rig::hardware::DynamixelRig> {
-    use anyhow::Context as _;
-    use std::sync::Arc;
-    use std::sync::atomic::AtomicBool;
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .context("cannot install the signal handlers")?;
+    use crate::rig::hardware::{EmergencySlot, HardwareError};
+    let slot: EmergencySlot = Default::default();
+    let on_second = {
+        let slot = slot.clone();
+        Box::new(
+            move || match &*slot.lock().unwrap_or_else(|p| p.into_inner()) {
+                Some(stop) if stop.send() => {
+                    "the servos were sent the stop (belt goal velocity 0, torque off); a recording \
+                 keeps what reached the disk (gaze recover rebuilds its index)"
+                        .to_string()
+                }
+                Some(_) => "the stop could not be written to the port: switch the rig's power off"
+                    .to_string(),
+                None => "the servos had not been started: nothing moved".to_string(),
+            },
+        )
+    };
+    let stop = stop_on_signals("stop requested: stopping the servos", on_second)?;
+    match crate::rig::latency::check(std::path::Path::new(crate::rig::latency::SYS_ROOT), port) {
+        Ok(Some(warning)) => eprintln!("gaze: warning: {warning}"),
+        Ok(None) => {}
+        // Only a warning would have come of it: the run does not depend on it.
+        Err(e) => eprintln!("gaze: warning: {e}"),
     }
     let control = crate::rig::hardware::RunControl {
         clock: Box::new(crate::rig::hardware::RealClock::new()),
         stop,
+        emergency: Some(slot),
     };
+    eprintln!("gaze: starting the servos on {}", port.display());
     match crate::rig::hardware::DynamixelRig::connect(
         bus,
         port,
@@ -130,6 +227,8 @@ pub(crate) fn start_servos(
         Err(e) if e.is_configuration() => {
             Err(UsageError(format!("{}: {e}", port.display())).into())
         }
+        Err(e @ HardwareError::StopRequested { .. }) => Err(anyhow::Error::new(e)
+            .context(format!("{}: the servos were not started", port.display()))),
         Err(e) => {
             Err(anyhow::Error::new(e)
                 .context(format!("{}: cannot start the servos", port.display())))

@@ -245,6 +245,48 @@ pub struct Controller {
     last_sample: Sample,
 }
 
+/// The chain's geometry as a replayed recording's configuration carries it (a profile is
+/// checked when it is parsed): finite, with unit axes and a unit rotation. A rotation with a
+/// component of 1e308 made every setpoint NaN on replay (found by the campaign).
+fn check_geometry(pan_tilt: &PanTilt) -> Result<(), ControllerError> {
+    let zero = &pan_tilt.chain.base_from_camera_zero;
+    let q = zero.rotation.quaternion();
+    let unit = |norm: f64| (norm - 1.0).abs() <= 1e-9;
+    let numbers = zero.translation.vector.iter().chain(q.coords.iter()).chain(
+        pan_tilt
+            .chain
+            .joints
+            .iter()
+            .flat_map(|j| j.axis.iter().chain(j.point.iter())),
+    );
+    for &value in numbers {
+        if !value.is_finite() {
+            return Err(ControllerError::Parameter {
+                field: "pan_tilt.chain",
+                value,
+                reason: "the chain's transforms, axes and points must be finite",
+            });
+        }
+    }
+    if !unit(q.norm()) {
+        return Err(ControllerError::Parameter {
+            field: "pan_tilt.chain.base_from_camera_zero.rotation",
+            value: q.norm(),
+            reason: "must be a unit quaternion (its norm is the value)",
+        });
+    }
+    for joint in &pan_tilt.chain.joints {
+        if !unit(joint.axis.norm()) {
+            return Err(ControllerError::Parameter {
+                field: "pan_tilt.chain.joints.axis",
+                value: joint.axis.norm(),
+                reason: "must be a unit vector (its norm is the value)",
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Controller {
     /// Builds the controller for `pan_tilt` with the camera inertia `inertia_kg_m2` (about
     /// the camera axes through the joint centre).
@@ -313,6 +355,7 @@ impl Controller {
                 });
             }
         }
+        check_geometry(&pan_tilt)?;
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;
@@ -682,5 +725,32 @@ mod tests {
         assert!(
             Controller::new(cfg, tilt_first_pan_tilt(1.0), report_body().inertia_kg_m2()).is_err()
         );
+    }
+
+    /// A replayed configuration's chain with a rotation component of 1e308 (the campaign's
+    /// mutation) or a non-finite point is refused, naming the part; the shipped one is not.
+    #[test]
+    fn rejects_a_chain_that_is_not_rigid() {
+        let build = |pan_tilt: PanTilt| {
+            Controller::new(
+                config(Timing::Continuous),
+                pan_tilt,
+                report_body().inertia_kg_m2(),
+            )
+        };
+        assert!(build(tilt_first_pan_tilt(FRAC_PI_2)).is_ok());
+        let mut huge = tilt_first_pan_tilt(FRAC_PI_2);
+        let mut q = *huge.chain.base_from_camera_zero.rotation.quaternion();
+        q.coords[2] = 1e308;
+        huge.chain.base_from_camera_zero.rotation = nalgebra::Unit::new_unchecked(q);
+        let e = build(huge).err().expect("refused").to_string();
+        assert!(
+            e.contains("base_from_camera_zero.rotation") && e.contains("unit quaternion"),
+            "{e}"
+        );
+        let mut nan = tilt_first_pan_tilt(FRAC_PI_2);
+        nan.chain.joints[1].point.x = f64::NAN;
+        let e = build(nan).err().expect("refused").to_string();
+        assert!(e.contains("pan_tilt.chain") && e.contains("finite"), "{e}");
     }
 }
