@@ -143,7 +143,7 @@ fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
 #[test]
 fn a_paced_run_keeps_its_pace() {
     let dir = tempfile::tempdir().unwrap();
-    let experiment = short_rail(dir.path());
+    let experiment = common::short_rail(dir.path());
     let path = dir.path().join("paced.mcap");
     let o = gaze(&[
         "run",
@@ -157,37 +157,9 @@ fn a_paced_run_keeps_its_pace() {
     assert!(o.status.success(), "{}", stderr(&o));
     let stamps = stamps(&path, &["/gaze/state"]);
     assert!(stamps.len() > 100, "{} states", stamps.len());
-    let log0 = stamps[0].0;
-    // The wall time each message implies for run time 0 (its stamp minus its run time at
-    // 2×); a pacer holds every message to at least its due time, so each implies the start
-    // or later. The start is taken from the most punctual message of the first second: one
-    // of its hundred states is logged on time even on a loaded machine, whereas a reference
-    // message that happened to be late would make every later one look early.
-    let implied_s = |&(log, publish): &(u64, u64)| publish as f64 * 1e-9 - log as f64 * 1e-9 / 2.0;
-    let start_s = stamps
-        .iter()
-        .take_while(|&&(log, _)| log - log0 <= 1_000_000_000)
-        .map(implied_s)
-        .fold(f64::INFINITY, f64::min);
-    // How late each message was logged against its due wall time, s (negative: early).
-    let mut lag_s: Vec<f64> = stamps.iter().map(|m| implied_s(m) - start_s).collect();
-    lag_s.sort_by(f64::total_cmp);
-    let quantile = |q: f64| lag_s[((lag_s.len() - 1) as f64 * q) as usize];
-    let sim_s = (stamps.last().unwrap().0 - log0) as f64 * 1e-9;
-    eprintln!(
-        "{} states over {sim_s:.2} s simulated: lag min {:.4} s, p50 {:.4} s, p95 {:.4} s, max {:.4} s",
-        stamps.len(),
-        lag_s[0],
-        quantile(0.5),
-        quantile(0.95),
-        lag_s[lag_s.len() - 1]
-    );
-    // Never early: a pacer that does nothing writes the later messages seconds ahead.
-    assert!(lag_s[0] > -0.002, "a message {} s early", -lag_s[0]);
-    // Keeping up: half the messages within 50 ms of their time, 95 % within a quarter
-    // second (a loaded machine delays some; a pacer that sleeps too long delays all).
-    assert!(quantile(0.5) < 0.05, "median lag {} s", quantile(0.5));
-    assert!(quantile(0.95) < 0.25, "p95 lag {} s", quantile(0.95));
+    let lag = common::PaceLag::of(&stamps, 2.0);
+    lag.print("states");
+    lag.assert_kept();
 
     // Pacing changes when messages are written, never what they say.
     let unpaced = dir.path().join("unpaced.mcap");
@@ -200,22 +172,9 @@ fn a_paced_run_keeps_its_pace() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        payloads(&path) == payloads(&unpaced),
+        common::payloads(&path) == common::payloads(&unpaced),
         "paced and unpaced payloads differ"
     );
-}
-
-/// Every message's topic, log time and bytes, in log-time order.
-fn payloads(path: &std::path::Path) -> Vec<(String, u64, Vec<u8>)> {
-    let mut rec = Recording::open(path).unwrap();
-    let mut all = Vec::new();
-    rec.for_each(&[], 0..u64::MAX, &mut |m| {
-        all.push((m.channel.topic.clone(), m.header.log_time, m.data.to_vec()));
-        Ok(())
-    })
-    .unwrap();
-    all.sort();
-    all
 }
 
 /// A run in real time whose recorder cannot keep images (a 1 MB budget holds two of them,
@@ -224,7 +183,7 @@ fn payloads(path: &std::path::Path) -> Vec<(String, u64, Vec<u8>)> {
 #[test]
 fn dropped_images_are_exit_3_and_the_state_is_kept() {
     let dir = tempfile::tempdir().unwrap();
-    let experiment = short_rail(dir.path());
+    let experiment = common::short_rail(dir.path());
     let text = std::fs::read_to_string(&experiment).unwrap().replace(
         "state_rate_hz = 100.0",
         "state_rate_hz = 100.0\nimage_budget_mb = 1",
@@ -302,26 +261,6 @@ fn dropped_images_are_exit_3_and_the_state_is_kept() {
             .any(|e| e.message.kind == gaze::record::messages::EventKind::ImagesDropped),
         "an /events entry for the drops"
     );
-}
-
-/// The shipped rail experiment cut to a short stroke (about 7 s of simulated time), with
-/// the profile named by its absolute path so the file can live in `dir`.
-fn short_rail(dir: &std::path::Path) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(rail()).unwrap();
-    let profile = root().join("profiles/vi-sensor-rail.toml");
-    let text = text
-        .replace(
-            "profile = \"../profiles/vi-sensor-rail.toml\"",
-            &format!("profile = {:?}", profile.display().to_string()),
-        )
-        .replace("stroke_m = 2.0", "stroke_m = 0.2")
-        .replace("dwell_s = 2.0", "dwell_s = 0.5")
-        .replace("start_s = 1.0", "start_s = 0.5")
-        .replace("end_s = 1.0", "end_s = 0.5");
-    assert!(text.contains("stroke_m = 0.2") && text.contains(&*profile.to_string_lossy()));
-    let path = dir.join("short-rail.toml");
-    std::fs::write(&path, text).unwrap();
-    path
 }
 
 #[test]

@@ -17,6 +17,7 @@ use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
 use crate::experiment::recording::RailRecorder;
 use crate::plan;
 use crate::record::header::RunInfo;
+use crate::record::live::LiveServer;
 use crate::record::{Overflow, PublishClock, RecordError, RecorderOptions};
 use crate::rig::Rig;
 use crate::rig::hardware::LoopJitter;
@@ -67,12 +68,23 @@ pub struct Args {
     /// Replay a rail recording's gaze: feed its recorded features to a controller built
     /// from its recorded configuration and check that the recorded setpoints come out, bit
     /// for bit (exit 0), or print where they differ (exit 1).
-    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["experiment", "port", "repeat", "gaze"])]
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["experiment", "port", "repeat", "gaze", "live"])]
     pub replay: Option<PathBuf>,
     /// The ROS master for --ros [default: $ROS_MASTER_URI, else the profile's
     /// `ros.master_uri`, else http://127.0.0.1:11311].
     #[arg(long, value_name = "URI", requires = "ros")]
     pub ros_master: Option<String>,
+    /// Serve the run while it runs over the Foxglove WebSocket protocol (Foxglove: Open
+    /// connection → ws://ADDR:PORT), with the recording's channels [default: 127.0.0.1:8765].
+    /// An address other than loopback serves the run, unauthenticated, to every machine that
+    /// can reach this one. Simulated runs are best watched with --pace 1.
+    #[arg(
+        long,
+        value_name = "ADDR:PORT",
+        num_args = 0..=1,
+        default_missing_value = crate::record::live::DEFAULT_ADDR
+    )]
+    pub live: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -185,13 +197,18 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         &plan::compact_stamp(&info.start_wall_time),
     );
     plan::prepare_outputs(&paths, args.force).map_err(plan_error)?;
+    let live = start_live(&args)?;
     let scene = study.scene.generate(study.seed);
     let mut summaries = Vec::new();
     let mut reports = Vec::new();
     for (speed, path) in speeds.iter().zip(&paths) {
         let mut recorder = StudyRecorder::create(
             path,
-            recorder_options(args.pace, RecorderOptions::default().image_budget_bytes),
+            recorder_options(
+                args.pace,
+                RecorderOptions::default().image_budget_bytes,
+                live.as_ref(),
+            ),
             &study,
             *speed,
             &info,
@@ -220,9 +237,13 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         summaries.push(summary);
         reports.push(report);
     }
+    let live = stop_live(live);
     if args.json {
         let mut doc = document(args.experiment(), &study, &summaries);
         doc["recordings"] = json!(reports);
+        if let Some(live) = live {
+            doc["live"] = json!(live);
+        }
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         print_table(args.experiment(), &study, &summaries);
@@ -239,7 +260,11 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
 /// run ends with exit code 3), and each message carries the wall time it was logged at as
 /// its `publish_time`; an unpaced simulation runs ahead of real time and waits for the disk
 /// instead, since its clock is its own, and its file is the same for the same seed.
-fn recorder_options(pace: Option<f64>, image_budget_bytes: usize) -> RecorderOptions {
+fn recorder_options(
+    pace: Option<f64>,
+    image_budget_bytes: usize,
+    live: Option<&LiveServer>,
+) -> RecorderOptions {
     let (overflow, publish_clock) = match pace {
         Some(_) => (Overflow::DropImages, Some(wall_publish_clock())),
         None => (Overflow::Wait, None),
@@ -248,8 +273,44 @@ fn recorder_options(pace: Option<f64>, image_budget_bytes: usize) -> RecorderOpt
         overflow,
         publish_clock,
         image_budget_bytes,
+        live: live.map(LiveServer::view),
         ..RecorderOptions::default()
     }
+}
+
+/// `--live`: binds the address before anything moves or is recorded (an address in use is
+/// bad input, exit 2) and says where to connect.
+fn start_live(args: &Args) -> anyhow::Result<Option<LiveServer>> {
+    let Some(text) = &args.live else {
+        return Ok(None);
+    };
+    let addr: std::net::SocketAddr = text.parse().map_err(|_| {
+        UsageError(format!(
+            "--live {text}: not an address ADDR:PORT such as {} (give --live after the experiment file, or with an address)",
+            crate::record::live::DEFAULT_ADDR
+        ))
+    })?;
+    let server = LiveServer::start(addr, "gaze").map_err(|e| UsageError(e.to_string()))?;
+    let url = format!("ws://{}", server.addr());
+    eprintln!("gaze: live view on {url} (Foxglove: Open connection → {url})");
+    if !crate::record::live::is_loopback(&server.addr()) {
+        eprintln!(
+            "gaze: warning: the live view on {} is open to every machine that can reach this one: \
+             it serves the camera images, poses and servo states, unauthenticated and unencrypted",
+            server.addr()
+        );
+    }
+    Ok(Some(server))
+}
+
+/// Ends the live view after the last recording and says what it served.
+fn stop_live(server: Option<LiveServer>) -> Option<crate::record::live::LiveReport> {
+    let report = server?.stop();
+    eprintln!(
+        "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue",
+        report.clients, report.subscriptions, report.sent, report.dropped
+    );
+    Some(report)
 }
 
 /// Wall time in ns since the Unix epoch, read once and carried forward on the monotonic
@@ -307,6 +368,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     .map_err(plan_error)?;
     let paths: Vec<PathBuf> = runs.iter().map(|r| r.path.clone()).collect();
     plan::prepare_outputs(&paths, args.force).map_err(plan_error)?;
+    let live = start_live(&args)?;
     let mut results = Vec::new();
     let mut dropped_total = 0;
     let mut faults = 0;
@@ -316,7 +378,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         exp.seed = run.seed;
         let images = exp.recording.images && !args.no_images;
         let (summary, report, dropped, jitter) =
-            record_rail_run(ctx, &args, &exp, images, &run.path, &info)?;
+            record_rail_run(ctx, &args, &exp, images, &run.path, &info, live.as_ref())?;
         dropped_total += dropped;
         // Said with what the stop reached, in record_rail_run.
         if summary.fault.is_some() {
@@ -373,12 +435,16 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             print_rail(args.experiment(), &exp, &summary, dropped);
         }
     }
+    let live = stop_live(live);
     if args.json {
         let mut doc = if results.len() == 1 {
             results.remove(0)
         } else {
             json!({ "runs": results })
         };
+        if let Some(live) = live {
+            doc["live"] = json!(live);
+        }
         doc["experiment"] = json!(args.experiment().display().to_string());
         doc["name"] = json!(base.name);
         println!("{}", serde_json::to_string_pretty(&doc)?);
@@ -477,6 +543,7 @@ fn record_rail_run(
     images: bool,
     path: &Path,
     info: &RunInfo,
+    live_view: Option<&LiveServer>,
 ) -> anyhow::Result<(
     crate::experiment::summary::RailSummary,
     crate::record::RecorderReport,
@@ -496,6 +563,7 @@ fn record_rail_run(
     let options = recorder_options(
         args.pace.or(args.port.as_ref().map(|_| 1.0)),
         exp.recording.image_budget_bytes,
+        live_view,
     );
     let live_images = live.is_some() && exp.profile.ros.images;
     let mut recorder = RailRecorder::create_for(

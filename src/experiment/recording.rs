@@ -154,6 +154,11 @@ impl RailRecorder {
         self.recorder.images_dropped()
     }
 
+    /// Channels of the recording (what a live client can subscribe to).
+    pub fn channel_count(&self) -> usize {
+        self.recorder.channel_count()
+    }
+
     pub fn finish(self) -> Result<RecorderReport, RecordError> {
         self.recorder.finish()
     }

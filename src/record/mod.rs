@@ -11,6 +11,8 @@
 //! - [`reader`] is the [`Recording`]: typed iteration by topic and time range through the
 //!   chunk index, and a linear scan of every complete chunk when the file has no summary
 //!   (crash, truncation). [`recover`](reader::recover) rewrites such a file with an index.
+//! - [`live`] serves what the recorder logs, as it logs it, over the Foxglove WebSocket
+//!   protocol (`gaze run --live`), never holding the loop or the file back.
 //!
 //! Invariants: log times are nanoseconds since the start of the run (the run's clock, never
 //! the wall clock); a file is created with `create_new`, so an earlier recording is never
@@ -18,6 +20,7 @@
 
 pub mod framing;
 pub mod header;
+pub mod live;
 pub mod messages;
 pub mod reader;
 pub mod synthetic;
@@ -128,6 +131,8 @@ pub enum RecordError {
     Encode { topic: String, reason: String },
     #[error("{path}: the writer thread stopped: {reason}")]
     WriterStopped { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Live(#[from] live::LiveError),
 }
 
 impl RecordError {

@@ -68,6 +68,8 @@ pub struct RecorderOptions {
     pub overflow: Overflow,
     /// Where `publish_time` comes from; `None`: it equals `log_time`.
     pub publish_clock: Option<PublishClock>,
+    /// The live view every message also goes to (`gaze run --live`, [`super::live`]).
+    pub live: Option<super::live::LiveView>,
 }
 
 /// A wall clock for `publish_time`: ns since the Unix epoch.
@@ -115,6 +117,7 @@ impl Default for RecorderOptions {
             idle_flush: Duration::from_millis(250),
             overflow: Overflow::DropImages,
             publish_clock: None,
+            live: None,
         }
     }
 }
@@ -186,6 +189,8 @@ pub struct RecorderBuilder {
     topics: Vec<(String, Family)>,
     options: RecorderOptions,
     events: Channel<Event>,
+    /// The live view's copies of the channels, in the same order.
+    live: Option<super::live::LiveChannels>,
 }
 
 impl RecorderBuilder {
@@ -198,6 +203,7 @@ impl RecorderBuilder {
             grouper: ChunkGrouper::new(&options),
             schema_ids: Vec::new(),
             topics: Vec::new(),
+            live: options.live.as_ref().map(super::live::LiveView::channels),
             options,
             events: Channel {
                 id: 0,
@@ -243,6 +249,10 @@ impl RecorderBuilder {
         let id = u16::try_from(self.topics.len() + 1)
             .map_err(|_| mcap_error(&self.path, mcap::McapError::TooManyChannels))?;
         let metadata = BTreeMap::from([(FAMILY_KEY.to_string(), family.as_str().to_string())]);
+        if let Some(live) = &mut self.live {
+            let (schema, _) = &self.schema_ids[usize::from(schema_id) - 1];
+            live.add(topic, schema, T::ENCODING, metadata.clone())?;
+        }
         self.grouper.define_channel(mcap::records::Channel {
             id,
             schema_id,
@@ -350,6 +360,7 @@ impl RecorderBuilder {
             image_bytes,
             overflow: self.options.overflow,
             publish_clock: self.options.publish_clock.clone(),
+            live: self.live,
             image_budget_bytes: self.options.image_budget_bytes,
             flush_interval_ns: self.options.flush_interval_ns,
             sequences: vec![0; self.topics.len()],
@@ -431,6 +442,7 @@ pub struct Recorder {
     image_bytes: Arc<Budget>,
     overflow: Overflow,
     publish_clock: Option<PublishClock>,
+    live: Option<super::live::LiveChannels>,
     image_budget_bytes: usize,
     flush_interval_ns: u64,
     sequences: Vec<u32>,
@@ -512,6 +524,11 @@ impl Recorder {
         self.images_dropped
     }
 
+    /// Channels of the recording (also those without messages yet).
+    pub fn channel_count(&self) -> usize {
+        self.topics.len()
+    }
+
     fn log_encoded(
         &mut self,
         index: usize,
@@ -520,6 +537,10 @@ impl Recorder {
         stamp_ns: u64,
         data: Vec<u8>,
     ) -> Result<bool, RecordError> {
+        // The live view sees what the loop logs, also an image the disk has no room for.
+        if let Some(live) = &self.live {
+            live.offer(index, stamp_ns, &data);
+        }
         let sequence = self.sequences[index];
         self.sequences[index] = sequence.wrapping_add(1);
         let budget_bytes = match family {

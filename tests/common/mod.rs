@@ -337,3 +337,102 @@ pub fn short_rail_recording(dir: &Path) -> PathBuf {
     assert!(o.status.success(), "{}", stderr(&o));
     path
 }
+
+/// Every message's topic, log time and bytes, in log-time order.
+pub fn payloads(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let mut rec = gaze::record::Recording::open(path).unwrap();
+    let mut all = Vec::new();
+    rec.for_each(&[], 0..u64::MAX, &mut |m| {
+        all.push((m.channel.topic.clone(), m.header.log_time, m.data.to_vec()));
+        Ok(())
+    })
+    .unwrap();
+    all.sort();
+    all
+}
+
+/// How late a paced run logged its messages, from their `(log_time, publish_time)` stamps
+/// ([`stamps`]) at `factor` × real time, sorted, s (negative: early).
+pub struct PaceLag {
+    pub sorted_s: Vec<f64>,
+    pub sim_s: f64,
+}
+
+impl PaceLag {
+    /// The wall time each message implies for run time 0 is its stamp minus its run time at
+    /// `factor`; a pacer holds every message to at least its due time, so each implies the
+    /// start or later. The start is taken from the most punctual message of the first
+    /// second: one of its hundred states is logged on time even on a loaded machine,
+    /// whereas a reference message that happened to be late would make every later one
+    /// look early.
+    pub fn of(stamps: &[(u64, u64)], factor: f64) -> PaceLag {
+        let log0 = stamps[0].0;
+        let implied_s =
+            |&(log, publish): &(u64, u64)| publish as f64 * 1e-9 - log as f64 * 1e-9 / factor;
+        let start_s = stamps
+            .iter()
+            .take_while(|&&(log, _)| log - log0 <= 1_000_000_000)
+            .map(implied_s)
+            .fold(f64::INFINITY, f64::min);
+        let mut sorted_s: Vec<f64> = stamps.iter().map(|m| implied_s(m) - start_s).collect();
+        sorted_s.sort_by(f64::total_cmp);
+        PaceLag {
+            sorted_s,
+            sim_s: (stamps.last().unwrap().0 - log0) as f64 * 1e-9,
+        }
+    }
+
+    pub fn quantile(&self, q: f64) -> f64 {
+        self.sorted_s[((self.sorted_s.len() - 1) as f64 * q) as usize]
+    }
+
+    /// Never early: a pacer that does nothing writes the later messages seconds ahead.
+    /// Keeping up: half the messages within 50 ms of their time, 95 % within a quarter
+    /// second (a loaded machine delays some; a pacer that sleeps too long delays all).
+    pub fn assert_kept(&self) {
+        let early_s = -self.sorted_s[0];
+        assert!(early_s < 0.002, "a message {early_s} s early");
+        assert!(
+            self.quantile(0.5) < 0.05,
+            "median lag {} s",
+            self.quantile(0.5)
+        );
+        assert!(
+            self.quantile(0.95) < 0.25,
+            "p95 lag {} s",
+            self.quantile(0.95)
+        );
+    }
+
+    pub fn print(&self, what: &str) {
+        eprintln!(
+            "{} {what} over {:.2} s simulated: lag min {:.4} s, p50 {:.4} s, p95 {:.4} s, max {:.4} s",
+            self.sorted_s.len(),
+            self.sim_s,
+            self.sorted_s[0],
+            self.quantile(0.5),
+            self.quantile(0.95),
+            self.sorted_s[self.sorted_s.len() - 1]
+        );
+    }
+}
+
+/// The shipped rail experiment cut to a short stroke (about 7 s of simulated time), with
+/// the profile named by its absolute path so the file can live in `dir`.
+pub fn short_rail(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("experiments/rail.toml")).unwrap();
+    let profile = root().join("profiles/vi-sensor-rail.toml");
+    let text = text
+        .replace(
+            "profile = \"../profiles/vi-sensor-rail.toml\"",
+            &format!("profile = {:?}", profile.display().to_string()),
+        )
+        .replace("stroke_m = 2.0", "stroke_m = 0.2")
+        .replace("dwell_s = 2.0", "dwell_s = 0.5")
+        .replace("start_s = 1.0", "start_s = 0.5")
+        .replace("end_s = 1.0", "end_s = 0.5");
+    assert!(text.contains("stroke_m = 0.2") && text.contains(&*profile.to_string_lossy()));
+    let path = dir.join("short-rail.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}

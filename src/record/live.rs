@@ -1,0 +1,431 @@
+//! The live view: a run's channels served over the Foxglove WebSocket protocol while it runs
+//! (`gaze run --live`), by the `foxglove` crate's server (subprotocol `foxglove.sdk.v1`).
+//!
+//! The recorder hands every message it logs to the [`LiveView`] as well: the same channel,
+//! schema, log time and payload bytes as in the file. For a channel that no client has
+//! subscribed to that costs one atomic load. Otherwise the payload is copied into a bounded
+//! queue ([`LIVE_QUEUE_MESSAGES`]) without waiting: when the queue is full the message is
+//! dropped for the live view and counted. A thread (`gaze-live`) takes the queue and logs each
+//! message to the server, which fans it out to the subscribed clients, each through its own
+//! outbox of [`CLIENT_BACKLOG_MESSAGES`]: a client that reads slower than the run loses its
+//! oldest messages there. (The foxglove crate drops those and does not report how many, so
+//! the count we keep is of our queue; what a client got, it can tell itself.) Neither the
+//! loop nor the recorder ever waits for the live view, and the file never loses anything
+//! because of it.
+//!
+//! Stamps: a message's log time is the run's clock (ns since its start), as in the file.
+//! Addresses: the default is loopback; any other is bound only when given explicitly.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, SyncSender, TrySendError};
+use std::thread::JoinHandle;
+
+use foxglove::websocket::{ChannelView, Client, ServerListener};
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+
+use super::messages::SchemaDef;
+
+/// The address `--live` without a value serves on.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+
+/// Messages our queue holds between the loop and the server before it drops (a few frames'
+/// worth of everything at the rates of DESIGN.md §5).
+pub const LIVE_QUEUE_MESSAGES: usize = 512;
+
+/// Each client's outbox in the server, messages: with images subscribed, about 90 MB at
+/// 752 × 480 — the memory a client that stopped reading can hold up.
+pub const CLIENT_BACKLOG_MESSAGES: usize = 256;
+
+/// How long the end of a run waits for the server to close its connections.
+const SHUTDOWN_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("live view: cannot listen on {addr}: {reason}")]
+    Bind { addr: SocketAddr, reason: String },
+    #[error("live view: topic {topic}: cannot serve the channel: {reason}")]
+    Channel { topic: String, reason: String },
+    #[error("live view: cannot start its thread: {0}")]
+    Thread(std::io::Error),
+}
+
+/// One message on its way to the server.
+struct Item {
+    channel: Arc<RawChannel>,
+    log_time_ns: u64,
+    data: Vec<u8>,
+}
+
+/// Counters shared by the loop's side, the live thread and the server's listener.
+#[derive(Debug, Default)]
+struct Stats {
+    /// Messages handed to the server.
+    sent: AtomicU64,
+    /// Messages our queue had no room for.
+    dropped: AtomicU64,
+    clients: AtomicU64,
+    subscriptions: AtomicU64,
+}
+
+/// What the live view did over its lifetime.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LiveReport {
+    pub addr: String,
+    /// Clients that connected.
+    pub clients: u64,
+    /// Subscriptions they made (one per client and channel).
+    pub subscriptions: u64,
+    /// Messages handed to the server for the subscribed clients.
+    pub sent: u64,
+    /// Messages the live view dropped because its queue was full.
+    pub dropped: u64,
+}
+
+/// Counts clients and subscriptions (the server calls it from its own threads).
+struct Listener(Arc<Stats>);
+
+impl ServerListener for Listener {
+    fn on_client_connect(&self) {
+        self.0.clients.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn on_subscribe(&self, _client: Client, _channel: ChannelView) {
+        self.0.subscriptions.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The running server and its thread; [`LiveServer::stop`] ends both.
+pub struct LiveServer {
+    view: LiveView,
+    handle: Option<foxglove::WebSocketServerHandle>,
+    thread: Option<JoinHandle<()>>,
+    addr: SocketAddr,
+}
+
+/// The recorder's handle on the live view (cheap to clone).
+#[derive(Clone)]
+pub struct LiveView {
+    context: Arc<Context>,
+    tx: SyncSender<Item>,
+    stats: Arc<Stats>,
+}
+
+impl std::fmt::Debug for LiveView {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LiveView")
+    }
+}
+
+/// Whether `addr` is one only this machine can reach.
+pub fn is_loopback(addr: &SocketAddr) -> bool {
+    addr.ip().is_loopback()
+}
+
+impl LiveServer {
+    /// Binds `addr` (port 0: any free port) and starts serving. Must not be called from
+    /// inside an async runtime (the server brings its own).
+    pub fn start(addr: SocketAddr, name: &str) -> Result<LiveServer, LiveError> {
+        let context = Context::new();
+        let stats = Arc::new(Stats::default());
+        let host = match addr {
+            SocketAddr::V4(a) => a.ip().to_string(),
+            SocketAddr::V6(a) => format!("[{}]", a.ip()),
+        };
+        let handle = WebSocketServer::new()
+            .name(name)
+            .bind(host, addr.port())
+            .context(&context)
+            .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
+            .listener(Arc::new(Listener(Arc::clone(&stats))))
+            .start_blocking()
+            .map_err(|e| LiveError::Bind {
+                addr,
+                reason: match e {
+                    foxglove::FoxgloveError::Bind(io) => io.to_string(),
+                    other => other.to_string(),
+                },
+            })?;
+        let addr = SocketAddr::new(addr.ip(), handle.port());
+        let (tx, rx) = mpsc::sync_channel(LIVE_QUEUE_MESSAGES);
+        let thread_stats = Arc::clone(&stats);
+        let thread = std::thread::Builder::new()
+            .name("gaze-live".into())
+            .spawn(move || forward(rx, &thread_stats))
+            .map_err(LiveError::Thread)?;
+        Ok(LiveServer {
+            view: LiveView { context, tx, stats },
+            handle: Some(handle),
+            thread: Some(thread),
+            addr,
+        })
+    }
+
+    /// The address served (with the port the system chose for port 0).
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    pub fn view(&self) -> LiveView {
+        self.view.clone()
+    }
+
+    /// Subscriptions the clients have made so far (one per client and channel).
+    pub fn subscriptions(&self) -> u64 {
+        self.view.stats.subscriptions.load(Ordering::Relaxed)
+    }
+
+    /// Connected clients now.
+    pub fn client_count(&self) -> usize {
+        self.handle.as_ref().map_or(0, |h| h.client_count())
+    }
+
+    /// Stops the server once every [`LiveView`] handed out is gone (the recordings are
+    /// finished), and says what it did.
+    pub fn stop(mut self) -> LiveReport {
+        let report = self.report();
+        self.shut_down();
+        report
+    }
+
+    fn report(&self) -> LiveReport {
+        let stats = &self.view.stats;
+        LiveReport {
+            addr: self.addr.to_string(),
+            clients: stats.clients.load(Ordering::Relaxed),
+            subscriptions: stats.subscriptions.load(Ordering::Relaxed),
+            sent: stats.sent.load(Ordering::Relaxed),
+            dropped: stats.dropped.load(Ordering::Relaxed),
+        }
+    }
+
+    fn shut_down(&mut self) {
+        // The thread ends when the last sender is gone: ours here, the recorders' before.
+        let (tx, _) = mpsc::sync_channel(0);
+        drop(std::mem::replace(&mut self.view.tx, tx));
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+        if let Some(handle) = self.handle.take() {
+            // The server closes each connection; a client that stopped reading never takes
+            // its close frame, and its task would hold the run's exit for as long as it
+            // hangs. Wait a little for the others, then leave it to end with the process.
+            let shutdown = handle.stop();
+            let (done, waited) = mpsc::channel();
+            let waiter = std::thread::Builder::new()
+                .name("gaze-live-stop".into())
+                .spawn(move || {
+                    shutdown.wait_blocking();
+                    let _ = done.send(());
+                });
+            if let Ok(waiter) = waiter
+                && waited.recv_timeout(SHUTDOWN_WAIT).is_ok()
+            {
+                let _ = waiter.join();
+            }
+        }
+    }
+}
+
+impl Drop for LiveServer {
+    fn drop(&mut self) {
+        self.shut_down();
+    }
+}
+
+/// The live thread: each queued message to the server, in order.
+fn forward(items: impl IntoIterator<Item = Item>, stats: &Stats) {
+    for item in items {
+        item.channel.log_with_meta(
+            &item.data,
+            PartialMetadata {
+                log_time: Some(item.log_time_ns),
+            },
+        );
+        stats.sent.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The live side of one recording's channels, in the recording's channel order.
+pub struct LiveChannels {
+    view: LiveView,
+    channels: Vec<Arc<RawChannel>>,
+}
+
+impl LiveView {
+    /// An empty set of channels for a recording about to start.
+    pub fn channels(&self) -> LiveChannels {
+        LiveChannels {
+            view: self.clone(),
+            channels: Vec::new(),
+        }
+    }
+}
+
+impl LiveChannels {
+    /// Serves the recording's next channel (they are added in the recording's order).
+    pub fn add(
+        &mut self,
+        topic: &str,
+        schema: &SchemaDef,
+        message_encoding: &str,
+        metadata: std::collections::BTreeMap<String, String>,
+    ) -> Result<(), LiveError> {
+        let channel = ChannelBuilder::new(topic)
+            .context(&self.view.context)
+            .message_encoding(message_encoding)
+            .schema(Schema::new(
+                schema.name.clone(),
+                schema.encoding,
+                schema.data.clone(),
+            ))
+            .metadata(metadata)
+            .build_raw()
+            .map_err(|e| LiveError::Channel {
+                topic: topic.to_string(),
+                reason: e.to_string(),
+            })?;
+        self.channels.push(channel);
+        Ok(())
+    }
+
+    /// Offers the message the recording's channel `index` logs; never waits.
+    pub fn offer(&self, index: usize, log_time_ns: u64, data: &[u8]) {
+        let Some(channel) = self.channels.get(index) else {
+            return;
+        };
+        if !channel.has_sinks() {
+            return;
+        }
+        let item = Item {
+            channel: Arc::clone(channel),
+            log_time_ns,
+            data: data.to_vec(),
+        };
+        match self.view.tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                self.view.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            // The server stopped first (it never does before the recordings end).
+            Err(TrySendError::Disconnected(_)) => {}
+        }
+    }
+}
+
+impl Drop for LiveChannels {
+    /// The recording is over: its channels are withdrawn from the clients, so that the next
+    /// recording of a `--repeat` set advertises its own.
+    fn drop(&mut self) {
+        for channel in &self.channels {
+            channel.close();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Mutex;
+
+    use super::*;
+
+    fn schema() -> SchemaDef {
+        SchemaDef {
+            name: "Test".into(),
+            encoding: "jsonschema",
+            data: br#"{"type":"object"}"#.to_vec(),
+        }
+    }
+
+    #[test]
+    fn a_channel_nobody_subscribed_to_costs_nothing_and_drops_nothing() {
+        let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), "test").unwrap();
+        assert_ne!(server.addr().port(), 0);
+        let mut channels = server.view().channels();
+        channels
+            .add("/t", &schema(), "json", Default::default())
+            .unwrap();
+        for i in 0..10_000 {
+            channels.offer(0, i, b"{}");
+        }
+        // Out-of-range indexes (a channel added after the live view was) are ignored.
+        channels.offer(7, 0, b"{}");
+        drop(channels);
+        let report = server.stop();
+        assert_eq!((report.sent, report.dropped, report.clients), (0, 0, 0));
+    }
+
+    #[test]
+    fn an_address_in_use_is_an_error_naming_it() {
+        let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = taken.local_addr().unwrap();
+        let Err(e) = LiveServer::start(addr, "test") else {
+            panic!("bound {addr} twice");
+        };
+        let text = e.to_string();
+        assert!(text.contains(&addr.to_string()), "{text}");
+        assert!(matches!(e, LiveError::Bind { .. }), "{e:?}");
+    }
+
+    #[test]
+    fn loopback_is_told_apart() {
+        assert!(is_loopback(&"127.0.0.1:8765".parse().unwrap()));
+        assert!(is_loopback(&"[::1]:8765".parse().unwrap()));
+        assert!(!is_loopback(&"0.0.0.0:8765".parse().unwrap()));
+        assert!(!is_loopback(&"192.168.1.2:8765".parse().unwrap()));
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts() {
+        let (tx, rx) = mpsc::sync_channel(2);
+        let stats = Arc::new(Stats::default());
+        let context = Context::new();
+        let view = LiveView {
+            context: Arc::clone(&context),
+            tx,
+            stats: Arc::clone(&stats),
+        };
+        let mut channels = view.channels();
+        channels
+            .add("/t", &schema(), "json", Default::default())
+            .unwrap();
+        // A sink that subscribes to everything makes the channel wanted.
+        let sink = Arc::new(CountingSink::default());
+        context.add_sink(sink.clone());
+        for i in 0..5 {
+            channels.offer(0, i, b"{}");
+        }
+        // Nobody takes the queue: two fit, three are dropped.
+        assert_eq!(stats.dropped.load(Ordering::Relaxed), 3);
+        forward(rx.try_iter(), &stats);
+        assert_eq!(stats.sent.load(Ordering::Relaxed), 2);
+        assert_eq!(
+            *sink.log_times.lock().unwrap(),
+            vec![0, 1],
+            "the queued messages reach the sink in order with their log times"
+        );
+    }
+
+    #[derive(Default)]
+    struct CountingSink {
+        id: std::sync::OnceLock<foxglove::SinkId>,
+        log_times: Mutex<Vec<u64>>,
+    }
+
+    impl foxglove::Sink for CountingSink {
+        fn id(&self) -> foxglove::SinkId {
+            *self.id.get_or_init(foxglove::SinkId::next)
+        }
+
+        fn log(
+            &self,
+            _channel: &RawChannel,
+            _msg: &[u8],
+            metadata: &foxglove::Metadata,
+        ) -> Result<(), foxglove::FoxgloveError> {
+            self.log_times.lock().unwrap().push(metadata.log_time);
+            Ok(())
+        }
+    }
+}
