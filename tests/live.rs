@@ -288,6 +288,70 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
     assert!(with_live == without, "the payloads differ with --live");
 }
 
+/// Foxglove Studio 1.48.0 itself connects to a live run ("Open connection" → Foxglove
+/// WebSocket, through the relay that lets its `foxglove.websocket.v1` in) and shows it as
+/// it shows a file: no problem, start time, every channel the run records. With the layout,
+/// a screenshot for a person to look at (`GAZE_KEEP_SCREENSHOTS=DIR` keeps it).
+#[test]
+fn foxglove_studio_watches_a_run_live() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = common::short_rail(dir.path());
+    let plain = dir.path().join("plain.mcap");
+    let o = common::gaze(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info = common::gaze(&["info", plain.to_str().unwrap(), "--json"]);
+    let topics = dir.path().join("topics.json");
+    std::fs::write(&topics, &info.stdout).unwrap();
+    let rail = rail();
+    let path = dir.path().join("live.mcap");
+    let run = start_live(
+        dir.path(),
+        &[
+            rail.to_str().unwrap(),
+            "--pace",
+            "1",
+            "--out",
+            path.to_str().unwrap(),
+        ],
+    );
+    let screenshot = match std::env::var_os("GAZE_KEEP_SCREENSHOTS") {
+        Some(keep) => PathBuf::from(keep).join("studio-live.png"),
+        None => dir.path().join("studio-live.png"),
+    };
+    let o = Command::new("node")
+        .arg(root().join("scripts/foxglove/studio-check.mjs"))
+        .arg(format!("ws://127.0.0.1:{}", run.port))
+        .args(["--json", "--settle", "4", "--timeout", "120"])
+        .arg("--expect-topics")
+        .arg(&topics)
+        .arg("--layout")
+        .arg(root().join("foxglove/gaze-rail.json"))
+        .arg("--screenshot")
+        .arg(&screenshot)
+        .output()
+        .expect("node runs scripts/foxglove/studio-check.mjs (scripts/foxglove-packages.sh)");
+    drop(run);
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "studio-check: {report:#}\n{}",
+        stderr(&o)
+    );
+    assert_eq!(report["problems"], Value::Array(vec![]), "{report:#}");
+    eprintln!(
+        "Studio live: start {}, {} topics, screenshot {}",
+        report["startTime"],
+        report["topics"].as_array().map_or(0, Vec::len),
+        screenshot.display()
+    );
+}
+
 /// The hardware path: a run on the emulated servos serves their status live.
 #[test]
 fn a_hardware_run_serves_the_servos_live() {

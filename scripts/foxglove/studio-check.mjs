@@ -18,6 +18,11 @@
 // else 1 with the reasons; 2 on usage or set-up errors (Studio's UI did not appear, ...).
 //
 // --serve keeps the server up (and prints the URL) for a person's own browser instead.
+//
+// Given ws://HOST:PORT in place of a file, it opens a live connection instead (`gaze run
+// --live`): "Open connection → Foxglove WebSocket", the deep link
+// index.html?ds=foxglove-websocket&ds.url=ws://HOST:PORT, and reports the same sidebar
+// (--expect-topics then takes the topics from a file; --gaze is for files only).
 import { execFileSync } from "node:child_process";
 import fs from "node:fs";
 import http from "node:http";
@@ -122,9 +127,12 @@ const log = (msg) => {
 };
 
 // ---------------------------------------------------------------- inputs
-const file = path.resolve(args.file);
-if (!fs.existsSync(file) || !fs.statSync(file).isFile()) fail(`no such file: ${file}`);
-if (path.extname(file) !== ".mcap") fail(`${file}: Studio's remote-file source needs a name ending in .mcap`);
+// A live connection (ws://…) or a file.
+const liveUrl = /^wss?:\/\//.test(args.file) ? args.file : undefined;
+const file = liveUrl ? undefined : path.resolve(args.file);
+if (liveUrl && args.gaze) fail("--gaze reads a file's topics; with a live connection give --expect-topics");
+if (file && (!fs.existsSync(file) || !fs.statSync(file).isFile())) fail(`no such file: ${file}`);
+if (file && path.extname(file) !== ".mcap") fail(`${file}: Studio's remote-file source needs a name ending in .mcap`);
 
 let layout;
 let layoutName;
@@ -180,7 +188,7 @@ const MIME = {
   ".css": "text/css; charset=utf-8",
   ".mcap": "application/octet-stream",
 };
-const dataName = encodeURIComponent(path.basename(file));
+const dataName = file ? encodeURIComponent(path.basename(file)) : undefined;
 const httpStats = { requests: 0, rangeRequests: 0, fullRequests: 0, dataBytes: 0, notFound: [] };
 const layoutId = "gaze-check-layout";
 
@@ -196,7 +204,7 @@ function routes(urlPath) {
     if (name.includes("/") || name.includes("\\") || name.startsWith(".")) return undefined;
     return path.join(studioAssets, name);
   }
-  if (urlPath === `/data/${dataName}`) return file;
+  if (file && urlPath === `/data/${dataName}`) return file;
   return undefined;
 }
 
@@ -426,10 +434,12 @@ async function main() {
   const port = server.address().port;
   const base = `http://127.0.0.1:${port}`;
   const dataUrl = `${base}/data/${dataName}`;
-  const query = new URLSearchParams({ ds: "remote-file", "ds.url": dataUrl });
+  const query = liveUrl
+    ? new URLSearchParams({ ds: "foxglove-websocket", "ds.url": liveUrl })
+    : new URLSearchParams({ ds: "remote-file", "ds.url": dataUrl });
   if (layout) query.set("layoutId", layoutId);
   const pageUrl = `${base}/index.html?${query}`;
-  log(`serving Studio ${versionOf("@foxglove/studio-base")} and ${file} at ${base}`);
+  log(`serving Studio ${versionOf("@foxglove/studio-base")} at ${base}, for ${liveUrl ?? file}`);
 
   if (args.serve) {
     process.stdout.write(`${pageUrl}\n`);
@@ -584,7 +594,11 @@ async function main() {
   if (uiUp) {
     for (const p of problems) reasons.push(`Studio lists a problem: ${p}`);
     if (snap.errorShown) reasons.push('the Topics tab says "An error occurred" (the player failed)');
-    for (const [name, f] of [["start time", snap.start], ["end time", snap.end], ["duration", snap.duration]]) {
+    // A live connection has no end (Studio shows no end time field for it).
+    const times = liveUrl
+      ? [["start time", snap.start], ["duration", snap.duration]]
+      : [["start time", snap.start], ["end time", snap.end], ["duration", snap.duration]];
+    for (const [name, f] of times) {
       if (!shown(f)) reasons.push(`Studio shows no ${name} (${f.present ? JSON.stringify(f.value) : "field missing"})`);
     }
     if (topics.length === 0) reasons.push("Studio lists no topics");
@@ -597,7 +611,8 @@ async function main() {
   }
   const ok = uiUp && reasons.length === 0;
   const result = {
-    file,
+    file: file ?? liveUrl,
+    live: liveUrl !== undefined,
     ok,
     reasons,
     studio: versionOf("@foxglove/studio-base"),
@@ -625,7 +640,7 @@ async function main() {
     process.stdout.write(`${toJson(result)}\n`);
   } else {
     const out = [];
-    out.push(`${file} in Foxglove Studio ${result.studio} (${result.chromium})`);
+    out.push(`${file ?? liveUrl} in Foxglove Studio ${result.studio} (${result.chromium})`);
     out.push(`  source:     ${result.source ?? "-"}`);
     out.push(`  start time: ${result.startTime ?? "-"}`);
     out.push(`  end time:   ${result.endTime ?? "-"}`);

@@ -13,12 +13,18 @@
 //! loop nor the recorder ever waits for the live view, and the file never loses anything
 //! because of it.
 //!
+//! The address given is the relay's ([`compat`]), which hands each connection to the
+//! server and lets the open-source viewers in (they offer the subprotocol under its older
+//! name, `foxglove.websocket.v1`, which the crate's server refuses).
+//!
 //! Stamps: a message's log time is the run's clock (ns since its start), as in the file.
 //! Addresses: the default is loopback; any other is bound only when given explicitly.
 
-use std::net::SocketAddr;
+mod compat;
+
+use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 
@@ -101,6 +107,8 @@ pub struct LiveServer {
     view: LiveView,
     handle: Option<foxglove::WebSocketServerHandle>,
     thread: Option<JoinHandle<()>>,
+    /// The relay's accepting thread and its stop flag.
+    acceptor: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
     addr: SocketAddr,
 }
 
@@ -127,27 +135,35 @@ impl LiveServer {
     /// Binds `addr` (port 0: any free port) and starts serving. Must not be called from
     /// inside an async runtime (the server brings its own).
     pub fn start(addr: SocketAddr, name: &str) -> Result<LiveServer, LiveError> {
+        let bind_error = |reason: String| LiveError::Bind { addr, reason };
+        // The address given is ours (compat: the relay); the crate's server listens on a
+        // loopback port of its own behind it.
+        let listener = TcpListener::bind(addr).map_err(|e| bind_error(e.to_string()))?;
+        let addr = listener
+            .local_addr()
+            .map_err(|e| bind_error(e.to_string()))?;
         let context = Context::new();
         let stats = Arc::new(Stats::default());
-        let host = match addr {
-            SocketAddr::V4(a) => a.ip().to_string(),
-            SocketAddr::V6(a) => format!("[{}]", a.ip()),
-        };
         let handle = WebSocketServer::new()
             .name(name)
-            .bind(host, addr.port())
+            .bind("127.0.0.1", 0)
             .context(&context)
             .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
             .listener(Arc::new(Listener(Arc::clone(&stats))))
             .start_blocking()
-            .map_err(|e| LiveError::Bind {
-                addr,
-                reason: match e {
-                    foxglove::FoxgloveError::Bind(io) => io.to_string(),
+            .map_err(|e| {
+                bind_error(match e {
+                    foxglove::FoxgloveError::Bind(io) => format!("the server behind it: {io}"),
                     other => other.to_string(),
-                },
+                })
             })?;
-        let addr = SocketAddr::new(addr.ip(), handle.port());
+        let server = SocketAddr::from(([127, 0, 0, 1], handle.port()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let accept_stop = Arc::clone(&stop);
+        let acceptor = std::thread::Builder::new()
+            .name("gaze-live-accept".into())
+            .spawn(move || compat::accept(listener, server, accept_stop))
+            .map_err(LiveError::Thread)?;
         let (tx, rx) = mpsc::sync_channel(LIVE_QUEUE_MESSAGES);
         let thread_stats = Arc::clone(&stats);
         let thread = std::thread::Builder::new()
@@ -158,6 +174,7 @@ impl LiveServer {
             view: LiveView { context, tx, stats },
             handle: Some(handle),
             thread: Some(thread),
+            acceptor: Some((acceptor, stop)),
             addr,
         })
     }
@@ -201,6 +218,22 @@ impl LiveServer {
     }
 
     fn shut_down(&mut self) {
+        // No new connections: the flag, then a connection of our own to wake the accept.
+        if let Some((acceptor, stop)) = self.acceptor.take() {
+            stop.store(true, Ordering::Release);
+            let wake = match self.addr.ip() {
+                ip if ip.is_unspecified() && ip.is_ipv4() => {
+                    SocketAddr::from(([127, 0, 0, 1], self.addr.port()))
+                }
+                ip if ip.is_unspecified() => {
+                    SocketAddr::from((std::net::Ipv6Addr::LOCALHOST, self.addr.port()))
+                }
+                _ => self.addr,
+            };
+            if std::net::TcpStream::connect_timeout(&wake, SHUTDOWN_WAIT).is_ok() {
+                let _ = acceptor.join();
+            }
+        }
         // The thread ends when the last sender is gone: ours here, the recorders' before.
         let (tx, _) = mpsc::sync_channel(0);
         drop(std::mem::replace(&mut self.view.tx, tx));
