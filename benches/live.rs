@@ -3,7 +3,9 @@
 //! time, without the live view and with it serving one connected client that subscribed to
 //! every channel and reads everything (a WebSocket client over `tungstenite`, subprotocol
 //! `foxglove.sdk.v1`, on its own thread). Target: with the client the real-time factor is
-//! within 10 % of the run without it. The runs alternate (without, with, …) three times each;
+//! within 10 % of the run without it. The run goes at about 50× real time, so the live view
+//! thins each channel to at most `MAX_SPEEDUP` (3) × real time (`record::live`); what it
+//! sent, thinned and dropped is printed with the numbers. The runs alternate (without, with, …) three times each;
 //! the medians are compared. `scripts/bench-live.sh` runs the process on core 0 and the
 //! client's thread moves itself to core 1, as a viewer on another machine or core would be.
 //!
@@ -24,6 +26,15 @@ use gaze::record::live::LiveServer;
 use gaze::record::{Overflow, RecorderOptions};
 use tungstenite::Message;
 use tungstenite::client::IntoClientRequest;
+
+/// What a run with the live view recorded, and what the live view did with it.
+struct Counts {
+    recorded: u64,
+    sent: u64,
+    dropped: u64,
+    thinned: u64,
+    received: u64,
+}
 
 /// What the client received.
 #[derive(Default)]
@@ -98,7 +109,7 @@ fn run_once(
     name: &str,
     live: bool,
     client_core: Option<usize>,
-) -> (f64, Option<(u64, u64, u64, u64)>) {
+) -> (f64, Option<Counts>) {
     let out = dir.join(format!("{name}.mcap"));
     let server = live.then(|| LiveServer::start("127.0.0.1:0".parse().unwrap(), "bench").unwrap());
     let received = Arc::new(Received::default());
@@ -132,12 +143,13 @@ fn run_once(
         let live = server.stop();
         thread.unwrap().join().unwrap();
         let messages: u64 = report.messages.values().sum();
-        (
-            messages,
-            live.sent,
-            live.dropped,
-            received.messages.load(Ordering::Relaxed),
-        )
+        Counts {
+            recorded: messages,
+            sent: live.sent,
+            dropped: live.dropped,
+            thinned: live.thinned,
+            received: received.messages.load(Ordering::Relaxed),
+        }
     });
     std::fs::remove_file(&out).unwrap();
     (wall_s, counts)
@@ -171,16 +183,26 @@ fn main() {
         without.push(duration_s / wall_s);
         let (wall_s, counts) = run_once(&exp, dir.path(), "live", true, client_core);
         with.push(duration_s / wall_s);
-        let (recorded, sent, dropped, received) = counts.unwrap();
-        // Every message the run logged went to the client, or was counted as dropped; the
-        // client got what was sent (its outbox holds what it has not read yet).
-        assert_eq!(sent + dropped, recorded, "sent {sent} + dropped {dropped}");
+        let Counts {
+            recorded,
+            sent,
+            dropped,
+            thinned,
+            received,
+        } = counts.unwrap();
+        // Every message the run logged went to the client, or was counted as dropped or
+        // thinned; the client got at most what was sent (its outbox drops the oldest).
+        assert_eq!(
+            sent + dropped + thinned,
+            recorded,
+            "sent {sent} + dropped {dropped} + thinned {thinned}"
+        );
         assert!(
             received > 0 && received <= sent,
             "received {received} of {sent}"
         );
         println!(
-            "round {round}: without {:.1}x, with live + 1 client {:.1}x real time; {recorded} messages, {sent} sent, {dropped} dropped by the live queue, {received} received",
+            "round {round}: without {:.1}x, with live + 1 client {:.1}x real time; {recorded} messages, {sent} sent, {thinned} thinned, {dropped} dropped by the live queue, {received} received",
             without[round], with[round]
         );
     }

@@ -307,8 +307,13 @@ fn start_live(args: &Args) -> anyhow::Result<Option<LiveServer>> {
 fn stop_live(server: Option<LiveServer>) -> Option<crate::record::live::LiveReport> {
     let report = server?.stop();
     eprintln!(
-        "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue",
-        report.clients, report.subscriptions, report.sent, report.dropped
+        "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue, {} thinned (the run was faster than {}× real time)",
+        report.clients,
+        report.subscriptions,
+        report.sent,
+        report.dropped,
+        report.thinned,
+        crate::record::live::MAX_SPEEDUP
     );
     Some(report)
 }

@@ -40,6 +40,11 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 /// worth of everything at the rates of DESIGN.md §5).
 pub const LIVE_QUEUE_MESSAGES: usize = 512;
 
+/// The live stream keeps up to this multiple of real time; a faster run (an unpaced
+/// simulation) sends each channel's messages at most this much faster than their log times
+/// say, and counts the rest as thinned. Runs paced at 2× or slower are never thinned.
+pub const MAX_SPEEDUP: u64 = 3;
+
 /// Each client's outbox in the server, messages: with images subscribed, about 90 MB at
 /// 752 × 480 — the memory a client that stopped reading can hold up.
 pub const CLIENT_BACKLOG_MESSAGES: usize = 256;
@@ -71,6 +76,8 @@ struct Stats {
     sent: AtomicU64,
     /// Messages our queue had no room for.
     dropped: AtomicU64,
+    /// Messages left out because the run went faster than [`MAX_SPEEDUP`] × real time.
+    thinned: AtomicU64,
     clients: AtomicU64,
     subscriptions: AtomicU64,
 }
@@ -87,6 +94,9 @@ pub struct LiveReport {
     pub sent: u64,
     /// Messages the live view dropped because its queue was full.
     pub dropped: u64,
+    /// Messages left out of the live stream because the run went faster than
+    /// [`MAX_SPEEDUP`] × real time (an unpaced simulation).
+    pub thinned: u64,
 }
 
 /// Counts clients and subscriptions (the server calls it from its own threads).
@@ -118,6 +128,8 @@ pub struct LiveView {
     context: Arc<Context>,
     tx: SyncSender<Item>,
     stats: Arc<Stats>,
+    /// Monotonic wall time, ns (for [`MAX_SPEEDUP`]).
+    clock: Arc<dyn Fn() -> u64 + Send + Sync>,
 }
 
 impl std::fmt::Debug for LiveView {
@@ -170,8 +182,15 @@ impl LiveServer {
             .name("gaze-live".into())
             .spawn(move || forward(rx, &thread_stats))
             .map_err(LiveError::Thread)?;
+        let start = std::time::Instant::now();
+        let clock = Arc::new(move || start.elapsed().as_nanos() as u64);
         Ok(LiveServer {
-            view: LiveView { context, tx, stats },
+            view: LiveView {
+                context,
+                tx,
+                stats,
+                clock,
+            },
             handle: Some(handle),
             thread: Some(thread),
             acceptor: Some((acceptor, stop)),
@@ -214,6 +233,7 @@ impl LiveServer {
             subscriptions: stats.subscriptions.load(Ordering::Relaxed),
             sent: stats.sent.load(Ordering::Relaxed),
             dropped: stats.dropped.load(Ordering::Relaxed),
+            thinned: stats.thinned.load(Ordering::Relaxed),
         }
     }
 
@@ -284,6 +304,9 @@ fn forward(items: impl IntoIterator<Item = Item>, stats: &Stats) {
 pub struct LiveChannels {
     view: LiveView,
     channels: Vec<Arc<RawChannel>>,
+    /// Per channel: the wall time of the last message sent and the log time of the last
+    /// one offered, ns.
+    last_sent: Vec<Option<(u64, u64)>>,
 }
 
 impl LiveView {
@@ -292,6 +315,7 @@ impl LiveView {
         LiveChannels {
             view: self.clone(),
             channels: Vec::new(),
+            last_sent: Vec::new(),
         }
     }
 }
@@ -320,17 +344,37 @@ impl LiveChannels {
                 reason: e.to_string(),
             })?;
         self.channels.push(channel);
+        self.last_sent.push(None);
         Ok(())
     }
 
     /// Offers the message the recording's channel `index` logs; never waits.
-    pub fn offer(&self, index: usize, log_time_ns: u64, data: &[u8]) {
+    pub fn offer(&mut self, index: usize, log_time_ns: u64, data: &[u8]) {
         let Some(channel) = self.channels.get(index) else {
             return;
         };
         if !channel.has_sinks() {
             return;
         }
+        // No faster than MAX_SPEEDUP × real time, per channel: a viewer cannot take a run
+        // going at 50× (an unpaced simulation: 700 MB/s of images), and streaming it all
+        // would slow the run by a third (benches/live.rs).
+        // A message goes if the wall time since the channel's last one sent is at least
+        // 1/MAX_SPEEDUP of its spacing in log time from the one before it.
+        let wall_ns = (self.view.clock)();
+        if let Some((wall_sent, log_before)) = self.last_sent[index] {
+            let spacing_ns = log_time_ns.saturating_sub(log_before);
+            if wall_ns
+                .saturating_sub(wall_sent)
+                .saturating_mul(MAX_SPEEDUP)
+                < spacing_ns
+            {
+                self.last_sent[index] = Some((wall_sent, log_time_ns));
+                self.view.stats.thinned.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+        }
+        self.last_sent[index] = Some((wall_ns, log_time_ns));
         let item = Item {
             channel: Arc::clone(channel),
             log_time_ns,
@@ -409,15 +453,27 @@ mod tests {
         assert!(!is_loopback(&"192.168.1.2:8765".parse().unwrap()));
     }
 
-    #[test]
-    fn a_full_queue_drops_and_counts() {
-        let (tx, rx) = mpsc::sync_channel(2);
+    /// A view with a queue of `queue` messages nobody takes, a wall clock the test sets
+    /// (ns), and one channel `/t` that a sink has subscribed to.
+    struct Rig {
+        channels: LiveChannels,
+        rx: mpsc::Receiver<Item>,
+        stats: Arc<Stats>,
+        wall_ns: Arc<AtomicU64>,
+        sink: Arc<CountingSink>,
+    }
+
+    fn rig(queue: usize) -> Rig {
+        let (tx, rx) = mpsc::sync_channel(queue);
         let stats = Arc::new(Stats::default());
         let context = Context::new();
+        let wall_ns = Arc::new(AtomicU64::new(0));
+        let clock_ns = Arc::clone(&wall_ns);
         let view = LiveView {
             context: Arc::clone(&context),
             tx,
             stats: Arc::clone(&stats),
+            clock: Arc::new(move || clock_ns.load(Ordering::Relaxed)),
         };
         let mut channels = view.channels();
         channels
@@ -426,18 +482,61 @@ mod tests {
         // A sink that subscribes to everything makes the channel wanted.
         let sink = Arc::new(CountingSink::default());
         context.add_sink(sink.clone());
+        Rig {
+            channels,
+            rx,
+            stats,
+            wall_ns,
+            sink,
+        }
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts() {
+        let mut r = rig(2);
         for i in 0..5 {
-            channels.offer(0, i, b"{}");
+            // In real time: nothing is thinned.
+            r.wall_ns.store(i * 1_000_000, Ordering::Relaxed);
+            r.channels.offer(0, i * 1_000_000, b"{}");
         }
         // Nobody takes the queue: two fit, three are dropped.
-        assert_eq!(stats.dropped.load(Ordering::Relaxed), 3);
-        forward(rx.try_iter(), &stats);
-        assert_eq!(stats.sent.load(Ordering::Relaxed), 2);
+        assert_eq!(r.stats.dropped.load(Ordering::Relaxed), 3);
+        assert_eq!(r.stats.thinned.load(Ordering::Relaxed), 0);
+        forward(r.rx.try_iter(), &r.stats);
+        assert_eq!(r.stats.sent.load(Ordering::Relaxed), 2);
         assert_eq!(
-            *sink.log_times.lock().unwrap(),
-            vec![0, 1],
+            *r.sink.log_times.lock().unwrap(),
+            vec![0, 1_000_000],
             "the queued messages reach the sink in order with their log times"
         );
+    }
+
+    #[test]
+    fn a_run_faster_than_the_limit_is_thinned_per_channel_and_a_paced_one_never() {
+        // 10× real time: 1000 messages 10 ms apart in log time, 1 ms apart on the wall.
+        let mut r = rig(4096);
+        for i in 0..1000 {
+            r.wall_ns.store(i * 1_000_000, Ordering::Relaxed);
+            r.channels.offer(0, i * 10_000_000, b"{}");
+        }
+        let queued = r.rx.try_iter().count() as u64;
+        let thinned = r.stats.thinned.load(Ordering::Relaxed);
+        assert_eq!(queued + thinned, 1000);
+        // At most MAX_SPEEDUP × the channel's rate (100 Hz) in wall time: a message goes
+        // once 10/3 ms of wall time have passed since the last, i.e. every fourth one (1 ms
+        // apart): 250 in the second, 2.5× real time.
+        assert!((240..=260).contains(&queued), "{queued} sent");
+        assert!(queued <= 100 * MAX_SPEEDUP, "{queued} sent");
+
+        // 2× real time, with ±20 % jitter on the wall: nothing thinned.
+        let mut r = rig(4096);
+        for i in 0..1000u64 {
+            let jitter = if i % 2 == 0 { 1_200_000 } else { 800_000 };
+            r.wall_ns.store(i * 5_000_000 + jitter, Ordering::Relaxed);
+            r.channels.offer(0, i * 10_000_000, b"{}");
+        }
+        assert_eq!(r.stats.thinned.load(Ordering::Relaxed), 0);
+        assert_eq!(r.rx.try_iter().count(), 1000);
     }
 
     #[derive(Default)]

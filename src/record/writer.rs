@@ -538,7 +538,7 @@ impl Recorder {
         data: Vec<u8>,
     ) -> Result<bool, RecordError> {
         // The live view sees what the loop logs, also an image the disk has no room for.
-        if let Some(live) = &self.live {
+        if let Some(live) = &mut self.live {
             live.offer(index, stamp_ns, &data);
         }
         let sequence = self.sequences[index];
