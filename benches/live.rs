@@ -4,7 +4,7 @@
 //! every channel and reads everything (a WebSocket client over `tungstenite`, subprotocol
 //! `foxglove.sdk.v1`, on its own thread). Target: with the client the real-time factor is
 //! within 10 % of the run without it. The run goes at about 50× real time, so the live view
-//! thins each channel to at most `MAX_SPEEDUP` (3) × real time (`record::live`); what it
+//! thins each channel to at most `MAX_SPEEDUP` (2) × real time (`record::live`); what it
 //! sent, thinned and dropped is printed with the numbers. The runs alternate (without, with, …) three times each;
 //! the medians are compared. `scripts/bench-live.sh` runs the process on core 0 and the
 //! client's thread moves itself to core 1, as a viewer on another machine or core would be.

@@ -287,14 +287,7 @@ fn replies_missed_below_the_limit_are_events_and_the_run_goes_on() {
     // Stamped at their ticks: increasing, inside the run.
     assert!(misses.windows(2).all(|w| w[0].stamp_ns < w[1].stamp_ns));
 
-    let mut rec = Recording::open(&path).unwrap();
-    let topics: Vec<String> = rec
-        .info()
-        .unwrap()
-        .topics
-        .into_iter()
-        .map(|t| t.topic)
-        .collect();
+    let topics = common::topics(&path);
     assert!(
         !topics.iter().any(|t| t == "/ground_truth/base"),
         "{topics:?}"

@@ -106,6 +106,21 @@ fn recorded_rate_hz(path: &Path, topic: &str) -> f64 {
     (stamps.len() - 1) as f64 / span_s
 }
 
+/// The short rail experiment (`common::short_rail`) in `dir`, run unpaced without the live
+/// view into `dir/plain.mcap`: the experiment's path and the recording's.
+fn short_rail_without_live(dir: &Path) -> (PathBuf, PathBuf) {
+    let exp = common::short_rail(dir);
+    let plain = dir.join("plain.mcap");
+    let o = common::gaze(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (exp, plain)
+}
+
 fn rail() -> PathBuf {
     root().join("experiments/rail.toml")
 }
@@ -202,24 +217,9 @@ fn a_live_client_receives_each_topic_at_its_rate_and_the_recordings_payloads() {
 #[test]
 fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
     let dir = tempfile::tempdir().unwrap();
-    let exp = common::short_rail(dir.path());
     // Without --live first: the payloads to compare, and every topic a run records.
-    let plain = dir.path().join("plain.mcap");
-    let o = common::gaze(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--out",
-        plain.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let all_topics: Vec<String> = gaze::record::Recording::open(&plain)
-        .unwrap()
-        .info()
-        .unwrap()
-        .topics
-        .into_iter()
-        .map(|t| t.topic)
-        .collect();
+    let (exp, plain) = short_rail_without_live(dir.path());
+    let all_topics = common::topics(&plain);
     let live = dir.path().join("live.mcap");
     let run = start_live(
         dir.path(),
@@ -295,15 +295,7 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
 #[test]
 fn foxglove_studio_watches_a_run_live() {
     let dir = tempfile::tempdir().unwrap();
-    let exp = common::short_rail(dir.path());
-    let plain = dir.path().join("plain.mcap");
-    let o = common::gaze(&[
-        "run",
-        exp.to_str().unwrap(),
-        "--out",
-        plain.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (_, plain) = short_rail_without_live(dir.path());
     let info = common::gaze(&["info", plain.to_str().unwrap(), "--json"]);
     let topics = dir.path().join("topics.json");
     std::fs::write(&topics, &info.stdout).unwrap();

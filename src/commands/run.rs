@@ -307,7 +307,7 @@ fn start_live(args: &Args) -> anyhow::Result<Option<LiveServer>> {
 fn stop_live(server: Option<LiveServer>) -> Option<crate::record::live::LiveReport> {
     let report = server?.stop();
     eprintln!(
-        "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue, {} thinned (the run was faster than {}× real time)",
+        "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue, {} thinned (a run faster than {}× real time is)",
         report.clients,
         report.subscriptions,
         report.sent,

@@ -42,8 +42,9 @@ pub const LIVE_QUEUE_MESSAGES: usize = 512;
 
 /// The live stream keeps up to this multiple of real time; a faster run (an unpaced
 /// simulation) sends each channel's messages at most this much faster than their log times
-/// say, and counts the rest as thinned. Runs paced at 2× or slower are never thinned.
-pub const MAX_SPEEDUP: u64 = 3;
+/// say, and counts the rest as thinned. Runs paced at 2× or slower are not thinned (beyond
+/// a catch-up after a stall longer than [`BURST_NS`] / 2).
+pub const MAX_SPEEDUP: u64 = 2;
 
 /// Each client's outbox in the server, messages: with images subscribed, about 90 MB at
 /// 752 × 480 — the memory a client that stopped reading can hold up.
@@ -304,9 +305,50 @@ fn forward(items: impl IntoIterator<Item = Item>, stats: &Stats) {
 pub struct LiveChannels {
     view: LiveView,
     channels: Vec<Arc<RawChannel>>,
-    /// Per channel: the wall time of the last message sent and the log time of the last
-    /// one offered, ns.
-    last_sent: Vec<Option<(u64, u64)>>,
+    /// Per channel, the pace of its stream ([`Pace`]).
+    paces: Vec<Option<Pace>>,
+}
+
+/// A channel's allowance of log time to send (a token bucket, ns of log time): it fills at
+/// [`MAX_SPEEDUP`] × the wall time passing, up to [`BURST_NS`], and each message spends its
+/// spacing in log time from the one offered before it. A paced run fills it as fast as it
+/// spends it, even when its loop logs in bursts; a run faster than MAX_SPEEDUP × real time
+/// runs it dry, and its messages go at that rate, the rest thinned.
+#[derive(Clone, Copy, Debug)]
+struct Pace {
+    allowance_ns: u64,
+    wall_ns: u64,
+    log_ns: u64,
+}
+
+/// The most log time a channel can send at once beyond its rate (a loop that logs in bursts,
+/// a run's first moments).
+const BURST_NS: u64 = 500_000_000;
+
+impl Pace {
+    /// Whether the message at `log_ns`, offered at `wall_ns`, goes.
+    fn admit(this: &mut Option<Pace>, wall_ns: u64, log_ns: u64) -> bool {
+        let Some(pace) = this else {
+            *this = Some(Pace {
+                allowance_ns: BURST_NS,
+                wall_ns,
+                log_ns,
+            });
+            return true;
+        };
+        let earned = wall_ns
+            .saturating_sub(pace.wall_ns)
+            .saturating_mul(MAX_SPEEDUP);
+        pace.allowance_ns = pace.allowance_ns.saturating_add(earned).min(BURST_NS);
+        pace.wall_ns = wall_ns;
+        let spacing_ns = log_ns.saturating_sub(pace.log_ns);
+        pace.log_ns = log_ns;
+        if pace.allowance_ns < spacing_ns {
+            return false;
+        }
+        pace.allowance_ns -= spacing_ns;
+        true
+    }
 }
 
 impl LiveView {
@@ -315,7 +357,7 @@ impl LiveView {
         LiveChannels {
             view: self.clone(),
             channels: Vec::new(),
-            last_sent: Vec::new(),
+            paces: Vec::new(),
         }
     }
 }
@@ -344,7 +386,7 @@ impl LiveChannels {
                 reason: e.to_string(),
             })?;
         self.channels.push(channel);
-        self.last_sent.push(None);
+        self.paces.push(None);
         Ok(())
     }
 
@@ -359,22 +401,10 @@ impl LiveChannels {
         // No faster than MAX_SPEEDUP × real time, per channel: a viewer cannot take a run
         // going at 50× (an unpaced simulation: 700 MB/s of images), and streaming it all
         // would slow the run by a third (benches/live.rs).
-        // A message goes if the wall time since the channel's last one sent is at least
-        // 1/MAX_SPEEDUP of its spacing in log time from the one before it.
-        let wall_ns = (self.view.clock)();
-        if let Some((wall_sent, log_before)) = self.last_sent[index] {
-            let spacing_ns = log_time_ns.saturating_sub(log_before);
-            if wall_ns
-                .saturating_sub(wall_sent)
-                .saturating_mul(MAX_SPEEDUP)
-                < spacing_ns
-            {
-                self.last_sent[index] = Some((wall_sent, log_time_ns));
-                self.view.stats.thinned.fetch_add(1, Ordering::Relaxed);
-                return;
-            }
+        if !Pace::admit(&mut self.paces[index], (self.view.clock)(), log_time_ns) {
+            self.view.stats.thinned.fetch_add(1, Ordering::Relaxed);
+            return;
         }
-        self.last_sent[index] = Some((wall_ns, log_time_ns));
         let item = Item {
             channel: Arc::clone(channel),
             log_time_ns,
@@ -522,11 +552,14 @@ mod tests {
         let queued = r.rx.try_iter().count() as u64;
         let thinned = r.stats.thinned.load(Ordering::Relaxed);
         assert_eq!(queued + thinned, 1000);
-        // At most MAX_SPEEDUP × the channel's rate (100 Hz) in wall time: a message goes
-        // once 10/3 ms of wall time have passed since the last, i.e. every fourth one (1 ms
-        // apart): 250 in the second, 2.5× real time.
-        assert!((240..=260).contains(&queued), "{queued} sent");
-        assert!(queued <= 100 * MAX_SPEEDUP, "{queued} sent");
+        // At most MAX_SPEEDUP × real time after the burst allowance: 1 s of wall time earns
+        // 2 s of log time, plus the 0.5 s it starts with; at 10 ms a message, 251 at most
+        // (and not far fewer: the rest of the allowance is what is left of one spacing).
+        let most = (BURST_NS + 1_000_000_000 * MAX_SPEEDUP) / 10_000_000 + 1;
+        assert!(
+            queued <= most && queued + 2 >= most,
+            "{queued} sent, {most} at most"
+        );
 
         // 2× real time, with ±20 % jitter on the wall: nothing thinned.
         let mut r = rig(4096);
@@ -537,6 +570,15 @@ mod tests {
         }
         assert_eq!(r.stats.thinned.load(Ordering::Relaxed), 0);
         assert_eq!(r.rx.try_iter().count(), 1000);
+
+        // Real time, logged in bursts (ten 1 ms steps at once every 10 ms, as the study's
+        // pacer does): nothing thinned.
+        let mut r = rig(4096);
+        for i in 0..1000u64 {
+            r.wall_ns.store(i / 10 * 10_000_000, Ordering::Relaxed);
+            r.channels.offer(0, i * 1_000_000, b"{}");
+        }
+        assert_eq!(r.stats.thinned.load(Ordering::Relaxed), 0);
     }
 
     #[derive(Default)]

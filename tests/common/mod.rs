@@ -436,3 +436,10 @@ pub fn short_rail(dir: &Path) -> PathBuf {
     std::fs::write(&path, text).unwrap();
     path
 }
+
+/// The topics of a recording, in the order its summary lists them.
+pub fn topics(path: &Path) -> Vec<String> {
+    let mut rec = gaze::record::Recording::open(path).unwrap();
+    let info = rec.info().unwrap();
+    info.topics.into_iter().map(|t| t.topic).collect()
+}
