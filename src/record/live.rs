@@ -117,7 +117,8 @@ impl ServerListener for Listener {
 pub struct LiveServer {
     view: LiveView,
     handle: Option<foxglove::WebSocketServerHandle>,
-    thread: Option<JoinHandle<()>>,
+    /// The live thread and the flag that tells it the server is closing.
+    thread: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
     /// The relay's accepting thread and its stop flag.
     acceptor: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
     addr: SocketAddr,
@@ -177,11 +178,28 @@ impl LiveServer {
             .name("gaze-live-accept".into())
             .spawn(move || compat::accept(listener, server, accept_stop))
             .map_err(LiveError::Thread)?;
-        let (tx, rx) = mpsc::sync_channel(LIVE_QUEUE_MESSAGES);
+        let (tx, rx) = mpsc::sync_channel::<Item>(LIVE_QUEUE_MESSAGES);
         let thread_stats = Arc::clone(&stats);
+        let closing = Arc::new(AtomicBool::new(false));
+        let thread_closing = Arc::clone(&closing);
+        // Until every sender is gone, or the server closes and the queue has been empty for
+        // a moment (a live view still held somewhere must not hold the end of the run).
+        let items = std::iter::from_fn(move || {
+            loop {
+                match rx.recv_timeout(std::time::Duration::from_millis(100)) {
+                    Ok(item) => return Some(item),
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        if thread_closing.load(Ordering::Acquire) {
+                            return None;
+                        }
+                    }
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return None,
+                }
+            }
+        });
         let thread = std::thread::Builder::new()
             .name("gaze-live".into())
-            .spawn(move || forward(rx, &thread_stats))
+            .spawn(move || forward(items, &thread_stats))
             .map_err(LiveError::Thread)?;
         let start = std::time::Instant::now();
         let clock = Arc::new(move || start.elapsed().as_nanos() as u64);
@@ -193,7 +211,7 @@ impl LiveServer {
                 clock,
             },
             handle: Some(handle),
-            thread: Some(thread),
+            thread: Some((thread, closing)),
             acceptor: Some((acceptor, stop)),
             addr,
         })
@@ -218,12 +236,10 @@ impl LiveServer {
         self.handle.as_ref().map_or(0, |h| h.client_count())
     }
 
-    /// Stops the server once every [`LiveView`] handed out is gone (the recordings are
-    /// finished), and says what it did.
+    /// Stops the server, after what is queued has gone out, and says what it did.
     pub fn stop(mut self) -> LiveReport {
-        let report = self.report();
         self.shut_down();
-        report
+        self.report()
     }
 
     fn report(&self) -> LiveReport {
@@ -255,10 +271,12 @@ impl LiveServer {
                 let _ = acceptor.join();
             }
         }
-        // The thread ends when the last sender is gone: ours here, the recorders' before.
+        // The thread ends when the last sender is gone (ours here, the recorders' before),
+        // or once the queue is empty after the flag.
         let (tx, _) = mpsc::sync_channel(0);
         drop(std::mem::replace(&mut self.view.tx, tx));
-        if let Some(thread) = self.thread.take() {
+        if let Some((thread, closing)) = self.thread.take() {
+            closing.store(true, Ordering::Release);
             let _ = thread.join();
         }
         if let Some(handle) = self.handle.take() {
@@ -461,6 +479,17 @@ mod tests {
         drop(channels);
         let report = server.stop();
         assert_eq!((report.sent, report.dropped, report.clients), (0, 0, 0));
+    }
+
+    #[test]
+    fn a_live_view_still_held_does_not_hold_up_the_stop() {
+        let server = LiveServer::start("127.0.0.1:0".parse().unwrap(), "test").unwrap();
+        let held = server.view().channels();
+        let started = std::time::Instant::now();
+        let report = server.stop();
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        assert_eq!(report.sent, 0);
+        drop(held);
     }
 
     #[test]
