@@ -5,8 +5,8 @@
 //! `foxglove.sdk.v1`, on its own thread). Target: with the client the real-time factor is
 //! within 10 % of the run without it. The run goes at about 50× real time, so the live view
 //! thins each channel to at most `MAX_SPEEDUP` (2) × real time (`record::live`); what it
-//! sent, thinned and dropped is printed with the numbers. The runs alternate (without, with, …) three times each;
-//! the medians are compared. `scripts/bench-live.sh` runs the process on core 0 and the
+//! sent, thinned and dropped is printed with the numbers. The runs alternate (without,
+//! with, …) five times each, and the medians are compared (single runs vary by ±10 % here). `scripts/bench-live.sh` runs the process on core 0 and the
 //! client's thread moves itself to core 1, as a viewer on another machine or core would be.
 //!
 //! Without `--bench` (`cargo test --benches`, `--all-targets`) it runs one of each, in the
@@ -176,7 +176,7 @@ fn main() {
         .ok()
         .and_then(|c| c.parse().ok());
     let dir = tempfile::tempdir().expect("a temporary directory");
-    let rounds = if full { 3 } else { 1 };
+    let rounds = if full { 5 } else { 1 };
     let (mut without, mut with) = (Vec::new(), Vec::new());
     for round in 0..rounds {
         let (wall_s, _) = run_once(&exp, dir.path(), "plain", false, None);
