@@ -1,4 +1,4 @@
-//! Configuration: experiment and rig-profile files (TOML) parsed into raw structs that
+//! Configuration: experiment, sweep and rig-profile files (TOML) parsed into raw structs that
 //! mirror the file (`deny_unknown_fields`), then validated into the typed configuration the
 //! rest of the library uses — the rig types of [`crate::profile`], the experiments of
 //! [`crate::experiment`] and [`crate::study`]. This room only reads files; no domain room
@@ -14,10 +14,12 @@
 mod experiment;
 mod profile;
 mod rail;
+mod sweep;
 
 pub use experiment::{load_experiment, parse_experiment};
 pub use profile::{load_profile, parse_profile};
 pub use rail::{is_rail_experiment, load_rail_experiment, parse_rail_experiment};
+pub use sweep::{Cell, MAX_RUNS, Sweep, load_sweep, parse_sweep};
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,456 @@
+//! Sweep files (`experiments/sweeps/*.toml`, issue 16): an experiment, a grid of values for
+//! some of its keys, seeds and gaze sides, validated into every cell's experiment before
+//! anything runs.
+//!
+//!     [sweep]
+//!     name = "rail-speed"
+//!     experiment = "../rail.toml"        # relative to this file
+//!     seeds = { from = 1, count = 20 }   # or a list: [1, 2, 3]
+//!     gaze = ["off", "on"]
+//!     images = false                     # default false: sweeps record no images
+//!     [sweep.grid]                       # keys are dotted paths into the experiment file
+//!     "rail.cruise_speed_m_s" = [0.02, 0.04]
+//!     "rig.profile" = ["../../profiles/vi-sensor-rail.toml"]
+//!
+//! Invariants: the grid is the Cartesian product of its keys in the file's order, the last
+//! key varying fastest (cell 0 takes every key's first value); every key must already exist
+//! in the experiment file (a typo is an error, not a new field), and a value keeps the type
+//! of the one it replaces; a path value (`rig.profile`) is relative to the sweep file, as the
+//! experiment path is. Each cell is the experiment's text with its values set, validated as
+//! `gaze run` validates a file — so a speed above the belt's v_max is an error naming the
+//! cell, the key and the value, before any run starts. Seeds and sides are each given once.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use super::{ConfigError, parse_toml, read, relative_to};
+
+/// Keys whose values are file paths, relative to the sweep file.
+const PATH_KEYS: [&str; 1] = ["rig.profile"];
+
+/// The most runs one sweep may hold (cells × seeds × sides): beyond it a file is a mistake.
+pub const MAX_RUNS: usize = 100_000;
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSweepFile {
+    sweep: RawSweep,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSweep {
+    name: String,
+    experiment: String,
+    seeds: RawSeeds,
+    #[serde(default = "both_sides")]
+    gaze: Vec<String>,
+    #[serde(default)]
+    images: bool,
+    #[serde(default)]
+    grid: toml::Table,
+}
+
+fn both_sides() -> Vec<String> {
+    vec!["off".into(), "on".into()]
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(untagged)]
+enum RawSeeds {
+    List(Vec<i64>),
+    Range(RawSeedRange),
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSeedRange {
+    from: i64,
+    count: i64,
+}
+
+/// A validated sweep.
+#[derive(Clone, Debug)]
+pub struct Sweep {
+    /// The sweep file.
+    pub path: PathBuf,
+    pub name: String,
+    /// The experiment file the cells vary.
+    pub experiment: PathBuf,
+    pub seeds: Vec<u64>,
+    /// The gaze sides, `false` (baseline) before `true` when both are given.
+    pub gaze: Vec<bool>,
+    pub images: bool,
+    /// The grid's keys, in the file's order.
+    pub keys: Vec<String>,
+    pub cells: Vec<Cell>,
+}
+
+/// One point of the grid.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    pub index: usize,
+    /// The value of each grid key, in [`Sweep::keys`]' order, as the sweep file gives it.
+    pub values: Vec<toml::Value>,
+    /// The experiment file's text with the cell's values set (paths made absolute); it
+    /// validates (`parse_rail_experiment` or `parse_experiment`, by its kind).
+    pub text: String,
+}
+
+impl Sweep {
+    /// Every run: (cell, seed, gaze on), cells outermost, then seeds, then sides.
+    pub fn runs(&self) -> impl Iterator<Item = (&Cell, u64, bool)> {
+        self.cells.iter().flat_map(move |cell| {
+            self.seeds
+                .iter()
+                .flat_map(move |&seed| self.gaze.iter().map(move |&gaze| (cell, seed, gaze)))
+        })
+    }
+
+    pub fn run_count(&self) -> usize {
+        self.cells.len() * self.seeds.len() * self.gaze.len()
+    }
+
+    /// `key = value` for each of the cell's grid values, for messages and tables.
+    pub fn describe(&self, cell: &Cell) -> String {
+        self.keys
+            .iter()
+            .zip(&cell.values)
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// Reads and validates a sweep file and every cell of its grid.
+pub fn load_sweep(path: &Path) -> Result<Sweep, ConfigError> {
+    let text = read(path)?;
+    parse_sweep(path, &text)
+}
+
+/// As [`load_sweep`], the file given as text (`path` names it and anchors relative paths).
+pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
+    let raw: RawSweepFile = parse_toml(path, text)?;
+    let raw = raw.sweep;
+    let c = super::Checker { file: path };
+    if raw.name.trim().is_empty() {
+        return Err(c.invalid("sweep.name", "\"\"", "must not be empty"));
+    }
+    let seeds = seeds(&c, &raw.seeds)?;
+    let gaze = sides(&c, &raw.gaze)?;
+    let experiment = relative_to(path, &raw.experiment);
+    let base_text = read(&experiment).map_err(|e| match e {
+        ConfigError::Read { source, .. } => c.invalid(
+            "sweep.experiment",
+            format!("{:?}", raw.experiment),
+            &format!("cannot read {}: {source}", experiment.display()),
+        ),
+        other => other,
+    })?;
+    let base: toml::Table = parse_toml(&experiment, &base_text)?;
+    let mut keys = Vec::new();
+    let mut axes = Vec::new();
+    for (key, values) in &raw.grid {
+        let field = format!("sweep.grid.{key:?}");
+        let Some(values) = values.as_array().filter(|v| !v.is_empty()) else {
+            return Err(c.invalid(&field, values, "must be a non-empty list of values"));
+        };
+        let Some(current) = lookup(&base, key) else {
+            let reason = format!("the experiment {} has no such key", experiment.display());
+            return Err(c.invalid("sweep.grid", format!("{key:?}"), &reason));
+        };
+        for v in values {
+            if !same_kind(current, v) {
+                let reason = format!(
+                    "the experiment's {key} is a {}, this is a {}",
+                    current.type_str(),
+                    v.type_str()
+                );
+                return Err(c.invalid(&field, v, &reason));
+            }
+        }
+        keys.push(key.clone());
+        axes.push(values.clone());
+    }
+    let cell_count = axes.iter().map(Vec::len).product::<usize>();
+    let runs = cell_count
+        .saturating_mul(seeds.len())
+        .saturating_mul(gaze.len());
+    if runs > MAX_RUNS {
+        let reason = format!("at most {MAX_RUNS} runs (cells × seeds × sides) in one sweep");
+        return Err(c.invalid("sweep", runs, &reason));
+    }
+    let rail = super::is_rail_experiment(&base_text);
+    let mut cells = Vec::with_capacity(cell_count);
+    for index in 0..cell_count {
+        let values = cell_values(&axes, index);
+        let mut table = base.clone();
+        for (key, value) in keys.iter().zip(&values) {
+            let value = if PATH_KEYS.contains(&key.as_str()) {
+                absolute_path(path, value)
+            } else {
+                value.clone()
+            };
+            *lookup_mut(&mut table, key).expect("checked above") = value;
+        }
+        let text = toml::to_string(&table).expect("a TOML table serialises");
+        let checked = if rail {
+            super::parse_rail_experiment(&experiment, &text).map(|_| ())
+        } else {
+            super::parse_experiment(&experiment, &text).map(|_| ())
+        };
+        if let Err(source) = checked {
+            let described = keys
+                .iter()
+                .zip(&values)
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            return Err(ConfigError::Parse {
+                file: path.to_path_buf(),
+                message: format!("cell {index} ({described}): {source}"),
+            });
+        }
+        cells.push(Cell {
+            index,
+            values,
+            text,
+        });
+    }
+    Ok(Sweep {
+        path: path.to_path_buf(),
+        name: raw.name,
+        experiment,
+        seeds,
+        gaze,
+        images: raw.images,
+        keys,
+        cells,
+    })
+}
+
+fn seeds(c: &super::Checker<'_>, raw: &RawSeeds) -> Result<Vec<u64>, ConfigError> {
+    let seeds: Vec<i64> = match raw {
+        RawSeeds::List(list) => list.clone(),
+        RawSeeds::Range(r) => {
+            if !(1..=MAX_RUNS as i64).contains(&r.count) {
+                let reason = format!("must be between 1 and {MAX_RUNS}");
+                return Err(c.invalid("sweep.seeds.count", r.count, &reason));
+            }
+            if r.from < 0 || r.from.checked_add(r.count).is_none() {
+                return Err(c.invalid("sweep.seeds.from", r.from, "must be 0 or more"));
+            }
+            (r.from..r.from + r.count).collect()
+        }
+    };
+    if seeds.is_empty() {
+        return Err(c.invalid("sweep.seeds", "[]", "must hold at least one seed"));
+    }
+    let mut seen = BTreeSet::new();
+    seeds
+        .into_iter()
+        .map(|s| {
+            let s =
+                u64::try_from(s).map_err(|_| c.invalid("sweep.seeds", s, "a seed is 0 or more"))?;
+            if !seen.insert(s) {
+                return Err(c.invalid("sweep.seeds", s, "is given twice"));
+            }
+            Ok(s)
+        })
+        .collect()
+}
+
+fn sides(c: &super::Checker<'_>, raw: &[String]) -> Result<Vec<bool>, ConfigError> {
+    let mut sides = Vec::new();
+    for side in raw {
+        let on = match side.as_str() {
+            "off" => false,
+            "on" => true,
+            other => {
+                return Err(c.invalid("sweep.gaze", format!("{other:?}"), "is \"off\" or \"on\""));
+            }
+        };
+        if sides.contains(&on) {
+            return Err(c.invalid("sweep.gaze", format!("{side:?}"), "is given twice"));
+        }
+        sides.push(on);
+    }
+    if sides.is_empty() {
+        return Err(c.invalid("sweep.gaze", "[]", "must hold \"off\", \"on\" or both"));
+    }
+    sides.sort();
+    Ok(sides)
+}
+
+/// The values of cell `index` of the product of `axes` (the last axis fastest).
+fn cell_values(axes: &[Vec<toml::Value>], mut index: usize) -> Vec<toml::Value> {
+    let mut values = vec![toml::Value::Boolean(false); axes.len()];
+    for (slot, axis) in values.iter_mut().zip(axes).rev() {
+        *slot = axis[index % axis.len()].clone();
+        index /= axis.len();
+    }
+    values
+}
+
+fn lookup<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+    let (path, last) = key.rsplit_once('.').unwrap_or(("", key));
+    let mut t = table;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        t = t.get(part)?.as_table()?;
+    }
+    t.get(last)
+}
+
+fn lookup_mut<'a>(table: &'a mut toml::Table, key: &str) -> Option<&'a mut toml::Value> {
+    let (path, last) = key.rsplit_once('.').unwrap_or(("", key));
+    let mut t = table;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        t = t.get_mut(part)?.as_table_mut()?;
+    }
+    t.get_mut(last)
+}
+
+/// Integers stand for floats (`0` for `0.0`); otherwise the same TOML type.
+fn same_kind(current: &toml::Value, new: &toml::Value) -> bool {
+    use toml::Value::{Float, Integer};
+    matches!((current, new), (Float(_), Integer(_)))
+        || std::mem::discriminant(current) == std::mem::discriminant(new)
+}
+
+fn absolute_path(sweep: &Path, value: &toml::Value) -> toml::Value {
+    match value.as_str() {
+        Some(p) => {
+            let path = relative_to(sweep, p);
+            // A file that is not there is left for the cell's validation to name.
+            let path = std::fs::canonicalize(&path)
+                .or_else(|_| std::path::absolute(&path))
+                .unwrap_or(path);
+            toml::Value::String(path.display().to_string())
+        }
+        None => value.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn root() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    }
+
+    /// A sweep file in `experiments/sweeps/` (where the shipped ones live), given as text.
+    fn sweep(body: &str) -> Result<Sweep, ConfigError> {
+        let path = root().join("experiments/sweeps/test.toml");
+        parse_sweep(&path, body)
+    }
+
+    const SPEED_LENS: &str = r#"
+        [sweep]
+        name = "rail-speed"
+        experiment = "../rail.toml"
+        seeds = { from = 1, count = 20 }
+        gaze = ["off", "on"]
+        [sweep.grid]
+        "rail.cruise_speed_m_s" = [0.02, 0.04, 0.06, 0.08, 0.09]
+        "rig.profile" = ["../../profiles/vi-sensor-rail.toml", "../../profiles/euroc-rail.toml"]
+    "#;
+
+    #[test]
+    fn the_shipped_sweep_is_the_one_of_the_issue() {
+        let s = load_sweep(&root().join("experiments/sweeps/rail-speed.toml")).unwrap();
+        let again = sweep(SPEED_LENS).unwrap();
+        assert_eq!((s.name.as_str(), s.run_count()), ("rail-speed", 400));
+        assert_eq!(s.keys, again.keys);
+        let texts = |s: &Sweep| s.cells.iter().map(|c| c.text.clone()).collect::<Vec<_>>();
+        assert_eq!(texts(&s), texts(&again));
+    }
+
+    #[test]
+    fn the_grid_is_the_product_and_every_cell_validates() {
+        let s = sweep(SPEED_LENS).unwrap();
+        assert_eq!(s.cells.len(), 10);
+        assert_eq!(s.run_count(), 400);
+        assert_eq!(s.runs().count(), 400);
+        assert_eq!(s.seeds, (1..=20).collect::<Vec<_>>());
+        assert_eq!(s.gaze, vec![false, true]);
+        assert!(!s.images);
+        // The last key fastest: cell 1 is the first speed with the second lens.
+        assert_eq!(
+            s.describe(&s.cells[1]),
+            format!(
+                "rail.cruise_speed_m_s = 0.02, rig.profile = {:?}",
+                "../../profiles/euroc-rail.toml"
+            )
+        );
+        // Each cell's text is an experiment with its values, the path made absolute.
+        let exp = crate::config::parse_rail_experiment(&s.experiment, &s.cells[9].text).unwrap();
+        assert_eq!(exp.motion.trapezoid().cruise_speed_m_s, 0.09);
+        let profile = root().join("profiles/euroc-rail.toml");
+        assert!(
+            s.cells[9].text.contains(&*profile.to_string_lossy()),
+            "{}",
+            s.cells[9].text
+        );
+    }
+
+    #[test]
+    fn a_cell_the_profile_refuses_is_an_error_naming_the_cell_key_and_value() {
+        // 0.2 m/s is above the belt's v_max of 0.092 m/s.
+        let body = SPEED_LENS.replace("0.09]", "0.2]");
+        let e = sweep(&body).unwrap_err().to_string();
+        assert!(e.contains("cell 8 (rail.cruise_speed_m_s = 0.2"), "{e}");
+        assert!(e.contains("test.toml"), "{e}");
+    }
+
+    #[test]
+    fn bad_sweeps_are_errors_naming_the_field() {
+        let cases = [
+            (r#""rail.cruise_speeed_m_s" = [0.02]"#, "no such key"),
+            (r#""rail.cruise_speed_m_s" = []"#, "non-empty list"),
+            (
+                r#""rail.cruise_speed_m_s" = ["fast"]"#,
+                "is a float, this is a string",
+            ),
+            (r#""rig" = [1]"#, "is a table, this is a integer"),
+        ];
+        for (grid, want) in cases {
+            let body = format!(
+                "[sweep]\nname = \"x\"\nexperiment = \"../rail.toml\"\nseeds = [1]\n[sweep.grid]\n{grid}\n"
+            );
+            let e = sweep(&body).unwrap_err().to_string();
+            assert!(e.contains(want), "{grid}: {e}");
+        }
+        let head = "[sweep]\nname = \"x\"\nexperiment = \"../rail.toml\"\n";
+        for (rest, want) in [
+            ("seeds = [1, 1]", "sweep.seeds = 1: is given twice"),
+            ("seeds = [-3]", "sweep.seeds = -3"),
+            ("seeds = { from = 1, count = 0 }", "sweep.seeds.count = 0"),
+            ("seeds = [1]\ngaze = [\"maybe\"]", "sweep.gaze = \"maybe\""),
+            ("seeds = [1]\ngaze = []", "sweep.gaze"),
+            ("seeds = [1]\nspeed = 3", "unknown field `speed`"),
+            (
+                "seeds = { from = 1, count = 100000 }\n[sweep.grid]\n\"rail.stroke_m\" = [1.0, 2.0]",
+                "at most 100000 runs",
+            ),
+        ] {
+            let e = sweep(&format!("{head}{rest}\n")).unwrap_err().to_string();
+            assert!(e.contains(want), "{rest}: {e}");
+        }
+        let e = sweep("[sweep]\nname = \"x\"\nexperiment = \"../nope.toml\"\nseeds = [1]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sweep.experiment = \"../nope.toml\": cannot read"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_study_file_sweeps_too_and_no_grid_is_one_cell() {
+        let body = "[sweep]\nname = \"s\"\nexperiment = \"../seed/motion-sphere.toml\"\nseeds = [1, 2]\ngaze = [\"on\"]\n";
+        let s = sweep(body).unwrap();
+        assert_eq!((s.cells.len(), s.run_count()), (1, 2));
+        assert!(s.keys.is_empty());
+    }
+}
