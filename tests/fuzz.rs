@@ -1,5 +1,5 @@
 //! The fuzz suite (issue 17, item 3): property tests, on stable Rust, for every parser that
-//! reads bytes from outside — experiment, study and profile TOML (and the servo control
+//! reads bytes from outside — experiment, study, sweep and profile TOML (and the servo control
 //! tables), the MCAP reader with its linear scan and `recover`, the Protocol 2.0 decoder,
 //! the TUM and EuRoC trajectory readers (and the metrics run on what they return), and
 //! ROVIO's feature-cloud decoder — each asserting "an error or a value, never a panic, and
@@ -379,6 +379,7 @@ fn apply_toml(text: &str, m: &TomlMut) -> Vec<u8> {
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum TomlKind {
     Experiment,
+    Sweep,
     Profile,
     ControlTable,
 }
@@ -394,6 +395,8 @@ fn shipped_toml() -> Vec<(PathBuf, TomlKind, String)> {
         for f in files {
             let kind = if f.parent().is_some_and(|p| p.ends_with("servos")) {
                 TomlKind::ControlTable
+            } else if f.parent().is_some_and(|p| p.ends_with("sweeps")) {
+                TomlKind::Sweep
             } else {
                 kind
             };
@@ -414,6 +417,7 @@ fn parse_toml_as(path: &Path, kind: TomlKind, text: &str) -> bool {
             let study = gaze::config::parse_experiment(path, text).is_ok();
             rail || study
         }
+        TomlKind::Sweep => gaze::config::parse_sweep(path, text).is_ok(),
         TomlKind::Profile => gaze::config::parse_profile(path, text).is_ok(),
         TomlKind::ControlTable => {
             gaze::profile::control_table::parse_control_table(path, text).is_ok()
