@@ -176,7 +176,7 @@ impl LiveServer {
         let accept_stop = Arc::clone(&stop);
         let acceptor = std::thread::Builder::new()
             .name("gaze-live-accept".into())
-            .spawn(move || compat::accept(listener, server, accept_stop))
+            .spawn(move || compat::accept(listener, server, accept_stop, compat::MAX_CONNECTIONS))
             .map_err(LiveError::Thread)?;
         let (tx, rx) = mpsc::sync_channel::<Item>(LIVE_QUEUE_MESSAGES);
         let thread_stats = Arc::clone(&stats);

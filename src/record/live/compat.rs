@@ -17,7 +17,7 @@
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// The subprotocol the open-source viewers offer.
@@ -109,20 +109,43 @@ fn read_head(stream: &mut impl Read) -> std::io::Result<(String, Vec<u8>)> {
     }
 }
 
+/// Connections relayed at once; more are answered 503 and closed (each takes two threads,
+/// and an address open to a network must not let anyone start threads without end).
+pub const MAX_CONNECTIONS: usize = 16;
+
+const BUSY: &[u8] =
+    b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n";
+
 /// Accepts on `listener` until `stop` is set (and a connection wakes it), relaying each
-/// connection to `server` on a thread of its own.
-pub fn accept(listener: TcpListener, server: SocketAddr, stop: Arc<AtomicBool>) {
+/// connection to `server` on a thread of its own, at most `max_connections` at once.
+pub fn accept(
+    listener: TcpListener,
+    server: SocketAddr,
+    stop: Arc<AtomicBool>,
+    max_connections: usize,
+) {
+    let active = Arc::new(AtomicUsize::new(0));
     for client in listener.incoming() {
         if stop.load(Ordering::Acquire) {
             return;
         }
-        let Ok(client) = client else { continue };
-        let _ = std::thread::Builder::new()
+        let Ok(mut client) = client else { continue };
+        if active.load(Ordering::Acquire) >= max_connections {
+            let _ = client.write_all(BUSY);
+            continue;
+        }
+        active.fetch_add(1, Ordering::AcqRel);
+        let done = Arc::clone(&active);
+        let spawned = std::thread::Builder::new()
             .name("gaze-live-relay".into())
             .spawn(move || {
                 // A relay that fails ends its own connection only.
                 let _ = relay(client, server);
+                done.fetch_sub(1, Ordering::AcqRel);
             });
+        if spawned.is_err() {
+            active.fetch_sub(1, Ordering::AcqRel);
+        }
     }
 }
 
@@ -204,6 +227,37 @@ mod tests {
         // No subprotocol header at all.
         let bare = "GET / HTTP/1.1\r\nHost: x\r\n\r\n";
         assert_eq!(rewrite_request(bare), (bare.to_string(), false));
+    }
+
+    #[test]
+    fn connections_beyond_the_limit_are_answered_busy() {
+        // An upstream that takes connections and never answers: each relay holds its slot.
+        let upstream = TcpListener::bind("127.0.0.1:0").unwrap();
+        let server = upstream.local_addr().unwrap();
+        let held = std::thread::spawn(move || upstream.incoming().take(2).collect::<Vec<_>>());
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let accepting = Arc::clone(&stop);
+        let acceptor = std::thread::spawn(move || accept(listener, server, accepting, 2));
+        let mut relayed = Vec::new();
+        for _ in 0..2 {
+            let mut c = TcpStream::connect(addr).unwrap();
+            c.write_all(STUDIO_REQUEST.as_bytes()).unwrap();
+            relayed.push(c);
+        }
+        let upstreams = held.join().unwrap();
+        assert_eq!(upstreams.len(), 2, "both relays reached the server");
+        let mut third = TcpStream::connect(addr).unwrap();
+        third
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut answer = String::new();
+        third.read_to_string(&mut answer).unwrap();
+        assert!(answer.starts_with("HTTP/1.1 503"), "{answer:?}");
+        stop.store(true, Ordering::Release);
+        drop(TcpStream::connect(addr));
+        acceptor.join().unwrap();
     }
 
     #[test]
