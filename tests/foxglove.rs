@@ -11,28 +11,15 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
 use common::{binary, gaze, root, seed, stderr};
 use serde_json::Value;
 
 /// Runs one of the Node checks on `path` with `--json`: its exit code and its report.
 fn node_check(script: &str, path: &Path, extra: &[&str]) -> (Option<i32>, Value, String) {
-    let script = root().join("scripts/foxglove").join(script);
-    let o = Command::new("node")
-        .arg(&script)
-        .arg(path)
-        .arg("--json")
-        .args(extra)
-        .output()
-        .unwrap_or_else(|e| {
-            panic!(
-                "node {}: {e}: install Node.js and run scripts/foxglove-packages.sh",
-                script.display()
-            )
-        });
-    let report = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
-    (o.status.code(), report, stderr(&o))
+    let mut args = vec![path.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    common::run_foxglove_script(script, &args)
 }
 
 /// The topics `gaze info` lists for `path`.

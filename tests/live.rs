@@ -82,20 +82,10 @@ impl LiveRun {
 
 /// `node scripts/foxglove/live-check.mjs --url ws://127.0.0.1:PORT ARGS`: its report.
 fn live_check(port: u16, args: &[&str]) -> (Option<i32>, Value, String) {
-    let script = root().join("scripts/foxglove/live-check.mjs");
-    let o = Command::new("node")
-        .arg(&script)
-        .args(["--url", &format!("ws://127.0.0.1:{port}")])
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| {
-            panic!(
-                "node {}: {e}: install Node.js and run scripts/foxglove-packages.sh",
-                script.display()
-            )
-        });
-    let report = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
-    (o.status.code(), report, stderr(&o))
+    let url = format!("ws://127.0.0.1:{port}");
+    let mut all = vec!["--url", &url];
+    all.extend_from_slice(args);
+    common::run_foxglove_script("live-check.mjs", &all)
 }
 
 /// Messages per second of log time of `topic` in a recording.
@@ -231,8 +221,7 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
             live.to_str().unwrap(),
         ],
     );
-    let client = Command::new("node")
-        .arg(root().join("scripts/foxglove/live-check.mjs"))
+    let client = common::foxglove_script("live-check.mjs")
         .args(["--url", &format!("ws://127.0.0.1:{}", run.port)])
         .args([
             "--topics",
@@ -315,26 +304,25 @@ fn foxglove_studio_watches_a_run_live() {
         Some(keep) => PathBuf::from(keep).join("studio-live.png"),
         None => dir.path().join("studio-live.png"),
     };
-    let o = Command::new("node")
-        .arg(root().join("scripts/foxglove/studio-check.mjs"))
-        .arg(format!("ws://127.0.0.1:{}", run.port))
-        .args(["--json", "--settle", "4", "--timeout", "120"])
-        .arg("--expect-topics")
-        .arg(&topics)
-        .arg("--layout")
-        .arg(root().join("foxglove/gaze-rail.json"))
-        .arg("--screenshot")
-        .arg(&screenshot)
-        .output()
-        .expect("node runs scripts/foxglove/studio-check.mjs (scripts/foxglove-packages.sh)");
+    let url = format!("ws://127.0.0.1:{}", run.port);
+    let layout = root().join("foxglove/gaze-rail.json");
+    let args = [
+        url.as_str(),
+        "--json",
+        "--settle",
+        "4",
+        "--timeout",
+        "120",
+        "--expect-topics",
+        topics.to_str().unwrap(),
+        "--layout",
+        layout.to_str().unwrap(),
+        "--screenshot",
+        screenshot.to_str().unwrap(),
+    ];
+    let (code, report, err) = common::run_foxglove_script("studio-check.mjs", &args);
     drop(run);
-    let report: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "studio-check: {report:#}\n{}",
-        stderr(&o)
-    );
+    assert_eq!(code, Some(0), "studio-check: {report:#}\n{err}");
     assert_eq!(report["problems"], Value::Array(vec![]), "{report:#}");
     eprintln!(
         "Studio live: start {}, {} topics, screenshot {}",

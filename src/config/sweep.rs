@@ -113,13 +113,17 @@ impl Sweep {
 
     /// `key = value` for each of the cell's grid values, for messages and tables.
     pub fn describe(&self, cell: &Cell) -> String {
-        self.keys
-            .iter()
-            .zip(&cell.values)
-            .map(|(k, v)| format!("{k} = {v}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        describe(&self.keys, &cell.values)
     }
+}
+
+/// `key = value, …` of a cell.
+fn describe(keys: &[String], values: &[toml::Value]) -> String {
+    keys.iter()
+        .zip(values)
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Reads and validates a sweep file and every cell of its grid.
@@ -200,12 +204,7 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
             super::parse_experiment(&experiment, &text).map(|_| ())
         };
         if let Err(source) = checked {
-            let described = keys
-                .iter()
-                .zip(&values)
-                .map(|(k, v)| format!("{k} = {v}"))
-                .collect::<Vec<_>>()
-                .join(", ");
+            let described = describe(&keys, &values);
             return Err(ConfigError::Parse {
                 file: path.to_path_buf(),
                 message: format!("cell {index} ({described}): {source}"),

@@ -231,11 +231,6 @@ impl LiveServer {
         self.view.stats.subscriptions.load(Ordering::Relaxed)
     }
 
-    /// Connected clients now.
-    pub fn client_count(&self) -> usize {
-        self.handle.as_ref().map_or(0, |h| h.client_count())
-    }
-
     /// Stops the server, after what is queued has gone out, and says what it did.
     pub fn stop(mut self) -> LiveReport {
         self.shut_down();

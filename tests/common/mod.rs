@@ -443,3 +443,24 @@ pub fn topics(path: &Path) -> Vec<String> {
     let info = rec.info().unwrap();
     info.topics.into_iter().map(|t| t.topic).collect()
 }
+
+/// `node scripts/foxglove/SCRIPT` (the Node checks; `scripts/foxglove-packages.sh` installs
+/// what they load), to be given its arguments.
+pub fn foxglove_script(script: &str) -> Command {
+    let mut cmd = Command::new("node");
+    cmd.arg(root().join("scripts/foxglove").join(script));
+    cmd
+}
+
+/// Runs a Node check with `args`: its exit code, its stdout as JSON (`Null` if it is not),
+/// and its stderr.
+pub fn run_foxglove_script<S: AsRef<std::ffi::OsStr>>(
+    script: &str,
+    args: &[S],
+) -> (Option<i32>, serde_json::Value, String) {
+    let o = foxglove_script(script).args(args).output().unwrap_or_else(|e| {
+        panic!("node scripts/foxglove/{script}: {e}: install Node.js and run scripts/foxglove-packages.sh")
+    });
+    let report = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
+    (o.status.code(), report, stderr(&o))
+}
