@@ -10,7 +10,7 @@
 //! `Rig` trait and its simulated and Dynamixel backends), [`study`] (the report's chapter-4
 //! studies), [`experiment`] (the rail experiment and its loop), [`analysis`] (ground truth,
 //! trajectory metrics computed as evo computes them), [`config`] (TOML files into the
-//! validated types) and [`commands`] (one file per subcommand).
+//! validated types), [`sweep`] (a sweep's tasks, the local pool, results, Slurm arrays) and [`commands`] (one file per subcommand).
 //! Nothing below `commands` reads the environment, and no loop, model or recording reads a
 //! clock: time and seeds are passed in (the hardware rig's `RealClock` and live
 //! perception's clocks by the command), so the same seed gives the same run. What waits on
@@ -30,3 +30,4 @@ pub mod record;
 pub mod rig;
 pub mod scene;
 pub mod study;
+pub mod sweep;

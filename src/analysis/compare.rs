@@ -247,6 +247,20 @@ fn resampled_mean(v: &[f64], rng: &mut ChaCha8Rng) -> f64 {
         / v.len() as f64
 }
 
+/// 95 % percentile-bootstrap interval of the mean of `values` (one side's spread, as the
+/// sweep's plots draw it), resampled as [`compare`] resamples; `None` for fewer than two.
+pub fn mean_ci95(values: &[f64], options: BootstrapOptions) -> Option<[f64; 2]> {
+    if values.len() < 2 || options.samples == 0 {
+        return None;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let mut means: Vec<f64> = (0..options.samples)
+        .map(|_| resampled_mean(values, &mut rng))
+        .collect();
+    means.sort_by(f64::total_cmp);
+    Some([quantile(&means, 0.025), quantile(&means, 0.975)])
+}
+
 /// 95 % percentile-bootstrap interval of mean(active) − mean(baseline).
 fn bootstrap(
     baseline: &[f64],
@@ -401,6 +415,21 @@ pub fn markdown(c: &Comparison, plots: &[(&str, String)]) -> String {
     use std::fmt::Write as _;
     let mut md = String::new();
     let _ = writeln!(md, "# Baseline (gaze off) vs active (gaze on)\n");
+    md.push_str(&markdown_table(c));
+    if !plots.is_empty() {
+        let _ = writeln!(md, "\n## Plots\n");
+        for (name, title) in plots {
+            let _ = writeln!(md, "![{title}](plots/{name}.png)\n");
+        }
+    }
+    md
+}
+
+/// The comparison's sentence and table, without a heading (a sweep's summary has one per
+/// cell).
+pub fn markdown_table(c: &Comparison) -> String {
+    use std::fmt::Write as _;
+    let mut md = String::new();
     let _ = writeln!(
         md,
         "{} baseline and {} active runs; {}. Difference = active − baseline, with a 95 % \
@@ -433,12 +462,6 @@ pub fn markdown(c: &Comparison, plots: &[(&str, String)]) -> String {
             m.relative_percent
                 .map_or("–".into(), |p| format!("{p:+.1} %")),
         );
-    }
-    if !plots.is_empty() {
-        let _ = writeln!(md, "\n## Plots\n");
-        for (name, title) in plots {
-            let _ = writeln!(md, "![{title}](plots/{name}.png)\n");
-        }
     }
     md
 }

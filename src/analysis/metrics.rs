@@ -77,13 +77,13 @@ pub struct FrameRow {
 }
 
 /// An interval of lost tracking, s since the start.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LostInterval {
     pub start_s: f64,
     pub end_s: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RpeAtLength {
     pub delta_m: f64,
     pub pairs: usize,
@@ -91,7 +91,7 @@ pub struct RpeAtLength {
     pub statistics: Option<Statistics>,
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrajectoryMetrics {
     pub alignment: String,
     pub associated: usize,
@@ -105,7 +105,7 @@ pub struct TrajectoryMetrics {
     pub final_drift_percent_of_distance: Option<f64>,
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrackingMetrics {
     pub frames: usize,
     pub lost_frames: usize,
@@ -114,7 +114,7 @@ pub struct TrackingMetrics {
     pub intervals: Vec<LostInterval>,
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FeatureMetrics {
     pub mean: f64,
     pub min: usize,
@@ -124,14 +124,14 @@ pub struct FeatureMetrics {
     pub share_below: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScoreMetrics {
     pub mean: f64,
     pub min: f64,
     pub max: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointMetrics {
     /// Σ |Δq| of the measured angle, rad.
     pub travel_rad: f64,
@@ -141,7 +141,7 @@ pub struct JointMetrics {
     pub following_rms_rad: Option<f64>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BaseMetrics {
     pub max_speed_m_s: f64,
     /// RMS of measured − commanded velocity, m/s.
@@ -152,7 +152,7 @@ pub struct BaseMetrics {
     pub end_m: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunSummary {
     pub run: super::series::RunInfo,
     pub duration_s: f64,

@@ -124,6 +124,9 @@ pub struct Line {
     pub faint: bool,
     /// Dashed, e.g. for commanded / setpoint curves.
     pub dashed: bool,
+    /// A shaded interval around the line, `(x, low, high)` per point (e.g. a 95 %
+    /// confidence band), in the line's colour under every line; a non-finite value breaks it.
+    pub interval: Vec<(f64, f64, f64)>,
 }
 
 impl Line {
@@ -134,7 +137,13 @@ impl Line {
             color,
             faint: false,
             dashed: false,
+            interval: Vec::new(),
         }
+    }
+
+    pub fn interval(mut self, interval: Vec<(f64, f64, f64)>) -> Line {
+        self.interval = interval;
+        self
     }
 
     pub fn faint(mut self) -> Line {
@@ -378,11 +387,18 @@ fn prepare_panel<'a>(
     check("x", panel.x_range)?;
     check("y", panel.y_range)?;
 
+    // The intervals' ends count as data for the automatic ranges: a band is never cut off.
     let finite = || {
         panel
             .lines
             .iter()
-            .flat_map(|l| l.points.iter().copied())
+            .flat_map(|l| {
+                l.points.iter().copied().chain(
+                    l.interval
+                        .iter()
+                        .flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]),
+                )
+            })
             .filter(|(x, y)| x.is_finite() && y.is_finite())
     };
     let x = panel
@@ -858,6 +874,7 @@ fn draw_panel<DB: DrawingBackend>(
         (lo < hi).then(|| Rectangle::new([(lo, y0), (hi, y1)], band_fill))
     }))?;
 
+    draw_intervals(&chart, panel, (x0, x1), (y0, y1))?;
     draw_lines(&chart, prep)?;
 
     if !prep.has_data {
@@ -875,6 +892,33 @@ fn draw_panel<DB: DrawingBackend>(
         return Ok(());
     }
     draw_legend(&mut chart, panel, &entries, band_fill)
+}
+
+/// Each line's interval as a translucent polygon per run of finite points, clamped to the
+/// panel's ranges (a band that leaves the panel is cut at its edge).
+fn draw_intervals<DB: DrawingBackend>(
+    chart: &Chart<'_, DB>,
+    panel: &Panel,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for line in &panel.lines {
+        let fill = line.color.to_plotters().mix(BAND_ALPHA).filled();
+        let finite = |p: &(f64, f64, f64)| p.0.is_finite() && p.1.is_finite() && p.2.is_finite();
+        for run in line.interval.split(|p| !finite(p)) {
+            if run.len() < 2 {
+                continue;
+            }
+            let clamp = |x: f64, y: f64| (x.clamp(x0, x1), y.clamp(y0, y1));
+            let polygon: Vec<(f64, f64)> = run
+                .iter()
+                .map(|&(x, _, hi)| clamp(x, hi))
+                .chain(run.iter().rev().map(|&(x, lo, _)| clamp(x, lo)))
+                .collect();
+            chart.plotting_area().draw(&Polygon::new(polygon, fill))?;
+        }
+    }
+    Ok(())
 }
 
 /// Draws a non-empty panel title in a strip at the top of `area` and

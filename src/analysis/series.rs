@@ -34,7 +34,7 @@ pub const TOPICS: [&str; 7] = [
 ];
 
 /// What the recording says about the run.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunInfo {
     pub path: String,
     pub experiment: Option<String>,

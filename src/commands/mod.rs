@@ -10,6 +10,7 @@ pub mod export;
 pub mod info;
 pub mod recover;
 pub mod run;
+pub mod sweep;
 
 use std::io::IsTerminal;
 use std::process::ExitCode;
@@ -37,6 +38,9 @@ pub enum Command {
     Export(export::Args),
     /// Show what a recording holds.
     Info(info::Args),
+    /// Run a sweep file's grid × seeds × gaze sides on every core (or as a Slurm job array)
+    /// and tabulate and compare the results.
+    Sweep(sweep::Args),
     /// Rewrite a truncated recording with a full index.
     Recover(recover::Args),
     /// Serve a hardware profile's Dynamixel servos on a pseudo-terminal (a dry run).
@@ -108,6 +112,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Compare(args) => compare::run(ctx, args),
         Command::Export(args) => export::run(ctx, args),
         Command::Info(args) => info::run(ctx, args),
+        Command::Sweep(args) => sweep::run(ctx, args),
         Command::Recover(args) => recover::run(ctx, args),
         Command::Emulate(args) => emulate::run(ctx, args),
         Command::CheckRig(args) => check_rig::run(ctx, args),

@@ -708,7 +708,7 @@ fn print_rail(
 }
 
 /// What the recording says about the run: this build, `backend`, and the start time now.
-fn run_info(backend: &str) -> RunInfo {
+pub(crate) fn run_info(backend: &str) -> RunInfo {
     RunInfo {
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
         git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),

@@ -14,7 +14,7 @@ use super::{Trajectory, TrajectoryError, check_same_length};
 /// Summary statistics with evo's definitions (`core/metrics.py: PE.get_statistic`): rmse
 /// = √(mean e²), sse = Σ e², `std` is the population deviation (`np.std`, ddof = 0), median
 /// averages the two middle values of an even count (`np.median`).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Statistics {
     pub rmse: f64,
     pub mean: f64,
@@ -210,7 +210,7 @@ pub fn rpe_translation(
 }
 
 /// End-point error of associated, aligned trajectories.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FinalDrift {
     /// |p_est − p_ref| at the last associated pose (m).
     pub end_error_m: f64,

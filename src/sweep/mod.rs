@@ -1,0 +1,478 @@
+//! Sweeps (`gaze sweep`, issue 16): a validated sweep file ([`crate::config::Sweep`]) planned
+//! into tasks — one per (cell, seed, gaze side) — written to a sweep directory, each task run
+//! on its own (by the local pool or by a Slurm array task, the same code), and the results
+//! collected into one table and a summary.
+//!
+//! The sweep directory is the whole state; nothing else is needed to run a task or collect:
+//!
+//!     DIR/sweep.json            the sweep: name, keys, experiment file, cells, task count
+//!     DIR/manifest.jsonl        one task per line: index, cell, parameters, seed, gaze,
+//!                               output (relative to DIR), config hash
+//!     DIR/cells/NNN.toml        each cell's experiment, its grid values set
+//!     DIR/runs/cell-NNN/seed-S-on.mcap   a task's recording (`.mcap.partial` while it runs)
+//!     DIR/runs/cell-NNN/seed-S-on.json   its result: status, error, wall time, analysis
+//!
+//! Invariants: a task's result file is written (atomically, by rename) only after its
+//! recording is whole and renamed into place, so a result that exists is whole, and a task
+//! without one has not finished; a killed task leaves at most a `.partial` file. A task's
+//! config hash is the SHA-256 of its resolved configuration (the experiment as validated,
+//! profile values included, with the task's seed and side), whether images are recorded,
+//! and the tool's version: `--resume` keeps a result only when its hash is the task's.
+//! Cells of one directory are named by their index in the grid, so `gaze compare
+//! DIR/runs/cell-NNN DIR/runs/cell-NNN` compares one cell's sides as the summary does.
+
+pub mod pool;
+pub mod results;
+pub mod slurm;
+pub mod task;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use sha2::Digest as _;
+
+use crate::config::{ConfigError, Sweep};
+use crate::experiment::RailExperiment;
+
+/// The sweep directory's description of the sweep.
+pub const SWEEP_FILE: &str = "sweep.json";
+/// One task per line.
+pub const MANIFEST_FILE: &str = "manifest.jsonl";
+
+/// What can go wrong planning, running or collecting a sweep.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("{}: {reason}", path.display())]
+    Io { path: PathBuf, reason: String },
+    #[error("{}: not a sweep directory: {reason}", dir.display())]
+    NotASweep { dir: PathBuf, reason: String },
+    #[error("{}: line {line}: {reason}", path.display())]
+    Manifest {
+        path: PathBuf,
+        line: usize,
+        reason: String,
+    },
+    #[error("{}: task {index}: no such task (the sweep has {count}: 0 to {})", dir.display(), count.saturating_sub(1))]
+    NoSuchTask {
+        dir: PathBuf,
+        index: usize,
+        count: usize,
+    },
+    #[error(
+        "{}: task {index}: its configuration changed since the sweep was planned (config hash {now}, planned {planned}): the experiment or profile file was edited; plan the sweep again",
+        dir.display()
+    )]
+    Changed {
+        dir: PathBuf,
+        index: usize,
+        planned: String,
+        now: String,
+    },
+    #[error("{}: {what} is for rail experiments; {} is a study (a study sweep validates, but gaze sweep runs rail experiments only)", sweep.display(), experiment.display())]
+    NotRail {
+        sweep: PathBuf,
+        experiment: PathBuf,
+        what: &'static str,
+    },
+    #[error("{}: already holds a sweep ({}); give --resume to finish it, or another --out", dir.display(), existing)]
+    Exists { dir: PathBuf, existing: String },
+    #[error(transparent)]
+    Analysis(#[from] crate::analysis::AnalysisError),
+}
+
+impl SweepError {
+    /// Bad input (a file, field or directory the user named), exit code 2.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            SweepError::Config(_)
+            | SweepError::NotASweep { .. }
+            | SweepError::Manifest { .. }
+            | SweepError::NoSuchTask { .. }
+            | SweepError::Changed { .. }
+            | SweepError::NotRail { .. }
+            | SweepError::Exists { .. } => true,
+            SweepError::Analysis(e) => e.is_bad_input(),
+            SweepError::Io { .. } => false,
+        }
+    }
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
+    move |e| SweepError::Io {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// The sweep as the directory keeps it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepInfo {
+    pub name: String,
+    /// The sweep file it was planned from (absolute).
+    pub sweep_file: PathBuf,
+    /// The experiment file the cells vary (absolute): relative paths in a cell are its.
+    pub experiment: PathBuf,
+    pub images: bool,
+    /// The grid's keys, in the sweep file's order (the table's columns).
+    pub keys: Vec<String>,
+    pub seeds: Vec<u64>,
+    /// `off`, `on` or both.
+    pub gaze: Vec<String>,
+    pub cells: Vec<CellInfo>,
+    pub tasks: usize,
+    /// The tool version that planned it (part of every config hash).
+    pub tool_version: String,
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellInfo {
+    pub index: usize,
+    /// Each grid key's value, as the sweep file gives it.
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    /// The cell's experiment file, relative to the sweep directory.
+    pub experiment: PathBuf,
+}
+
+/// One run of the sweep.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Task {
+    pub index: usize,
+    pub cell: usize,
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    pub seed: u64,
+    /// `off` or `on`.
+    pub gaze: String,
+    /// The recording, relative to the sweep directory; the result is beside it (`.json`).
+    pub output: PathBuf,
+    pub config_hash: String,
+}
+
+impl Task {
+    pub fn gaze_on(&self) -> bool {
+        self.gaze == "on"
+    }
+
+    /// The result file, relative to the sweep directory.
+    pub fn result_path(&self) -> PathBuf {
+        self.output.with_extension("json")
+    }
+
+    /// `cell 3 (key = value, …) seed 7 gaze on`, for progress lines and messages.
+    pub fn describe(&self) -> String {
+        let values: Vec<String> = self
+            .parameters
+            .iter()
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect();
+        format!(
+            "cell {}{} seed {} gaze {}",
+            self.cell,
+            if values.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", values.join(", "))
+            },
+            self.seed,
+            self.gaze
+        )
+    }
+}
+
+/// A planned sweep: what the directory holds, before or after any run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub info: SweepInfo,
+    /// Each cell's experiment text, by cell index.
+    pub cell_texts: Vec<String>,
+    pub tasks: Vec<Task>,
+}
+
+fn side_name(on: bool) -> &'static str {
+    if on { "on" } else { "off" }
+}
+
+fn json_value(value: &toml::Value) -> serde_json::Value {
+    serde_json::to_value(value).unwrap_or(serde_json::Value::Null)
+}
+
+/// The SHA-256 of a run's resolved configuration (module doc), `sha256:` and hex.
+pub fn config_hash(exp: &RailExperiment, images: bool, tool_version: &str) -> String {
+    let resolved = serde_json::json!({
+        "experiment": exp,
+        "images": images,
+        "tool_version": tool_version,
+    });
+    let digest = sha2::Sha256::digest(resolved.to_string().as_bytes());
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    format!("sha256:{hex}")
+}
+
+/// A cell's experiment with the task's seed and side: what the task runs.
+pub fn task_experiment(
+    experiment: &Path,
+    cell_text: &str,
+    seed: u64,
+    gaze_on: bool,
+) -> Result<RailExperiment, ConfigError> {
+    let mut exp = crate::config::parse_rail_experiment(experiment, cell_text)?;
+    exp.seed = seed;
+    exp.controller.gaze_on = gaze_on;
+    Ok(exp)
+}
+
+/// Plans every task of a sweep of a rail experiment (cells outermost, then seeds, then
+/// sides, as [`Sweep::runs`]).
+pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
+    if !sweep
+        .cells
+        .first()
+        .is_some_and(|c| crate::config::is_rail_experiment(&c.text))
+    {
+        return Err(SweepError::NotRail {
+            sweep: sweep.path.clone(),
+            experiment: sweep.experiment.clone(),
+            what: "gaze sweep",
+        });
+    }
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let parameters = |cell: &crate::config::Cell| -> BTreeMap<String, serde_json::Value> {
+        sweep
+            .keys
+            .iter()
+            .cloned()
+            .zip(cell.values.iter().map(json_value))
+            .collect()
+    };
+    let cells: Vec<CellInfo> = sweep
+        .cells
+        .iter()
+        .map(|c| CellInfo {
+            index: c.index,
+            parameters: parameters(c),
+            experiment: PathBuf::from(format!("cells/{:03}.toml", c.index)),
+        })
+        .collect();
+    let mut tasks = Vec::with_capacity(sweep.run_count());
+    for (cell, seed, gaze_on) in sweep.runs() {
+        let exp = task_experiment(&sweep.experiment, &cell.text, seed, gaze_on)?;
+        tasks.push(Task {
+            index: tasks.len(),
+            cell: cell.index,
+            parameters: parameters(cell),
+            seed,
+            gaze: side_name(gaze_on).to_string(),
+            output: PathBuf::from(format!(
+                "runs/cell-{:03}/seed-{seed}-{}.mcap",
+                cell.index,
+                side_name(gaze_on)
+            )),
+            config_hash: config_hash(&exp, sweep.images, tool_version),
+        });
+    }
+    let info = SweepInfo {
+        name: sweep.name.clone(),
+        sweep_file: absolute(&sweep.path),
+        experiment: absolute(&sweep.experiment),
+        images: sweep.images,
+        keys: sweep.keys.clone(),
+        seeds: sweep.seeds.clone(),
+        gaze: sweep
+            .gaze
+            .iter()
+            .map(|&g| side_name(g).to_string())
+            .collect(),
+        cells,
+        tasks: tasks.len(),
+        tool_version: tool_version.to_string(),
+    };
+    Ok(Plan {
+        info,
+        cell_texts: sweep.cells.iter().map(|c| c.text.clone()).collect(),
+        tasks,
+    })
+}
+
+/// Writes `contents` to `path` through a temporary file and a rename: a reader sees the old
+/// file or the new one, never half of one.
+pub(crate) fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), SweepError> {
+    use std::io::Write as _;
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let mut file = std::fs::File::create(&partial).map_err(io(path))?;
+    file.write_all(contents).map_err(io(path))?;
+    file.sync_all().map_err(io(path))?;
+    std::fs::rename(&partial, path).map_err(io(path))
+}
+
+fn create_dir(path: &Path) -> Result<(), SweepError> {
+    std::fs::create_dir_all(path).map_err(io(path))
+}
+
+/// Writes the plan into `dir` (sweep.json, manifest.jsonl, cells/). A directory that holds
+/// another plan is refused unless `resume` (then the new plan replaces it; results whose
+/// hash is a task's are kept by the runner).
+pub fn write_plan(dir: &Path, plan: &Plan, resume: bool) -> Result<(), SweepError> {
+    let manifest = dir.join(MANIFEST_FILE);
+    if !resume && manifest.exists() {
+        return Err(SweepError::Exists {
+            dir: dir.to_path_buf(),
+            existing: MANIFEST_FILE.to_string(),
+        });
+    }
+    create_dir(&dir.join("cells"))?;
+    for (cell, text) in plan.info.cells.iter().zip(&plan.cell_texts) {
+        write_atomically(&dir.join(&cell.experiment), text.as_bytes())?;
+    }
+    let mut lines = String::new();
+    for task in &plan.tasks {
+        lines.push_str(&serde_json::to_string(task).expect("a task serialises"));
+        lines.push('\n');
+    }
+    write_atomically(&manifest, lines.as_bytes())?;
+    let info = serde_json::to_string_pretty(&plan.info).expect("the sweep serialises") + "\n";
+    write_atomically(&dir.join(SWEEP_FILE), info.as_bytes())
+}
+
+/// Reads the plan a sweep directory holds.
+pub fn read_plan(dir: &Path) -> Result<Plan, SweepError> {
+    let not_a_sweep = |reason: String| SweepError::NotASweep {
+        dir: dir.to_path_buf(),
+        reason,
+    };
+    let info_path = dir.join(SWEEP_FILE);
+    let text = std::fs::read_to_string(&info_path)
+        .map_err(|e| not_a_sweep(format!("cannot read {SWEEP_FILE}: {e}")))?;
+    let info: SweepInfo =
+        serde_json::from_str(&text).map_err(|e| not_a_sweep(format!("{SWEEP_FILE}: {e}")))?;
+    let manifest = dir.join(MANIFEST_FILE);
+    let text = std::fs::read_to_string(&manifest)
+        .map_err(|e| not_a_sweep(format!("cannot read {MANIFEST_FILE}: {e}")))?;
+    let mut tasks = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let bad = |reason: String| SweepError::Manifest {
+            path: manifest.clone(),
+            line: i + 1,
+            reason,
+        };
+        let task: Task = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+        if task.index != i {
+            return Err(bad(format!("task {} where task {i} belongs", task.index)));
+        }
+        if task.cell >= info.cells.len() {
+            return Err(bad(format!("cell {} of {}", task.cell, info.cells.len())));
+        }
+        tasks.push(task);
+    }
+    if tasks.len() != info.tasks {
+        return Err(not_a_sweep(format!(
+            "{MANIFEST_FILE} holds {} tasks, {SWEEP_FILE} says {}",
+            tasks.len(),
+            info.tasks
+        )));
+    }
+    let mut cell_texts = Vec::with_capacity(info.cells.len());
+    for cell in &info.cells {
+        let path = dir.join(&cell.experiment);
+        cell_texts.push(
+            std::fs::read_to_string(&path)
+                .map_err(|e| not_a_sweep(format!("cannot read {}: {e}", path.display())))?,
+        );
+    }
+    Ok(Plan {
+        info,
+        cell_texts,
+        tasks,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small_sweep() -> Sweep {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let body = r#"
+            [sweep]
+            name = "small"
+            experiment = "../rail.toml"
+            seeds = [3, 1]
+            gaze = ["on", "off"]
+            [sweep.grid]
+            "rail.cruise_speed_m_s" = [0.04, 0.08]
+        "#;
+        crate::config::parse_sweep(&root.join("experiments/sweeps/small.toml"), body).unwrap()
+    }
+
+    #[test]
+    fn a_plan_names_every_task_once_and_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        assert_eq!(plan.tasks.len(), 8);
+        let outputs: std::collections::BTreeSet<_> = plan.tasks.iter().map(|t| &t.output).collect();
+        assert_eq!(outputs.len(), 8);
+        assert_eq!(
+            plan.tasks[1].output,
+            PathBuf::from("runs/cell-000/seed-3-on.mcap")
+        );
+        assert_eq!(
+            plan.tasks[2].describe(),
+            "cell 0 (rail.cruise_speed_m_s = 0.04) seed 1 gaze off"
+        );
+        write_plan(dir.path(), &plan, false).unwrap();
+        assert_eq!(read_plan(dir.path()).unwrap(), plan);
+        // A second plan into the same directory needs --resume.
+        let e = write_plan(dir.path(), &plan, false).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("--resume"),
+            "{e}"
+        );
+        write_plan(dir.path(), &plan, true).unwrap();
+    }
+
+    #[test]
+    fn the_hash_changes_with_anything_that_changes_the_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        let hashes: std::collections::BTreeSet<_> =
+            plan.tasks.iter().map(|t| &t.config_hash).collect();
+        assert_eq!(hashes.len(), 8, "seed, side and cell each change the hash");
+        let exp = task_experiment(&plan.info.experiment, &plan.cell_texts[0], 3, true).unwrap();
+        assert_eq!(config_hash(&exp, false, "0.1.0"), plan.tasks[1].config_hash);
+        assert_ne!(config_hash(&exp, true, "0.1.0"), plan.tasks[1].config_hash);
+        assert_ne!(config_hash(&exp, false, "0.2.0"), plan.tasks[1].config_hash);
+        let mut stiffer = exp.clone();
+        stiffer.rig.belt.pulley_diameter_m *= 1.01;
+        assert_ne!(
+            config_hash(&stiffer, false, "0.1.0"),
+            plan.tasks[1].config_hash
+        );
+    }
+
+    #[test]
+    fn a_damaged_manifest_is_an_error_naming_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        write_plan(dir.path(), &plan, false).unwrap();
+        let manifest = dir.path().join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines.swap(2, 3);
+        std::fs::write(&manifest, lines.join("\n")).unwrap();
+        let e = read_plan(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 3: task 3 where task 2 belongs"), "{e}");
+        std::fs::write(&manifest, "{\"index\": 0}\n").unwrap();
+        let e = read_plan(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("line 1: missing field"), "{e}");
+        let e = read_plan(&dir.path().join("nothing")).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("not a sweep directory"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,459 @@
+//! A sweep's results: every task's result file read back, one table row per task
+//! (`results.parquet`, `results.csv`), per cell the baseline-vs-active comparison of `gaze
+//! compare` (`summary.md`, `summary.json`), and plots of each main metric against each
+//! numeric grid key, one line per side with its 95 % interval band (`plots/`).
+//!
+//! Invariants: the table has one row per task of the plan, in task order, whether or not it
+//! ran (`status` is `ok`, `failed` or `missing`); a result whose config hash is not its
+//! task's is stale and counts as missing. The metric columns are [`METRICS`]' names and
+//! values, from the same run summaries `gaze compare` computes them from; a cell's comparison
+//! takes its runs in the order `gaze compare` would read them from the cell's directory (by
+//! file name) with the default bootstrap, so the numbers are those of `gaze compare
+//! DIR/runs/cell-NNN DIR/runs/cell-NNN`. A band is the 95 % percentile-bootstrap interval of
+//! the side's mean over seeds.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::task::{Status, TaskResult, read_result};
+use super::{Plan, SweepError, write_atomically};
+use crate::analysis::compare::{
+    BootstrapOptions, Comparison, METRICS, compare, markdown_table, mean_ci95,
+};
+use crate::analysis::metrics::RunSummary;
+use crate::analysis::plot::{Figure, Line, Panel, render_png};
+use crate::analysis::report::{ACTIVE, BASELINE};
+use crate::analysis::table::{Table, Values};
+
+/// The metrics plotted against each swept parameter.
+pub const PLOTTED: [&str; 4] = ["ape_rmse", "final_error", "lost_time", "tracked_mean"];
+
+/// Every task's result, if it has a current one.
+#[derive(Clone, Debug)]
+pub struct Collected {
+    /// By task index.
+    pub results: Vec<Option<TaskResult>>,
+}
+
+impl Collected {
+    pub fn missing(&self) -> Vec<usize> {
+        self.indices(|r| r.is_none())
+    }
+
+    pub fn failed(&self) -> Vec<usize> {
+        self.indices(|r| r.is_some_and(|r| r.status == Status::Failed))
+    }
+
+    pub fn ok(&self) -> usize {
+        self.results
+            .iter()
+            .filter(|r| r.as_ref().is_some_and(|r| r.status == Status::Ok))
+            .count()
+    }
+
+    fn indices(&self, pick: impl Fn(Option<&TaskResult>) -> bool) -> Vec<usize> {
+        (0..self.results.len())
+            .filter(|&i| pick(self.results[i].as_ref()))
+            .collect()
+    }
+}
+
+/// Reads every task's result in `dir`; a stale one (another config hash) is missing.
+pub fn collect(dir: &Path, plan: &Plan) -> Collected {
+    let results = plan
+        .tasks
+        .iter()
+        .map(|task| read_result(dir, task).filter(|r| r.config_hash == task.config_hash))
+        .collect();
+    Collected { results }
+}
+
+/// One row per task (module doc).
+pub fn table(plan: &Plan, collected: &Collected) -> Table {
+    let tasks = &plan.tasks;
+    let result = |i: usize| collected.results[i].as_ref();
+    let summary = |i: usize| result(i).and_then(|r| r.summary.as_ref());
+    let mut columns = vec![(
+        "cell".to_string(),
+        Values::U64(tasks.iter().map(|t| Some(t.cell as u64)).collect()),
+    )];
+    for key in &plan.info.keys {
+        let values: Vec<Option<&serde_json::Value>> =
+            tasks.iter().map(|t| t.parameters.get(key)).collect();
+        columns.push((key.clone(), parameter_column(&values)));
+    }
+    columns.extend([
+        (
+            "seed".to_string(),
+            Values::U64(tasks.iter().map(|t| Some(t.seed)).collect()),
+        ),
+        (
+            "gaze".to_string(),
+            Values::Text(tasks.iter().map(|t| Some(t.gaze.clone())).collect()),
+        ),
+        (
+            "config_hash".to_string(),
+            Values::Text(tasks.iter().map(|t| Some(t.config_hash.clone())).collect()),
+        ),
+        (
+            "status".to_string(),
+            Values::Text(
+                (0..tasks.len())
+                    .map(|i| Some(result(i).map_or("missing", |r| r.status.name()).to_string()))
+                    .collect(),
+            ),
+        ),
+        (
+            "error".to_string(),
+            Values::Text(
+                (0..tasks.len())
+                    .map(|i| result(i).and_then(|r| r.error.clone()))
+                    .collect(),
+            ),
+        ),
+    ]);
+    for m in METRICS {
+        columns.push((
+            m.name.to_string(),
+            Values::F64(
+                (0..tasks.len())
+                    .map(|i| summary(i).and_then(m.value))
+                    .collect(),
+            ),
+        ));
+    }
+    columns.extend([
+        (
+            "wall_time_s".to_string(),
+            Values::F64(
+                (0..tasks.len())
+                    .map(|i| result(i).map(|r| r.wall_time_s))
+                    .collect(),
+            ),
+        ),
+        (
+            "recording".to_string(),
+            Values::Text(
+                tasks
+                    .iter()
+                    .map(|t| Some(t.output.display().to_string()))
+                    .collect(),
+            ),
+        ),
+    ]);
+    Table { columns }
+}
+
+/// A grid key's column: numbers as floats (integers too, when any value is fractional or
+/// negative), booleans, and anything else as its text.
+fn parameter_column(values: &[Option<&serde_json::Value>]) -> Values {
+    let all = |f: fn(&serde_json::Value) -> bool| values.iter().all(|v| v.is_some_and(f));
+    if all(serde_json::Value::is_u64) {
+        Values::U64(values.iter().map(|v| v.and_then(|v| v.as_u64())).collect())
+    } else if all(serde_json::Value::is_number) {
+        Values::F64(values.iter().map(|v| v.and_then(|v| v.as_f64())).collect())
+    } else if all(serde_json::Value::is_boolean) {
+        Values::Bool(values.iter().map(|v| v.and_then(|v| v.as_bool())).collect())
+    } else {
+        Values::Text(
+            values
+                .iter()
+                .map(|v| {
+                    v.map(|v| match v {
+                        serde_json::Value::String(s) => s.clone(),
+                        other => other.to_string(),
+                    })
+                })
+                .collect(),
+        )
+    }
+}
+
+/// One cell's comparison (`None` when a side has no finished run).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CellComparison {
+    pub cell: usize,
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    pub runs: BTreeMap<String, usize>,
+    pub comparison: Option<Comparison>,
+}
+
+/// The finished runs of `cell` on one side, in the order `gaze compare` reads them.
+fn side_summaries<'a>(
+    plan: &Plan,
+    collected: &'a Collected,
+    cell: usize,
+    gaze: &str,
+) -> Vec<&'a RunSummary> {
+    let mut runs: Vec<(&Path, &RunSummary)> = plan
+        .tasks
+        .iter()
+        .filter(|t| t.cell == cell && t.gaze == gaze)
+        .filter_map(|t| {
+            let r = collected.results[t.index].as_ref()?;
+            Some((t.output.as_path(), r.summary.as_ref()?))
+        })
+        .collect();
+    runs.sort_by(|a, b| a.0.cmp(b.0));
+    runs.into_iter().map(|(_, s)| s).collect()
+}
+
+/// Every cell's baseline-vs-active comparison.
+pub fn comparisons(
+    plan: &Plan,
+    collected: &Collected,
+    options: BootstrapOptions,
+) -> Vec<CellComparison> {
+    plan.info
+        .cells
+        .iter()
+        .map(|cell| {
+            let side = |g: &str| -> Vec<RunSummary> {
+                side_summaries(plan, collected, cell.index, g)
+                    .into_iter()
+                    .cloned()
+                    .collect()
+            };
+            let (baseline, active) = (side("off"), side("on"));
+            let runs = BTreeMap::from([
+                ("off".to_string(), baseline.len()),
+                ("on".to_string(), active.len()),
+            ]);
+            let comparison = (!baseline.is_empty() && !active.is_empty())
+                .then(|| compare(&baseline, &active, options));
+            CellComparison {
+                cell: cell.index,
+                parameters: cell.parameters.clone(),
+                runs,
+                comparison,
+            }
+        })
+        .collect()
+}
+
+fn describe(parameters: &BTreeMap<String, serde_json::Value>, keys: &[String]) -> String {
+    keys.iter()
+        .filter_map(|k| parameters.get(k).map(|v| format!("{k} = {v}")))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The grid keys whose values are all numbers (the plots' x axes).
+fn numeric_keys(plan: &Plan) -> Vec<&String> {
+    plan.info
+        .keys
+        .iter()
+        .filter(|k| {
+            plan.info.cells.iter().all(|c| {
+                c.parameters
+                    .get(*k)
+                    .is_some_and(serde_json::Value::is_number)
+            })
+        })
+        .collect()
+}
+
+/// Each plotted metric against each numeric grid key: a panel per combination of the other
+/// keys' values, a line per side (mean over seeds) with its 95 % band.
+pub fn figures(
+    plan: &Plan,
+    collected: &Collected,
+    options: BootstrapOptions,
+) -> Vec<(String, Figure)> {
+    let mut figures = Vec::new();
+    for key in numeric_keys(plan) {
+        let others: Vec<String> = plan
+            .info
+            .keys
+            .iter()
+            .filter(|k| *k != key)
+            .cloned()
+            .collect();
+        // Cells grouped by the values of the other keys, each group in x order.
+        let mut groups: BTreeMap<String, Vec<(f64, usize)>> = BTreeMap::new();
+        for cell in &plan.info.cells {
+            let x = cell.parameters[key].as_f64().unwrap_or(f64::NAN);
+            groups
+                .entry(describe(&cell.parameters, &others))
+                .or_default()
+                .push((x, cell.index));
+        }
+        for group in groups.values_mut() {
+            group.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        for name in PLOTTED {
+            let metric = METRICS
+                .iter()
+                .find(|m| m.name == name)
+                .expect("a plotted metric is a compared one");
+            let y_label = if metric.unit.is_empty() {
+                name.to_string()
+            } else {
+                format!("{name} [{}]", metric.unit)
+            };
+            let mut figure = Figure::new(format!("{}: {name} against {key}", plan.info.name));
+            for (title, cells) in &groups {
+                let mut panel = Panel::new(title.clone(), key.clone(), y_label.clone());
+                for (gaze, label, color) in [
+                    ("off", "baseline (gaze off)", BASELINE),
+                    ("on", "active (gaze on)", ACTIVE),
+                ] {
+                    if !plan.info.gaze.iter().any(|g| g == gaze) {
+                        continue;
+                    }
+                    let mut points = Vec::new();
+                    let mut interval = Vec::new();
+                    for &(x, cell) in cells {
+                        let values: Vec<f64> = side_summaries(plan, collected, cell, gaze)
+                            .into_iter()
+                            .filter_map(metric.value)
+                            .filter(|v| v.is_finite())
+                            .collect();
+                        let mean = if values.is_empty() {
+                            f64::NAN
+                        } else {
+                            values.iter().sum::<f64>() / values.len() as f64
+                        };
+                        points.push((x, mean));
+                        let [lo, hi] = mean_ci95(&values, options).unwrap_or([f64::NAN; 2]);
+                        interval.push((x, lo, hi));
+                    }
+                    panel
+                        .lines
+                        .push(Line::new(label, points, color).interval(interval));
+                }
+                figure.panels.push(panel);
+            }
+            figures.push((format!("{name}-vs-{}", key.replace('.', "_")), figure));
+        }
+    }
+    figures
+}
+
+/// The summary: the counts, what failed and what is missing, per cell the comparison table,
+/// and the plots.
+pub fn markdown(
+    plan: &Plan,
+    collected: &Collected,
+    cells: &[CellComparison],
+    plots: &[(String, String)],
+) -> String {
+    let mut md = String::new();
+    let info = &plan.info;
+    let _ = writeln!(md, "# Sweep {}\n", info.name);
+    let _ = writeln!(
+        md,
+        "{} cells × {} seeds × gaze {}: {} runs; {} finished, {} failed, {} missing. \
+         Experiment `{}`, images {}.\n",
+        info.cells.len(),
+        info.seeds.len(),
+        info.gaze.join(" and "),
+        plan.tasks.len(),
+        collected.ok(),
+        collected.failed().len(),
+        collected.missing().len(),
+        info.experiment.display(),
+        if info.images {
+            "recorded"
+        } else {
+            "not recorded"
+        },
+    );
+    let failed = collected.failed();
+    if !failed.is_empty() {
+        let _ = writeln!(md, "## Failed runs\n");
+        for i in failed {
+            let error = collected.results[i]
+                .as_ref()
+                .and_then(|r| r.error.clone())
+                .unwrap_or_default();
+            let _ = writeln!(md, "- task {i}, {}: {error}", plan.tasks[i].describe());
+        }
+        md.push('\n');
+    }
+    if !plots.is_empty() {
+        let _ = writeln!(md, "## Plots\n");
+        for (name, title) in plots {
+            let _ = writeln!(md, "![{title}](plots/{name}.png)\n");
+        }
+    }
+    for cell in cells {
+        let described = describe(&cell.parameters, &info.keys);
+        let _ = writeln!(
+            md,
+            "## Cell {}{}\n",
+            cell.cell,
+            if described.is_empty() {
+                String::new()
+            } else {
+                format!(": {described}")
+            }
+        );
+        let _ = writeln!(md, "Recordings: `runs/cell-{:03}/`.\n", cell.cell);
+        match &cell.comparison {
+            Some(c) => md.push_str(&markdown_table(c)),
+            None => {
+                let _ = writeln!(
+                    md,
+                    "No comparison: {} baseline and {} active runs finished.",
+                    cell.runs["off"], cell.runs["on"]
+                );
+            }
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// What [`write_outputs`] wrote.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Outputs {
+    pub results: Vec<PathBuf>,
+    pub summary: PathBuf,
+    pub plots: Vec<PathBuf>,
+}
+
+/// Writes the table, the summary (Markdown and JSON) and the plots into `dir`.
+pub fn write_outputs(
+    dir: &Path,
+    plan: &Plan,
+    collected: &Collected,
+) -> Result<Outputs, SweepError> {
+    let options = BootstrapOptions::default();
+    table(plan, collected).write(dir, "results")?;
+    let cells = comparisons(plan, collected, options);
+    let mut plots = Vec::new();
+    let mut written = Vec::new();
+    let figures = figures(plan, collected, options);
+    if !figures.is_empty() {
+        let plot_dir = dir.join("plots");
+        std::fs::create_dir_all(&plot_dir).map_err(super::io(&plot_dir))?;
+        for (name, figure) in figures {
+            let path = plot_dir.join(format!("{name}.png"));
+            render_png(&figure, &path).map_err(crate::analysis::AnalysisError::Plot)?;
+            plots.push((name, figure.title.clone()));
+            written.push(path);
+        }
+    }
+    let summary = dir.join("summary.md");
+    write_atomically(
+        &summary,
+        markdown(plan, collected, &cells, &plots).as_bytes(),
+    )?;
+    let json = serde_json::json!({
+        "name": plan.info.name,
+        "tasks": plan.tasks.len(),
+        "ok": collected.ok(),
+        "failed": collected.failed(),
+        "missing": collected.missing(),
+        "cells": cells,
+    });
+    let text = serde_json::to_string_pretty(&json).expect("the summary serialises") + "\n";
+    write_atomically(&dir.join("summary.json"), text.as_bytes())?;
+    Ok(Outputs {
+        results: vec![dir.join("results.parquet"), dir.join("results.csv")],
+        summary,
+        plots: written,
+    })
+}

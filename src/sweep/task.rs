@@ -1,0 +1,222 @@
+//! One task of a sweep: its cell's experiment with its seed and side, run on the simulated
+//! rig into its recording, analysed as `gaze analyze` analyses one, and its result written
+//! beside the recording. The local pool and a Slurm array task both run this (`gaze sweep
+//! run-task DIR --index I`), so a result is the same however it was run.
+//!
+//! Order of the files (module doc of [`super`]): the recording is written as
+//! `NAME.mcap.partial` and renamed to `NAME.mcap` when it is whole; then the result
+//! `NAME.json` is written by rename. A run that fails (an experiment error, an analysis that
+//! refuses the recording, a panic) still gets a result, with `status = "failed"` and the
+//! error; only a task that is killed leaves none.
+
+use std::path::{Path, PathBuf};
+
+use super::{Plan, SweepError, Task, io, write_atomically};
+use crate::analysis::metrics::{AnalyzeOptions, RunSummary};
+use crate::experiment::RailExperiment;
+use crate::experiment::recording::RailRecorder;
+use crate::record::header::RunInfo;
+use crate::record::{Overflow, RecorderOptions};
+
+/// How a task ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Ok,
+    Failed,
+}
+
+impl Status {
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Failed => "failed",
+        }
+    }
+}
+
+/// A task's result file.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskResult {
+    pub index: usize,
+    pub cell: usize,
+    pub seed: u64,
+    pub gaze: String,
+    pub config_hash: String,
+    pub status: Status,
+    pub error: Option<String>,
+    /// Wall time of the run (simulation and recording), s; the analysis is not counted.
+    pub wall_time_s: f64,
+    /// The recording, relative to the sweep directory.
+    pub recording: PathBuf,
+    pub tool_version: String,
+    pub git_revision: Option<String>,
+    /// The analysis (`gaze analyze --json`'s summary); `None` for a failed run.
+    pub summary: Option<RunSummary>,
+}
+
+impl TaskResult {
+    /// A failed result for `task`, e.g. when the process running it died.
+    pub fn failed(task: &Task, error: String, wall_time_s: f64, info: &RunInfo) -> TaskResult {
+        TaskResult {
+            index: task.index,
+            cell: task.cell,
+            seed: task.seed,
+            gaze: task.gaze.clone(),
+            config_hash: task.config_hash.clone(),
+            status: Status::Failed,
+            error: Some(error),
+            wall_time_s,
+            recording: task.output.clone(),
+            tool_version: info.tool_version.clone(),
+            git_revision: info.git_revision.clone(),
+            summary: None,
+        }
+    }
+}
+
+/// The task's result as its file holds it, if it has one that reads.
+pub fn read_result(dir: &Path, task: &Task) -> Option<TaskResult> {
+    let text = std::fs::read_to_string(dir.join(task.result_path())).ok()?;
+    serde_json::from_str::<TaskResult>(&text)
+        .ok()
+        .filter(|r| r.index == task.index)
+}
+
+/// Writes a task's result file (atomically).
+pub fn write_result(dir: &Path, task: &Task, result: &TaskResult) -> Result<(), SweepError> {
+    let path = dir.join(task.result_path());
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    let text = serde_json::to_string_pretty(result).expect("a result serialises") + "\n";
+    write_atomically(&path, text.as_bytes())
+}
+
+/// The recording's name while it is written.
+fn partial(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
+/// The text of a panic's payload.
+fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".to_string())
+}
+
+/// Runs task `index` of the sweep in `dir` and writes its result (module doc); `elapsed`
+/// gives the wall time since the task started, s. An error is returned (and no result
+/// written) only when the task cannot be started at all: no such task, or a configuration
+/// that is not the one planned.
+pub fn run_task(
+    dir: &Path,
+    plan: &Plan,
+    index: usize,
+    info: &RunInfo,
+    elapsed: &dyn Fn() -> f64,
+) -> Result<TaskResult, SweepError> {
+    let task = plan.tasks.get(index).ok_or(SweepError::NoSuchTask {
+        dir: dir.to_path_buf(),
+        index,
+        count: plan.tasks.len(),
+    })?;
+    let exp = super::task_experiment(
+        &plan.info.experiment,
+        &plan.cell_texts[task.cell],
+        task.seed,
+        task.gaze_on(),
+    )?;
+    let now = super::config_hash(&exp, plan.info.images, &plan.info.tool_version);
+    if now != task.config_hash {
+        return Err(SweepError::Changed {
+            dir: dir.to_path_buf(),
+            index,
+            planned: task.config_hash.clone(),
+            now,
+        });
+    }
+    let recording = dir.join(&task.output);
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        record(&exp, plan.info.images, &recording, info)
+    }));
+    let wall_time_s = elapsed();
+    let analysed = match outcome {
+        Ok(Ok(())) => {
+            let mut quiet = |_: &str| {};
+            crate::analysis::analyze_recording(&recording, &AnalyzeOptions::default(), &mut quiet)
+                .map(|a| a.summary)
+                .map_err(|e| format!("analysis: {}", error_text(&e)))
+        }
+        Ok(Err(e)) => Err(e),
+        Err(payload) => Err(format!("panicked: {}", panic_text(payload.as_ref()))),
+    };
+    let result = match analysed {
+        Ok(summary) => TaskResult {
+            status: super::task::Status::Ok,
+            error: None,
+            summary: Some(summary),
+            ..TaskResult::failed(task, String::new(), wall_time_s, info)
+        },
+        Err(error) => TaskResult::failed(task, error, wall_time_s, info),
+    };
+    write_result(dir, task, &result)?;
+    Ok(result)
+}
+
+/// An error and its sources on one line.
+fn error_text(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(e) = source {
+        let s = e.to_string();
+        if !text.contains(&s) {
+            text.push_str(": ");
+            text.push_str(&s);
+        }
+        source = e.source();
+    }
+    text
+}
+
+/// The run into `path` (through its `.partial` name); an error as text for the result.
+fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Result<(), String> {
+    let partial = partial(path);
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| format!("{}: cannot create: {e}", parent.display()))?;
+    }
+    // What an earlier, killed or failed attempt left.
+    for stale in [&partial, &path.to_path_buf()] {
+        match std::fs::remove_file(stale) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(format!("{}: cannot remove: {e}", stale.display())),
+        }
+    }
+    // A sweep keeps no real time: the recording waits for the disk, and its file is the
+    // same for the same seed.
+    let options = RecorderOptions {
+        overflow: Overflow::Wait,
+        image_budget_bytes: exp.recording.image_budget_bytes,
+        ..RecorderOptions::default()
+    };
+    let mut recorder = RailRecorder::create(&partial, options, exp, images, info)
+        .map_err(|e| format!("cannot start the recording: {}", error_text(&e)))?;
+    let mut rig = exp
+        .simulated_rig()
+        .map_err(|e| format!("cannot build the simulated rig: {}", error_text(&e)))?;
+    let run =
+        crate::experiment::run::run_simulated(exp, &mut rig, images, &mut recorder, &mut |_| {});
+    // The recording is closed whatever the run did: it keeps what was recorded.
+    let finished = recorder.finish();
+    run.map_err(|e| format!("the rail experiment failed: {}", error_text(&e)))?;
+    finished.map_err(|e| format!("cannot finish the recording: {}", error_text(&e)))?;
+    std::fs::rename(&partial, path)
+        .map_err(|e| format!("{}: cannot rename: {e}", partial.display()))
+}

@@ -1,0 +1,347 @@
+//! `gaze sweep` at the process boundary: a sweep's row is the run alone (`gaze run` + `gaze
+//! analyze` of the same configuration, message for message), its cell summary is `gaze
+//! compare`'s, a task that panics leaves the others whole (exit 3), a killed sweep resumes
+//! without rerunning what finished, and bad cells and reused directories are exit 2.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{binary, gaze, payloads, short_rail, stderr};
+
+/// A sweep of the short rail run: two speeds, `seeds`, both sides (`4 × seeds` runs).
+fn sweep_file(dir: &Path, seeds: &str, speeds: &str) -> PathBuf {
+    let experiment = short_rail(dir);
+    let text = format!(
+        "[sweep]\nname = \"short\"\nexperiment = {:?}\nseeds = {seeds}\ngaze = [\"off\", \"on\"]\n\
+         [sweep.grid]\n\"rail.cruise_speed_m_s\" = {speeds}\n",
+        experiment.display().to_string()
+    );
+    let path = dir.join("short-sweep.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The fields of a CSV line: commas inside double quotes are text, `""` is a quote.
+fn fields(line: &str) -> Vec<String> {
+    let (mut out, mut field, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut field)),
+            (c, _) => field.push(c),
+        }
+    }
+    out.push(field);
+    out
+}
+
+/// `results.csv` as one map per row (no value holds a line break).
+fn rows(dir: &Path) -> Vec<BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = fields(lines.next().unwrap());
+    lines
+        .map(|line| {
+            let values = fields(line);
+            assert_eq!(values.len(), header.len(), "{line}");
+            header.iter().cloned().zip(values).collect()
+        })
+        .collect()
+}
+
+fn sweep(args: &[&str]) -> std::process::Output {
+    let mut all = vec!["sweep"];
+    all.extend_from_slice(args);
+    gaze(&all)
+}
+
+#[test]
+fn a_row_is_the_run_alone_and_a_cell_is_gaze_compare() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = sweep_file(dir.path(), "[1, 2]", "[0.04, 0.08]");
+    let out = dir.path().join("out");
+    let o = sweep(&[
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--workers",
+        "2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (doc["tasks"].as_u64(), doc["ok"].as_u64()),
+        (Some(8), Some(8)),
+        "{doc}"
+    );
+    let table = rows(&out);
+    assert_eq!(table.len(), 8);
+    // Task 7: cell 1 (0.08 m/s), seed 2, gaze on.
+    let row = &table[7];
+    assert_eq!(
+        (
+            row["cell"].as_str(),
+            row["rail.cruise_speed_m_s"].as_str(),
+            row["seed"].as_str(),
+            row["gaze"].as_str()
+        ),
+        ("1", "0.08", "2", "on"),
+        "{row:?}"
+    );
+    assert_eq!(row["status"], "ok");
+    assert!(row["config_hash"].starts_with("sha256:"), "{row:?}");
+
+    // The same configuration alone: the experiment file at 0.08 m/s, seed 2, gaze on, no images.
+    let alone = dir.path().join("alone.mcap");
+    let text = std::fs::read_to_string(dir.path().join("short-rail.toml")).unwrap();
+    assert!(text.contains("cruise_speed_m_s = 0.08"));
+    let o = gaze(&[
+        "run",
+        dir.path().join("short-rail.toml").to_str().unwrap(),
+        "--seed",
+        "2",
+        "--gaze",
+        "on",
+        "--no-images",
+        "--out",
+        alone.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let swept = out.join(&row["recording"]);
+    assert_eq!(
+        payloads(&swept),
+        payloads(&alone),
+        "the sweep's recording is the run's"
+    );
+    let s = &common::analyze_json(&alone, &dir.path().join("analysis"));
+    let expect = [
+        ("ape_rmse", &s["trajectory"]["ape"]["rmse"]),
+        ("ape_max", &s["trajectory"]["ape"]["max"]),
+        (
+            "final_error",
+            &s["trajectory"]["final_drift"]["end_error_m"],
+        ),
+        ("lost_time", &s["tracking"]["lost_s"]),
+        ("lost_intervals", &s["tracking"]["lost_intervals"]),
+        ("tracked_mean", &s["features"]["mean"]),
+        ("tracked_min", &s["features"]["min"]),
+        ("score_mean", &s["score"]["mean"]),
+        ("pan_travel", &s["pan"]["travel_rad"]),
+    ];
+    for (column, value) in expect {
+        let want = value
+            .as_f64()
+            .unwrap_or_else(|| panic!("{column}: {value} in {s}"));
+        let got: f64 = row[column].parse().unwrap();
+        assert_eq!(got, want, "{column}");
+    }
+
+    // A cell's comparison is gaze compare's on the cell's directory.
+    let cell = out.join("runs/cell-001");
+    let o = gaze(&[
+        "compare",
+        cell.to_str().unwrap(),
+        cell.to_str().unwrap(),
+        "--out",
+        dir.path().join("compare").to_str().unwrap(),
+        "--no-plots",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let compared: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let cell_comparison = &summary["cells"][1]["comparison"];
+    assert_eq!(cell_comparison["pairing"], "seed");
+    assert_eq!(cell_comparison["metrics"], compared["metrics"]);
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("## Cell 1: rail.cruise_speed_m_s = 0.08"),
+        "{md}"
+    );
+    for plot in ["ape_rmse", "final_error", "lost_time", "tracked_mean"] {
+        let png = out.join(format!("plots/{plot}-vs-rail_cruise_speed_m_s.png"));
+        assert!(
+            std::fs::metadata(&png).unwrap().len() > 10_000,
+            "{}",
+            png.display()
+        );
+    }
+    assert!(out.join("results.parquet").is_file());
+
+    // The directory holds a sweep: a second one needs --resume, which then runs nothing.
+    let again = [file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let o = sweep(&again);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+    let o = sweep(&[again.as_slice(), &["--resume"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("0 to run"), "{}", stderr(&o));
+}
+
+/// The result files of a sweep directory and their contents.
+fn results(out: &Path) -> BTreeMap<PathBuf, String> {
+    let mut found = BTreeMap::new();
+    let Ok(cells) = std::fs::read_dir(out.join("runs")) else {
+        return found;
+    };
+    for cell in cells {
+        for entry in std::fs::read_dir(cell.unwrap().path()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json") {
+                found.insert(path.clone(), std::fs::read_to_string(&path).unwrap());
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = sweep_file(dir.path(), "{ from = 1, count = 5 }", "[0.04, 0.08]");
+    let out = dir.path().join("out");
+    let args = [
+        "sweep",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--workers",
+        "2",
+    ];
+    // Task 3 panics: it fails, the 19 others finish, and the sweep says so with exit 3.
+    let o = Command::new(binary())
+        .args(args)
+        .env("GAZE_TEST_PANIC_TASK", "3")
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(stderr(&o).contains("task 3 ("), "{}", stderr(&o));
+    let table = rows(&out);
+    let failed: Vec<usize> = (0..table.len())
+        .filter(|&i| table[i]["status"] != "ok")
+        .collect();
+    assert_eq!(failed, [3], "{table:?}");
+    let result: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("runs/cell-000/seed-2-on.json")).unwrap(),
+    )
+    .unwrap();
+    let error = result["error"].as_str().unwrap();
+    assert!(
+        error.contains("exit code 101") && error.contains("made to panic"),
+        "{error}"
+    );
+    assert!(
+        table
+            .iter()
+            .enumerate()
+            .all(|(i, r)| i == 3 || !r["ape_rmse"].is_empty())
+    );
+
+    // Again from scratch, killed (SIGKILL) once a few runs have finished.
+    std::fs::remove_dir_all(&out).unwrap();
+    let mut child = Command::new(binary())
+        .args(args)
+        .current_dir(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while results(&out).len() < 4 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no results");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the sweep ended before it was killed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Its runs die with it: nothing is added afterwards.
+    std::thread::sleep(Duration::from_millis(1500));
+    let before = results(&out);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(
+        results(&out),
+        before,
+        "a run went on after the sweep was killed"
+    );
+    assert!(before.len() < 20, "killed before the end: {}", before.len());
+    for text in before.values() {
+        let r: serde_json::Value = serde_json::from_str(text).expect("a whole result");
+        assert_eq!(r["status"], "ok");
+    }
+
+    // --resume runs only what did not finish, and leaves the finished results as they were.
+    let o = gaze(&[args.as_slice(), &["--resume", "--json"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = format!(
+        "{} to run on 2 workers, {} finished before",
+        20 - before.len(),
+        before.len()
+    );
+    assert!(stderr(&o).contains(&said), "{said}: {}", stderr(&o));
+    let after = results(&out);
+    assert_eq!(after.len(), 20);
+    for (path, text) in &before {
+        assert_eq!(&after[path], text, "{} was run again", path.display());
+    }
+    assert!(rows(&out).iter().all(|r| r["status"] == "ok"));
+    let partial: Vec<PathBuf> = results(&out)
+        .keys()
+        .map(|p| p.with_extension("mcap.partial"))
+        .filter(|p| p.exists())
+        .collect();
+    assert!(partial.is_empty(), "{partial:?}");
+}
+
+#[test]
+fn a_cell_the_profile_refuses_is_exit_2_and_nothing_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    // 0.2 m/s is above the belt's v_max of 0.092 m/s.
+    let file = sweep_file(dir.path(), "[1]", "[0.04, 0.2]");
+    let out = dir.path().join("out");
+    let o = sweep(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("short-sweep.toml") && e.contains("cell 1 (rail.cruise_speed_m_s = 0.2"),
+        "{e}"
+    );
+    assert!(!out.exists(), "nothing is written");
+    // A directory that is not a sweep, and a task that is not one, are exit 2 as well.
+    let o = sweep(&["collect", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("not a sweep directory"),
+        "{}",
+        stderr(&o)
+    );
+    let file = sweep_file(dir.path(), "[1]", "[0.04]");
+    let o = sweep(&[
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--slurm",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = sweep(&["run-task", out.to_str().unwrap(), "--index", "2"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("task 2: no such task (the sweep has 2: 0 to 1)"),
+        "{}",
+        stderr(&o)
+    );
+}
