@@ -16,6 +16,9 @@ cd "$(dirname "$0")/.."
 if [[ "${GAZE_SKIP_ROS:-}" != 1 ]]; then
     scripts/ros-packages.sh
 fi
+# Debian's Slurm and munge for tests/sweep.rs, which starts a single-node cluster of its own
+# (scripts/slurm-cluster.sh), installed once if missing.
+scripts/slurm-packages.sh
 # Foxglove Studio 1.48.0, Foxglove's JavaScript MCAP libraries and Debian's Chromium for
 # tests/foxglove.rs (into ~/.cache/gaze/foxglove, once).
 scripts/foxglove-packages.sh >/dev/null

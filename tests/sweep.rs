@@ -2,6 +2,11 @@
 //! analyze` of the same configuration, message for message), its cell summary is `gaze
 //! compare`'s, a task that panics leaves the others whole (exit 3), a killed sweep resumes
 //! without rerunning what finished, and bad cells and reused directories are exit 2.
+//!
+//! And on Slurm for real: a single-node cluster on loopback (`scripts/slurm-cluster.sh`;
+//! Debian's slurm-wlm and munge, which the test command installs) runs the same sweep as a
+//! job array with its collect job after it, and gives the local table; an array task killed
+//! mid-way is listed by `collect`, and rerunning that index alone completes the table.
 
 mod common;
 
@@ -344,4 +349,197 @@ fn a_cell_the_profile_refuses_is_exit_2_and_nothing_runs() {
         "{}",
         stderr(&o)
     );
+}
+
+/// A throwaway Slurm cluster, stopped (every daemon by its PID) when dropped.
+struct Cluster {
+    state: tempfile::TempDir,
+    conf: PathBuf,
+}
+
+impl Cluster {
+    fn start() -> Cluster {
+        // Short: the munge socket's path must fit a Unix socket address.
+        let state = tempfile::Builder::new()
+            .prefix("gz-slurm")
+            .tempdir_in("/tmp")
+            .unwrap();
+        let started = Instant::now();
+        let o = Command::new(common::root().join("scripts/slurm-cluster.sh"))
+            .arg("start")
+            .arg(state.path())
+            .output()
+            .unwrap();
+        let cluster = Cluster {
+            conf: state.path().join("slurm.conf"),
+            state,
+        };
+        assert!(
+            o.status.success(),
+            "the cluster did not start: {}",
+            stderr(&o)
+        );
+        eprintln!(
+            "slurm: the cluster came up in {:.1} s",
+            started.elapsed().as_secs_f64()
+        );
+        cluster
+    }
+
+    /// A Slurm client or `gaze`, talking to this cluster.
+    fn command(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {
+        let mut c = Command::new(program);
+        c.env("SLURM_CONF", &self.conf)
+            .env_remove("GAZE_TEST_STALL_TASK");
+        c
+    }
+
+    fn output(&self, program: &str, args: &[&str]) -> String {
+        let o = self.command(program).args(args).output().unwrap();
+        assert!(o.status.success(), "{program} {args:?}: {}", stderr(&o));
+        String::from_utf8(o.stdout).unwrap()
+    }
+
+    /// Waits until job `id` (an array, an element `ID_I`, or a job) has left the queue.
+    fn wait_gone(&self, id: &str) {
+        let start = Instant::now();
+        while !self
+            .output("squeue", &["-h", "-j", id, "-o", "%i %T"])
+            .trim()
+            .is_empty()
+        {
+            assert!(
+                start.elapsed() < Duration::from_secs(300),
+                "job {id} never ended"
+            );
+            std::thread::sleep(Duration::from_millis(250));
+        }
+    }
+
+    fn state_of(&self, id: &str) -> String {
+        let shown = self.output("scontrol", &["show", "job", id]);
+        shown
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("JobState="))
+            .unwrap_or("?")
+            .to_string()
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = Command::new(common::root().join("scripts/slurm-cluster.sh"))
+            .arg("stop")
+            .arg(self.state.path())
+            .status();
+    }
+}
+
+/// The table without the wall times, which no two runs share.
+fn without_wall_time(dir: &Path) -> Vec<BTreeMap<String, String>> {
+    let mut table = rows(dir);
+    for row in &mut table {
+        assert!(row.remove("wall_time_s").is_some());
+    }
+    table
+}
+
+/// `gaze sweep FILE --out DIR --slurm --submit --json` on the cluster: (array, collect) ids.
+fn submit(cluster: &Cluster, file: &Path, out: &Path, stall: Option<usize>) -> (String, String) {
+    let mut c = cluster.command(binary());
+    c.args([
+        "sweep",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .args(["--slurm", "--submit", "--array-limit", "2", "--json"]);
+    if let Some(index) = stall {
+        c.env("GAZE_TEST_STALL_TASK", index.to_string());
+    }
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let script = std::fs::read_to_string(out.join("sweep.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=0-7%2"), "{script}");
+    (doc["array_job"].to_string(), doc["collect_job"].to_string())
+}
+
+#[test]
+fn a_sweep_on_slurm_gives_the_local_table_and_a_killed_task_reruns_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = sweep_file(dir.path(), "[1, 2]", "[0.04, 0.08]");
+    let local = dir.path().join("local");
+    let o = sweep(&[
+        file.to_str().unwrap(),
+        "--out",
+        local.to_str().unwrap(),
+        "--workers",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cluster = Cluster::start();
+
+    // The array and the collect job after it.
+    let on_slurm = dir.path().join("slurm");
+    let started = Instant::now();
+    let (array, collect) = submit(&cluster, &file, &on_slurm, None);
+    cluster.wait_gone(&array);
+    cluster.wait_gone(&collect);
+    eprintln!(
+        "slurm: 8 tasks and the collect job in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    assert_eq!(cluster.state_of(&collect), "COMPLETED");
+    assert_eq!(without_wall_time(&on_slurm), without_wall_time(&local));
+    let row = &rows(&on_slurm)[6];
+    assert_eq!(
+        payloads(&on_slurm.join(&row["recording"])),
+        payloads(&local.join(&row["recording"]))
+    );
+
+    // Task 5 is killed while it runs: the collect job is cancelled with it, collect by hand
+    // lists it, and its index alone, rerun, completes the table.
+    let killed = dir.path().join("killed");
+    let (array, collect) = submit(&cluster, &file, &killed, Some(5));
+    let element = format!("{array}_5");
+    let start = Instant::now();
+    while results(&killed).len() < 7 || cluster.state_of(&element) != "RUNNING" {
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "the other tasks never finished"
+        );
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    cluster.output("scancel", &[&element]);
+    cluster.wait_gone(&array);
+    cluster.wait_gone(&collect);
+    assert_eq!(cluster.state_of(&element), "CANCELLED");
+    assert_eq!(cluster.state_of(&collect), "CANCELLED");
+    let o = cluster
+        .command(binary())
+        .args(["sweep", "collect", killed.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    let script = killed.join("sweep.sbatch");
+    let rerun = format!("sbatch --array=5 {}", script.display());
+    assert!(
+        said.contains("missing tasks: 5\n") && said.contains(&rerun),
+        "{said}"
+    );
+    assert_eq!(rows(&killed)[5]["status"], "missing");
+    let job = cluster.output(
+        "sbatch",
+        &["--parsable", "--array=5", script.to_str().unwrap()],
+    );
+    cluster.wait_gone(job.trim());
+    let o = cluster
+        .command(binary())
+        .args(["sweep", "collect", killed.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(without_wall_time(&killed), without_wall_time(&local));
 }

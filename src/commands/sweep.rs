@@ -30,9 +30,11 @@ use crate::sweep::slurm::{SlurmOptions, array_list, array_script, collect_script
 use crate::sweep::task::{Status, TaskResult, run_task, write_result};
 use crate::sweep::{Plan, SweepError, plan, read_plan, write_plan};
 
-/// Test hook: `gaze sweep run-task` panics, before its run, for the task of this index (how
-/// the tests make a task panic; nothing else reads it).
+/// Test hooks: `gaze sweep run-task` panics (or waits ten minutes, to be killed), before its
+/// run, for the task of this index. How the tests make a task panic, or die mid-way under
+/// Slurm; nothing else reads them.
 const PANIC_HOOK: &str = "GAZE_TEST_PANIC_TASK";
+const STALL_HOOK: &str = "GAZE_TEST_STALL_TASK";
 
 #[derive(Debug, clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -532,6 +534,10 @@ fn run_one(dir: &Path, index: usize) -> anyhow::Result<Outcome> {
     let dir = canonical(dir)?;
     if std::env::var(PANIC_HOOK).is_ok_and(|v| v == index.to_string()) {
         panic!("task {index}: made to panic by {PANIC_HOOK}");
+    }
+    if std::env::var(STALL_HOOK).is_ok_and(|v| v == index.to_string()) {
+        eprintln!("gaze: task {index}: made to wait by {STALL_HOOK}");
+        std::thread::sleep(std::time::Duration::from_secs(600));
     }
     let info = super::run::run_info("sim");
     let start = Instant::now();
