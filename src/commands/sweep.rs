@@ -164,10 +164,14 @@ fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
     )?;
     let wall = Instant::now();
     let left = run_local(ctx, &dir, &plan, &pending, workers, &stop)?;
-    let wall_s = wall.elapsed().as_secs_f64();
+    let timing = Timing {
+        wall_s: wall.elapsed().as_secs_f64(),
+        ran: pending.len() - left.len(),
+        peak_rss_mb: children_peak_rss_mb(),
+    };
     let collected = collect(&dir, &plan);
     let outputs = write_outputs(&dir, &plan, &collected).map_err(usage)?;
-    report(args.json, &dir, &plan, &collected, &outputs, Some(wall_s))?;
+    report(args.json, &dir, &plan, &collected, &outputs, Some(timing))?;
     if stop.load(Ordering::SeqCst) {
         anyhow::bail!(
             "{}: stopped before the end: {} runs did not start (gaze sweep {} --out {} --resume finishes it)",
@@ -381,6 +385,25 @@ impl Progress {
     }
 }
 
+/// How long the runs of this invocation took, and the most memory one of them held.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+struct Timing {
+    wall_s: f64,
+    /// Runs started (and ended) by this invocation.
+    ran: usize,
+    /// The largest peak RSS of one run's process, MB (`getrusage(RUSAGE_CHILDREN)`).
+    peak_rss_mb: Option<f64>,
+}
+
+/// The peak resident set of the largest child waited for, MB.
+fn children_peak_rss_mb() -> Option<f64> {
+    // SAFETY: getrusage writes only into the struct it is given.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let ok = unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) } == 0;
+    // ru_maxrss is in kilobytes on Linux.
+    (ok && usage.ru_maxrss > 0).then(|| usage.ru_maxrss as f64 / 1024.0)
+}
+
 /// What the sweep (or collect) says at the end: a few lines, or one JSON document.
 fn report(
     json_out: bool,
@@ -388,7 +411,7 @@ fn report(
     plan: &Plan,
     collected: &Collected,
     outputs: &crate::sweep::results::Outputs,
-    wall_s: Option<f64>,
+    timing: Option<Timing>,
 ) -> anyhow::Result<()> {
     let missing = collected.missing();
     let rerun = (!missing.is_empty()).then(|| {
@@ -407,7 +430,9 @@ fn report(
             "failed": collected.failed(),
             "missing": missing,
             "rerun": rerun,
-            "wall_time_s": wall_s,
+            "ran": timing.map(|t| t.ran),
+            "wall_time_s": timing.map(|t| t.wall_s),
+            "peak_rss_per_run_mb": timing.and_then(|t| t.peak_rss_mb),
             "outputs": outputs,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
@@ -420,7 +445,13 @@ fn report(
         collected.ok(),
         collected.failed().len(),
         missing.len(),
-        wall_s.map_or(String::new(), |s| format!(" ({s:.1} s)"))
+        timing.map_or(String::new(), |t| format!(
+            "; {} run in {:.1} s{}",
+            t.ran,
+            t.wall_s,
+            t.peak_rss_mb
+                .map_or(String::new(), |mb| format!(", at most {mb:.0} MB each"))
+        ))
     );
     if !missing.is_empty() {
         println!("missing tasks: {}", array_list(&missing));

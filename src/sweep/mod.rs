@@ -111,7 +111,7 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
 #[serde(deny_unknown_fields)]
 pub struct SweepInfo {
     pub name: String,
-    /// The sweep file it was planned from (absolute).
+    /// The sweep file it was planned from, as it was named.
     pub sweep_file: PathBuf,
     /// The experiment file the cells vary (absolute): relative paths in a cell are its.
     pub experiment: PathBuf,
@@ -276,7 +276,7 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
     }
     let info = SweepInfo {
         name: sweep.name.clone(),
-        sweep_file: absolute(&sweep.path),
+        sweep_file: sweep.path.clone(),
         experiment: absolute(&sweep.experiment),
         images: sweep.images,
         keys: sweep.keys.clone(),

@@ -345,7 +345,7 @@ pub fn markdown(
     let _ = writeln!(
         md,
         "{} cells × {} seeds × gaze {}: {} runs; {} finished, {} failed, {} missing. \
-         Experiment `{}`, images {}.\n",
+         Sweep file `{}` (experiment `{}`), images {}.\n",
         info.cells.len(),
         info.seeds.len(),
         info.gaze.join(" and "),
@@ -353,7 +353,12 @@ pub fn markdown(
         collected.ok(),
         collected.failed().len(),
         collected.missing().len(),
-        info.experiment.display(),
+        info.sweep_file.display(),
+        info.experiment
+            .file_name()
+            .map_or(info.experiment.display().to_string(), |n| n
+                .to_string_lossy()
+                .into_owned()),
         if info.images {
             "recorded"
         } else {

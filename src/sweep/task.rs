@@ -150,7 +150,15 @@ pub fn run_task(
         Ok(Ok(())) => {
             let mut quiet = |_: &str| {};
             crate::analysis::analyze_recording(&recording, &AnalyzeOptions::default(), &mut quiet)
-                .map(|a| a.summary)
+                .map(|a| RunSummary {
+                    // Named relative to the sweep directory, wherever that is (a result is the
+                    // same however and wherever it was run).
+                    run: crate::analysis::series::RunInfo {
+                        path: task.output.display().to_string(),
+                        ..a.summary.run
+                    },
+                    ..a.summary
+                })
                 .map_err(|e| format!("analysis: {}", error_text(&e)))
         }
         Ok(Err(e)) => Err(e),
