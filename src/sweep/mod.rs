@@ -350,6 +350,17 @@ pub fn read_plan(dir: &Path) -> Result<Plan, SweepError> {
         .map_err(|e| not_a_sweep(format!("cannot read {SWEEP_FILE}: {e}")))?;
     let info: SweepInfo =
         serde_json::from_str(&text).map_err(|e| not_a_sweep(format!("{SWEEP_FILE}: {e}")))?;
+    for (i, cell) in info.cells.iter().enumerate() {
+        let keys: Vec<&String> = cell.parameters.keys().collect();
+        let mut want: Vec<&String> = info.keys.iter().collect();
+        want.sort();
+        if cell.index != i || keys != want {
+            return Err(not_a_sweep(format!(
+                "{SWEEP_FILE}: cell {i} is not the grid's (index {}, keys {keys:?})",
+                cell.index
+            )));
+        }
+    }
     let manifest = dir.join(MANIFEST_FILE);
     let text = std::fs::read_to_string(&manifest)
         .map_err(|e| not_a_sweep(format!("cannot read {MANIFEST_FILE}: {e}")))?;
@@ -364,8 +375,25 @@ pub fn read_plan(dir: &Path) -> Result<Plan, SweepError> {
         if task.index != i {
             return Err(bad(format!("task {} where task {i} belongs", task.index)));
         }
-        if task.cell >= info.cells.len() {
+        let Some(cell) = info.cells.get(task.cell) else {
             return Err(bad(format!("cell {} of {}", task.cell, info.cells.len())));
+        };
+        if task.parameters != cell.parameters {
+            return Err(bad(format!("parameters that are not cell {}'s", task.cell)));
+        }
+        if !matches!(task.gaze.as_str(), "off" | "on") {
+            return Err(bad(format!("gaze {:?} (\"off\" or \"on\")", task.gaze)));
+        }
+        if task.output.is_absolute()
+            || task
+                .output
+                .components()
+                .any(|c| !matches!(c, std::path::Component::Normal(_)))
+        {
+            return Err(bad(format!(
+                "output {} outside the directory",
+                task.output.display()
+            )));
         }
         tasks.push(task);
     }
@@ -452,6 +480,68 @@ mod tests {
             config_hash(&stiffer, false, "0.1.0"),
             plan.tasks[1].config_hash
         );
+    }
+
+    /// Damaged sweep directories (bytes of sweep.json, the manifest or a result changed,
+    /// cut or repeated) are errors or missing results, never a panic, in everything that
+    /// reads them.
+    #[test]
+    fn damaged_sweep_directories_never_panic() {
+        use rand::{RngExt as _, SeedableRng};
+        let dir = tempfile::tempdir().unwrap();
+        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        write_plan(dir.path(), &plan, false).unwrap();
+        let info = crate::record::header::RunInfo::default();
+        let result = task::TaskResult::failed(&plan.tasks[1], "made up".into(), 0.5, &info);
+        task::write_result(dir.path(), &plan.tasks[1], &result).unwrap();
+        let files = [
+            dir.path().join(SWEEP_FILE),
+            dir.path().join(MANIFEST_FILE),
+            dir.path().join(plan.tasks[1].result_path()),
+        ];
+        let originals: Vec<Vec<u8>> = files.iter().map(|f| std::fs::read(f).unwrap()).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+        let mut read = 0;
+        for _ in 0..600 {
+            let which = rng.random_range(0..files.len());
+            let mut bytes = originals[which].clone();
+            for _ in 0..rng.random_range(1..4) {
+                let at = rng.random_range(0..bytes.len());
+                match rng.random_range(0..4) {
+                    0 => bytes[at] = rng.random(),
+                    1 => bytes.truncate(at),
+                    2 => {
+                        let piece = bytes[at..(at + 40).min(bytes.len())].to_vec();
+                        bytes.splice(at..at, piece);
+                    }
+                    _ => {
+                        let json = b"0123456789\"{}[],:-";
+                        bytes[at] = json[rng.random_range(0..json.len())];
+                    }
+                }
+                if bytes.is_empty() {
+                    break;
+                }
+            }
+            std::fs::write(&files[which], &bytes).unwrap();
+            if let Ok(p) = read_plan(dir.path()) {
+                read += 1;
+                let collected = results::collect(dir.path(), &p);
+                let options = crate::analysis::compare::BootstrapOptions {
+                    samples: 10,
+                    seed: 0,
+                };
+                let cells = results::comparisons(&p, &collected, options);
+                let _ = results::table(&p, &collected);
+                let _ = results::figures(&p, &collected, options);
+                let _ = results::markdown(&p, &collected, &cells, &[]);
+                for t in &p.tasks {
+                    let _ = t.describe();
+                }
+            }
+            std::fs::write(&files[which], &originals[which]).unwrap();
+        }
+        assert!(read > 0, "some damage still reads (a changed digit)");
     }
 
     #[test]
