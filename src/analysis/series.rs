@@ -149,13 +149,25 @@ impl RunSeries {
         let pan_tilt_config = config(recording)?;
         let info = run_info(recording)?;
         let belt = Belt::from_recording(recording)?;
-        let all = 0..u64::MAX;
-        let pan = recording.read_topic(topics::SERVO_PAN, all.clone())?;
-        let tilt = recording.read_topic(topics::SERVO_TILT, all.clone())?;
-        let belt_status = recording.read_topic(topics::SERVO_BELT, all.clone())?;
+        // One pass over the file for every topic (each chunk decompressed once).
+        let batch = recording.read_batch(
+            &[
+                topics::SERVO_PAN.name,
+                topics::SERVO_TILT.name,
+                topics::SERVO_BELT.name,
+                topics::VO_POSE.name,
+                topics::VO_STATUS.name,
+                topics::GAZE_STATE.name,
+                topics::RAIL_COMMAND.name,
+            ],
+            0..u64::MAX,
+        )?;
+        let pan = batch.decode(topics::SERVO_PAN)?;
+        let tilt = batch.decode(topics::SERVO_TILT)?;
+        let belt_status = batch.decode(topics::SERVO_BELT)?;
         let base = ground_truth::positions_from_statuses(&belt, &belt_status);
         let mut vo_pose = Vec::new();
-        for m in recording.read_topic(topics::VO_POSE, all.clone())? {
+        for m in batch.decode(topics::VO_POSE)? {
             let pose = isometry_from_pose(&m.message).ok_or_else(|| AnalysisError::BadMessage {
                 path: path.clone(),
                 topic: topics::VO_POSE.name,
@@ -164,9 +176,9 @@ impl RunSeries {
             })?;
             vo_pose.push((m.log_time_ns, pose));
         }
-        let vo_status = recording.read_topic(topics::VO_STATUS, all.clone())?;
-        let gaze = recording.read_topic(topics::GAZE_STATE, all.clone())?;
-        let rail = recording.read_topic(topics::RAIL_COMMAND, all)?;
+        let vo_status = batch.decode(topics::VO_STATUS)?;
+        let gaze = batch.decode(topics::GAZE_STATE)?;
+        let rail = batch.decode(topics::RAIL_COMMAND)?;
         for (topic, empty) in [
             (topics::SERVO_BELT.name, belt_status.is_empty()),
             (topics::SERVO_PAN.name, pan.is_empty()),

@@ -29,7 +29,7 @@ pub mod writer;
 
 use std::path::PathBuf;
 
-pub use reader::{ChannelInfo, Recording, RecordingInfo, recover};
+pub use reader::{ChannelInfo, Recording, RecordingInfo, TopicBatch, recover};
 pub use writer::{
     Channel, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
 };

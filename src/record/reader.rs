@@ -126,6 +126,75 @@ pub struct Stamped<T> {
     pub message: T,
 }
 
+/// What [`Recording::read_batch`] read: each topic's channel and its messages' log times
+/// and bytes, in the order the reader gave them.
+#[derive(Clone, Debug)]
+pub struct TopicBatch {
+    path: PathBuf,
+    topics: BTreeMap<String, (ChannelInfo, Vec<(u64, Vec<u8>)>)>,
+}
+
+impl TopicBatch {
+    /// Decodes every message of `topic` (none when the recording lacks it); the channel's
+    /// schema must be `T`'s.
+    pub fn decode<T: RecordMessage>(
+        &self,
+        topic: super::topics::Topic<T>,
+    ) -> Result<Vec<Stamped<T>>, RecordError> {
+        let Some((channel, messages)) = self.topics.get(topic.name) else {
+            return Ok(Vec::new());
+        };
+        check_schema::<T>(&self.path, topic.name, channel)?;
+        messages
+            .iter()
+            .map(|(log_time_ns, data)| decode(&self.path, topic.name, *log_time_ns, data))
+            .collect()
+    }
+}
+
+/// A channel must hold `T`'s schema and encoding to be read as `T`.
+fn check_schema<T: RecordMessage>(
+    path: &Path,
+    topic: &str,
+    channel: &ChannelInfo,
+) -> Result<(), RecordError> {
+    let expected = T::schema();
+    if channel.schema_name.as_deref() != Some(expected.name.as_str())
+        || channel.message_encoding != T::ENCODING
+    {
+        return Err(RecordError::Topic {
+            path: path.to_path_buf(),
+            topic: topic.to_string(),
+            reason: format!(
+                "schema {:?} with {:?} messages, expected {:?} with {:?}",
+                channel.schema_name.as_deref().unwrap_or("(none)"),
+                channel.message_encoding,
+                expected.name,
+                T::ENCODING
+            ),
+        });
+    }
+    Ok(())
+}
+
+fn decode<T: RecordMessage>(
+    path: &Path,
+    topic: &str,
+    log_time_ns: u64,
+    data: &[u8],
+) -> Result<Stamped<T>, RecordError> {
+    let message = T::decode(data).map_err(|reason| RecordError::Decode {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        log_time_ns,
+        reason,
+    })?;
+    Ok(Stamped {
+        log_time_ns,
+        message,
+    })
+}
+
 impl Recording {
     /// Opens a recording: through its summary if it has one, else by a linear scan (with a
     /// warning).
@@ -371,38 +440,46 @@ impl Recording {
         let Some(channel) = self.channel(topic) else {
             return Ok(Vec::new());
         };
-        let expected = T::schema();
-        if channel.schema_name.as_deref() != Some(expected.name.as_str())
-            || channel.message_encoding != T::ENCODING
-        {
-            return Err(RecordError::Topic {
-                path: self.path.clone(),
-                topic: topic.to_string(),
-                reason: format!(
-                    "schema {:?} with {:?} messages, expected {:?} with {:?}",
-                    channel.schema_name.as_deref().unwrap_or("(none)"),
-                    channel.message_encoding,
-                    expected.name,
-                    T::ENCODING
-                ),
-            });
-        }
+        check_schema::<T>(&self.path, topic, channel)?;
         let path = self.path.clone();
         let mut out = Vec::new();
         self.for_each(&[topic], range, &mut |m| {
-            let message = T::decode(m.data).map_err(|reason| RecordError::Decode {
-                path: path.clone(),
-                topic: topic.to_string(),
-                log_time_ns: m.header.log_time,
-                reason,
-            })?;
-            out.push(Stamped {
-                log_time_ns: m.header.log_time,
-                message,
-            });
+            out.push(decode(&path, topic, m.header.log_time, m.data)?);
             Ok(())
         })?;
         Ok(out)
+    }
+
+    /// The messages of several topics in `range`, read in one pass: each chunk is
+    /// decompressed once, where a [`Recording::read`] per topic decompresses every chunk
+    /// holding any of them again. Topics the recording lacks are left out.
+    pub fn read_batch(
+        &mut self,
+        topics: &[&str],
+        range: Range<u64>,
+    ) -> Result<TopicBatch, RecordError> {
+        let mut batch = TopicBatch {
+            path: self.path.clone(),
+            topics: topics
+                .iter()
+                .filter_map(|t| {
+                    self.channel(t)
+                        .map(|c| (t.to_string(), (c.clone(), Vec::new())))
+                })
+                .collect(),
+        };
+        let names: Vec<String> = batch.topics.keys().cloned().collect();
+        if names.is_empty() {
+            return Ok(batch);
+        }
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        self.for_each(&names, range, &mut |m| {
+            if let Some((_, messages)) = batch.topics.get_mut(&m.channel.topic) {
+                messages.push((m.header.log_time, m.data.to_vec()));
+            }
+            Ok(())
+        })?;
+        Ok(batch)
     }
 
     /// Images dropped during the run: from the recorder's closing metadata, or, if the run
@@ -1163,6 +1240,56 @@ mod tests {
         let _ = rec.info();
         let _ = recover(&path, &dir.join(format!("{name}.recovered")));
         true
+    }
+
+    #[test]
+    fn a_batch_reads_what_one_read_per_topic_reads() {
+        use super::super::topics;
+        let dir = tempfile::tempdir().unwrap();
+        let (bytes, _) = recording(dir.path());
+        // Indexed, and the same file without its summary (read by a scan).
+        let scanned = &bytes[..bytes.len() - 200];
+        for (name, bytes) in [("indexed.mcap", &bytes[..]), ("scanned.mcap", scanned)] {
+            let path = dir.path().join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let mut rec = Recording::open(&path).unwrap();
+            let wanted = [
+                topics::GAZE_STATE.name,
+                topics::VO_STATUS.name,
+                "/not/there",
+            ];
+            let batch = rec.read_batch(&wanted, 0..u64::MAX).unwrap();
+            let chunks = rec.last_read_stats().chunks;
+            let states = batch.decode(topics::GAZE_STATE).unwrap();
+            assert!(!states.is_empty(), "{name}");
+            assert_eq!(
+                states,
+                rec.read_topic(topics::GAZE_STATE, 0..u64::MAX).unwrap()
+            );
+            let status = batch.decode(topics::VO_STATUS).unwrap();
+            assert_eq!(
+                status,
+                rec.read_topic(topics::VO_STATUS, 0..u64::MAX).unwrap()
+            );
+            assert!(
+                batch.decode(topics::RAIL_COMMAND).unwrap().is_empty(),
+                "not asked for"
+            );
+            if rec.indexed() {
+                // One pass: no more chunks than one topic's read.
+                assert_eq!(chunks, rec.last_read_stats().chunks, "{name}");
+            }
+            // A channel read as another schema is refused by name.
+            let wrong = TopicBatch {
+                topics: BTreeMap::from([(
+                    topics::VO_STATUS.name.to_string(),
+                    batch.topics[topics::GAZE_STATE.name].clone(),
+                )]),
+                ..batch.clone()
+            };
+            let e = wrong.decode(topics::VO_STATUS).unwrap_err().to_string();
+            assert!(e.contains("expected \"gaze.VoStatus\""), "{e}");
+        }
     }
 
     #[test]
