@@ -126,12 +126,15 @@ pub struct Stamped<T> {
     pub message: T,
 }
 
+/// A message's log time (ns) and bytes, as read.
+type RawStamped = (u64, Vec<u8>);
+
 /// What [`Recording::read_batch`] read: each topic's channel and its messages' log times
 /// and bytes, in the order the reader gave them.
 #[derive(Clone, Debug)]
 pub struct TopicBatch {
     path: PathBuf,
-    topics: BTreeMap<String, (ChannelInfo, Vec<(u64, Vec<u8>)>)>,
+    topics: BTreeMap<String, (ChannelInfo, Vec<RawStamped>)>,
 }
 
 impl TopicBatch {

@@ -465,7 +465,6 @@ mod tests {
 
     #[test]
     fn the_hash_changes_with_anything_that_changes_the_run() {
-        let dir = tempfile::tempdir().unwrap();
         let plan = plan(&small_sweep(), "0.1.0").unwrap();
         let hashes: std::collections::BTreeSet<_> =
             plan.tasks.iter().map(|t| &t.config_hash).collect();

@@ -90,7 +90,7 @@ mod tests {
         let stop = AtomicBool::new(false);
         let run = |_w: usize, i: usize| -> Result<usize, String> {
             std::thread::sleep(std::time::Duration::from_micros(200));
-            if i % 5 == 0 {
+            if i.is_multiple_of(5) {
                 Err(format!("task {i} failed"))
             } else {
                 Ok(i * 2)
