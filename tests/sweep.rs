@@ -304,12 +304,74 @@ fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
         assert_eq!(&after[path], text, "{} was run again", path.display());
     }
     assert!(rows(&out).iter().all(|r| r["status"] == "ok"));
-    let partial: Vec<PathBuf> = results(&out)
-        .keys()
-        .map(|p| p.with_extension("mcap.partial"))
-        .filter(|p| p.exists())
-        .collect();
-    assert!(partial.is_empty(), "{partial:?}");
+    assert!(partials(&out).is_empty(), "{:?}", partials(&out));
+}
+
+/// The `.mcap.partial` files under a sweep directory (a run cut short leaves one).
+fn partials(out: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    for cell in std::fs::read_dir(out.join("runs")).unwrap() {
+        for entry in std::fs::read_dir(cell.unwrap().path()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.to_string_lossy().ends_with(".partial") {
+                found.push(path);
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn ctrl_c_starts_nothing_new_lets_the_running_finish_and_resume_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = sweep_file(dir.path(), "{ from = 1, count = 5 }", "[0.04, 0.08]");
+    let out = dir.path().join("out");
+    let args = [
+        "sweep",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--workers",
+        "2",
+    ];
+    let child = Command::new(binary())
+        .args(args)
+        .current_dir(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while results(&out).len() < 2 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no results");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // What the terminal's Ctrl-C sends to the sweep (its runs are a process group apart).
+    let pid = libc::pid_t::try_from(child.id()).unwrap();
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
+    let o = child.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("stop requested") && e.contains("stopped before the end"),
+        "{e}"
+    );
+    assert!(e.contains("--resume finishes it"), "{e}");
+    // Only whole results: the runs that were going finished, and nothing was cut short.
+    assert!(partials(&out).is_empty(), "{:?}", partials(&out));
+    let table = rows(&out);
+    let finished = table.iter().filter(|r| r["status"] == "ok").count();
+    assert_eq!(finished, results(&out).len());
+    assert!(finished < 20, "stopped before the end: {finished}");
+    assert!(
+        table
+            .iter()
+            .all(|r| r["status"] == "ok" || r["status"] == "missing"),
+        "{table:?}"
+    );
+    let o = gaze(&[args.as_slice(), &["--resume"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(rows(&out).iter().all(|r| r["status"] == "ok"));
 }
 
 #[test]
