@@ -302,8 +302,10 @@ impl RecorderBuilder {
         self.writer
             .flush()
             .map_err(|source| mcap_error(&self.path, source))?;
-        // A job is an image or a batch of state messages.
-        let jobs = (self.options.state_queue_messages / STATE_BATCH).max(16);
+        // A job is an image or a batch of state messages; a batch holds some 80 messages
+        // (STATE_BATCH_NS of the rail's state), so the queue holds about as many messages
+        // as the options say, and as many images as it always did.
+        let jobs = (self.options.state_queue_messages / 64).max(16);
         let (tx, rx) = mpsc::sync_channel::<Job>(jobs);
         let image_bytes = Arc::new(Budget::default());
         let mut grouper = self.grouper;
@@ -365,6 +367,7 @@ impl RecorderBuilder {
             flush_interval_ns: self.options.flush_interval_ns,
             sequences: vec![0; self.topics.len()],
             counts: vec![0; self.topics.len()],
+            size_hints: vec![0; self.topics.len()],
             topics: self.topics,
             events: self.events,
             images_dropped: 0,
@@ -447,6 +450,8 @@ pub struct Recorder {
     flush_interval_ns: u64,
     sequences: Vec<u32>,
     counts: Vec<u64>,
+    /// Per channel, the size of its last encoded message (the next one's buffer).
+    size_hints: Vec<usize>,
     topics: Vec<(String, Family)>,
     events: Channel<Event>,
     images_dropped: u64,
@@ -458,10 +463,13 @@ pub struct Recorder {
 }
 
 /// State messages are queued in batches of at most this many …
-const STATE_BATCH: usize = 64;
+const STATE_BATCH: usize = 1024;
 /// … or spanning at most this much log time (ns), so that a batch never holds more than a
-/// small fraction of what a crash may lose.
-const STATE_BATCH_NS: u64 = 10_000_000;
+/// small fraction of what a crash may lose (a tenth of the second). Each batch wakes the
+/// writer thread, and on one core that is two context switches: an unpaced simulation runs
+/// some 250 times faster than its clock, where batches of 10 ms took 9 000 switches a run
+/// (a tenth of its time).
+const STATE_BATCH_NS: u64 = 100_000_000;
 
 /// What a finished recording holds and lost.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -492,13 +500,17 @@ impl Recorder {
         stamp_ns: u64,
         message: &T,
     ) -> Result<bool, RecordError> {
-        let mut data = Vec::new();
+        // Sized as this channel's last message was: a message grows its buffer by doubling
+        // otherwise, a reallocation and a copy each time (a feature list: a dozen).
+        let hint = &mut self.size_hints[channel.index];
+        let mut data = Vec::with_capacity(*hint);
         message
             .encode(&mut data)
             .map_err(|reason| RecordError::Encode {
                 topic: self.topics[channel.index].0.clone(),
                 reason,
             })?;
+        *hint = data.len();
         self.log_encoded(channel.index, channel.id, channel.family, stamp_ns, data)
     }
 
