@@ -29,8 +29,8 @@ use crate::perception::camera::Pinhole;
 use crate::record::header::{RunInfo, write_run_header};
 use crate::record::messages::{
     CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Imu,
-    PanTiltValue, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform, pose_in_frame,
-    timestamp,
+    PanTiltValue, PoseInFrame, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform,
+    pose_in_frame, set_frame_transform, set_pose_in_frame, timestamp,
 };
 use crate::record::topics::RigChannels;
 use crate::record::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
@@ -40,11 +40,9 @@ pub struct RailRecorder {
     /// Whether the images are recorded.
     images: bool,
     channels: RigChannels,
-    camera: Pinhole,
     baseline_m: f64,
     base_height_m: f64,
     chain: crate::geometry::TwoAxisChain,
-    frames: [&'static str; 2],
     roles: [usize; 2],
     gaze_on: bool,
     /// The rig's camera pose is the ground truth (simulation), so `/vo/status` carries the
@@ -53,6 +51,19 @@ pub struct RailRecorder {
     truth: bool,
     /// The VO's and the true camera path (`experiment::paths`).
     paths: [crate::experiment::paths::PathHistory; 2],
+    /// Messages written again and again with new values in the same fields: each is
+    /// updated in place, so that its frame names and constant arrays are allocated once
+    /// per run, not once per message (`/tf` alone had twelve strings at 100 Hz).
+    reused: Reused,
+}
+
+/// [`RailRecorder::reused`].
+struct Reused {
+    calibration: CameraCalibration,
+    imu: Imu,
+    tf: FrameTransforms,
+    base_pose: PoseInFrame,
+    vo_pose: PoseInFrame,
 }
 
 /// The backend of a run on the Dynamixel servos (`RunInfo::backend`).
@@ -128,7 +139,29 @@ impl RailRecorder {
         let recorder = b.start()?;
         let camera = rig.stereo.camera.left;
         let frames = exp.pan_tilt.joints.map(|j| j.role.name());
+        let origin = Isometry3::identity();
+        let tf_links = [
+            ("world", "base"),
+            ("base", frames[0]),
+            (frames[0], frames[1]),
+            (frames[1], "cam0"),
+            ("cam0", "cam1"),
+            ("cam0", "imu0"),
+        ];
+        let reused = Reused {
+            calibration: calibration(&camera, 0),
+            imu: Imu::sample(0, &Vector3::zeros(), &Vector3::zeros()),
+            tf: FrameTransforms {
+                transforms: tf_links
+                    .iter()
+                    .map(|(parent, child)| frame_transform(0, parent, child, &origin))
+                    .collect(),
+            },
+            base_pose: pose_in_frame(0, "world", &origin),
+            vo_pose: pose_in_frame(0, "world", &origin),
+        };
         Ok(RailRecorder {
+            reused,
             recorder,
             truth: info.backend != HARDWARE_BACKEND,
             paths: [
@@ -137,11 +170,9 @@ impl RailRecorder {
             ],
             images,
             channels,
-            camera,
             baseline_m: rig.stereo.camera.baseline_m,
             base_height_m: rig.base_height_m,
             chain: exp.pan_tilt.chain.clone(),
-            frames,
             roles: [
                 exp.pan_tilt.joint(JointRole::Pan),
                 exp.pan_tilt.joint(JointRole::Tilt),
@@ -169,31 +200,32 @@ impl RailRecorder {
             tilt: v[self.roles[1]],
         }
     }
+}
 
-    fn calibration(&self, stamp: u64) -> CameraCalibration {
-        let c = &self.camera;
-        CameraCalibration {
-            timestamp: Some(timestamp(stamp)),
-            frame_id: "cam0".into(),
-            width: c.width,
-            height: c.height,
-            distortion_model: "plumb_bob".into(),
-            d: vec![c.k1, c.k2, 0.0, 0.0, 0.0],
-            k: c.k_matrix().transpose().as_slice().to_vec(),
-            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![
-                c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-            ],
-        }
+/// `/cam0/camera_info` of `c` at `stamp`.
+fn calibration(c: &Pinhole, stamp: u64) -> CameraCalibration {
+    CameraCalibration {
+        timestamp: Some(timestamp(stamp)),
+        frame_id: "cam0".into(),
+        width: c.width,
+        height: c.height,
+        distortion_model: "plumb_bob".into(),
+        d: vec![c.k1, c.k2, 0.0, 0.0, 0.0],
+        k: c.k_matrix().transpose().as_slice().to_vec(),
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![
+            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
     }
 }
 
 impl RunSink for RailRecorder {
     fn frame(&mut self, f: &FrameRecord<'_>) -> Result<(), RecordError> {
         let t = f.stamp_ns;
-        let info = self.calibration(t);
+        // The calibration is the camera's; only its stamp changes.
+        self.reused.calibration.timestamp = Some(timestamp(t));
         let channel = self.channels.camera_info;
-        self.recorder.log(&channel, t, &info)?;
+        self.recorder.log(&channel, t, &self.reused.calibration)?;
         let records = f
             .tracked
             .iter()
@@ -237,9 +269,9 @@ impl RunSink for RailRecorder {
                 self.recorder.log(channel, t, &overlay)?;
             }
         }
-        let pose = pose_in_frame(t, "world", &f.vo_world_from_cam0);
+        set_pose_in_frame(&mut self.reused.vo_pose, t, &f.vo_world_from_cam0);
         let channel = self.channels.vo_pose;
-        self.recorder.log(&channel, t, &pose)?;
+        self.recorder.log(&channel, t, &self.reused.vo_pose)?;
         let status = VoStatus {
             stamp_ns: t,
             state: match f.vo_state {
@@ -296,9 +328,11 @@ impl RunSink for RailRecorder {
     ) -> Result<(), RecordError> {
         // Logged on the run's clock (a live sample's arrival); the header keeps the sensor's
         // stamp.
-        let message = Imu::sample(header_stamp_ns, w, a);
+        self.reused.imu.set_sample(header_stamp_ns, w, a);
         let channel = self.channels.imu;
-        self.recorder.log(&channel, stamp_ns, &message).map(|_| ())
+        self.recorder
+            .log(&channel, stamp_ns, &self.reused.imu)
+            .map(|_| ())
     }
 
     fn control(
@@ -344,37 +378,25 @@ impl RunSink for RailRecorder {
         let channel = self.channels.state;
         self.recorder.log(&channel, stamp_ns, &state)?;
         let world_from_base = world_from_base(base_m.x, self.base_height_m);
-        let links = [
-            ("world", "base", world_from_base),
-            (
-                "base",
-                self.frames[0],
-                self.chain.joints[0].twist().exp(q[0]),
-            ),
-            (
-                self.frames[0],
-                self.frames[1],
-                self.chain.joints[1].twist().exp(q[1]),
-            ),
-            (self.frames[1], "cam0", self.chain.base_from_camera_zero),
-            (
-                "cam0",
-                "cam1",
-                Isometry3::translation(self.baseline_m, 0.0, 0.0),
-            ),
-            ("cam0", "imu0", Isometry3::identity()),
+        // In the order of the links made in `create_for`.
+        let poses = [
+            world_from_base,
+            self.chain.joints[0].twist().exp(q[0]),
+            self.chain.joints[1].twist().exp(q[1]),
+            self.chain.base_from_camera_zero,
+            Isometry3::translation(self.baseline_m, 0.0, 0.0),
+            Isometry3::identity(),
         ];
-        let tf = FrameTransforms {
-            transforms: links
-                .iter()
-                .map(|(p, c, pose)| frame_transform(stamp_ns, p, c, pose))
-                .collect(),
-        };
+        for (transform, pose) in self.reused.tf.transforms.iter_mut().zip(&poses) {
+            set_frame_transform(transform, stamp_ns, pose);
+        }
         let channel = self.channels.tf;
-        self.recorder.log(&channel, stamp_ns, &tf)?;
-        let truth = pose_in_frame(stamp_ns, "world", &world_from_base);
+        self.recorder.log(&channel, stamp_ns, &self.reused.tf)?;
+        set_pose_in_frame(&mut self.reused.base_pose, stamp_ns, &world_from_base);
         let channel = self.channels.base_pose;
-        self.recorder.log(&channel, stamp_ns, &truth).map(|_| ())
+        self.recorder
+            .log(&channel, stamp_ns, &self.reused.base_pose)
+            .map(|_| ())
     }
 
     fn event(

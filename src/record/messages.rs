@@ -198,46 +198,67 @@ pub fn frame_transform(
     child: &str,
     parent_from_child: &Isometry3<f64>,
 ) -> FrameTransform {
-    let t = parent_from_child.translation.vector;
-    let r = parent_from_child.rotation;
-    FrameTransform {
-        timestamp: Some(timestamp(stamp)),
+    let mut transform = FrameTransform {
         parent_frame_id: parent.to_string(),
         child_frame_id: child.to_string(),
-        translation: Some(Vector3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        }),
-        rotation: Some(Quaternion {
-            x: r.i,
-            y: r.j,
-            z: r.k,
-            w: r.w,
-        }),
-    }
+        ..FrameTransform::default()
+    };
+    set_frame_transform(&mut transform, stamp, parent_from_child);
+    transform
+}
+
+/// Sets the stamp and pose of `transform`, as [`frame_transform`] makes them, and keeps its
+/// frame names: a recorder that writes the same transforms at every state step reuses the
+/// message instead of allocating its names again (twelve strings per `/tf` of the rail).
+pub fn set_frame_transform(
+    transform: &mut FrameTransform,
+    stamp: u64,
+    parent_from_child: &Isometry3<f64>,
+) {
+    let t = parent_from_child.translation.vector;
+    let r = parent_from_child.rotation;
+    transform.timestamp = Some(timestamp(stamp));
+    transform.translation = Some(Vector3 {
+        x: t.x,
+        y: t.y,
+        z: t.z,
+    });
+    transform.rotation = Some(Quaternion {
+        x: r.i,
+        y: r.j,
+        z: r.k,
+        w: r.w,
+    });
 }
 
 /// A Foxglove pose of `pose` in `frame`.
 pub fn pose_in_frame(t: u64, frame: &str, pose: &Isometry3<f64>) -> PoseInFrame {
-    let (p, q) = (pose.translation.vector, pose.rotation);
-    PoseInFrame {
-        timestamp: Some(timestamp(t)),
+    let mut message = PoseInFrame {
         frame_id: frame.into(),
-        pose: Some(Pose {
-            position: Some(Vector3 {
-                x: p.x,
-                y: p.y,
-                z: p.z,
-            }),
-            orientation: Some(Quaternion {
-                x: q.i,
-                y: q.j,
-                z: q.k,
-                w: q.w,
-            }),
+        ..PoseInFrame::default()
+    };
+    set_pose_in_frame(&mut message, t, pose);
+    message
+}
+
+/// Sets the stamp and pose of `message`, as [`pose_in_frame`] makes them, and keeps its
+/// frame (for a message reused from step to step, as [`set_frame_transform`]).
+pub fn set_pose_in_frame(message: &mut PoseInFrame, t: u64, pose: &Isometry3<f64>) {
+    let (p, q) = (pose.translation.vector, pose.rotation);
+    message.timestamp = Some(timestamp(t));
+    message.pose = Some(Pose {
+        position: Some(Vector3 {
+            x: p.x,
+            y: p.y,
+            z: p.z,
         }),
-    }
+        orientation: Some(Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        }),
+    });
 }
 
 /// The pose a Foxglove pose message holds (`frame_from_body`), or `None` if a part is
@@ -325,10 +346,9 @@ impl Imu {
         angular_velocity_rad_s: &nalgebra::Vector3<f64>,
         linear_acceleration_m_s2: &nalgebra::Vector3<f64>,
     ) -> Imu {
-        let (w, a) = (angular_velocity_rad_s, linear_acceleration_m_s2);
-        Imu {
+        let mut imu = Imu {
             header: Header {
-                stamp: Time::from_ns(stamp_ns),
+                stamp: Time::default(),
                 frame_id: "imu0".into(),
             },
             orientation: Xyzw {
@@ -336,19 +356,35 @@ impl Imu {
                 ..Default::default()
             },
             orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            angular_velocity: Xyz {
-                x: w.x,
-                y: w.y,
-                z: w.z,
-            },
+            angular_velocity: Xyz::default(),
             angular_velocity_covariance: [0.0; 9],
-            linear_acceleration: Xyz {
-                x: a.x,
-                y: a.y,
-                z: a.z,
-            },
+            linear_acceleration: Xyz::default(),
             linear_acceleration_covariance: [0.0; 9],
-        }
+        };
+        imu.set_sample(stamp_ns, angular_velocity_rad_s, linear_acceleration_m_s2);
+        imu
+    }
+
+    /// Makes this message the sample [`Imu::sample`] makes of the same values, keeping the
+    /// rest (a recorder reuses one message for its 200 Hz samples, and its frame name).
+    pub fn set_sample(
+        &mut self,
+        stamp_ns: u64,
+        angular_velocity_rad_s: &nalgebra::Vector3<f64>,
+        linear_acceleration_m_s2: &nalgebra::Vector3<f64>,
+    ) {
+        let (w, a) = (angular_velocity_rad_s, linear_acceleration_m_s2);
+        self.header.stamp = Time::from_ns(stamp_ns);
+        self.angular_velocity = Xyz {
+            x: w.x,
+            y: w.y,
+            z: w.z,
+        };
+        self.linear_acceleration = Xyz {
+            x: a.x,
+            y: a.y,
+            z: a.z,
+        };
     }
 }
 
