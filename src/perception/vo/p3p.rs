@@ -56,7 +56,7 @@ pub fn p3p(
             + 4.0 * ddm.get(i).copied().unwrap_or(0.0);
     }
     let mut solutions = Vec::new();
-    for v in real_roots(&quartic) {
+    for &v in real_roots(&quartic).iter() {
         if v.is_nan() || v <= 0.0 {
             continue;
         }
@@ -160,27 +160,95 @@ fn poly_eval(coefficients: &[f64], x: f64) -> f64 {
     coefficients.iter().rev().fold(0.0, |acc, c| acc * x + c)
 }
 
-/// The real roots of a polynomial (coefficients low to high), ascending. The roots of the
+/// The most coefficients [`real_roots`] takes (degree 7; P3P's quartic has five).
+const MAX_COEFFICIENTS: usize = 8;
+
+/// Room for the knots and roots of [`real_roots`] of degree d: in exact arithmetic at most
+/// d + 1 knots, but a root found at the bound as well as just inside it adds one per level
+/// of the recursion (at most 2d − 1 in all), so twice the coefficients.
+const FEW: usize = 2 * MAX_COEFFICIENTS;
+
+/// A few numbers, on the stack: the coefficients, knots and roots of [`real_roots`], which
+/// RANSAC calls thousands of times a second (as `Vec`s they were a quarter of the rail
+/// run's allocations). Reads as a slice.
+#[derive(Clone, Copy)]
+struct Few {
+    values: [f64; FEW],
+    len: usize,
+}
+
+impl Few {
+    const fn new() -> Self {
+        Few {
+            values: [0.0; FEW],
+            len: 0,
+        }
+    }
+
+    fn push(&mut self, x: f64) {
+        self.values[self.len] = x;
+        self.len += 1;
+    }
+
+    fn pop(&mut self) {
+        self.len -= 1;
+    }
+
+    /// Removes consecutive repeats (`==`), as `Vec::dedup`.
+    fn dedup(&mut self) {
+        let mut kept = 0;
+        for i in 0..self.len {
+            if kept == 0 || self.values[i] != self.values[kept - 1] {
+                self.values[kept] = self.values[i];
+                kept += 1;
+            }
+        }
+        self.len = kept;
+    }
+}
+
+impl std::ops::Deref for Few {
+    type Target = [f64];
+
+    fn deref(&self) -> &[f64] {
+        &self.values[..self.len]
+    }
+}
+
+impl std::fmt::Debug for Few {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
+/// The real roots of a polynomial (coefficients low to high, at most
+/// [`MAX_COEFFICIENTS`]), ascending. The roots of the
 /// derivative split the line into monotone pieces, each bracketing at most one root, which
 /// bisection then finds to full precision. Robust and branch-free of special cases, at the
 /// cost of missing roots of even multiplicity (tangent roots: degenerate P3P geometry),
 /// unless the derivative's root itself evaluates to zero.
-fn real_roots(coefficients: &[f64]) -> Vec<f64> {
+fn real_roots(coefficients: &[f64]) -> Few {
+    assert!(coefficients.len() <= MAX_COEFFICIENTS, "degree above 7");
     let scale = coefficients.iter().fold(0.0f64, |m, c| m.max(c.abs()));
     if !(scale > 0.0 && scale.is_finite()) {
-        return Vec::new();
+        return Few::new();
     }
-    let mut c: Vec<f64> = coefficients.iter().map(|x| x / scale).collect();
+    let mut c = Few::new();
+    for x in coefficients {
+        c.push(x / scale);
+    }
     // A vanishing leading coefficient lowers the degree (and sends a root to infinity).
     while c.len() > 1 && c[c.len() - 1].abs() < 1e-14 {
         c.pop();
     }
     let degree = c.len() - 1;
     if degree == 0 {
-        return Vec::new();
+        return Few::new();
     }
     if degree == 1 {
-        return vec![-c[0] / c[1]];
+        let mut root = Few::new();
+        root.push(-c[0] / c[1]);
+        return root;
     }
     // Cauchy's bound: every root lies within 1 + max |c_i / c_n|.
     let lead = c[degree];
@@ -188,15 +256,19 @@ fn real_roots(coefficients: &[f64]) -> Vec<f64> {
         + c[..degree]
             .iter()
             .fold(0.0f64, |m, x| m.max((x / lead).abs()));
-    let derivative: Vec<f64> = (1..=degree).map(|i| c[i] * i as f64).collect();
-    let mut knots = vec![-bound];
-    knots.extend(
-        real_roots(&derivative)
-            .into_iter()
-            .filter(|x| x.abs() < bound),
-    );
+    let mut derivative = Few::new();
+    for i in 1..=degree {
+        derivative.push(c[i] * i as f64);
+    }
+    let mut knots = Few::new();
+    knots.push(-bound);
+    for &x in real_roots(&derivative).iter() {
+        if x.abs() < bound {
+            knots.push(x);
+        }
+    }
     knots.push(bound);
-    let mut roots = Vec::new();
+    let mut roots = Few::new();
     for w in knots.windows(2) {
         let (mut lo, mut hi) = (w[0], w[1]);
         let (mut f_lo, f_hi) = (poly_eval(&c, lo), poly_eval(&c, hi));
