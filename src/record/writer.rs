@@ -620,7 +620,10 @@ impl Recorder {
         if self.batch.is_empty() {
             return Ok(());
         }
-        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(STATE_BATCH));
+        // The next batch is sized as this one: STATE_BATCH entries are 56 kB, and a batch
+        // of the rail holds some 80.
+        let next = Vec::with_capacity(self.batch.len());
+        let batch = std::mem::replace(&mut self.batch, next);
         let Some(tx) = self.tx.as_ref() else {
             return Err(self.writer_stopped());
         };
