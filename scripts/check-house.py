@@ -39,7 +39,7 @@ HOUSE = {
     "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "rig", "scene"]),
     "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "profile", "record"]),
     "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "scene", "study"]),
-    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "record"]),
+    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "record", "study"]),
     "commands": ("one file per subcommand: parse, call the library, print", None),
 }
 

@@ -375,6 +375,96 @@ fn ctrl_c_starts_nothing_new_lets_the_running_finish_and_resume_completes() {
 }
 
 #[test]
+fn a_study_sweeps_its_speeds_and_a_row_is_gaze_run_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = common::seed("motion-sphere-sweep.toml");
+    let file = dir.path().join("study-sweep.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "[sweep]\nname = \"sphere\"\nexperiment = {study:?}\nseeds = [1, 2]\n\
+             [sweep.grid]\n\"controller.max_features\" = [50, 100]\n"
+        ),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&study).unwrap();
+    assert!(
+        text.contains("speeds_m_s = [0.5, 5.0, 15.0, 25.0, 35.0]"),
+        "{text}"
+    );
+    let out = dir.path().join("out");
+    let o = sweep(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // 2 cells × 2 seeds × 2 sides × 5 speeds, a row each.
+    let table = rows(&out);
+    assert_eq!(table.len(), 40);
+    let row = table
+        .iter()
+        .find(|r| {
+            r["cell"] == "0"
+                && r["seed"] == "2"
+                && r["gaze"] == "on"
+                && r["base_speed_m_s"] == "5.0"
+        })
+        .unwrap();
+    assert_eq!(row["controller.max_features"], "50");
+    // The same study alone: its file with 50 features, seed 2, gaze on.
+    let edited = dir.path().join("fifty.toml");
+    let profile = common::root().join("profiles/report-tilt-first.toml");
+    let fifty = text
+        .replace("max_features = 100", "max_features = 50")
+        .replace(
+            "\"../../profiles/report-tilt-first.toml\"",
+            &format!("{:?}", profile.display().to_string()),
+        );
+    assert!(fifty.contains(&*profile.to_string_lossy()), "{fifty}");
+    assert_ne!(fifty, text);
+    std::fs::write(&edited, fifty).unwrap();
+    let o = gaze(&[
+        "run",
+        edited.to_str().unwrap(),
+        "--seed",
+        "2",
+        "--gaze",
+        "on",
+        "--json",
+        "--out",
+        dir.path().join("alone").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let alone = doc["sweep"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["base_speed_m_s"] == 5.0)
+        .unwrap();
+    for (column, value) in [
+        ("score_mean", &alone["score"]["mean"]),
+        ("score_stroke", &alone["score"]["mean_over_stroke"]),
+        ("settling_pan", &alone["settling_time_s"]["pan"]),
+        ("max_speed_tilt", &alone["max_speed_rad_s"]["tilt"]),
+        ("final_pan", &alone["final"]["pan_rad"]),
+    ] {
+        let got: f64 = row[column].parse().unwrap();
+        assert_eq!(Some(got), value.as_f64(), "{column}");
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("## Cell 0: controller.max_features = 50 at 5 m/s"),
+        "{md}"
+    );
+    assert!(
+        out.join("plots/score_stroke-vs-base_speed_m_s.png")
+            .is_file()
+    );
+    assert!(
+        out.join("plots/score_stroke-vs-controller_max_features.png")
+            .is_file()
+    );
+}
+
+#[test]
 fn a_cell_the_profile_refuses_is_exit_2_and_nothing_runs() {
     let dir = tempfile::tempdir().unwrap();
     // 0.2 m/s is above the belt's v_max of 0.092 m/s.

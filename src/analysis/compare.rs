@@ -46,13 +46,29 @@ pub fn recordings(path: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
     Ok(files)
 }
 
-/// One metric of a run, by name.
-pub struct Metric {
+/// One metric of a run, by name (of a rail run's summary unless `T` says otherwise).
+pub struct Metric<T = RunSummary> {
     pub name: &'static str,
     pub unit: &'static str,
     /// Whether smaller is better (for the wording of the table only).
     pub lower_is_better: bool,
-    pub value: fn(&RunSummary) -> Option<f64>,
+    pub value: fn(&T) -> Option<f64>,
+}
+
+/// What a compared run must say about itself: its seed (for the pairing) and its name.
+pub trait Compared {
+    fn seed(&self) -> Option<u64>;
+    fn name(&self) -> String;
+}
+
+impl Compared for RunSummary {
+    fn seed(&self) -> Option<u64> {
+        self.run.seed
+    }
+
+    fn name(&self) -> String {
+        self.run.path.clone()
+    }
 }
 
 fn rpe_rmse(s: &RunSummary, delta_m: f64) -> Option<f64> {
@@ -218,9 +234,9 @@ impl Default for BootstrapOptions {
 }
 
 /// The pairing of the two sides: by seed when both hold the same seeds once each.
-fn pairing(baseline: &[RunSummary], active: &[RunSummary]) -> Pairing {
-    let seeds = |side: &[RunSummary]| -> Option<BTreeSet<u64>> {
-        let set: BTreeSet<u64> = side.iter().map(|s| s.run.seed).collect::<Option<_>>()?;
+fn pairing<T: Compared>(baseline: &[T], active: &[T]) -> Pairing {
+    let seeds = |side: &[T]| -> Option<BTreeSet<u64>> {
+        let set: BTreeSet<u64> = side.iter().map(|s| s.seed()).collect::<Option<_>>()?;
         (set.len() == side.len()).then_some(set)
     };
     match (seeds(baseline), seeds(active)) {
@@ -292,24 +308,34 @@ pub fn compare(
     active: &[RunSummary],
     options: BootstrapOptions,
 ) -> Comparison {
+    compare_metrics(baseline, active, METRICS, options)
+}
+
+/// Compares two sides of any kind of run on `metrics` (as [`compare`] does a rail run's).
+pub fn compare_metrics<T: Compared>(
+    baseline: &[T],
+    active: &[T],
+    metrics: &'static [Metric<T>],
+    options: BootstrapOptions,
+) -> Comparison {
     let pairing = pairing(baseline, active);
     // Paired: put the active side in the baseline's seed order.
-    let active_ordered: Vec<&RunSummary> = match pairing {
+    let active_ordered: Vec<&T> = match pairing {
         Pairing::Seed => baseline
             .iter()
             .map(|b| {
                 active
                     .iter()
-                    .find(|a| a.run.seed == b.run.seed)
+                    .find(|a| a.seed() == b.seed())
                     .expect("paired sides hold the same seeds")
             })
             .collect(),
         Pairing::None => active.iter().collect(),
     };
-    let metrics = METRICS
+    let metrics = metrics
         .iter()
         .map(|m| {
-            let values = |side: &[&RunSummary]| -> Vec<Option<f64>> {
+            let values = |side: &[&T]| -> Vec<Option<f64>> {
                 side.iter()
                     .map(|s| (m.value)(s).filter(|v| v.is_finite()))
                     .collect()
@@ -346,8 +372,8 @@ pub fn compare(
         })
         .collect();
     Comparison {
-        baseline_runs: baseline.iter().map(|s| s.run.path.clone()).collect(),
-        active_runs: active.iter().map(|s| s.run.path.clone()).collect(),
+        baseline_runs: baseline.iter().map(Compared::name).collect(),
+        active_runs: active.iter().map(Compared::name).collect(),
         pairing,
         bootstrap_samples: options.samples,
         bootstrap_seed: options.seed,

@@ -33,6 +33,7 @@ use sha2::Digest as _;
 
 use crate::config::{ConfigError, Sweep};
 use crate::experiment::RailExperiment;
+use crate::study::Study;
 
 /// The sweep directory's description of the sweep.
 pub const SWEEP_FILE: &str = "sweep.json";
@@ -70,12 +71,6 @@ pub enum SweepError {
         planned: String,
         now: String,
     },
-    #[error("{}: {what} is for rail experiments; {} is a study (a study sweep validates, but gaze sweep runs rail experiments only)", sweep.display(), experiment.display())]
-    NotRail {
-        sweep: PathBuf,
-        experiment: PathBuf,
-        what: &'static str,
-    },
     #[error("{}: already holds a sweep ({}); give --resume to finish it, or another --out", dir.display(), existing)]
     Exists { dir: PathBuf, existing: String },
     #[error(transparent)]
@@ -91,7 +86,6 @@ impl SweepError {
             | SweepError::Manifest { .. }
             | SweepError::NoSuchTask { .. }
             | SweepError::Changed { .. }
-            | SweepError::NotRail { .. }
             | SweepError::Exists { .. } => true,
             SweepError::Analysis(e) => e.is_bad_input(),
             SweepError::Io { .. } => false,
@@ -106,11 +100,23 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
     }
 }
 
+/// What a sweep's experiment is: the rail experiment, or one of the chapter-4 studies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    Rail,
+    /// A study: each task is one base speed of it (a study of several speeds, of which `gaze
+    /// run` makes one recording per speed, is a task per speed), recorded as `gaze run`
+    /// records a study; its result is the study's summary.
+    Study,
+}
+
 /// The sweep as the directory keeps it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SweepInfo {
     pub name: String,
+    pub kind: Kind,
     /// The sweep file it was planned from, as it was named.
     pub sweep_file: PathBuf,
     /// The experiment file the cells vary (absolute): relative paths in a cell are its.
@@ -147,6 +153,9 @@ pub struct Task {
     pub seed: u64,
     /// `off` or `on`.
     pub gaze: String,
+    /// A study's base speed (`None` for the rail, and for a study with a static base).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_speed_m_s: Option<f64>,
     /// The recording, relative to the sweep directory; the result is beside it (`.json`).
     pub output: PathBuf,
     pub config_hash: String,
@@ -170,13 +179,15 @@ impl Task {
             .map(|(k, v)| format!("{k} = {v}"))
             .collect();
         format!(
-            "cell {}{} seed {} gaze {}",
+            "cell {}{}{} seed {} gaze {}",
             self.cell,
             if values.is_empty() {
                 String::new()
             } else {
                 format!(" ({})", values.join(", "))
             },
+            self.base_speed_m_s
+                .map_or(String::new(), |v| format!(" at {v} m/s")),
             self.seed,
             self.gaze
         )
@@ -202,14 +213,39 @@ fn json_value(value: &toml::Value) -> serde_json::Value {
 
 /// The SHA-256 of a run's resolved configuration (module doc), `sha256:` and hex.
 pub fn config_hash(exp: &RailExperiment, images: bool, tool_version: &str) -> String {
-    let resolved = serde_json::json!({
+    hash(&serde_json::json!({
         "experiment": exp,
         "images": images,
         "tool_version": tool_version,
-    });
+    }))
+}
+
+/// A study run's config hash: the study as validated (seed and side set) and its speed.
+pub fn study_config_hash(study: &Study, speed_m_s: Option<f64>, tool_version: &str) -> String {
+    hash(&serde_json::json!({
+        "study": study,
+        "base_speed_m_s": speed_m_s,
+        "tool_version": tool_version,
+    }))
+}
+
+fn hash(resolved: &serde_json::Value) -> String {
     let digest = sha2::Sha256::digest(resolved.to_string().as_bytes());
     let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
     format!("sha256:{hex}")
+}
+
+/// A cell's study with the task's seed and side.
+pub fn task_study(
+    experiment: &Path,
+    cell_text: &str,
+    seed: u64,
+    gaze_on: bool,
+) -> Result<Study, ConfigError> {
+    let mut study = crate::config::parse_experiment(experiment, cell_text)?;
+    study.seed = seed;
+    study.controller.gaze_on = gaze_on;
+    Ok(study)
 }
 
 /// A cell's experiment with the task's seed and side: what the task runs.
@@ -225,20 +261,18 @@ pub fn task_experiment(
     Ok(exp)
 }
 
-/// Plans every task of a sweep of a rail experiment (cells outermost, then seeds, then
-/// sides, as [`Sweep::runs`]).
+/// Plans every task of a sweep (cells outermost, then seeds, then sides, as
+/// [`Sweep::runs`]; a study's speeds innermost).
 pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
-    if !sweep
+    let kind = if sweep
         .cells
         .first()
         .is_some_and(|c| crate::config::is_rail_experiment(&c.text))
     {
-        return Err(SweepError::NotRail {
-            sweep: sweep.path.clone(),
-            experiment: sweep.experiment.clone(),
-            what: "gaze sweep",
-        });
-    }
+        Kind::Rail
+    } else {
+        Kind::Study
+    };
     let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
     let parameters = |cell: &crate::config::Cell| -> BTreeMap<String, serde_json::Value> {
         sweep
@@ -259,23 +293,61 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
         .collect();
     let mut tasks = Vec::with_capacity(sweep.run_count());
     for (cell, seed, gaze_on) in sweep.runs() {
-        let exp = task_experiment(&sweep.experiment, &cell.text, seed, gaze_on)?;
-        tasks.push(Task {
-            index: tasks.len(),
-            cell: cell.index,
-            parameters: parameters(cell),
-            seed,
-            gaze: side_name(gaze_on).to_string(),
-            output: PathBuf::from(format!(
-                "runs/cell-{:03}/seed-{seed}-{}.mcap",
-                cell.index,
-                side_name(gaze_on)
-            )),
-            config_hash: config_hash(&exp, sweep.images, tool_version),
-        });
+        let stem = format!(
+            "runs/cell-{:03}/seed-{seed}-{}",
+            cell.index,
+            side_name(gaze_on)
+        );
+        let runs: Vec<(Option<f64>, PathBuf, String)> = match kind {
+            Kind::Rail => {
+                let exp = task_experiment(&sweep.experiment, &cell.text, seed, gaze_on)?;
+                let hash = config_hash(&exp, sweep.images, tool_version);
+                vec![(None, PathBuf::from(format!("{stem}.mcap")), hash)]
+            }
+            Kind::Study => {
+                let study = task_study(&sweep.experiment, &cell.text, seed, gaze_on)?;
+                let speeds = study.motion.speeds();
+                let many = speeds.len() > 1;
+                speeds
+                    .into_iter()
+                    .map(|speed| {
+                        let name = match speed {
+                            Some(v) if many => format!("{stem}-v{v}.mcap"),
+                            _ => format!("{stem}.mcap"),
+                        };
+                        let hash = study_config_hash(&study, speed, tool_version);
+                        (speed, PathBuf::from(name), hash)
+                    })
+                    .collect()
+            }
+        };
+        for (speed, output, config_hash) in runs {
+            tasks.push(Task {
+                index: tasks.len(),
+                cell: cell.index,
+                parameters: parameters(cell),
+                seed,
+                gaze: side_name(gaze_on).to_string(),
+                base_speed_m_s: speed,
+                output,
+                config_hash,
+            });
+        }
+    }
+    if tasks.len() > crate::config::MAX_RUNS {
+        return Err(SweepError::Config(ConfigError::Invalid {
+            file: sweep.path.clone(),
+            field: "sweep".to_string(),
+            value: tasks.len().to_string(),
+            reason: format!(
+                "at most {} runs (cells × seeds × sides × the study's speeds) in one sweep",
+                crate::config::MAX_RUNS
+            ),
+        }));
     }
     let info = SweepInfo {
         name: sweep.name.clone(),
+        kind,
         sweep_file: sweep.path.clone(),
         experiment: absolute(&sweep.experiment),
         images: sweep.images,

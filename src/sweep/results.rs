@@ -10,24 +10,161 @@
 //! takes its runs in the order `gaze compare` would read them from the cell's directory (by
 //! file name) with the default bootstrap, so the numbers are those of `gaze compare
 //! DIR/runs/cell-NNN DIR/runs/cell-NNN`. A band is the 95 % percentile-bootstrap interval of
-//! the side's mean over seeds.
+//! the side's mean over seeds. A study sweep's rows carry the study's summary metrics
+//! ([`STUDY_METRICS`]: S, settling, overshoot, joint speeds, final angles) and its base speed,
+//! and it is compared per cell and speed, with the speed a plot axis of its own.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::task::{Status, TaskResult, read_result};
-use super::{Plan, SweepError, write_atomically};
+use super::{Kind, Plan, SweepError, Task, write_atomically};
 use crate::analysis::compare::{
-    BootstrapOptions, Comparison, METRICS, compare, markdown_table, mean_ci95,
+    BootstrapOptions, Compared, Comparison, METRICS, Metric, compare, compare_metrics,
+    markdown_table, mean_ci95,
 };
 use crate::analysis::metrics::RunSummary;
 use crate::analysis::plot::{Figure, Line, Panel, render_png};
 use crate::analysis::report::{ACTIVE, BASELINE};
 use crate::analysis::table::{Table, Values};
 
-/// The metrics plotted against each swept parameter.
+/// The metrics plotted against each swept parameter: a rail sweep's, a study sweep's.
 pub const PLOTTED: [&str; 4] = ["ape_rmse", "final_error", "lost_time", "tracked_mean"];
+pub const STUDY_PLOTTED: [&str; 4] = [
+    "score_mean",
+    "score_stroke",
+    "settling_pan",
+    "overshoot_pan",
+];
+
+/// The pseudo-key of a study's base speed (a column, and a plot axis when a study has more
+/// than one).
+pub const BASE_SPEED: &str = "base_speed_m_s";
+
+/// A study run as compared: its seed, its recording and its summary (JSON).
+pub struct StudyRun {
+    pub seed: u64,
+    pub recording: String,
+    pub summary: serde_json::Value,
+}
+
+impl Compared for StudyRun {
+    fn seed(&self) -> Option<u64> {
+        Some(self.seed)
+    }
+
+    fn name(&self) -> String {
+        self.recording.clone()
+    }
+}
+
+fn at(run: &StudyRun, pointer: &str) -> Option<f64> {
+    run.summary
+        .pointer(pointer)
+        .and_then(serde_json::Value::as_f64)
+}
+
+/// A study run's metrics, from its summary (`gaze run STUDY --json`'s names in brackets).
+pub const STUDY_METRICS: &[Metric<StudyRun>] = &[
+    Metric {
+        name: "score_final",
+        unit: "S",
+        lower_is_better: false,
+        value: |r| at(r, "/score/final"),
+    },
+    Metric {
+        name: "score_mean",
+        unit: "S",
+        lower_is_better: false,
+        value: |r| at(r, "/score/mean"),
+    },
+    Metric {
+        name: "score_stroke",
+        unit: "S",
+        lower_is_better: false,
+        value: |r| at(r, "/score/mean_over_stroke"),
+    },
+    Metric {
+        name: "settling_pan",
+        unit: "s",
+        lower_is_better: true,
+        value: |r| at(r, "/settling_time_s/pan"),
+    },
+    Metric {
+        name: "settling_tilt",
+        unit: "s",
+        lower_is_better: true,
+        value: |r| at(r, "/settling_time_s/tilt"),
+    },
+    Metric {
+        name: "overshoot_pan",
+        unit: "",
+        lower_is_better: true,
+        value: |r| at(r, "/overshoot_frac/pan"),
+    },
+    Metric {
+        name: "overshoot_tilt",
+        unit: "",
+        lower_is_better: true,
+        value: |r| at(r, "/overshoot_frac/tilt"),
+    },
+    Metric {
+        name: "max_speed_pan",
+        unit: "rad/s",
+        lower_is_better: true,
+        value: |r| at(r, "/max_speed_rad_s/pan"),
+    },
+    Metric {
+        name: "max_speed_tilt",
+        unit: "rad/s",
+        lower_is_better: true,
+        value: |r| at(r, "/max_speed_rad_s/tilt"),
+    },
+    Metric {
+        name: "final_pan",
+        unit: "rad",
+        lower_is_better: false,
+        value: |r| at(r, "/final/pan_rad"),
+    },
+    Metric {
+        name: "final_tilt",
+        unit: "rad",
+        lower_is_better: false,
+        value: |r| at(r, "/final/tilt_rad"),
+    },
+];
+
+/// A finished study task as a compared run.
+fn study_run(task: &Task, result: &TaskResult) -> Option<StudyRun> {
+    Some(StudyRun {
+        seed: task.seed,
+        recording: task.output.display().to_string(),
+        summary: result.study.clone()?,
+    })
+}
+
+/// The metric columns of a kind of sweep: (name, unit).
+fn metric_names(kind: Kind) -> Vec<(&'static str, &'static str)> {
+    match kind {
+        Kind::Rail => METRICS.iter().map(|m| (m.name, m.unit)).collect(),
+        Kind::Study => STUDY_METRICS.iter().map(|m| (m.name, m.unit)).collect(),
+    }
+}
+
+/// A finished task's value of the metric `name`.
+fn metric_value(kind: Kind, task: &Task, result: &TaskResult, name: &str) -> Option<f64> {
+    match kind {
+        Kind::Rail => {
+            let m = METRICS.iter().find(|m| m.name == name)?;
+            (m.value)(result.summary.as_ref()?)
+        }
+        Kind::Study => {
+            let m = STUDY_METRICS.iter().find(|m| m.name == name)?;
+            (m.value)(&study_run(task, result)?)
+        }
+    }
+}
 
 /// Every task's result, if it has a current one.
 #[derive(Clone, Debug)]
@@ -73,7 +210,6 @@ pub fn collect(dir: &Path, plan: &Plan) -> Collected {
 pub fn table(plan: &Plan, collected: &Collected) -> Table {
     let tasks = &plan.tasks;
     let result = |i: usize| collected.results[i].as_ref();
-    let summary = |i: usize| result(i).and_then(|r| r.summary.as_ref());
     let mut columns = vec![(
         "cell".to_string(),
         Values::U64(tasks.iter().map(|t| Some(t.cell as u64)).collect()),
@@ -82,6 +218,12 @@ pub fn table(plan: &Plan, collected: &Collected) -> Table {
         let values: Vec<Option<&serde_json::Value>> =
             tasks.iter().map(|t| t.parameters.get(key)).collect();
         columns.push((key.clone(), parameter_column(&values)));
+    }
+    if plan.info.kind == Kind::Study {
+        columns.push((
+            BASE_SPEED.to_string(),
+            Values::F64(tasks.iter().map(|t| t.base_speed_m_s).collect()),
+        ));
     }
     columns.extend([
         (
@@ -113,15 +255,12 @@ pub fn table(plan: &Plan, collected: &Collected) -> Table {
             ),
         ),
     ]);
-    for m in METRICS {
-        columns.push((
-            m.name.to_string(),
-            Values::F64(
-                (0..tasks.len())
-                    .map(|i| summary(i).and_then(m.value))
-                    .collect(),
-            ),
-        ));
+    for (name, _) in metric_names(plan.info.kind) {
+        let values = tasks
+            .iter()
+            .map(|t| metric_value(plan.info.kind, t, result(t.index)?, name))
+            .collect();
+        columns.push((name.to_string(), Values::F64(values)));
     }
     columns.extend([
         (
@@ -170,61 +309,103 @@ fn parameter_column(values: &[Option<&serde_json::Value>]) -> Values {
     }
 }
 
-/// One cell's comparison (`None` when a side has no finished run).
+/// One cell's comparison (per base speed, for a study), `None` when a side has no
+/// finished run.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct CellComparison {
     pub cell: usize,
     pub parameters: BTreeMap<String, serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base_speed_m_s: Option<f64>,
     pub runs: BTreeMap<String, usize>,
     pub comparison: Option<Comparison>,
 }
 
-/// The finished runs of `cell` on one side, in the order `gaze compare` reads them.
-fn side_summaries<'a>(
-    plan: &Plan,
-    collected: &'a Collected,
+/// What is compared and plotted as one: a cell, and for a study one of its base speeds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Unit {
     cell: usize,
-    gaze: &str,
-) -> Vec<&'a RunSummary> {
-    let mut runs: Vec<(&Path, &RunSummary)> = plan
-        .tasks
-        .iter()
-        .filter(|t| t.cell == cell && t.gaze == gaze)
-        .filter_map(|t| {
-            let r = collected.results[t.index].as_ref()?;
-            Some((t.output.as_path(), r.summary.as_ref()?))
-        })
-        .collect();
-    runs.sort_by(|a, b| a.0.cmp(b.0));
-    runs.into_iter().map(|(_, s)| s).collect()
+    speed: Option<f64>,
 }
 
-/// Every cell's baseline-vs-active comparison.
+impl Unit {
+    fn of(task: &Task) -> Unit {
+        Unit {
+            cell: task.cell,
+            speed: task.base_speed_m_s,
+        }
+    }
+}
+
+/// Every unit of the plan, in task order.
+fn units(plan: &Plan) -> Vec<Unit> {
+    let mut units: Vec<Unit> = Vec::new();
+    for task in &plan.tasks {
+        let unit = Unit::of(task);
+        if !units.contains(&unit) {
+            units.push(unit);
+        }
+    }
+    units
+}
+
+/// The finished tasks of `unit` on one side, in the order `gaze compare` reads their
+/// recordings (by name).
+fn side_runs<'a>(
+    plan: &'a Plan,
+    collected: &'a Collected,
+    unit: Unit,
+    gaze: &str,
+) -> Vec<(&'a Task, &'a TaskResult)> {
+    let mut runs: Vec<(&Task, &TaskResult)> = plan
+        .tasks
+        .iter()
+        .filter(|t| Unit::of(t) == unit && t.gaze == gaze)
+        .filter_map(|t| {
+            let r = collected.results[t.index].as_ref()?;
+            (r.status == Status::Ok).then_some((t, r))
+        })
+        .collect();
+    runs.sort_by(|a, b| a.0.output.cmp(&b.0.output));
+    runs
+}
+
+/// Every cell's (and speed's) baseline-vs-active comparison.
 pub fn comparisons(
     plan: &Plan,
     collected: &Collected,
     options: BootstrapOptions,
 ) -> Vec<CellComparison> {
-    plan.info
-        .cells
-        .iter()
-        .map(|cell| {
-            let side = |g: &str| -> Vec<RunSummary> {
-                side_summaries(plan, collected, cell.index, g)
-                    .into_iter()
-                    .cloned()
-                    .collect()
-            };
-            let (baseline, active) = (side("off"), side("on"));
+    units(plan)
+        .into_iter()
+        .map(|unit| {
+            let (baseline, active) = (
+                side_runs(plan, collected, unit, "off"),
+                side_runs(plan, collected, unit, "on"),
+            );
             let runs = BTreeMap::from([
                 ("off".to_string(), baseline.len()),
                 ("on".to_string(), active.len()),
             ]);
-            let comparison = (!baseline.is_empty() && !active.is_empty())
-                .then(|| compare(&baseline, &active, options));
+            let comparison =
+                (!baseline.is_empty() && !active.is_empty()).then(|| match plan.info.kind {
+                    Kind::Rail => {
+                        let side = |runs: &[(&Task, &TaskResult)]| -> Vec<RunSummary> {
+                            runs.iter().filter_map(|(_, r)| r.summary.clone()).collect()
+                        };
+                        compare(&side(&baseline), &side(&active), options)
+                    }
+                    Kind::Study => {
+                        let side = |runs: &[(&Task, &TaskResult)]| -> Vec<StudyRun> {
+                            runs.iter().filter_map(|(t, r)| study_run(t, r)).collect()
+                        };
+                        compare_metrics(&side(&baseline), &side(&active), STUDY_METRICS, options)
+                    }
+                });
             CellComparison {
-                cell: cell.index,
-                parameters: cell.parameters.clone(),
+                cell: unit.cell,
+                parameters: plan.info.cells[unit.cell].parameters.clone(),
+                base_speed_m_s: unit.speed,
                 runs,
                 comparison,
             }
@@ -239,61 +420,79 @@ fn describe(parameters: &BTreeMap<String, serde_json::Value>, keys: &[String]) -
         .join(", ")
 }
 
-/// The grid keys whose values are all numbers (the plots' x axes).
-fn numeric_keys(plan: &Plan) -> Vec<&String> {
-    plan.info
-        .keys
-        .iter()
-        .filter(|k| {
-            plan.info.cells.iter().all(|c| {
-                c.parameters
-                    .get(*k)
-                    .is_some_and(serde_json::Value::is_number)
-            })
-        })
-        .collect()
+/// A unit's parameters: its cell's grid values, and a study's base speed when the study
+/// has more than one.
+fn unit_parameters(plan: &Plan, unit: Unit, speeds: bool) -> BTreeMap<String, serde_json::Value> {
+    let mut parameters = plan.info.cells[unit.cell].parameters.clone();
+    if speeds && let Some(v) = unit.speed {
+        parameters.insert(BASE_SPEED.to_string(), serde_json::json!(v));
+    }
+    parameters
 }
 
-/// Each plotted metric against each numeric grid key: a panel per combination of the other
-/// keys' values, a line per side (mean over seeds) with its 95 % band.
+/// Each plotted metric against each numeric parameter (the grid's, and a study's base
+/// speed): a panel per combination of the other parameters' values, a line per side (mean
+/// over seeds) with its 95 % band.
 pub fn figures(
     plan: &Plan,
     collected: &Collected,
     options: BootstrapOptions,
 ) -> Vec<(String, Figure)> {
-    let mut figures = Vec::new();
-    for key in numeric_keys(plan) {
-        let others: Vec<String> = plan
-            .info
-            .keys
+    let units = units(plan);
+    let speeds = {
+        let mut seen: Vec<u64> = units
             .iter()
-            .filter(|k| *k != key)
-            .cloned()
+            .filter_map(|u| u.speed.map(f64::to_bits))
             .collect();
-        // Cells grouped by the values of the other keys, each group in x order.
-        let mut groups: BTreeMap<String, Vec<(f64, usize)>> = BTreeMap::new();
-        for cell in &plan.info.cells {
-            let x = cell.parameters[key].as_f64().unwrap_or(f64::NAN);
+        seen.sort_unstable();
+        seen.dedup();
+        seen.len() > 1
+    };
+    let mut keys = plan.info.keys.clone();
+    if speeds {
+        keys.push(BASE_SPEED.to_string());
+    }
+    let parameters: Vec<BTreeMap<String, serde_json::Value>> = units
+        .iter()
+        .map(|&u| unit_parameters(plan, u, speeds))
+        .collect();
+    let numeric: Vec<&String> = keys
+        .iter()
+        .filter(|k| {
+            parameters
+                .iter()
+                .all(|p| p.get(*k).is_some_and(serde_json::Value::is_number))
+        })
+        .collect();
+    let plotted: &[&str] = match plan.info.kind {
+        Kind::Rail => &PLOTTED,
+        Kind::Study => &STUDY_PLOTTED,
+    };
+    let units_of = metric_names(plan.info.kind);
+    let mut figures = Vec::new();
+    for key in numeric {
+        let others: Vec<String> = keys.iter().filter(|k| *k != key).cloned().collect();
+        // Units grouped by the values of the other parameters, each group in x order.
+        let mut groups: BTreeMap<String, Vec<(f64, Unit)>> = BTreeMap::new();
+        for (unit, p) in units.iter().zip(&parameters) {
+            let x = p[key].as_f64().unwrap_or(f64::NAN);
             groups
-                .entry(describe(&cell.parameters, &others))
+                .entry(describe(p, &others))
                 .or_default()
-                .push((x, cell.index));
+                .push((x, *unit));
         }
         for group in groups.values_mut() {
             group.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
-        for name in PLOTTED {
-            let metric = METRICS
-                .iter()
-                .find(|m| m.name == name)
-                .expect("a plotted metric is a compared one");
-            let y_label = if metric.unit.is_empty() {
+        for &name in plotted {
+            let unit = units_of.iter().find(|m| m.0 == name).map_or("", |m| m.1);
+            let y_label = if unit.is_empty() {
                 name.to_string()
             } else {
-                format!("{name} [{}]", metric.unit)
+                format!("{name} [{unit}]")
             };
             let mut figure = Figure::new(format!("{}: {name} against {key}", plan.info.name));
-            for (title, cells) in &groups {
+            for (title, members) in &groups {
                 let mut panel = Panel::new(title.clone(), key.clone(), y_label.clone());
                 for (gaze, label, color) in [
                     ("off", "baseline (gaze off)", BASELINE),
@@ -304,10 +503,10 @@ pub fn figures(
                     }
                     let mut points = Vec::new();
                     let mut interval = Vec::new();
-                    for &(x, cell) in cells {
-                        let values: Vec<f64> = side_summaries(plan, collected, cell, gaze)
+                    for &(x, unit) in members {
+                        let values: Vec<f64> = side_runs(plan, collected, unit, gaze)
                             .into_iter()
-                            .filter_map(metric.value)
+                            .filter_map(|(t, r)| metric_value(plan.info.kind, t, r, name))
                             .filter(|v| v.is_finite())
                             .collect();
                         let mean = if values.is_empty() {
@@ -387,13 +586,15 @@ pub fn markdown(
         let described = describe(&cell.parameters, &info.keys);
         let _ = writeln!(
             md,
-            "## Cell {}{}\n",
+            "## Cell {}{}{}\n",
             cell.cell,
             if described.is_empty() {
                 String::new()
             } else {
                 format!(": {described}")
-            }
+            },
+            cell.base_speed_m_s
+                .map_or(String::new(), |v| format!(" at {v} m/s"))
         );
         let _ = writeln!(md, "Recordings: `runs/cell-{:03}/`.\n", cell.cell);
         match &cell.comparison {

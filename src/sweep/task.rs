@@ -52,8 +52,12 @@ pub struct TaskResult {
     pub recording: PathBuf,
     pub tool_version: String,
     pub git_revision: Option<String>,
-    /// The analysis (`gaze analyze --json`'s summary); `None` for a failed run.
+    /// A rail run's analysis (`gaze analyze --json`'s summary); `None` for a failed run.
     pub summary: Option<RunSummary>,
+    /// A study run's summary (`gaze run STUDY --json`'s), as JSON: a study's summary holds
+    /// values that may not be finite, which JSON writes as `null`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub study: Option<serde_json::Value>,
 }
 
 impl TaskResult {
@@ -72,6 +76,7 @@ impl TaskResult {
             tool_version: info.tool_version.clone(),
             git_revision: info.git_revision.clone(),
             summary: None,
+            study: None,
         }
     }
 }
@@ -126,55 +131,98 @@ pub fn run_task(
         index,
         count: plan.tasks.len(),
     })?;
-    let exp = super::task_experiment(
-        &plan.info.experiment,
-        &plan.cell_texts[task.cell],
-        task.seed,
-        task.gaze_on(),
-    )?;
-    let now = super::config_hash(&exp, plan.info.images, &plan.info.tool_version);
-    if now != task.config_hash {
-        return Err(SweepError::Changed {
-            dir: dir.to_path_buf(),
-            index,
-            planned: task.config_hash.clone(),
-            now,
-        });
-    }
     let recording = dir.join(&task.output);
-    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        record(&exp, plan.info.images, &recording, info)
-    }));
-    let wall_time_s = elapsed();
-    let analysed = match outcome {
-        Ok(Ok(())) => {
-            let mut quiet = |_: &str| {};
-            crate::analysis::analyze_recording(&recording, &AnalyzeOptions::default(), &mut quiet)
-                .map(|a| RunSummary {
-                    // Named relative to the sweep directory, wherever that is (a result is the
-                    // same however and wherever it was run).
-                    run: crate::analysis::series::RunInfo {
-                        path: task.output.display().to_string(),
-                        ..a.summary.run
-                    },
-                    ..a.summary
-                })
-                .map_err(|e| format!("analysis: {}", error_text(&e)))
+    let planned = |now: String| {
+        if now == task.config_hash {
+            Ok(())
+        } else {
+            Err(SweepError::Changed {
+                dir: dir.to_path_buf(),
+                index,
+                planned: task.config_hash.clone(),
+                now,
+            })
         }
-        Ok(Err(e)) => Err(e),
-        Err(payload) => Err(format!("panicked: {}", panic_text(payload.as_ref()))),
     };
-    let result = match analysed {
-        Ok(summary) => TaskResult {
-            status: super::task::Status::Ok,
+    let text = &plan.cell_texts[task.cell];
+    let experiment = &plan.info.experiment;
+    let (outcome, wall_time_s) = match plan.info.kind {
+        super::Kind::Rail => {
+            let exp = super::task_experiment(experiment, text, task.seed, task.gaze_on())?;
+            planned(super::config_hash(
+                &exp,
+                plan.info.images,
+                &plan.info.tool_version,
+            ))?;
+            let outcome = catch(|| record(&exp, plan.info.images, &recording, info));
+            let wall_time_s = elapsed();
+            let analysed = outcome.and_then(|()| {
+                let mut quiet = |_: &str| {};
+                crate::analysis::analyze_recording(
+                    &recording,
+                    &AnalyzeOptions::default(),
+                    &mut quiet,
+                )
+                .map(|a| Outcome::Rail(Box::new(named(a.summary, task))))
+                .map_err(|e| format!("analysis: {}", error_text(&e)))
+            });
+            (analysed, wall_time_s)
+        }
+        super::Kind::Study => {
+            let study = super::task_study(experiment, text, task.seed, task.gaze_on())?;
+            let speed = task.base_speed_m_s;
+            planned(super::study_config_hash(
+                &study,
+                speed,
+                &plan.info.tool_version,
+            ))?;
+            let outcome = catch(|| record_study(&study, speed, &recording, info));
+            (outcome.map(Outcome::Study), elapsed())
+        }
+    };
+    let failed = |error| TaskResult::failed(task, error, wall_time_s, info);
+    let result = match outcome {
+        Ok(Outcome::Rail(summary)) => TaskResult {
+            status: Status::Ok,
             error: None,
-            summary: Some(summary),
-            ..TaskResult::failed(task, String::new(), wall_time_s, info)
+            summary: Some(*summary),
+            ..failed(String::new())
         },
-        Err(error) => TaskResult::failed(task, error, wall_time_s, info),
+        Ok(Outcome::Study(summary)) => TaskResult {
+            status: Status::Ok,
+            error: None,
+            study: Some(summary),
+            ..failed(String::new())
+        },
+        Err(error) => failed(error),
     };
     write_result(dir, task, &result)?;
     Ok(result)
+}
+
+/// What a run that finished gives.
+enum Outcome {
+    Rail(Box<RunSummary>),
+    Study(serde_json::Value),
+}
+
+/// A rail summary named relative to the sweep directory, wherever that is (a result is the
+/// same however and wherever it was run).
+fn named(summary: RunSummary, task: &Task) -> RunSummary {
+    RunSummary {
+        run: crate::analysis::series::RunInfo {
+            path: task.output.display().to_string(),
+            ..summary.run
+        },
+        ..summary
+    }
+}
+
+/// `run()`, with a panic turned into an error (a result of its own, not the end of the
+/// process).
+fn catch<T>(run: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(run))
+        .unwrap_or_else(|payload| Err(format!("panicked: {}", panic_text(payload.as_ref()))))
 }
 
 /// An error and its sources on one line.
@@ -192,14 +240,14 @@ fn error_text(error: &(dyn std::error::Error + 'static)) -> String {
     text
 }
 
-/// The run into `path` (through its `.partial` name); an error as text for the result.
-fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Result<(), String> {
+/// The recording's `.partial` name, its directory made and what an earlier (killed or
+/// failed) attempt left removed.
+fn prepare(path: &Path) -> Result<PathBuf, String> {
     let partial = partial(path);
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent)
             .map_err(|e| format!("{}: cannot create: {e}", parent.display()))?;
     }
-    // What an earlier, killed or failed attempt left.
     for stale in [&partial, &path.to_path_buf()] {
         match std::fs::remove_file(stale) {
             Ok(()) => {}
@@ -207,6 +255,41 @@ fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Re
             Err(e) => return Err(format!("{}: cannot remove: {e}", stale.display())),
         }
     }
+    Ok(partial)
+}
+
+fn rename(partial: &Path, path: &Path) -> Result<(), String> {
+    std::fs::rename(partial, path).map_err(|e| format!("{}: cannot rename: {e}", partial.display()))
+}
+
+/// A study run into `path` (through its `.partial` name), as `gaze run STUDY` records one
+/// speed; its summary as JSON.
+fn record_study(
+    study: &crate::study::Study,
+    speed_m_s: Option<f64>,
+    path: &Path,
+    info: &RunInfo,
+) -> Result<serde_json::Value, String> {
+    let partial = prepare(path)?;
+    let options = RecorderOptions {
+        overflow: Overflow::Wait,
+        ..RecorderOptions::default()
+    };
+    let mut recorder =
+        crate::study::recording::StudyRecorder::create(&partial, options, study, speed_m_s, info)
+            .map_err(|e| format!("cannot start the recording: {}", error_text(&e)))?;
+    let scene = study.scene.generate(study.seed);
+    let run = crate::study::run_one(study, &scene, speed_m_s, &mut recorder);
+    let finished = recorder.finish();
+    let summary = run.map_err(|e| format!("the study failed: {}", error_text(&e)))?;
+    finished.map_err(|e| format!("cannot finish the recording: {}", error_text(&e)))?;
+    rename(&partial, path)?;
+    serde_json::to_value(&summary).map_err(|e| format!("cannot keep the summary: {e}"))
+}
+
+/// The run into `path` (through its `.partial` name); an error as text for the result.
+fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Result<(), String> {
+    let partial = prepare(path)?;
     // A sweep keeps no real time: the recording waits for the disk, and its file is the
     // same for the same seed.
     let options = RecorderOptions {
@@ -225,6 +308,5 @@ fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Re
     let finished = recorder.finish();
     run.map_err(|e| format!("the rail experiment failed: {}", error_text(&e)))?;
     finished.map_err(|e| format!("cannot finish the recording: {}", error_text(&e)))?;
-    std::fs::rename(&partial, path)
-        .map_err(|e| format!("{}: cannot rename: {e}", partial.display()))
+    rename(&partial, path)
 }
