@@ -6,6 +6,11 @@
 # peak RSS of one run's process (target < 150 MB). A release build; run it on a quiet
 # machine: anything else running takes cores from the pool.
 #
+# Twice: free (the 1-worker sweep may use both cores: a run's recorder compresses on a thread
+# of its own beside the loop, about a quarter of the run's CPU), and pinned, the sweep held
+# to as many cores as it has workers (`taskset -c 0`, `-c 0,1`), which is the pool's own
+# scaling, core for core.
+#
 # Usage: scripts/bench-sweep.sh [ROUNDS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,27 +28,35 @@ experiment = "$PWD/experiments/rail.toml"
 seeds = { from = 1, count = 10 }
 gaze = ["off", "on"]
 TOML
-echo "workers  round  runs  wall s   runs/min  peak RSS MB"
-for round in $(seq "$rounds"); do
-    for workers in 1 2; do
-        rm -rf "$work/out"
-        "$work/gaze" sweep "$work/bench.toml" --out "$work/out" --workers "$workers" --json \
-            2> "$work/log" > "$work/doc.json" || { cat "$work/log" >&2; exit 1; }
-        python3 - "$work/doc.json" "$workers" "$round" >> "$work/rows" <<'PY'
+for mode in free pinned; do
+    echo "$mode: workers  round  runs  wall s   runs/min  peak RSS MB"
+    : > "$work/rows"
+    for round in $(seq "$rounds"); do
+        for workers in 1 2; do
+            rm -rf "$work/out"
+            pin=()
+            if [[ $mode == pinned ]]; then
+                pin=(taskset -c "$(seq -s, 0 $((workers - 1)))")
+            fi
+            "${pin[@]}" "$work/gaze" sweep "$work/bench.toml" --out "$work/out" \
+                --workers "$workers" --json 2> "$work/log" > "$work/doc.json" \
+                || { cat "$work/log" >&2; exit 1; }
+            python3 - "$work/doc.json" "$workers" "$round" >> "$work/rows" <<'PY'
 import json, sys
 d = json.load(open(sys.argv[1]))
 assert d["ok"] == d["tasks"] == d["ran"], d
 print(sys.argv[2], sys.argv[3], d["ran"], d["wall_time_s"], d["peak_rss_per_run_mb"])
 PY
-        tail -1 "$work/rows" | awk '{printf "%7d  %5d  %4d  %6.2f  %9.1f  %11.1f\n", $1, $2, $3, $4, 60*$3/$4, $5}'
+            tail -1 "$work/rows" | awk '{printf "%15d  %5d  %4d  %6.2f  %9.1f  %11.1f\n", $1, $2, $3, $4, 60*$3/$4, $5}'
+        done
     done
-done
-python3 - "$work/rows" <<'PY'
+    python3 - "$work/rows" "$mode" <<'PY'
 import sys, statistics
 rows = [l.split() for l in open(sys.argv[1])]
 rate = {w: [int(r[2]) / float(r[3]) for r in rows if r[0] == w] for w in ("1", "2")}
 one, two = statistics.median(rate["1"]), statistics.median(rate["2"])
 rss = max(float(r[4]) for r in rows)
-print(f"median: 1 worker {60 * one:.1f} runs/min, 2 workers {60 * two:.1f} runs/min: "
+print(f"{sys.argv[2]} median: 1 worker {60 * one:.1f} runs/min, 2 workers {60 * two:.1f} runs/min: "
       f"{two / one:.2f}x (target >= 1.7); peak RSS of one run {rss:.1f} MB (target < 150)")
 PY
+done
