@@ -15,7 +15,8 @@
 //! last good one for that track, or [`TrackerConfig::initial_depth_m`] before any).
 //! Randomness only from the generator passed in; units metres, radians, pixels.
 
-use std::collections::HashMap;
+// FxHash: ids are our own small integers (no hash-flooding), and nothing depends on order.
+use rustc_hash::FxHashMap as HashMap;
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use rand::{Rng, RngExt};

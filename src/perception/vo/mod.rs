@@ -49,7 +49,10 @@ mod fixtures;
 
 pub use p3p::p3p;
 
-use std::collections::{HashMap, HashSet};
+// Ids are our own small integers: no hash-flooding to defend against, and FxHash is a
+// fraction of SipHash's cost (the VO looks landmarks up for every observation). Nothing
+// depends on the maps' order.
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::Serialize;
@@ -284,7 +287,7 @@ impl StereoVo {
             camera,
             config,
             world_from_cam0: world_from_cam0_start,
-            landmarks: HashMap::new(),
+            landmarks: HashMap::default(),
             needs_init: true,
             matches: Vec::new(),
         })
@@ -373,7 +376,7 @@ impl StereoVo {
         self.world_from_cam0 = cam0_from_world.inverse();
         // Outlying landmarks are probably wrong (a bad match at creation or a tracker
         // jump): forget them, so that the feature is re-triangulated below.
-        let mut inlier_ids = HashSet::new();
+        let mut inlier_ids = HashSet::default();
         for ((id, _), inlier) in correspondences.iter().zip(&inlier_mask) {
             self.matches.push((*id, *inlier));
             if *inlier {
@@ -618,7 +621,7 @@ fn spans_a_plane(points: &[Vector3<f64>]) -> bool {
 /// Drops observations with non-finite left pixels and ids seen more than once; clears
 /// non-finite right pixels.
 fn sanitise(observations: &[StereoObservation]) -> Vec<StereoObservation> {
-    let mut count: HashMap<u64, usize> = HashMap::new();
+    let mut count: HashMap<u64, usize> = HashMap::default();
     for o in observations {
         *count.entry(o.id).or_default() += 1;
     }
