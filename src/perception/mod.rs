@@ -7,5 +7,6 @@ pub mod camera;
 pub mod imu;
 pub mod render;
 pub mod ros;
+pub mod texture;
 pub mod tracker;
 pub mod vo;
