@@ -97,5 +97,11 @@ fn bench_front_end(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench_front_end);
+// No plots: criterion's plotters backend needs a system font, which this machine lacks
+// (it panics with FontUnavailable after the first benchmark).
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = bench_front_end
+}
 criterion_main!(benches);
