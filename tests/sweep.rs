@@ -211,6 +211,24 @@ fn results(out: &Path) -> BTreeMap<PathBuf, String> {
     found
 }
 
+/// Starts `gaze ARGS` (a sweep into `out`) and returns once `n` results exist.
+fn sweep_until(args: &[&str], cwd: &Path, out: &Path, n: usize) -> std::process::Child {
+    let mut child = Command::new(binary())
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while results(out).len() < n {
+        assert!(start.elapsed() < Duration::from_secs(120), "no results");
+        assert!(child.try_wait().unwrap().is_none(), "the sweep ended first");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child
+}
+
 #[test]
 fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
     let dir = tempfile::tempdir().unwrap();
@@ -256,22 +274,7 @@ fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
 
     // Again from scratch, killed (SIGKILL) once a few runs have finished.
     std::fs::remove_dir_all(&out).unwrap();
-    let mut child = Command::new(binary())
-        .args(args)
-        .current_dir(dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while results(&out).len() < 4 {
-        assert!(start.elapsed() < Duration::from_secs(120), "no results");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the sweep ended before it was killed"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = sweep_until(&args, dir.path(), &out, 4);
     child.kill().unwrap();
     child.wait().unwrap();
     // Its runs die with it: nothing is added afterwards.
@@ -334,18 +337,7 @@ fn ctrl_c_starts_nothing_new_lets_the_running_finish_and_resume_completes() {
         "--workers",
         "2",
     ];
-    let child = Command::new(binary())
-        .args(args)
-        .current_dir(dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while results(&out).len() < 2 {
-        assert!(start.elapsed() < Duration::from_secs(120), "no results");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let child = sweep_until(&args, dir.path(), &out, 2);
     // What the terminal's Ctrl-C sends to the sweep (its runs are a process group apart).
     let pid = libc::pid_t::try_from(child.id()).unwrap();
     assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);

@@ -150,18 +150,7 @@ impl RunSeries {
         let info = run_info(recording)?;
         let belt = Belt::from_recording(recording)?;
         // One pass over the file for every topic (each chunk decompressed once).
-        let batch = recording.read_batch(
-            &[
-                topics::SERVO_PAN.name,
-                topics::SERVO_TILT.name,
-                topics::SERVO_BELT.name,
-                topics::VO_POSE.name,
-                topics::VO_STATUS.name,
-                topics::GAZE_STATE.name,
-                topics::RAIL_COMMAND.name,
-            ],
-            0..u64::MAX,
-        )?;
+        let batch = recording.read_batch(&TOPICS, 0..u64::MAX)?;
         let pan = batch.decode(topics::SERVO_PAN)?;
         let tilt = batch.decode(topics::SERVO_TILT)?;
         let belt_status = batch.decode(topics::SERVO_BELT)?;
