@@ -22,9 +22,11 @@ status=0
 if [[ $status -ne 0 && $status -ne 3 ]]; then
     exit "$status"
 fi
-rm -rf "$out"
+# The README beside them is written by hand (what the plots say) and stays.
+parts=(results.parquet results.csv summary.md summary.json plots manifest.jsonl)
 mkdir -p "$out"
-for part in results.parquet results.csv summary.md summary.json plots manifest.jsonl; do
+for part in "${parts[@]}"; do
+    rm -rf "${out:?}/$part"
     cp -r "$runs/rail-speed/$part" "$out/"
 done
 echo "$out: $(ls "$out" | tr '\n' ' ')"
