@@ -86,9 +86,13 @@ impl Pinhole {
             return None;
         }
         let n = Vector2::new(p.x / p.z, p.y / p.z);
-        // Far outside the view the distortion polynomial folds back; refuse those first.
-        let [fh, fv] = self.fov_rad();
-        if n.x.abs() > (fh / 2.0).tan() * 1.5 || n.y.abs() > (fv / 2.0).tan() * 1.5 {
+        // Far outside the view the distortion polynomial folds back; refuse those first:
+        // beyond 1.5 × the tangent of the half field of view, tan(atan(w / 2 / fx)) =
+        // w / 2 / fx (written so: this runs for every feature of every frame, and the
+        // trigonometry was a few per cent of a rail run).
+        let half_tan_x = f64::from(self.width) / 2.0 / self.fx;
+        let half_tan_y = f64::from(self.height) / 2.0 / self.fy;
+        if n.x.abs() > half_tan_x * 1.5 || n.y.abs() > half_tan_y * 1.5 {
             return None;
         }
         let px = self.pixel_from_normalised(&n);
