@@ -369,13 +369,18 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
     })
 }
 
+/// The name a file has while it is written (`NAME.partial`): a recording, a result.
+pub(crate) fn partial(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
 /// Writes `contents` to `path` through a temporary file and a rename: a reader sees the old
 /// file or the new one, never half of one.
 pub(crate) fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), SweepError> {
     use std::io::Write as _;
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = PathBuf::from(partial);
+    let partial = partial(path);
     let mut file = std::fs::File::create(&partial).map_err(io(path))?;
     file.write_all(contents).map_err(io(path))?;
     file.sync_all().map_err(io(path))?;

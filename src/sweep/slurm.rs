@@ -34,14 +34,35 @@ fn quoted(text: &str) -> String {
     }
 }
 
-/// `#SBATCH` lines shared by the array and the collect job.
-fn common(lines: &mut Vec<String>, options: &SlurmOptions) {
+/// A batch script: the shebang, `comment`, the job's own `#SBATCH` lines, the options'
+/// (partition, time), its log under `DIR/slurm/`, and `gaze ARGS` as its one command.
+fn script(
+    gaze: &Path,
+    dir: &Path,
+    comment: &[String],
+    job: &[String],
+    log: &str,
+    options: &SlurmOptions,
+    args: &str,
+) -> String {
+    let mut lines = vec!["#!/bin/bash".to_string()];
+    lines.extend(comment.iter().map(|c| format!("# {c}")));
+    lines.extend(job.iter().map(|j| format!("#SBATCH {j}")));
+    lines.push(format!(
+        "#SBATCH --output={}",
+        quoted(&format!("{}/slurm/{log}", dir.display()))
+    ));
     if let Some(p) = &options.partition {
         lines.push(format!("#SBATCH --partition={}", quoted(p)));
     }
     if let Some(t) = &options.time {
         lines.push(format!("#SBATCH --time={}", quoted(t)));
     }
+    lines.push(format!(
+        "exec {} sweep {args}",
+        quoted(&gaze.display().to_string())
+    ));
+    lines.join("\n") + "\n"
 }
 
 /// The job array's batch script (`DIR/sweep.sbatch`) for `tasks` tasks.
@@ -52,59 +73,50 @@ pub fn array_script(
     tasks: usize,
     options: &SlurmOptions,
 ) -> String {
-    let mut lines = vec![
-        "#!/bin/bash".to_string(),
-        format!(
-            "# gaze sweep {name}: one array task per run of {}/manifest.jsonl.",
-            dir.display()
+    let limit = options
+        .array_limit
+        .map_or(String::new(), |k| format!("%{k}"));
+    script(
+        gaze,
+        dir,
+        &[
+            format!(
+                "gaze sweep {name}: one array task per run of {}/manifest.jsonl.",
+                dir.display()
+            ),
+            "Rerun some of them with: sbatch --array=3,17 THIS_FILE".to_string(),
+        ],
+        &[
+            format!("--job-name={}", quoted(&format!("gaze-{name}"))),
+            format!("--array=0-{}{limit}", tasks.saturating_sub(1)),
+            "--ntasks=1".to_string(),
+            "--cpus-per-task=1".to_string(),
+        ],
+        "task-%A_%a.out",
+        options,
+        &format!(
+            "run-task {} --index \"$SLURM_ARRAY_TASK_ID\"",
+            quoted(&dir.display().to_string())
         ),
-        "# Rerun some of them with: sbatch --array=3,17 THIS_FILE".to_string(),
-        format!("#SBATCH --job-name={}", quoted(&format!("gaze-{name}"))),
-        format!(
-            "#SBATCH --array=0-{}{}",
-            tasks.saturating_sub(1),
-            options
-                .array_limit
-                .map_or(String::new(), |k| format!("%{k}"))
-        ),
-        "#SBATCH --ntasks=1".to_string(),
-        "#SBATCH --cpus-per-task=1".to_string(),
-        format!(
-            "#SBATCH --output={}",
-            quoted(&format!("{}/slurm/task-%A_%a.out", dir.display()))
-        ),
-    ];
-    common(&mut lines, options);
-    lines.push(format!(
-        "exec {} sweep run-task {} --index \"$SLURM_ARRAY_TASK_ID\"",
-        quoted(&gaze.display().to_string()),
-        quoted(&dir.display().to_string())
-    ));
-    lines.join("\n") + "\n"
+    )
 }
 
 /// The collect job's batch script (`DIR/collect.sbatch`), submitted to run after the array.
 pub fn collect_script(gaze: &Path, dir: &Path, name: &str, options: &SlurmOptions) -> String {
-    let mut lines = vec![
-        "#!/bin/bash".to_string(),
-        format!("# gaze sweep {name}: the results and summary of what the array finished."),
-        format!(
-            "#SBATCH --job-name={}",
-            quoted(&format!("gaze-{name}-collect"))
-        ),
-        "#SBATCH --ntasks=1".to_string(),
-        format!(
-            "#SBATCH --output={}",
-            quoted(&format!("{}/slurm/collect-%j.out", dir.display()))
-        ),
-    ];
-    common(&mut lines, options);
-    lines.push(format!(
-        "exec {} sweep collect {}",
-        quoted(&gaze.display().to_string()),
-        quoted(&dir.display().to_string())
-    ));
-    lines.join("\n") + "\n"
+    script(
+        gaze,
+        dir,
+        &[format!(
+            "gaze sweep {name}: the results and summary of what the array finished."
+        )],
+        &[
+            format!("--job-name={}", quoted(&format!("gaze-{name}-collect"))),
+            "--ntasks=1".to_string(),
+        ],
+        "collect-%j.out",
+        options,
+        &format!("collect {}", quoted(&dir.display().to_string())),
+    )
 }
 
 /// The job id in what `sbatch --parsable` prints (`ID` or `ID;CLUSTER`).

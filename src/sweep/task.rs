@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{Plan, SweepError, Task, io, write_atomically};
+use super::{Plan, SweepError, Task, io, partial, write_atomically};
 use crate::analysis::metrics::{AnalyzeOptions, RunSummary};
 use crate::experiment::RailExperiment;
 use crate::experiment::recording::RailRecorder;
@@ -97,13 +97,6 @@ pub fn write_result(dir: &Path, task: &Task, result: &TaskResult) -> Result<(), 
     }
     let text = serde_json::to_string_pretty(result).expect("a result serialises") + "\n";
     write_atomically(&path, text.as_bytes())
-}
-
-/// The recording's name while it is written.
-fn partial(path: &Path) -> PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(".partial");
-    PathBuf::from(name)
 }
 
 /// The text of a panic's payload.
