@@ -133,13 +133,15 @@ fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
     let workers = args
         .workers
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let done = collect(&dir, &plan);
+    // Without --resume every task runs; with it, those without a current ok result.
+    let done = args.resume.then(|| collect(&dir, &plan));
     let pending: Vec<usize> = (0..plan.tasks.len())
         .filter(|&i| {
-            !(args.resume
-                && done.results[i]
+            !done.as_ref().is_some_and(|d| {
+                d.results[i]
                     .as_ref()
-                    .is_some_and(|r| r.status == Status::Ok))
+                    .is_some_and(|r| r.status == Status::Ok)
+            })
         })
         .collect();
     let skipped = plan.tasks.len() - pending.len();
@@ -204,22 +206,28 @@ fn run_local(
 ) -> anyhow::Result<Vec<usize>> {
     let exe = std::env::current_exe().context("cannot find the gaze executable")?;
     let info = super::run::run_info("sim");
-    let run = |_worker: usize, index: usize| -> Result<Status, String> {
+    // A run's outcome: `None` when it finished, else its error (read once, here).
+    let run = |_worker: usize, index: usize| -> Option<String> {
         let task = &plan.tasks[index];
         let start = Instant::now();
         let ended = run_child(&exe, dir, index);
         if let Some(result) = crate::sweep::task::read_result(dir, task)
             .filter(|r| r.config_hash == task.config_hash && ended.is_ok())
         {
-            return Ok(result.status);
+            return match result.status {
+                Status::Ok => None,
+                Status::Failed => Some(result.error.unwrap_or_default()),
+            };
         }
         let error = match ended {
             Ok(()) => "the task's process ended without a result".to_string(),
             Err(e) => e,
         };
         let failed = TaskResult::failed(task, error.clone(), start.elapsed().as_secs_f64(), &info);
-        write_result(dir, task, &failed).map_err(|e| format!("{error}; and {e}"))?;
-        Err(error)
+        match write_result(dir, task, &failed) {
+            Ok(()) => Some(error),
+            Err(e) => Some(format!("{error}; and {e}")),
+        }
     };
     let progress = Progress::new(ctx, pending.len(), workers);
     let mut failures = 0;
@@ -230,19 +238,12 @@ fn run_local(
             index,
             outcome,
         } => {
-            let task = &plan.tasks[index];
-            match outcome {
-                Ok(Status::Ok) => {}
-                Ok(Status::Failed) | Err(_) => {
-                    failures += 1;
-                    let error = crate::sweep::task::read_result(dir, task)
-                        .and_then(|r| r.error)
-                        .unwrap_or_else(|| outcome.err().unwrap_or_default());
-                    progress.println(&format!(
-                        "gaze: task {index} ({}) failed: {error}",
-                        task.describe()
-                    ));
-                }
+            if let Some(error) = outcome {
+                failures += 1;
+                progress.println(&format!(
+                    "gaze: task {index} ({}) failed: {error}",
+                    plan.tasks[index].describe()
+                ));
             }
             progress.finished(worker, failures);
         }

@@ -242,10 +242,22 @@ pub fn task_study(
     seed: u64,
     gaze_on: bool,
 ) -> Result<Study, ConfigError> {
-    let mut study = crate::config::parse_experiment(experiment, cell_text)?;
+    let study = crate::config::parse_experiment(experiment, cell_text)?;
+    Ok(study_run(study, seed, gaze_on))
+}
+
+/// A study with a task's seed and side set.
+fn study_run(mut study: Study, seed: u64, gaze_on: bool) -> Study {
     study.seed = seed;
     study.controller.gaze_on = gaze_on;
-    Ok(study)
+    study
+}
+
+/// A rail experiment with a task's seed and side set.
+fn rail_run(mut exp: RailExperiment, seed: u64, gaze_on: bool) -> RailExperiment {
+    exp.seed = seed;
+    exp.controller.gaze_on = gaze_on;
+    exp
 }
 
 /// A cell's experiment with the task's seed and side: what the task runs.
@@ -255,10 +267,8 @@ pub fn task_experiment(
     seed: u64,
     gaze_on: bool,
 ) -> Result<RailExperiment, ConfigError> {
-    let mut exp = crate::config::parse_rail_experiment(experiment, cell_text)?;
-    exp.seed = seed;
-    exp.controller.gaze_on = gaze_on;
-    Ok(exp)
+    let exp = crate::config::parse_rail_experiment(experiment, cell_text)?;
+    Ok(rail_run(exp, seed, gaze_on))
 }
 
 /// Plans every task of a sweep (cells outermost, then seeds, then sides, as
@@ -291,6 +301,28 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
             experiment: PathBuf::from(format!("cells/{:03}.toml", c.index)),
         })
         .collect();
+    // Each cell's experiment is parsed once (its profile file read once); a task sets its
+    // seed and side on a copy.
+    enum Parsed {
+        Rail(Box<RailExperiment>),
+        Study(Box<Study>),
+    }
+    let parsed = sweep
+        .cells
+        .iter()
+        .map(|c| {
+            Ok(match kind {
+                Kind::Rail => Parsed::Rail(Box::new(crate::config::parse_rail_experiment(
+                    &sweep.experiment,
+                    &c.text,
+                )?)),
+                Kind::Study => Parsed::Study(Box::new(crate::config::parse_experiment(
+                    &sweep.experiment,
+                    &c.text,
+                )?)),
+            })
+        })
+        .collect::<Result<Vec<Parsed>, ConfigError>>()?;
     let mut tasks = Vec::with_capacity(sweep.run_count());
     for (cell, seed, gaze_on) in sweep.runs() {
         let stem = format!(
@@ -298,14 +330,14 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
             cell.index,
             side_name(gaze_on)
         );
-        let runs: Vec<(Option<f64>, PathBuf, String)> = match kind {
-            Kind::Rail => {
-                let exp = task_experiment(&sweep.experiment, &cell.text, seed, gaze_on)?;
+        let runs: Vec<(Option<f64>, PathBuf, String)> = match &parsed[cell.index] {
+            Parsed::Rail(exp) => {
+                let exp = rail_run((**exp).clone(), seed, gaze_on);
                 let hash = config_hash(&exp, sweep.images, tool_version);
                 vec![(None, PathBuf::from(format!("{stem}.mcap")), hash)]
             }
-            Kind::Study => {
-                let study = task_study(&sweep.experiment, &cell.text, seed, gaze_on)?;
+            Parsed::Study(study) => {
+                let study = study_run((**study).clone(), seed, gaze_on);
                 let speeds = study.motion.speeds();
                 let many = speeds.len() > 1;
                 speeds
