@@ -6,10 +6,9 @@
 # peak RSS of one run's process (target < 150 MB). A release build; run it on a quiet
 # machine: anything else running takes cores from the pool.
 #
-# Twice: free (the 1-worker sweep may use both cores: a run's recorder compresses on a thread
-# of its own beside the loop, about a quarter of the run's CPU), and pinned, the sweep held
-# to as many cores as it has workers (`taskset -c 0`, `-c 0,1`), which is the pool's own
-# scaling, core for core.
+# Twice: free (the sweep may use every core; a sweep's run records inline, on its loop's
+# thread, so each run uses one core), and pinned, the sweep held to as many cores as it has
+# workers (`taskset -c 0`, `-c 0,1`), the pool's own scaling, core for core.
 #
 # Usage: scripts/bench-sweep.sh [ROUNDS]
 set -euo pipefail

@@ -474,7 +474,7 @@ fn mcap_seeds() -> &'static Seeds {
         // Compressed, as every run writes; uncompressed, so that mutations reach the
         // records inside the chunks; with one image frame, so that image chunks are there.
         let plain = RecorderOptions {
-            compress: false,
+            compression: gaze::record::ChunkCompression::None,
             ..RecorderOptions::default()
         };
         let cases: Vec<(f64, bool, RecorderOptions)> = vec![

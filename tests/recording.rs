@@ -301,7 +301,7 @@ fn the_validator_rejects_a_bad_crc_and_a_schema_violation() {
     let dir = tempfile::tempdir().unwrap();
     let good = dir.path().join("good.mcap");
     let options = RecorderOptions {
-        compress: false,
+        compression: gaze::record::ChunkCompression::None,
         ..RecorderOptions::default()
     };
     synthetic::write(&good, 1.0, false, options).unwrap();

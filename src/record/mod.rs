@@ -31,7 +31,8 @@ use std::path::PathBuf;
 
 pub use reader::{ChannelInfo, Recording, RecordingInfo, TopicBatch, recover};
 pub use writer::{
-    Channel, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions, RecorderReport,
+    Channel, ChunkCompression, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions,
+    RecorderReport, WriterThread,
 };
 
 /// Which chunks a channel's messages go into. Readers of the state topics skip image chunks

@@ -47,10 +47,12 @@ pub type McapWriter = mcap::Writer<BufWriter<File>>;
 /// Tuning of the recorder. The defaults suit 752 × 480 stereo at 20 Hz.
 #[derive(Clone, Debug)]
 pub struct RecorderOptions {
-    /// zstd compression (level below); `false` writes uncompressed chunks.
-    pub compress: bool,
-    /// zstd level; 0 is zstd's default (3). 1 is the fastest.
-    pub compression_level: u32,
+    /// How chunks are compressed.
+    pub compression: ChunkCompression,
+    /// Where chunks are built, compressed and written: on a thread of the recorder's own
+    /// (the default: the loop never waits for the disk), or inline on the caller's thread
+    /// (a run that must use one core: a sweep's task, one per core).
+    pub writer: WriterThread,
     /// A group is written at least this often, in log time (ns). A crash loses at most
     /// this much (plus what is in the queue).
     pub flush_interval_ns: u64,
@@ -70,6 +72,28 @@ pub struct RecorderOptions {
     pub publish_clock: Option<PublishClock>,
     /// The live view every message also goes to (`gaze run --live`, [`super::live`]).
     pub live: Option<super::live::LiveView>,
+}
+
+/// How the recorder compresses its chunks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChunkCompression {
+    None,
+    /// zstd at `level` (0: zstd's default, 3; 1 is its fastest).
+    Zstd {
+        level: u32,
+    },
+}
+
+/// Where the recorder writes (see [`RecorderOptions::writer`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum WriterThread {
+    /// A thread of its own behind a bounded queue.
+    #[default]
+    Own,
+    /// The caller's thread, as it logs: no queue, no image budget (nothing waits in memory
+    /// but the chunk being built), no idle flush (the caller never stalls). For unpaced
+    /// runs only: the loop waits for every chunk it completes.
+    Inline,
 }
 
 /// A wall clock for `publish_time`: ns since the Unix epoch.
@@ -105,8 +129,8 @@ pub enum Overflow {
 impl Default for RecorderOptions {
     fn default() -> Self {
         RecorderOptions {
-            compress: true,
-            compression_level: 1,
+            compression: ChunkCompression::Zstd { level: 1 },
+            writer: WriterThread::Own,
             // Half the promised second: the bound then holds with the queue's latency and
             // the last step's messages on top.
             flush_interval_ns: 500_000_000,
@@ -143,10 +167,13 @@ impl RecorderOptions {
     }
 
     fn write_options(&self) -> mcap::WriteOptions {
-        let compression = self.compress.then_some(mcap::Compression::Zstd);
+        let (compression, level) = match self.compression {
+            ChunkCompression::None => (None, 0),
+            ChunkCompression::Zstd { level } => (Some(mcap::Compression::Zstd), level),
+        };
         mcap::WriteOptions::new()
             .compression(compression)
-            .compression_level(self.compression_level)
+            .compression_level(level)
             // One core: compression runs on the writer thread alone.
             .compression_threads(0)
             // Chunks end where the groups say, never in the middle of a group.
@@ -302,63 +329,25 @@ impl RecorderBuilder {
         self.writer
             .flush()
             .map_err(|source| mcap_error(&self.path, source))?;
-        // A job is an image or a batch of state messages; a batch holds some 80 messages
-        // (STATE_BATCH_NS of the rail's state), so the queue holds about as many messages
-        // as the options say, and as many images as it always did.
-        let jobs = (self.options.state_queue_messages / 64).max(16);
-        let (tx, rx) = mpsc::sync_channel::<Job>(jobs);
         let image_bytes = Arc::new(Budget::default());
-        let mut grouper = self.grouper;
         let path = self.path.clone();
-        let thread_image_bytes = Arc::clone(&image_bytes);
-        let idle_flush = self.options.idle_flush;
-        let mut writer = self.writer;
-        let thread = std::thread::Builder::new()
-            .name("gaze-recorder".into())
-            .spawn(move || -> Result<(), RecordError> {
-                // However the thread ends, a producer waiting for the budget must wake.
-                let _close = CloseOnDrop(Arc::clone(&thread_image_bytes));
-                let result = (|| loop {
-                    match rx.recv_timeout(idle_flush) {
-                        Ok(Job::Message(family, message)) => {
-                            let released = grouper.push(family, message, &mut writer)?;
-                            thread_image_bytes.release(released);
-                        }
-                        Ok(Job::States(batch)) => {
-                            for message in batch {
-                                let released = grouper.push(Family::State, message, &mut writer)?;
-                                thread_image_bytes.release(released);
-                            }
-                        }
-                        Ok(Job::Finish(metadata)) => {
-                            grouper.flush_all(&mut writer)?;
-                            writer.write_metadata(&metadata)?;
-                            writer.finish()?;
-                            return Ok(());
-                        }
-                        Err(RecvTimeoutError::Timeout) => {
-                            let released = grouper.flush_all(&mut writer)?;
-                            thread_image_bytes.release(released);
-                        }
-                        // The recorder was dropped without `finish` (an error or a panic
-                        // upstream): keep what came, with an index.
-                        Err(RecvTimeoutError::Disconnected) => {
-                            grouper.flush_all(&mut writer)?;
-                            writer.finish()?;
-                            return Ok(());
-                        }
-                    }
-                })();
-                result.map_err(|source: mcap::McapError| mcap_error(&path, source))
-            })
-            .map_err(|source| RecordError::Create {
-                path: self.path.clone(),
-                source,
-            })?;
+        let sink = match self.options.writer {
+            WriterThread::Inline => Sink::Inline {
+                grouper: Box::new(self.grouper),
+                writer: Some(self.writer),
+            },
+            WriterThread::Own => {
+                let (tx, thread) =
+                    spawn_writer(self.grouper, self.writer, &image_bytes, &self.options, path)?;
+                Sink::Thread {
+                    tx: Some(tx),
+                    thread: Some(thread),
+                }
+            }
+        };
         Ok(Recorder {
             path: self.path,
-            tx: Some(tx),
-            thread: Some(thread),
+            sink,
             image_bytes,
             overflow: self.options.overflow,
             publish_clock: self.options.publish_clock.clone(),
@@ -377,6 +366,97 @@ impl RecorderBuilder {
             batch_first_ns: 0,
         })
     }
+}
+
+/// The writer thread: receives jobs until `Finish` or until the recorder is dropped,
+/// writing what it holds after `idle_flush` without a job.
+fn spawn_writer(
+    mut grouper: ChunkGrouper,
+    mut writer: McapWriter,
+    image_bytes: &Arc<Budget>,
+    options: &RecorderOptions,
+    path: PathBuf,
+) -> Result<(SyncSender<Job>, JoinHandle<Result<(), RecordError>>), RecordError> {
+    // A job is an image or a batch of state messages; a batch holds some 80 messages
+    // (STATE_BATCH_NS of the rail's state), so the queue holds about as many messages
+    // as the options say, and as many images as it always did.
+    let jobs = (options.state_queue_messages / 64).max(16);
+    let (tx, rx) = mpsc::sync_channel::<Job>(jobs);
+    let thread_image_bytes = Arc::clone(image_bytes);
+    let idle_flush = options.idle_flush;
+    let create_error_path = path.clone();
+    let thread = std::thread::Builder::new()
+        .name("gaze-recorder".into())
+        .spawn(move || -> Result<(), RecordError> {
+            // However the thread ends, a producer waiting for the budget must wake.
+            let _close = CloseOnDrop(Arc::clone(&thread_image_bytes));
+            let result = (|| loop {
+                match rx.recv_timeout(idle_flush) {
+                    Ok(job) => {
+                        let (released, finished) = handle(job, &mut grouper, &mut writer)?;
+                        thread_image_bytes.release(released);
+                        if finished {
+                            return Ok(());
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => {
+                        let released = grouper.flush_all(&mut writer)?;
+                        thread_image_bytes.release(released);
+                    }
+                    // The recorder was dropped without `finish` (an error or a panic
+                    // upstream): keep what came, with an index.
+                    Err(RecvTimeoutError::Disconnected) => {
+                        grouper.flush_all(&mut writer)?;
+                        writer.finish()?;
+                        return Ok(());
+                    }
+                }
+            })();
+            result.map_err(|source: mcap::McapError| mcap_error(&path, source))
+        })
+        .map_err(|source| RecordError::Create {
+            path: create_error_path,
+            source,
+        })?;
+    Ok((tx, thread))
+}
+
+/// One job into the chunks (and, for `Finish`, the file's end): the image bytes now on
+/// disk, and whether the file is finished.
+fn handle(
+    job: Job,
+    grouper: &mut ChunkGrouper,
+    writer: &mut McapWriter,
+) -> Result<(usize, bool), mcap::McapError> {
+    match job {
+        Job::Message(family, message) => Ok((grouper.push(family, message, writer)?, false)),
+        Job::States(batch) => {
+            let mut released = 0;
+            for message in batch {
+                released += grouper.push(Family::State, message, writer)?;
+            }
+            Ok((released, false))
+        }
+        Job::Finish(metadata) => {
+            let released = grouper.flush_all(writer)?;
+            writer.write_metadata(&metadata)?;
+            writer.finish()?;
+            Ok((released, true))
+        }
+    }
+}
+
+/// Where the recorder's jobs go.
+enum Sink {
+    Thread {
+        tx: Option<SyncSender<Job>>,
+        thread: Option<JoinHandle<Result<(), RecordError>>>,
+    },
+    /// `writer` is `None` once the file is finished (or failed).
+    Inline {
+        grouper: Box<ChunkGrouper>,
+        writer: Option<McapWriter>,
+    },
 }
 
 /// Image bytes queued or buffered but not yet on disk, shared with the writer thread.
@@ -440,8 +520,7 @@ impl Drop for CloseOnDrop {
 /// The control loop's side of the recording.
 pub struct Recorder {
     path: PathBuf,
-    tx: Option<SyncSender<Job>>,
-    thread: Option<JoinHandle<Result<(), RecordError>>>,
+    sink: Sink,
     image_bytes: Arc<Budget>,
     overflow: Overflow,
     publish_clock: Option<PublishClock>,
@@ -560,7 +639,10 @@ impl Recorder {
             Family::Image => data.len(),
         };
         let wait = self.overflow == Overflow::Wait;
+        // Inline, nothing waits in memory but the chunk being built: no budget to keep.
+        let inline = matches!(self.sink, Sink::Inline { .. });
         if family == Family::Image
+            && !inline
             && !self
                 .image_bytes
                 .take(budget_bytes, self.image_budget_bytes, wait)
@@ -591,31 +673,29 @@ impl Recorder {
         }
         // An image goes after the state messages logged before it.
         self.send_batch()?;
-        let tx = self.tx.as_ref().expect("the sender lives until finish");
         let job = Job::Message(family, message);
-        let sent = match tx.try_send(job) {
-            Ok(()) => Ok(()),
-            Err(TrySendError::Full(job)) if family == Family::Image && !wait => {
-                // The queue is full of state messages: the image goes, not the state.
-                drop(job);
-                self.image_bytes.release(budget_bytes);
-                return self.drop_image(index, stamp_ns);
+        if let Sink::Thread { tx: Some(tx), .. } = &self.sink
+            && !wait
+        {
+            match tx.try_send(job) {
+                Ok(()) => {}
+                Err(TrySendError::Full(job)) => {
+                    // The queue is full of state messages: the image goes, not the state.
+                    drop(job);
+                    self.image_bytes.release(budget_bytes);
+                    return self.drop_image(index, stamp_ns);
+                }
+                Err(TrySendError::Disconnected(_)) => return Err(self.writer_stopped()),
             }
-            Err(TrySendError::Full(job)) => {
-                self.stalls += 1;
-                tx.send(job).map_err(|_| ())
-            }
-            Err(TrySendError::Disconnected(_)) => Err(()),
-        };
-        if sent.is_err() {
-            return Err(self.writer_stopped());
+        } else {
+            self.deliver(job)?;
         }
         self.counts[index] += 1;
         Ok(true)
     }
 
     /// Queues the batched state messages (waiting, counted as a stall, if the queue is
-    /// full: state is never dropped).
+    /// full: state is never dropped), or writes them inline.
     fn send_batch(&mut self) -> Result<(), RecordError> {
         if self.batch.is_empty() {
             return Ok(());
@@ -624,18 +704,44 @@ impl Recorder {
         // of the rail holds some 80.
         let next = Vec::with_capacity(self.batch.len());
         let batch = std::mem::replace(&mut self.batch, next);
-        let Some(tx) = self.tx.as_ref() else {
-            return Err(self.writer_stopped());
+        self.deliver(Job::States(batch))
+    }
+
+    /// Hands a job to the writer: queued (waiting, counted as a stall, when the queue is
+    /// full), or handled here when the writer is inline.
+    fn deliver(&mut self, job: Job) -> Result<(), RecordError> {
+        let sent = match &mut self.sink {
+            Sink::Thread { tx: None, .. } => Err(None),
+            Sink::Thread { tx: Some(tx), .. } => match tx.try_send(job) {
+                Ok(()) => Ok(()),
+                Err(TrySendError::Full(job)) => {
+                    self.stalls += 1;
+                    tx.send(job).map_err(|_| None)
+                }
+                Err(TrySendError::Disconnected(_)) => Err(None),
+            },
+            // A finished or failed inline writer writes nothing more.
+            Sink::Inline { grouper, writer } => match writer.as_mut() {
+                None => Err(None),
+                Some(w) => match handle(job, grouper, w) {
+                    Ok((_, finished)) => {
+                        if finished {
+                            *writer = None;
+                        }
+                        Ok(())
+                    }
+                    Err(source) => {
+                        *writer = None;
+                        Err(Some(source))
+                    }
+                },
+            },
         };
-        let sent = match tx.try_send(Job::States(batch)) {
+        match sent {
             Ok(()) => Ok(()),
-            Err(TrySendError::Full(job)) => {
-                self.stalls += 1;
-                tx.send(job).map_err(|_| ())
-            }
-            Err(TrySendError::Disconnected(_)) => Err(()),
-        };
-        sent.map_err(|()| self.writer_stopped())
+            Err(None) => Err(self.writer_stopped()),
+            Err(Some(source)) => Err(mcap_error(&self.path, source)),
+        }
     }
 
     fn drop_image(&mut self, index: usize, stamp_ns: u64) -> Result<bool, RecordError> {
@@ -659,14 +765,19 @@ impl Recorder {
         Ok(false)
     }
 
-    /// The writer thread has gone: join it to learn why.
+    /// The writer thread has gone (join it to learn why), or the inline writer failed.
     fn writer_stopped(&mut self) -> RecordError {
-        self.tx = None;
-        let reason = match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(Err(e))) => return e,
-            Some(Ok(Ok(()))) => "it finished early".to_string(),
-            Some(Err(_)) => "it panicked".to_string(),
-            None => "it was already stopped".to_string(),
+        let reason = match &mut self.sink {
+            Sink::Thread { tx, thread } => {
+                *tx = None;
+                match thread.take().map(JoinHandle::join) {
+                    Some(Ok(Err(e))) => return e,
+                    Some(Ok(Ok(()))) => "it finished early".to_string(),
+                    Some(Err(_)) => "it panicked".to_string(),
+                    None => "it was already stopped".to_string(),
+                }
+            }
+            Sink::Inline { .. } => "it failed earlier".to_string(),
         };
         RecordError::WriterStopped {
             path: self.path.clone(),
@@ -699,17 +810,19 @@ impl Recorder {
                 ("stalls".to_string(), self.stalls.to_string()),
             ]),
         };
-        let tx = self.tx.take().expect("the sender lives until finish");
-        if tx.send(Job::Finish(metadata)).is_err() {
-            return Err(self.writer_stopped());
-        }
-        drop(tx);
-        match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(result)) => result.map(|()| report),
-            _ => Err(RecordError::WriterStopped {
-                path: self.path.clone(),
-                reason: "it panicked".to_string(),
-            }),
+        self.deliver(Job::Finish(metadata))?;
+        match &mut self.sink {
+            Sink::Inline { .. } => Ok(report),
+            Sink::Thread { tx, thread } => {
+                *tx = None;
+                match thread.take().map(JoinHandle::join) {
+                    Some(Ok(result)) => result.map(|()| report),
+                    _ => Err(RecordError::WriterStopped {
+                        path: self.path.clone(),
+                        reason: "it panicked".to_string(),
+                    }),
+                }
+            }
         }
     }
 }
@@ -718,12 +831,25 @@ impl Drop for Recorder {
     /// Without `finish` (an error or a panic upstream) the writer still writes what it has
     /// and an index; wait for it so that the process does not exit first.
     fn drop(&mut self) {
-        if self.tx.is_some() {
+        let open = match &self.sink {
+            Sink::Thread { tx, .. } => tx.is_some(),
+            Sink::Inline { writer, .. } => writer.is_some(),
+        };
+        if open {
             let _ = self.send_batch();
         }
-        self.tx = None;
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
+        match &mut self.sink {
+            Sink::Thread { tx, thread } => {
+                *tx = None;
+                if let Some(thread) = thread.take() {
+                    let _ = thread.join();
+                }
+            }
+            Sink::Inline { grouper, writer } => {
+                if let Some(mut w) = writer.take() {
+                    let _ = grouper.flush_all(&mut w).and_then(|_| w.finish());
+                }
+            }
         }
     }
 }
@@ -1197,5 +1323,74 @@ mod tests {
             .unwrap();
         assert!(matches!(err, RecordError::Exists { .. }), "{err}");
         assert_eq!(std::fs::read(&path).unwrap(), b"earlier");
+    }
+
+    #[test]
+    fn every_compression_and_writer_reads_back_the_same_messages() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut read = Vec::new();
+        let mut i = 0;
+        for compression in [ChunkCompression::None, ChunkCompression::Zstd { level: 1 }] {
+            for writer in [WriterThread::Own, WriterThread::Inline] {
+                i += 1;
+                let path = dir.path().join(format!("r{i}.mcap"));
+                let options = RecorderOptions {
+                    compression,
+                    writer,
+                    // Inline keeps no budget: a small one must not matter.
+                    image_budget_bytes: 25_000,
+                    overflow: Overflow::Wait,
+                    ..RecorderOptions::default()
+                };
+                let (b, cam, state) = builder(&path, options);
+                let mut r = b.start().unwrap();
+                for k in 0..500u64 {
+                    let message = GazeState {
+                        stamp_ns: k,
+                        score: k as f64 * 0.25,
+                        ..GazeState::default()
+                    };
+                    r.log(&state, k * 10_000_000, &message).unwrap();
+                    if k % 10 == 0 {
+                        assert!(r.log(&cam, k * 10_000_000, &image(k)).unwrap());
+                    }
+                }
+                let report = r.finish().unwrap();
+                assert_eq!(report.images_dropped, 0, "{compression:?} {writer:?}");
+                let mut rec = Recording::open(&path).unwrap();
+                assert!(rec.complete());
+                let states = rec
+                    .read_topic(super::super::topics::GAZE_STATE, 0..u64::MAX)
+                    .unwrap();
+                let images = rec
+                    .read_topic(super::super::topics::CAM0_IMAGE, 0..u64::MAX)
+                    .unwrap();
+                assert_eq!((states.len(), images.len()), (500, 50));
+                read.push((states, images));
+            }
+        }
+        assert!(read.windows(2).all(|w| w[0] == w[1]));
+    }
+
+    #[test]
+    fn an_inline_recorder_dropped_without_finish_still_leaves_an_indexed_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = RecorderOptions {
+            writer: WriterThread::Inline,
+            ..RecorderOptions::default()
+        };
+        let (b, _cam, state) = builder(&dir.path().join("r.mcap"), options);
+        let mut r = b.start().unwrap();
+        for i in 0..100 {
+            r.log(&state, i * 1_000_000, &GazeState::default()).unwrap();
+        }
+        drop(r);
+        let rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
+        assert!(rec.indexed());
+        assert!(!rec.complete(), "no closing metadata without finish");
+        assert_eq!(
+            rec.message_count(rec.channel("/gaze/state").unwrap().id),
+            100
+        );
     }
 }

@@ -16,7 +16,7 @@ use crate::analysis::metrics::{AnalyzeOptions, RunSummary};
 use crate::experiment::RailExperiment;
 use crate::experiment::recording::RailRecorder;
 use crate::record::header::RunInfo;
-use crate::record::{Overflow, RecorderOptions};
+use crate::record::{Overflow, RecorderOptions, WriterThread};
 
 /// How a task ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -266,6 +266,7 @@ fn record_study(
     let partial = prepare(path)?;
     let options = RecorderOptions {
         overflow: Overflow::Wait,
+        writer: SWEEP_WRITER,
         ..RecorderOptions::default()
     };
     let mut recorder =
@@ -280,6 +281,12 @@ fn record_study(
     serde_json::to_value(&summary).map_err(|e| format!("cannot keep the summary: {e}"))
 }
 
+/// A sweep's task is one process on one core (a Slurm task gets one CPU): its recorder
+/// writes inline, on the loop's thread. With a writer thread of its own a run used about
+/// 1.27 cores (compression is about a fifth of its CPU), so that two workers on two cores
+/// could not reach twice one worker's throughput, and each hand-off cost context switches.
+const SWEEP_WRITER: WriterThread = WriterThread::Inline;
+
 /// The run into `path` (through its `.partial` name); an error as text for the result.
 fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Result<(), String> {
     let partial = prepare(path)?;
@@ -288,6 +295,7 @@ fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Re
     let options = RecorderOptions {
         overflow: Overflow::Wait,
         image_budget_bytes: exp.recording.image_budget_bytes,
+        writer: SWEEP_WRITER,
         ..RecorderOptions::default()
     };
     let mut recorder = RailRecorder::create(&partial, options, exp, images, info)
