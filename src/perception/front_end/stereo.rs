@@ -102,13 +102,7 @@ pub(super) fn match_along_row(
     if d_lo > d_hi {
         return Err(StereoMiss::OutOfImage);
     }
-    let zncc_at = |d: f64| {
-        let candidate = window(cam1, x - d, y, config.half_window_px);
-        mean_free(&candidate).map_or(-1.0, |c| dot(&template, &c))
-    };
-    let scores: Vec<f64> = (d_lo as i64..=d_hi as i64)
-        .map(|d| zncc_at(d as f64))
-        .collect();
+    let scores = zncc_scores(cam1, x, y, d_lo, d_hi, config.half_window_px, &template);
     let (best_index, &best) = scores
         .iter()
         .enumerate()
@@ -135,6 +129,69 @@ pub(super) fn match_along_row(
         return Err(StereoMiss::Unrefined);
     }
     Ok((disparity, best))
+}
+
+/// The ZNCC of the mean-free, unit `template` with cam1's window at every whole-pixel
+/// disparity from `d_lo` to `d_hi` (−1 where that window is flat). Every candidate window
+/// sits a whole number of pixels from (x, y), so all share one pair of bilinear weights:
+/// the strip of cam1 they cover is sampled once (a few hundred samples where a window per
+/// disparity would take some fifteen thousand), and each candidate is a slice of it.
+fn zncc_scores(
+    cam1: Plane,
+    x: f64,
+    y: f64,
+    d_lo: f64,
+    d_hi: f64,
+    half: usize,
+    template: &[f64],
+) -> Vec<f64> {
+    let n = 2 * half + 1;
+    let r = half as f64;
+    let candidates = (d_hi - d_lo) as usize + 1;
+    let columns = candidates + n - 1;
+    // The strip's first column is the window at the largest disparity's left edge.
+    let (x0, y0) = (x - d_hi - r, y - r);
+    let (ix, iy) = (x0.floor(), y0.floor());
+    let (fx, fy) = (x0 - ix, y0 - iy);
+    let (ix, iy) = (ix as usize, iy as usize);
+    let w = cam1.width;
+    let last_x = w - 1;
+    let last_y = cam1.height - 1;
+    let p = |u: usize, v: usize| f64::from(cam1.pixels[v.min(last_y) * w + u.min(last_x)]);
+    let mut strip = vec![0.0; n * columns];
+    for j in 0..n {
+        let v = iy + j;
+        for k in 0..columns {
+            let u = ix + k;
+            let top = p(u, v) + (p(u + 1, v) - p(u, v)) * fx;
+            let bottom = p(u, v + 1) + (p(u + 1, v + 1) - p(u, v + 1)) * fx;
+            strip[j * columns + k] = top + (bottom - top) * fy;
+        }
+    }
+    let count = (n * n) as f64;
+    // Candidate c is disparity d_lo + c: its window starts d_hi − d columns into the strip.
+    (0..candidates)
+        .map(|c| {
+            let start = candidates - 1 - c;
+            let (mut sum, mut sum_sq, mut dot) = (0.0, 0.0, 0.0);
+            for j in 0..n {
+                let row = &strip[j * columns + start..j * columns + start + n];
+                for (value, t) in row.iter().zip(&template[j * n..(j + 1) * n]) {
+                    sum += value;
+                    sum_sq += value * value;
+                    dot += value * t;
+                }
+            }
+            // The template is mean-free: its dot with the candidate's mean is zero.
+            let centred_sq = (sum_sq - sum * sum / count).max(0.0);
+            let norm = centred_sq.sqrt();
+            if norm > 0.01 * count.sqrt() {
+                dot / norm
+            } else {
+                -1.0
+            }
+        })
+        .collect()
 }
 
 /// 1-D Lucas–Kanade along the row from `disparity` (module doc).
