@@ -8,6 +8,12 @@
 //! surface carry its outward normal (a wall faces along `u × v`; a ball's features face
 //! away from its centre), which the simulated tracker uses to model the viewing-angle
 //! limit (concealment); free points and tori have none.
+//!
+//! A scene also holds the planar [`Surface`]s the renderer paints: one rectangle per wall
+//! patch, textured when the patch holds features and plain (matt paint) when it holds none.
+//! Surfaces come after the features and draw nothing from the features' generator: each
+//! surface's texture seed is a hash of the scene seed and the surface's index, so adding
+//! surfaces left the features' ids and positions exactly as they were.
 
 use nalgebra::{Unit, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -64,10 +70,35 @@ pub struct SceneSpec {
     pub walls: Vec<Wall>,
 }
 
+/// How a surface is painted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum SurfaceTexture {
+    /// A multi-scale texture with corners to track (a patch with features).
+    Textured,
+    /// Matt paint: uniform grey, nothing to track (a patch without features).
+    Plain,
+}
+
+/// A planar rectangle in the world: the points `center + a u_axis + b v_axis` with
+/// |a| ≤ `half_size_m[0]`, |b| ≤ `half_size_m[1]`, facing along `normal_in_world` = u × v.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surface {
+    pub center_in_world: Vector3<f64>,
+    pub u_axis: Unit<Vector3<f64>>,
+    pub v_axis: Unit<Vector3<f64>>,
+    pub half_size_m: [f64; 2],
+    pub normal_in_world: Unit<Vector3<f64>>,
+    pub texture: SurfaceTexture,
+    /// Seeds the surface's texture: differs per surface, fixed for a scene seed.
+    pub texture_seed: u64,
+}
+
 /// A generated scene.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Scene {
     pub features: Vec<Feature>,
+    /// One per wall patch, walls in file order, patches along `u_axis`.
+    pub surfaces: Vec<Surface>,
 }
 
 impl SceneSpec {
@@ -82,7 +113,8 @@ impl SceneSpec {
                 .sum::<usize>()
     }
 
-    /// Generates the features with a generator seeded by `seed`.
+    /// Generates the features with a generator seeded by `seed`, and the wall patches'
+    /// surfaces (module doc).
     pub fn generate(&self, seed: u64) -> Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut positions: Vec<(Vector3<f64>, Option<Vector3<f64>>)> =
@@ -131,8 +163,48 @@ impl SceneSpec {
                     normal_in_world: normal,
                 })
                 .collect(),
+            surfaces: self.surfaces(seed),
         }
     }
+
+    /// The wall patches as surfaces; a degenerate wall (u ∥ v) has none.
+    fn surfaces(&self, seed: u64) -> Vec<Surface> {
+        let mut surfaces = Vec::new();
+        for w in &self.walls {
+            let Some(normal) = Unit::try_new(w.u_axis.cross(&w.v_axis), 1e-12) else {
+                continue;
+            };
+            let [pu, pv] = w.patch_size_m;
+            let total_u = pu * w.patch_counts.len() as f64;
+            for (i, &count) in w.patch_counts.iter().enumerate() {
+                let u_center = -total_u / 2.0 + pu * (i as f64 + 0.5);
+                let index = surfaces.len() as u64;
+                surfaces.push(Surface {
+                    center_in_world: w.center_m + w.u_axis.into_inner() * u_center,
+                    u_axis: w.u_axis,
+                    v_axis: w.v_axis,
+                    half_size_m: [pu / 2.0, pv / 2.0],
+                    normal_in_world: normal,
+                    texture: if count > 0 {
+                        SurfaceTexture::Textured
+                    } else {
+                        SurfaceTexture::Plain
+                    },
+                    texture_seed: splitmix64(seed ^ splitmix64(index ^ 0x7375_7266_6163_6573)),
+                });
+            }
+        }
+        surfaces
+    }
+}
+
+/// SplitMix64's finaliser: a well-mixed hash of one word (for seeds derived without
+/// drawing from a generator).
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// A point uniformly distributed in the unit ball (rejection sampling: exact and cheap).
@@ -227,5 +299,48 @@ mod tests {
         }
         // Ids in order.
         assert!(f.iter().enumerate().all(|(i, x)| x.id == i as u64));
+    }
+
+    #[test]
+    fn wall_patches_become_surfaces_without_moving_the_features() {
+        let s = spec();
+        let scene = s.generate(1);
+        // The features are what the generator gives without surfaces (the first feature
+        // draws of seed 1 are unchanged: compare with a wall-less spec's prefix).
+        let without_walls = SceneSpec {
+            walls: vec![],
+            ..s.clone()
+        }
+        .generate(1);
+        assert_eq!(
+            scene.features[..211],
+            without_walls.features[..],
+            "features before the wall"
+        );
+        assert!(without_walls.surfaces.is_empty());
+        let surfaces = &scene.surfaces;
+        assert_eq!(surfaces.len(), 3);
+        for (i, surface) in surfaces.iter().enumerate() {
+            assert_eq!(
+                surface.center_in_world,
+                Vector3::new(-2.0 + 2.0 * i as f64, 0.0, 1.0)
+            );
+            assert_eq!(surface.half_size_m, [1.0, 1.0]);
+            assert_eq!(surface.normal_in_world.into_inner(), Vector3::z());
+            assert_eq!(surface.texture, SurfaceTexture::Textured);
+        }
+        // Seeds differ per surface and per scene seed, and repeat for the same seed.
+        assert_ne!(surfaces[0].texture_seed, surfaces[1].texture_seed);
+        assert_ne!(
+            surfaces[0].texture_seed,
+            s.generate(2).surfaces[0].texture_seed
+        );
+        assert_eq!(surfaces, &s.generate(1).surfaces);
+        // A patch without features is plain.
+        let mut plain = s.clone();
+        plain.walls[0].patch_counts = vec![45, 0, 45];
+        let surfaces = plain.generate(1).surfaces;
+        assert_eq!(surfaces[1].texture, SurfaceTexture::Plain);
+        assert_eq!(surfaces[0].texture, SurfaceTexture::Textured);
     }
 }
