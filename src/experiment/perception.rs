@@ -27,7 +27,7 @@ use super::sink::{CameraImage, RunSink};
 use super::summary::LiveSummary;
 use crate::perception::camera::StereoCamera;
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
-use crate::perception::render::Renderer;
+use crate::perception::render::{Exposure, RenderOptions, Renderer};
 use crate::perception::tracker::{TrackedFeature, Tracker};
 use crate::perception::vo::{
     Prediction, StereoObservation, StereoVo, TrackingState, VoConfig, VoEstimate,
@@ -152,9 +152,18 @@ impl SimulatedPerception {
             min_inliers: exp.vo.min_inliers,
             ..VoConfig::default()
         };
+        let scene = exp.scene.generate(exp.seed);
+        let renderer = images.then(|| {
+            Renderer::new(
+                &camera.left,
+                &scene,
+                exp.seed ^ 0x696d_6167,
+                RenderOptions::default(),
+            )
+        });
         // Independent streams: changing one model's draws does not shift another's.
         Ok(SimulatedPerception {
-            scene: exp.scene.generate(exp.seed),
+            scene,
             camera,
             tracker: Tracker::new(camera, exp.tracker),
             vo: StereoVo::new(camera, vo_config, start_pose)?,
@@ -174,13 +183,7 @@ impl SimulatedPerception {
             last_imu: None,
             vo_velocity: Vector3::zeros(),
             last_vo_pose: start_pose,
-            renderer: images.then(|| {
-                Renderer::new(
-                    camera.left.width,
-                    camera.left.height,
-                    exp.seed ^ 0x696d_6167,
-                )
-            }),
+            renderer,
             image: Vec::new(),
         })
     }
@@ -201,10 +204,12 @@ impl SimulatedPerception {
             Isometry3::translation(-self.camera.baseline_m, 0.0, 0.0) * cam0_from_world;
         for (k, camera_from_world) in [cam0_from_world, cam1_from_world].iter().enumerate() {
             renderer.render(
-                left,
-                camera_from_world,
-                &self.scene.features,
+                &Exposure {
+                    start: *camera_from_world,
+                    end: *camera_from_world,
+                },
                 index,
+                k as u8,
                 &mut self.image,
             );
             sink.image(

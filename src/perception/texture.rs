@@ -8,7 +8,11 @@
 //! Value noise: at each scale a lattice of pseudo-random values (a hash of the seed, the
 //! octave and the lattice point — no generator state, so any point can be sampled in any
 //! order), blended with the quintic fade 6t⁵ − 15t⁴ + 10t³ so that the texture and its
-//! gradient are continuous. Units: positions in pixels, values in grey levels (DN, 0–255).
+//! gradient are continuous. Units: positions in pixels, values in grey levels (DN, 0–255);
+//! the renderer passes positions and scales in metres on a surface instead (any unit
+//! works, as long as positions and scales share it). [`ValueNoise::sample_grid`] fills a
+//! regular grid of samples at once (each lattice value hashed once, not four times per
+//! sample), which is how the renderer bakes its surface textures.
 
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -68,6 +72,61 @@ impl ValueNoise {
             }
         }
         out
+    }
+
+    /// The texture at the grid `(x0 + i step, y0 + j step)` for i < `width`, j < `height`,
+    /// row-major (j the row): the same values as [`ValueNoise::value`] there (to rounding),
+    /// about ten times faster.
+    pub fn sample_grid(
+        &self,
+        width: usize,
+        height: usize,
+        origin: (f64, f64),
+        step: f64,
+    ) -> Vec<f32> {
+        let mut sum = vec![0.0f64; width * height];
+        if width == 0 || height == 0 {
+            return Vec::new();
+        }
+        // Per octave: each sample's lattice cell and fade along each axis, then the
+        // lattice values of the cells the grid covers, then the blend.
+        let cells = |n: usize, start: f64, scale: f64| -> (Vec<i64>, Vec<f64>) {
+            (0..n)
+                .map(|i| {
+                    let x = (start + i as f64 * step) / scale;
+                    let x0 = x.floor();
+                    (x0 as i64, fade(x - x0))
+                })
+                .unzip()
+        };
+        for (octave, &(scale, weight)) in self.octaves.iter().enumerate() {
+            let octave = octave as u64;
+            let (ix, tx) = cells(width, origin.0, scale);
+            let (iy, ty) = cells(height, origin.1, scale);
+            let (ix_min, iy_min) = (ix[0].min(ix[width - 1]), iy[0].min(iy[height - 1]));
+            let lattice_w = (ix[0].max(ix[width - 1]) - ix_min + 2) as usize;
+            let lattice_h = (iy[0].max(iy[height - 1]) - iy_min + 2) as usize;
+            let mut lattice = Vec::with_capacity(lattice_w * lattice_h);
+            for ly in 0..lattice_h as i64 {
+                for lx in 0..lattice_w as i64 {
+                    lattice.push(self.lattice_value(octave, ix_min + lx, iy_min + ly));
+                }
+            }
+            for (j, (&cy, &fy)) in iy.iter().zip(&ty).enumerate() {
+                let top = &lattice[(cy - iy_min) as usize * lattice_w..];
+                let bottom = &top[lattice_w..];
+                let row = &mut sum[j * width..(j + 1) * width];
+                for ((out, &cx), &fx) in row.iter_mut().zip(&ix).zip(&tx) {
+                    let c = (cx - ix_min) as usize;
+                    let upper = top[c] + (top[c + 1] - top[c]) * fx;
+                    let lower = bottom[c] + (bottom[c + 1] - bottom[c]) * fx;
+                    *out += weight * (upper + (lower - upper) * fy);
+                }
+            }
+        }
+        sum.iter()
+            .map(|&s| (self.mean_dn + self.amplitude_dn * s) as f32)
+            .collect()
     }
 
     fn lattice_noise(&self, octave: u64, x: f64, y: f64) -> f64 {
@@ -141,6 +200,21 @@ mod tests {
             "seeds 1 and 2 agree at {} of 100 points",
             100 - differ
         );
+    }
+
+    #[test]
+    fn grid_samples_equal_point_samples() {
+        let noise = ValueNoise::new(5, &[0.01, 0.04, 0.3], 120.0, 90.0);
+        let (w, h, origin, step) = (37, 23, (-0.4, 0.123), 0.0025);
+        let grid = noise.sample_grid(w, h, origin, step);
+        assert_eq!(grid.len(), w * h);
+        for j in 0..h {
+            for i in 0..w {
+                let exact = noise.value(origin.0 + i as f64 * step, origin.1 + j as f64 * step);
+                let got = f64::from(grid[j * w + i]);
+                assert!((got - exact).abs() < 1e-3, "({i}, {j}): {got} vs {exact}");
+            }
+        }
     }
 
     #[test]
