@@ -28,6 +28,7 @@
 //! No time or randomness: the same images give the same output, bit for bit. Units: pixels,
 //! grey levels (DN), metres.
 
+pub mod anchor;
 pub mod stereo;
 
 use image::GrayImage;
@@ -39,6 +40,7 @@ use optical_flow_lk::{
 
 use super::camera::StereoCamera;
 use super::tracker::TrackedFeature;
+use anchor::{Anchor, AnchorConfig};
 use stereo::{Plane, StereoConfig, StereoMiss, match_along_row};
 
 /// optical-flow-lk puts the centre of pixel (u, v) at (u, v); the camera model at
@@ -69,6 +71,9 @@ pub struct FrontEndConfig {
     pub fb_threshold_px: f32,
     /// Largest mean absolute window residual that keeps a track, DN.
     pub max_photometric_error_dn: f32,
+    /// Align each track to the patch it was anchored on after the frame-to-frame step
+    /// ([`anchor`]); `None` tracks from frame to frame only (and drifts).
+    pub anchor: Option<AnchorConfig>,
     pub stereo: StereoConfig,
 }
 
@@ -88,6 +93,7 @@ impl Default for FrontEndConfig {
             max_iterations: 30,
             fb_threshold_px: 1.0,
             max_photometric_error_dn: 20.0,
+            anchor: Some(AnchorConfig::default()),
             stereo: StereoConfig::default(),
         }
     }
@@ -191,6 +197,9 @@ pub struct FrontEndFrame {
     pub detected: u32,
     pub lost: LostCounts,
     pub stereo_misses: StereoMisses,
+    /// Tracks whose alignment to their anchor patch failed this frame and that were
+    /// re-anchored on their current patch.
+    pub reanchored: u32,
 }
 
 impl FrontEndFrame {
@@ -215,6 +224,7 @@ impl FrontEndFrame {
                     position_in_cam0_m: Vector3::new(n.x, n.y, 1.0) * depth,
                     age_frames: t.age_frames,
                     outlier: false,
+                    track_error_px: None,
                 }
             })
             .collect()
@@ -222,12 +232,14 @@ impl FrontEndFrame {
 }
 
 /// A track between frames, in optical-flow-lk's pixel convention.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 struct Track {
     id: u64,
     position: (f32, f32),
     age_frames: u32,
     last_depth_m: Option<f64>,
+    /// The patch it is aligned to ([`anchor`]).
+    anchor: Option<Anchor>,
 }
 
 /// The image front end (module doc). Holds the last cam0 pyramid and the live tracks.
@@ -322,6 +334,7 @@ impl FrontEnd {
         self.cam0.copy_from_slice(cam0);
         self.tracker.advance(&self.cam0, self.config.pyramid_levels);
         let lost = self.track();
+        let reanchored = self.align();
         let detected = self.detect();
         let (tracks, stereo_misses) = self.match_stereo(cam0, cam1);
         Ok(FrontEndFrame {
@@ -329,6 +342,7 @@ impl FrontEnd {
             detected,
             lost,
             stereo_misses,
+            reanchored,
         })
     }
 
@@ -384,16 +398,45 @@ impl FrontEnd {
             match counter {
                 Some(count) => *count += 1,
                 None => {
-                    let mut track = self.tracks[i];
+                    self.tracks.swap(kept, i);
+                    let track = &mut self.tracks[kept];
                     track.position = result.pos;
                     track.age_frames += 1;
-                    self.tracks[kept] = track;
                     kept += 1;
                 }
             }
         }
         self.tracks.truncate(kept);
         lost
+    }
+
+    /// Aligns every followed track to its anchor patch (step 1 of the module doc); how many
+    /// were re-anchored.
+    fn align(&mut self) -> u32 {
+        let Some(config) = self.config.anchor else {
+            return 0;
+        };
+        let plane = Plane {
+            pixels: self.cam0.as_raw(),
+            width: self.width as usize,
+            height: self.height as usize,
+        };
+        let mut reanchored = 0;
+        for track in &mut self.tracks {
+            let (x, y) = (f64::from(track.position.0), f64::from(track.position.1));
+            match track
+                .anchor
+                .as_mut()
+                .and_then(|a| a.align(plane, x, y, &config))
+            {
+                Some((x, y)) => track.position = (x as f32, y as f32),
+                None => {
+                    track.anchor = Anchor::at(plane, x, y, &config);
+                    reanchored += 1;
+                }
+            }
+        }
+        reanchored
     }
 
     /// Tops the tracks up with new corners (step 2 of the module doc); how many it added.
@@ -424,6 +467,11 @@ impl FrontEnd {
         let (w, h) = (self.width, self.height);
         let inside =
             |c: &&Corner| c.x >= border && c.y >= border && c.x + border < w && c.y + border < h;
+        let plane = Plane {
+            pixels: self.cam0.as_raw(),
+            width: w as usize,
+            height: h as usize,
+        };
         let mut added = 0;
         for corner in corners
             .iter()
@@ -431,11 +479,16 @@ impl FrontEnd {
             .filter(inside)
             .take(free)
         {
+            let position = corner.position();
+            let anchor = self.config.anchor.and_then(|config| {
+                Anchor::at(plane, f64::from(position.0), f64::from(position.1), &config)
+            });
             self.tracks.push(Track {
                 id: self.next_id,
-                position: corner.position(),
+                position,
                 age_frames: 1,
                 last_depth_m: None,
+                anchor,
             });
             self.next_id += 1;
             added += 1;

@@ -62,7 +62,7 @@ pub(super) struct Plane<'a> {
 
 impl Plane<'_> {
     /// Bilinear sample at (x, y); the caller keeps (x, y) within [0, w − 1] × [0, h − 1].
-    fn sample(&self, x: f64, y: f64) -> f64 {
+    pub(super) fn sample(&self, x: f64, y: f64) -> f64 {
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (ix, iy) = (x0 as usize, y0 as usize);
