@@ -1298,19 +1298,26 @@ mod tests {
 
     #[test]
     fn a_recorder_dropped_without_finish_still_leaves_an_indexed_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let (mut r, _cam, state) = recorder(dir.path(), 1 << 20);
-        for i in 0..100 {
-            r.log(&state, i * 1_000_000, &GazeState::default()).unwrap();
+        for writer in [WriterThread::Own, WriterThread::Inline] {
+            let dir = tempfile::tempdir().unwrap();
+            let options = RecorderOptions {
+                writer,
+                ..RecorderOptions::default()
+            };
+            let (b, _cam, state) = builder(&dir.path().join("r.mcap"), options);
+            let mut r = b.start().unwrap();
+            for i in 0..100 {
+                r.log(&state, i * 1_000_000, &GazeState::default()).unwrap();
+            }
+            drop(r); // as on an error or a panic upstream
+            let rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
+            assert!(rec.indexed(), "{writer:?}");
+            assert!(!rec.complete(), "no closing metadata without finish");
+            assert_eq!(
+                rec.message_count(rec.channel("/gaze/state").unwrap().id),
+                100
+            );
         }
-        drop(r); // as on an error or a panic upstream
-        let rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
-        assert!(rec.indexed());
-        assert!(!rec.complete(), "no closing metadata without finish");
-        assert_eq!(
-            rec.message_count(rec.channel("/gaze/state").unwrap().id),
-            100
-        );
     }
 
     #[test]
@@ -1370,27 +1377,5 @@ mod tests {
             }
         }
         assert!(read.windows(2).all(|w| w[0] == w[1]));
-    }
-
-    #[test]
-    fn an_inline_recorder_dropped_without_finish_still_leaves_an_indexed_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let options = RecorderOptions {
-            writer: WriterThread::Inline,
-            ..RecorderOptions::default()
-        };
-        let (b, _cam, state) = builder(&dir.path().join("r.mcap"), options);
-        let mut r = b.start().unwrap();
-        for i in 0..100 {
-            r.log(&state, i * 1_000_000, &GazeState::default()).unwrap();
-        }
-        drop(r);
-        let rec = Recording::open(&dir.path().join("r.mcap")).unwrap();
-        assert!(rec.indexed());
-        assert!(!rec.complete(), "no closing metadata without finish");
-        assert_eq!(
-            rec.message_count(rec.channel("/gaze/state").unwrap().id),
-            100
-        );
     }
 }
