@@ -1,7 +1,12 @@
 //! Rail experiment benchmarks (a plain bench binary; one long run per measurement):
-//! `experiments/rail.toml` on the simulated rig, with images recorded and without, as a
-//! multiple of real time, and the peak RSS. `scripts/bench-rail.sh` pins it to one core.
-//! Targets: ≥ 200× real time without images, ≥ 20× with, peak RSS < 300 MB.
+//! `experiments/rail.toml` on the simulated rig with each front end, with images recorded
+//! and without, as a multiple of real time, and the peak RSS. `scripts/bench-rail.sh` runs
+//! it on one core and on two. Targets (issues 15 and 16): the model front end without
+//! images ≥ 300× on one core; the image front end with images recorded ≥ 10× on this
+//! two-core machine; peak RSS < 300 MB.
+//!
+//! `GAZE_BENCH_RUNS` picks the runs: a comma-separated list of `model`, `model+images`,
+//! `image`, `image+images` (default: all four).
 //!
 //! Without `--bench` (`cargo test --benches`, `--all-targets`) it runs the same body once, in
 //! the test profile: the checks hold, and the numbers it prints are a debug build's — it says
@@ -11,6 +16,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use gaze::experiment::recording::RailRecorder;
+use gaze::experiment::{FrontEndKind, RailExperiment};
 use gaze::record::header::RunInfo;
 use gaze::record::{Overflow, RecorderOptions};
 
@@ -19,8 +25,10 @@ fn main() {
     // arguments but libtest's (none, or a filter).
     let full = std::env::args().any(|a| a == "--bench");
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
-    let exp = gaze::config::load_rail_experiment(&path).expect("the rail experiment loads");
-    let duration_s = exp.motion.run_s();
+    let shipped = gaze::config::load_rail_experiment(&path).expect("the rail experiment loads");
+    let duration_s = shipped.motion.run_s();
+    let runs = std::env::var("GAZE_BENCH_RUNS")
+        .unwrap_or_else(|_| "model,model+images,image,image+images".into());
     if !full {
         println!(
             "rail: test mode — the benchmark's body once, in the test profile (not a measurement; \
@@ -28,8 +36,19 @@ fn main() {
         );
     }
     let dir = tempfile::tempdir().expect("a temporary directory");
-    for images in [false, true] {
-        let out = dir.path().join(format!("rail-{images}.mcap"));
+    for run in runs.split(',') {
+        let (front_end, images) = match run.trim() {
+            "model" => (FrontEndKind::Model, false),
+            "model+images" => (FrontEndKind::Model, true),
+            "image" => (FrontEndKind::Image, false),
+            "image+images" => (FrontEndKind::Image, true),
+            other => panic!("GAZE_BENCH_RUNS: unknown run {other:?}"),
+        };
+        let exp = RailExperiment {
+            front_end,
+            ..shipped.clone()
+        };
+        let out = dir.path().join(format!("rail-{run}.mcap"));
         let options = RecorderOptions {
             overflow: Overflow::Wait,
             ..RecorderOptions::default()
@@ -59,7 +78,8 @@ fn main() {
         assert_eq!(recorded_images > 0, images, "{:?}", report.messages);
         assert_eq!(report.images_dropped, 0);
         println!(
-            "rail, images {images}: {duration_s} s in {wall_s:.3} s = {:.0}x real time ({} frames, {} messages, {:.0} MB){}",
+            "rail, {} front end, images {images}: {duration_s} s in {wall_s:.3} s = {:.1}x real time ({} frames, {} messages, {:.0} MB){}",
+            summary.front_end,
             duration_s / wall_s,
             summary.frames,
             report.messages.values().sum::<u64>(),

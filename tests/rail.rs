@@ -29,9 +29,16 @@ fn the_rail_run_records_every_topic_at_its_rate() {
         "score_mean",
         "final_vo_error_m",
         "rms_vo_error_m",
+        "tracks_lost_per_s",
     ] {
         assert!(s[key].is_number(), "{key} in {s}");
     }
+    // Issue 15: the shipped experiment tracks corners in the rendered images, and its
+    // tracks stay within half a pixel of the truth at the median.
+    assert_eq!(s["front_end"], "image");
+    let p50 = s["track_error_px"]["p50"].as_f64().unwrap();
+    assert!(p50 <= 0.5, "track error p50 {p50} px");
+    assert!(s["track_error_px"]["samples"].as_u64().unwrap() > 10_000);
     assert_eq!(doc["images_dropped"], 0);
 
     let mut rec = Recording::open(&path).unwrap();
@@ -64,6 +71,21 @@ fn the_rail_run_records_every_topic_at_its_rate() {
     }
     let v = validate(&path, false);
     assert_eq!(v["messages"], info.messages);
+    // The analysis reads the same truth back from /gaze/features.
+    let a = common::analyze_json(&path, &dir.path().join("analysis"));
+    let fe = &a["front_end"];
+    assert_eq!(fe["kind"], "image");
+    assert_eq!(fe["track_error_px"]["p50"], s["track_error_px"]["p50"]);
+    assert_eq!(
+        fe["track_error_px"]["samples"],
+        s["track_error_px"]["samples"]
+    );
+    let per_s = fe["tracks_lost_per_s"].as_f64().unwrap();
+    let run_per_s = s["tracks_lost_per_s"].as_f64().unwrap();
+    assert!(
+        (per_s - run_per_s).abs() <= 0.01 * run_per_s.max(1.0),
+        "{per_s} vs {run_per_s}"
+    );
 }
 
 #[test]

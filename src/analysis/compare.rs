@@ -142,6 +142,22 @@ pub const METRICS: &[Metric] = &[
         value: |s| s.features.as_ref().map(|f| 100.0 * f.share_below),
     },
     Metric {
+        name: "tracks_lost_per_s",
+        unit: "1/s",
+        lower_is_better: true,
+        value: |s| s.front_end.as_ref().map(|f| f.tracks_lost_per_s),
+    },
+    Metric {
+        name: "track_error_p50",
+        unit: "px",
+        lower_is_better: true,
+        value: |s| {
+            s.front_end
+                .as_ref()
+                .and_then(|f| f.track_error_px.map(|e| e.p50))
+        },
+    },
+    Metric {
         name: "score_mean",
         unit: "S",
         lower_is_better: false,

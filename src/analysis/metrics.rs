@@ -20,6 +20,7 @@ use super::trajectory::{
 };
 use crate::record::messages::{ServoStatus, VoStatus};
 use crate::record::reader::Stamped;
+use crate::record::stats::Percentiles;
 
 /// How a run is analysed.
 #[derive(Clone, Debug, PartialEq)]
@@ -64,6 +65,9 @@ pub struct FrameRow {
     pub tracked: Option<usize>,
     pub inliers: Option<usize>,
     pub reprojection_rms_px: Option<f64>,
+    /// Median and largest truth error of this frame's tracks, px (simulation only).
+    pub track_error_p50_px: Option<f64>,
+    pub track_error_max_px: Option<f64>,
     /// S (eq. 4.1) of the latest gaze state at or before the frame.
     pub score: Option<f64>,
     pub pan_goal_rad: Option<f64>,
@@ -124,6 +128,19 @@ pub struct FeatureMetrics {
     pub share_below: f64,
 }
 
+/// The front end's tracks over the run, from `/gaze/features`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrontEndMetrics {
+    /// `image` or `model`, as the recorded configuration says (`None` in older files).
+    pub kind: Option<String>,
+    /// Each track's distance from the true reprojection of the surface point it started
+    /// on, over every track of every frame (simulation only), px.
+    pub track_error_px: Option<Percentiles>,
+    /// Tracks that ended (in one frame, gone in the next), in all and per second.
+    pub tracks_lost: usize,
+    pub tracks_lost_per_s: f64,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScoreMetrics {
     pub mean: f64,
@@ -159,6 +176,9 @@ pub struct RunSummary {
     pub trajectory: TrajectoryMetrics,
     pub tracking: TrackingMetrics,
     pub features: Option<FeatureMetrics>,
+    /// The front end's tracks: truth errors and losses (absent in older summaries).
+    #[serde(default)]
+    pub front_end: Option<FrontEndMetrics>,
     pub score: Option<ScoreMetrics>,
     pub pan: JointMetrics,
     pub tilt: JointMetrics,
@@ -338,6 +358,11 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
         .map(|(i, (t, _))| {
             let t = *t;
             let status = at(&series.vo_status, t, tolerance_ns);
+            let errors = series
+                .tracks
+                .binary_search_by_key(&t, |f| f.stamp_ns)
+                .ok()
+                .and_then(|k| Percentiles::of(series.tracks[k].errors_px.iter().copied()));
             let p = aligned_of_frame[i].translation.vector;
             FrameRow {
                 t_s: seconds(t),
@@ -349,6 +374,8 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
                 tracked: status.map(|s| s.tracked),
                 inliers: status.map(|s| s.inliers),
                 reprojection_rms_px: status.and_then(|s| s.reprojection_rms_px),
+                track_error_p50_px: errors.map(|e| e.p50),
+                track_error_max_px: errors.map(|e| e.max),
                 score: latest(&series.gaze, t).map(|g| g.score),
                 pan_goal_rad: at(&series.pan, t, tolerance_ns).and_then(|s| s.goal_position_rad),
                 pan_rad: servo_angle(&series.pan, t),
@@ -386,6 +413,7 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
         },
         tracking: tracking(&series.vo_status, period_ns),
         features: features(series, options),
+        front_end: front_end(series),
         score: score(series),
         pan: joint(&series.pan),
         tilt: joint(&series.tilt),
@@ -466,6 +494,34 @@ fn features(series: &RunSeries, options: &AnalyzeOptions) -> Option<FeatureMetri
         threshold,
         share_below: tracked.iter().filter(|&&n| n < threshold).count() as f64
             / tracked.len() as f64,
+    })
+}
+
+fn front_end(series: &RunSeries) -> Option<FrontEndMetrics> {
+    let (first, last) = (series.tracks.first()?, series.tracks.last()?);
+    let lost: usize = series
+        .tracks
+        .windows(2)
+        .map(|w| w[0].ids.iter().filter(|id| !w[1].ids.contains(id)).count())
+        .sum();
+    // The run's span of frames plus one frame period: the same seconds the run's own
+    // summary divides by.
+    let frames = series.tracks.len() as f64;
+    let span_s = seconds(last.stamp_ns - first.stamp_ns) * frames / (frames - 1.0).max(1.0);
+    Some(FrontEndMetrics {
+        kind: series.front_end.clone(),
+        track_error_px: Percentiles::of(
+            series
+                .tracks
+                .iter()
+                .flat_map(|f| f.errors_px.iter().copied()),
+        ),
+        tracks_lost: lost,
+        tracks_lost_per_s: if span_s > 0.0 {
+            lost as f64 / span_s
+        } else {
+            0.0
+        },
     })
 }
 

@@ -236,6 +236,31 @@ pub fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
         .push(Line::new("S", series(f, |r| r.score), SECOND));
     features.panels.push(with_bands(score, lost));
 
+    // The front end's truth: only simulated runs know where a track should be.
+    if f.iter().any(|r| r.track_error_p50_px.is_some()) {
+        let kind = s
+            .front_end
+            .as_ref()
+            .and_then(|m| m.kind.as_deref())
+            .unwrap_or("unknown");
+        let mut panel = Panel::new(
+            format!("Track error against the truth ({kind} front end)"),
+            "time [s]",
+            "error [px]",
+        );
+        panel.lines.push(Line::new(
+            "largest of the frame",
+            series(f, |r| r.track_error_max_px),
+            TRUTH,
+        ));
+        panel.lines.push(Line::new(
+            "median of the frame",
+            series(f, |r| r.track_error_p50_px),
+            ACTIVE,
+        ));
+        features.panels.push(with_bands(panel, lost));
+    }
+
     let mut gimbal = Figure::new(format!("Pan and tilt: goal vs measured ({title})"));
     for (name, goal, measured) in [
         (
@@ -364,6 +389,23 @@ fn markdown(s: &RunSummary, plots: &[(&str, String)], tables: bool) -> String {
             m.max,
             100.0 * m.share_below,
             m.threshold
+        );
+    }
+    if let Some(m) = &s.front_end {
+        let errors = m
+            .track_error_px
+            .map_or("no truth recorded".to_string(), |e| {
+                format!(
+                    "p50 {:.3}, p95 {:.3}, max {:.2} px ({} track-frames)",
+                    e.p50, e.p95, e.max, e.samples
+                )
+            });
+        let _ = writeln!(
+            md,
+            "| front end | {}; track error {errors}; {} tracks lost ({:.2} /s) |",
+            m.kind.as_deref().unwrap_or("not recorded"),
+            m.tracks_lost,
+            m.tracks_lost_per_s
         );
     }
     if let Some(m) = &s.score {

@@ -4,10 +4,11 @@
 //!
 //! Read: `/servo/pan`, `/servo/tilt`, `/servo/belt` (20 Hz; the belt's multi-turn ticks are
 //! the ground truth), `/vo/pose` and `/vo/status` (per camera frame), `/gaze/state` (S and
-//! the virtual model), `/rail/command` (the commanded base velocity), and the metadata: the
+//! the virtual model), `/rail/command` (the commanded base velocity), `/gaze/features` (the
+//! track ids and, in simulation, each track's truth error), and the metadata: the
 //! belt geometry (`gaze.pulley_diameter_m`, `gaze.ticks_per_rev`) and the resolved
 //! configuration (`gaze.config`: the pan-tilt chain, the base height, the VO's minimum
-//! inliers). `/ground_truth/base` (simulation only) is read too when present, for checks.
+//! inliers, the front end). `/ground_truth/base` (simulation only) is read too when present, for checks.
 //!
 //! Invariants: every series is in log-time order; stamps are the run's clock (ns).
 
@@ -23,7 +24,7 @@ use crate::record::reader::Stamped;
 use crate::record::topics;
 
 /// The topics a rail run's analysis reads (and the only ones it loads).
-pub const TOPICS: [&str; 7] = [
+pub const TOPICS: [&str; 8] = [
     topics::SERVO_PAN.name,
     topics::SERVO_TILT.name,
     topics::SERVO_BELT.name,
@@ -31,6 +32,7 @@ pub const TOPICS: [&str; 7] = [
     topics::VO_STATUS.name,
     topics::GAZE_STATE.name,
     topics::RAIL_COMMAND.name,
+    topics::GAZE_FEATURES.name,
 ];
 
 /// What the recording says about the run.
@@ -73,6 +75,19 @@ pub struct RunSeries {
     pub vo_status: Vec<Stamped<VoStatus>>,
     pub gaze: Vec<Stamped<GazeState>>,
     pub rail: Vec<Stamped<RailCommand>>,
+    /// The recorded front end (`image`, `model`), when the configuration names one.
+    pub front_end: Option<String>,
+    /// Per `/gaze/features` message: the track ids and their truth errors.
+    pub tracks: Vec<FrameTracks>,
+}
+
+/// The tracks of one camera frame, from `/gaze/features`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameTracks {
+    pub stamp_ns: u64,
+    pub ids: Vec<u64>,
+    /// Simulation truth, px: one per track that has it.
+    pub errors_px: Vec<f64>,
 }
 
 /// The part of `gaze.config` the analysis needs. Unknown fields are ignored on purpose: the
@@ -88,6 +103,8 @@ struct RecordedExperiment {
     pan_tilt: RecordedPanTiltConfig,
     #[serde(default)]
     vo: Option<RecordedVo>,
+    #[serde(default)]
+    front_end: Option<String>,
 }
 
 #[derive(serde::Deserialize)]
@@ -168,6 +185,20 @@ impl RunSeries {
         let vo_status = batch.decode(topics::VO_STATUS)?;
         let gaze = batch.decode(topics::GAZE_STATE)?;
         let rail = batch.decode(topics::RAIL_COMMAND)?;
+        let tracks = batch
+            .decode(topics::GAZE_FEATURES)?
+            .into_iter()
+            .map(|m| FrameTracks {
+                stamp_ns: m.log_time_ns,
+                ids: m.message.features.iter().map(|f| f.id).collect(),
+                errors_px: m
+                    .message
+                    .features
+                    .iter()
+                    .filter_map(|f| f.track_error_px)
+                    .collect(),
+            })
+            .collect();
         for (topic, empty) in [
             (topics::SERVO_BELT.name, belt_status.is_empty()),
             (topics::SERVO_PAN.name, pan.is_empty()),
@@ -189,6 +220,8 @@ impl RunSeries {
             vo_min_inliers: pan_tilt_config
                 .vo
                 .map_or(DEFAULT_MIN_INLIERS, |v| v.min_inliers),
+            front_end: pan_tilt_config.front_end,
+            tracks,
             pan,
             tilt,
             belt_status,

@@ -107,6 +107,8 @@ pub fn frame_table(frames: &[FrameRow]) -> Table {
             ("tracked".into(), n(&|r| r.tracked)),
             ("inliers".into(), n(&|r| r.inliers)),
             ("reprojection_rms_px".into(), f(&|r| r.reprojection_rms_px)),
+            ("track_error_p50_px".into(), f(&|r| r.track_error_p50_px)),
+            ("track_error_max_px".into(), f(&|r| r.track_error_max_px)),
             ("score".into(), f(&|r| r.score)),
             ("pan_goal_rad".into(), f(&|r| r.pan_goal_rad)),
             ("pan_rad".into(), f(&|r| Some(r.pan_rad))),

@@ -276,6 +276,10 @@ impl NoRosBridge {
 
 #[cfg(not(feature = "ros"))]
 impl crate::experiment::perception::Perception for NoRosBridge {
+    fn front_end(&self) -> &'static str {
+        "ros"
+    }
+
     fn frame(
         &mut self,
         _t_ns: u64,

@@ -49,9 +49,15 @@ pub struct Args {
     /// Run no faster than this multiple of real time (1 = real time).
     #[arg(long, value_name = "FACTOR")]
     pub pace: Option<f64>,
-    /// Rail experiments: leave the camera images out of the recording.
+    /// Rail experiments: leave the camera images out of the recording (the image front
+    /// end still renders them).
     #[arg(long)]
     pub no_images: bool,
+    /// Rail experiments: where the tracked features come from (overrides the file's
+    /// `tracker.front_end`): corners tracked in the rendered images, or the model tracker
+    /// on the scene's geometry.
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub front_end: Option<FrontEndSwitch>,
     /// Rail experiments: run N seeds, from `--seed` (or the file's) upward, one recording
     /// each into the `--out` directory.
     #[arg(long, value_name = "N")]
@@ -85,6 +91,12 @@ pub struct Args {
         default_missing_value = crate::record::live::DEFAULT_ADDR
     )]
     pub live: Option<String>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrontEndSwitch {
+    Image,
+    Model,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -172,9 +184,9 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         );
         return Err(UsageError(message).into());
     }
-    if args.gaze == Some(GazeSwitch::Both) || args.repeat.is_some() {
+    if args.gaze == Some(GazeSwitch::Both) || args.repeat.is_some() || args.front_end.is_some() {
         let message = format!(
-            "{}: --gaze both and --repeat are for rail experiments; run a study once per setting",
+            "{}: --gaze both, --repeat and --front-end are for rail experiments; run a study once per setting",
             args.experiment().display()
         );
         return Err(UsageError(message).into());
@@ -331,8 +343,14 @@ fn wall_publish_clock() -> PublishClock {
 /// The rail experiment on the simulated rig: one run, or with `--gaze both` and/or
 /// `--repeat N` a set (seeds from `--seed` upward), each its own recording.
 fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
-    let base = crate::config::load_rail_experiment(args.experiment())
+    let mut base = crate::config::load_rail_experiment(args.experiment())
         .context("cannot load the experiment")?;
+    if let Some(front_end) = args.front_end {
+        base.front_end = match front_end {
+            FrontEndSwitch::Image => crate::experiment::FrontEndKind::Image,
+            FrontEndSwitch::Model => crate::experiment::FrontEndKind::Model,
+        };
+    }
     let gazes = match args.gaze {
         None => vec![base.controller.gaze_on],
         Some(GazeSwitch::On) => vec![true],

@@ -93,6 +93,10 @@ struct RawServo {
     zero_offset_ticks: i64,
 }
 
+/// `[camera] exposure_s` when a profile gives none: 5 ms, an indoor exposure of the
+/// VI-sensor's global-shutter MT9V034.
+const DEFAULT_EXPOSURE_S: f64 = 0.005;
+
 fn default_direction() -> i8 {
     1
 }
@@ -163,6 +167,8 @@ struct RawCamera {
     z_axis: [f64; 3],
     x_axis: [f64; 3],
     fov_deg: [f64; 2],
+    /// Exposure time of a frame, s (rail rigs; motion blur in the rendered images).
+    exposure_s: Option<f64>,
     body: RawBody,
 }
 
@@ -502,6 +508,22 @@ fn rail_rig(
         pinhole,
         c.positive("stereo.baseline_m", stereo.baseline_m)?,
     );
+    let rate_hz = c.positive("stereo.rate_hz", stereo.rate_hz)?;
+    // An exposure cannot outlast the frame it belongs to.
+    let exposure_s = c.non_negative(
+        "camera.exposure_s",
+        raw.camera.exposure_s.unwrap_or(DEFAULT_EXPOSURE_S),
+    )?;
+    if exposure_s >= 1.0 / rate_hz {
+        return Err(c.invalid(
+            "camera.exposure_s",
+            exposure_s,
+            &format!(
+                "must be shorter than the frame period 1 / stereo.rate_hz = {} s",
+                1.0 / rate_hz
+            ),
+        ));
+    }
     let [lo, hi] = c.finite_each("mount.rail_limits_m", mount.rail_limits_m)?;
     if !(lo <= 0.0 && hi > 0.0) {
         return Err(c.invalid(
@@ -513,7 +535,8 @@ fn rail_rig(
     Ok(Some(RailRig {
         stereo: StereoSpec {
             camera,
-            rate_hz: c.positive("stereo.rate_hz", stereo.rate_hz)?,
+            rate_hz,
+            exposure_s,
         },
         imu: ImuSpec {
             rate_hz: c.positive("imu.rate_hz", imu.rate_hz)?,
@@ -651,6 +674,7 @@ max_speed_rad_s = 6.18
         assert_eq!(rail.pan_tilt.joints[0].role, JointRole::Pan);
         assert!((rig.stereo.camera.left.fov_rad()[0] - 98f64.to_radians()).abs() < 1e-12);
         assert!((rig.belt.max_speed_m_s() - 0.0920).abs() < 1e-4);
+        assert_eq!(rig.stereo.exposure_s, 0.005);
         let euroc = load_profile(&root.join("euroc-rail.toml")).unwrap();
         let cam = euroc.rail.unwrap().stereo.camera.left;
         assert_eq!((cam.fx, cam.k1), (458.654, -0.28340811));
@@ -757,6 +781,29 @@ max_speed_rad_s = 6.18
             (s.id, s.model.model_number, s.direction, s.zero_offset_ticks),
             (7, 30, -1, 1000)
         );
+    }
+
+    #[test]
+    fn an_exposure_is_positive_and_shorter_than_a_frame() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/vi-sensor-rail.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (to, expected) in [
+            ("exposure_s = -0.001", "camera.exposure_s = -0.001"),
+            (
+                "exposure_s = 0.05",
+                "camera.exposure_s = 0.05: must be shorter than the frame period",
+            ),
+        ] {
+            let edited = text.replace("exposure_s = 0.005", to);
+            let err = parse_profile(&path, &edited).unwrap_err().to_string();
+            assert!(
+                err.contains(expected) && err.contains("vi-sensor-rail.toml"),
+                "{err}"
+            );
+        }
+        let unsaid = text.replace("exposure_s = 0.005\n", "");
+        let rig = parse_profile(&path, &unsaid).unwrap().rail.unwrap();
+        assert_eq!(rig.stereo.exposure_s, DEFAULT_EXPOSURE_S);
     }
 
     #[test]

@@ -14,7 +14,7 @@ use serde::Deserialize;
 use super::experiment::{MAX_RUN_S, RawController, RawScene, controller, scene, sources};
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
 use crate::experiment::motion::{MotionError, MotionPlan, Trapezoid};
-use crate::experiment::{RailExperiment, RecordingSettings, VoSettings};
+use crate::experiment::{FrontEndKind, RailExperiment, RecordingSettings, VoSettings};
 use crate::perception::tracker::TrackerConfig;
 use crate::profile::RigProfile;
 
@@ -69,6 +69,7 @@ struct RawRail {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTracker {
+    front_end: Option<String>,
     max_features: Option<usize>,
     max_range_m: Option<f64>,
     max_viewing_angle_deg: Option<f64>,
@@ -156,6 +157,17 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
         ));
     }
     let t = &raw.tracker;
+    let front_end = match t.front_end.as_deref() {
+        None | Some("model") => FrontEndKind::Model,
+        Some("image") => FrontEndKind::Image,
+        Some(other) => {
+            return Err(c.invalid(
+                "tracker.front_end",
+                format!("{other:?}"),
+                "must be \"image\" or \"model\"",
+            ));
+        }
+    };
     let defaults = TrackerConfig::default();
     let tracker = TrackerConfig {
         max_features: c
@@ -224,6 +236,7 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
         controller,
         scene: scene(&c, &raw.scene)?,
         motion,
+        front_end,
         tracker,
         vo,
         recording,
@@ -402,5 +415,28 @@ mod tests {
             assert!(err.contains(expected), "{to}: {err}");
             assert!(err.contains("rail.toml"), "{err}");
         }
+    }
+
+    #[test]
+    fn the_front_end_is_image_or_model_and_model_when_unsaid() {
+        let (path, text) = shipped();
+        let e = parse_rail_experiment(&path, &text).unwrap();
+        assert_eq!(e.front_end, FrontEndKind::Image);
+        let model = text.replace("front_end = \"image\"", "front_end = \"model\"");
+        let e = parse_rail_experiment(&path, &model).unwrap();
+        assert_eq!(e.front_end, FrontEndKind::Model);
+        let unsaid = text.replace("front_end = \"image\"\n", "");
+        assert!(!unsaid.contains("front_end"));
+        let e = parse_rail_experiment(&path, &unsaid).unwrap();
+        assert_eq!(e.front_end, FrontEndKind::Model);
+        let err = parse_rail_experiment(&path, &text.replace("\"image\"", "\"pixels\""))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("rail.toml")
+                && err.contains("tracker.front_end")
+                && err.contains("pixels"),
+            "{err}"
+        );
     }
 }

@@ -356,13 +356,24 @@ mod tests {
     "#;
 
     #[test]
-    fn the_shipped_sweep_is_the_one_of_the_issue() {
+    fn the_shipped_sweep_is_the_one_of_the_issue_with_the_model_front_end() {
         let s = load_sweep(&root().join("experiments/sweeps/rail-speed.toml")).unwrap();
-        let again = sweep(SPEED_LENS).unwrap();
+        let again = sweep(&format!(
+            "{SPEED_LENS}\n\"tracker.front_end\" = [\"model\"]\n"
+        ))
+        .unwrap();
         assert_eq!((s.name.as_str(), s.run_count()), ("rail-speed", 400));
-        assert_eq!(s.keys, again.keys);
+        assert_eq!(
+            s.keys,
+            ["rail.cruise_speed_m_s", "rig.profile", "tracker.front_end"]
+        );
         let texts = |s: &Sweep| s.cells.iter().map(|c| c.text.clone()).collect::<Vec<_>>();
         assert_eq!(texts(&s), texts(&again));
+        assert!(
+            s.cells
+                .iter()
+                .all(|c| c.text.contains("front_end = \"model\""))
+        );
     }
 
     #[test]

@@ -227,6 +227,10 @@ impl LivePerception {
 }
 
 impl Perception for LivePerception {
+    fn front_end(&self) -> &'static str {
+        "ros"
+    }
+
     fn poll(
         &mut self,
         t_ns: u64,

@@ -38,6 +38,27 @@ pub struct VoSettings {
     pub min_inliers: usize,
 }
 
+/// Which front end turns the camera's view into tracked features (`[tracker] front_end`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FrontEndKind {
+    /// Corners detected and tracked in the rendered images (the believable one).
+    Image,
+    /// Features chosen from the scene's geometry and noised: an approximation, fast, for
+    /// sweeps (no rendering unless images are recorded).
+    #[default]
+    Model,
+}
+
+impl FrontEndKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FrontEndKind::Image => "image",
+            FrontEndKind::Model => "model",
+        }
+    }
+}
+
 /// What goes into the recording.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct RecordingSettings {
@@ -65,6 +86,7 @@ pub struct RailExperiment {
     pub controller: ControllerConfig,
     pub scene: SceneSpec,
     pub motion: MotionPlan,
+    pub front_end: FrontEndKind,
     pub tracker: TrackerConfig,
     pub vo: VoSettings,
     pub recording: RecordingSettings,

@@ -142,6 +142,7 @@ mod tests {
             position_in_cam0_m: Vector3::new(0.0, 0.0, 2.0),
             age_frames: age,
             outlier: false,
+            track_error_px: None,
         }
     }
 

@@ -7,27 +7,33 @@
 //! produces for the recording (images, IMU samples) it writes to the loop's [`RunSink`].
 //! A second implementation is live perception from a ROS rig ([`super::live`]).
 //!
-//! Simulated perception, in detail: the tracker looks from the camera pose (report
-//! eq. 3.25–3.26) at the scene; the VO estimates from the tracked stereo observations, its
-//! motion predicted by integrating the IMU samples since the previous frame; the IMU
-//! (200 Hz) measures the camera body's motion from central differences of the poses one IMU
-//! period either side, so a sample is emitted one period after its stamp; `imu0` coincides
-//! with `cam0`. The images are rendered only when they are recorded. Everything random
-//! comes from one seeded generator per stream (tracker, IMU, VO), so the same experiment
-//! and seed give the same recording, byte for byte. Units: SI, ns of the run's clock.
+//! Simulated perception, in detail: the features come from the experiment's front end
+//! (`[tracker] front_end`): `image`, corners tracked in the images rendered from the
+//! camera pose ([`crate::perception::pixels`]), or `model`, the tracker that looks from the
+//! camera pose (report eq. 3.25–3.26) at the scene's features directly (an approximation:
+//! no texture, blur or occlusion; its images are rendered only when they are recorded).
+//! Each frame is exposed for the profile's `exposure_s` centred on its stamp. The VO
+//! estimates from the tracked stereo observations, its motion predicted by integrating the
+//! IMU samples since the previous frame; the IMU (200 Hz) measures the camera body's motion
+//! from central differences of the poses one IMU period either side, so a sample is
+//! emitted one period after its stamp; `imu0` coincides with `cam0`. Everything random
+//! comes from one seeded generator per stream (tracker, IMU, VO, the renderer's noise), so
+//! the same experiment and seed give the same recording, byte for byte. Units: SI, ns of
+//! the run's clock.
 
 use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::RailExperiment;
 use super::run::ExperimentError;
 use super::schedule::Schedule;
 use super::sink::{CameraImage, RunSink};
 use super::summary::LiveSummary;
+use super::{FrontEndKind, RailExperiment};
 use crate::perception::camera::StereoCamera;
+use crate::perception::front_end::FrontEndConfig;
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
-use crate::perception::render::{Exposure, RenderOptions, Renderer};
+use crate::perception::pixels::{PixelTracker, StereoRenderer, exposure_about};
 use crate::perception::tracker::{TrackedFeature, Tracker};
 use crate::perception::vo::{
     Prediction, StereoObservation, StereoVo, TrackingState, VoConfig, VoEstimate,
@@ -65,6 +71,9 @@ pub trait Perception {
         let _ = (t_ns, sink);
         Ok(None)
     }
+
+    /// Where the tracked features come from, for the summary: `image`, `model` or `ros`.
+    fn front_end(&self) -> &'static str;
 
     /// Whether the gaze holds (a live stream went silent).
     fn holding(&self) -> bool {
@@ -114,11 +123,22 @@ pub trait Perception {
     }
 }
 
+/// Where the simulated perception's features come from.
+enum Features {
+    /// The model tracker on the scene; the renderer only when images are recorded.
+    Model(Tracker, Option<StereoRenderer>),
+    /// The image front end on the rendered images.
+    Image(Box<PixelTracker>),
+}
+
 /// The simulated camera, tracker, IMU and VO (module doc).
 pub struct SimulatedPerception {
     scene: Scene,
     camera: StereoCamera,
-    tracker: Tracker,
+    features: Features,
+    /// Whether the rendered images go to the recording.
+    record_images: bool,
+    exposure_s: f64,
     vo: StereoVo,
     imu: ImuModel,
     integrator: ImuIntegrator,
@@ -131,14 +151,11 @@ pub struct SimulatedPerception {
     last_imu: Option<ImuSample>,
     vo_velocity: Vector3<f64>,
     last_vo_pose: Isometry3<f64>,
-    /// The renderer, when the images are recorded.
-    renderer: Option<Renderer>,
-    image: Vec<u8>,
 }
 
 impl SimulatedPerception {
     /// Perception of `exp`'s scene from a rig whose camera starts at `start_pose`;
-    /// `images` renders the stereo images for the recording.
+    /// `images` records the stereo images (the image front end renders them either way).
     pub fn new(
         exp: &RailExperiment,
         schedule: &Schedule,
@@ -147,25 +164,38 @@ impl SimulatedPerception {
     ) -> Result<SimulatedPerception, ExperimentError> {
         let rail = &exp.rig;
         let camera = rail.stereo.camera;
+        let exposure_s = rail.stereo.exposure_s;
         let imu = rail.imu;
         let vo_config = VoConfig {
             min_inliers: exp.vo.min_inliers,
             ..VoConfig::default()
         };
         let scene = exp.scene.generate(exp.seed);
-        let renderer = images.then(|| {
-            Renderer::new(
-                &camera.left,
+        let render_seed = exp.seed ^ 0x696d_6167;
+        let features = match exp.front_end {
+            FrontEndKind::Model => Features::Model(
+                Tracker::new(camera, exp.tracker),
+                images.then(|| StereoRenderer::new(&camera, &scene, render_seed, exposure_s)),
+            ),
+            FrontEndKind::Image => Features::Image(Box::new(PixelTracker::new(
+                camera,
                 &scene,
-                exp.seed ^ 0x696d_6167,
-                RenderOptions::default(),
-            )
-        });
+                render_seed,
+                exposure_s,
+                FrontEndConfig {
+                    max_features: exp.tracker.max_features,
+                    ..FrontEndConfig::default()
+                },
+                exp.tracker.initial_depth_m,
+            )?)),
+        };
         // Independent streams: changing one model's draws does not shift another's.
         Ok(SimulatedPerception {
             scene,
             camera,
-            tracker: Tracker::new(camera, exp.tracker),
+            features,
+            record_images: images,
+            exposure_s,
             vo: StereoVo::new(camera, vo_config, start_pose)?,
             imu: ImuModel::new(ImuNoise {
                 gyroscope_noise_density: imu.gyroscope_noise_density,
@@ -183,35 +213,42 @@ impl SimulatedPerception {
             last_imu: None,
             vo_velocity: Vector3::zeros(),
             last_vo_pose: start_pose,
-            renderer,
-            image: Vec::new(),
         })
     }
 
-    fn render(
+    /// This frame's tracks, and its images when they are recorded.
+    fn track(
         &mut self,
         t_ns: u64,
         index: u64,
         world_from_cam0: &Isometry3<f64>,
         sink: &mut dyn RunSink,
-    ) -> Result<(), RecordError> {
-        let Some(renderer) = &self.renderer else {
-            return Ok(());
+    ) -> Result<Vec<TrackedFeature>, ExperimentError> {
+        // imu_period ran for this stamp: imu_poses[1] is the pose one IMU period earlier.
+        let period_s = super::schedule::IMU_PERIOD_NS as f64 * 1e-9;
+        let (start, end) = exposure_about(
+            world_from_cam0,
+            &self.imu_poses[1],
+            period_s,
+            self.exposure_s,
+        );
+        let (tracked, images) = match &mut self.features {
+            Features::Model(tracker, renderer) => {
+                let tracked =
+                    tracker.track(world_from_cam0, &self.scene.features, &mut self.rng_tracker);
+                let images = renderer.as_mut().map(|r| {
+                    r.render(&start, &end, index);
+                    r.images()
+                });
+                (tracked, images)
+            }
+            Features::Image(pixels) => {
+                let tracked = pixels.frame(world_from_cam0, &start, &end, index)?;
+                (tracked, self.record_images.then(|| pixels.images()))
+            }
         };
         let left = &self.camera.left;
-        let cam0_from_world = world_from_cam0.inverse();
-        let cam1_from_world =
-            Isometry3::translation(-self.camera.baseline_m, 0.0, 0.0) * cam0_from_world;
-        for (k, camera_from_world) in [cam0_from_world, cam1_from_world].iter().enumerate() {
-            renderer.render(
-                &Exposure {
-                    start: *camera_from_world,
-                    end: *camera_from_world,
-                },
-                index,
-                k as u8,
-                &mut self.image,
-            );
+        for (k, data) in images.into_iter().flatten().enumerate() {
             sink.image(
                 t_ns,
                 &CameraImage {
@@ -221,15 +258,22 @@ impl SimulatedPerception {
                     height: left.height,
                     encoding: "mono8",
                     step: left.width,
-                    data: &self.image,
+                    data,
                 },
             )?;
         }
-        Ok(())
+        Ok(tracked)
     }
 }
 
 impl Perception for SimulatedPerception {
+    fn front_end(&self) -> &'static str {
+        match self.features {
+            Features::Model(..) => FrontEndKind::Model.as_str(),
+            Features::Image(_) => FrontEndKind::Image.as_str(),
+        }
+    }
+
     fn frame(
         &mut self,
         t_ns: u64,
@@ -237,9 +281,7 @@ impl Perception for SimulatedPerception {
         world_from_cam0: &Isometry3<f64>,
         sink: &mut dyn RunSink,
     ) -> Result<PerceivedFrame, ExperimentError> {
-        let tracked =
-            self.tracker
-                .track(world_from_cam0, &self.scene.features, &mut self.rng_tracker);
+        let tracked = self.track(t_ns, index, world_from_cam0, sink)?;
         let observations: Vec<StereoObservation> = tracked
             .iter()
             .map(|f| StereoObservation {
@@ -262,7 +304,6 @@ impl Perception for SimulatedPerception {
         }
         self.last_vo_pose = estimate.world_from_cam0;
         self.integrator.reset(self.last_vo_pose, self.vo_velocity);
-        self.render(t_ns, index, world_from_cam0, sink)?;
         Ok(PerceivedFrame {
             tracked,
             estimate,

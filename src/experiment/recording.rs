@@ -246,6 +246,7 @@ impl RunSink for RailRecorder {
                     visible: term.is_none_or(|t| t.visible),
                     active: term.is_some_and(|t| t.active),
                     torque_n_m: term.map_or([0.0; 2], |t| t.torque_n_m),
+                    track_error_px: tr.track_error_px,
                 }
             })
             .collect();

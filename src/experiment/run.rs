@@ -47,6 +47,8 @@ pub enum ExperimentError {
     Record(#[from] RecordError),
     #[error("vo: {0}")]
     Vo(#[from] crate::perception::vo::VoError),
+    #[error(transparent)]
+    FrontEnd(#[from] crate::perception::front_end::FrontEndError),
 }
 
 /// Runs the experiment on `rig` with `perception`, sending everything to `sink`.
@@ -90,14 +92,17 @@ pub fn run(
             let message = e.to_string();
             sink.event(t_ns, EventKind::Fault, message.clone())?;
             sink.event(t_ns, EventKind::RunFinished, format!("stopped: {message}"))?;
-            let mut summary = rail.stats.summary(t_ns as f64 / 1e9, rail.frame_index);
+            let mut summary =
+                rail.stats
+                    .summary(t_ns as f64 / 1e9, rail.frame_index, perception.front_end());
             summary.fault = Some(message);
             summary
         }
         None => {
             sink.event(t_ns, EventKind::RunFinished, "completed".to_string())?;
             let duration_s = rail.schedule.duration_ns as f64 / 1e9;
-            rail.stats.summary(duration_s, rail.frame_index)
+            rail.stats
+                .summary(duration_s, rail.frame_index, perception.front_end())
         }
     };
     summary.live = live;
@@ -339,6 +344,7 @@ impl<'a> RailLoop<'a> {
             error,
             self.schedule.frame_period_s(),
         );
+        self.stats.tracks(&seen.tracked);
         sink.frame(&FrameRecord {
             stamp_ns: t_ns,
             index: self.frame_index,

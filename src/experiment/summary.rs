@@ -8,6 +8,9 @@
 
 use serde::Serialize;
 
+use crate::perception::tracker::TrackedFeature;
+use crate::record::stats::Percentiles;
+
 /// The run's summary.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct RailSummary {
@@ -27,6 +30,15 @@ pub struct RailSummary {
     /// Distance the camera travelled, m (for drift in %).
     pub distance_m: f64,
     pub gimbal_travel_rad: f64,
+    /// Where the tracked features came from: `image` (corners tracked in the rendered
+    /// images), `model` (chosen from the scene's geometry) or `ros` (live perception).
+    pub front_end: &'static str,
+    /// Simulation truth: each track's distance from the true reprojection of the surface
+    /// point it started on, over every track of every frame, px; `None` without truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track_error_px: Option<Percentiles>,
+    /// Tracks that ended (tracked in one frame, gone in the next), per second of the run.
+    pub tracks_lost_per_s: f64,
     /// The rig fault that ended the run early (hardware runs), if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fault: Option<String>,
@@ -75,9 +87,31 @@ pub struct RunStats {
     last_error: f64,
     pub distance_m: f64,
     pub gimbal_travel_rad: f64,
+    track_errors_px: Vec<f64>,
+    /// The track ids of the last frame, sorted.
+    last_ids: Vec<u64>,
+    ids: Vec<u64>,
+    tracks_lost: u64,
 }
 
 impl RunStats {
+    /// A camera frame's tracks: their truth errors, and how many of the last frame's are
+    /// gone.
+    pub fn tracks(&mut self, tracked: &[TrackedFeature]) {
+        self.track_errors_px
+            .extend(tracked.iter().filter_map(|f| f.track_error_px));
+        self.ids.clear();
+        self.ids.extend(tracked.iter().map(|f| f.id));
+        self.ids.sort_unstable();
+        let gone = self
+            .last_ids
+            .iter()
+            .filter(|id| self.ids.binary_search(id).is_err())
+            .count();
+        self.tracks_lost += gone as u64;
+        std::mem::swap(&mut self.ids, &mut self.last_ids);
+    }
+
     /// A camera frame: `tracked` features, the VO lost or not, its error (m), the frame
     /// period (s).
     pub fn frame(&mut self, tracked: usize, lost: bool, error_m: f64, dt_s: f64) {
@@ -99,7 +133,9 @@ impl RunStats {
         self.score_sum += score;
     }
 
-    pub fn summary(&self, duration_s: f64, frames: u64) -> RailSummary {
+    /// The summary of a run of `duration_s` with `frames` camera frames whose features came
+    /// from `front_end`.
+    pub fn summary(&self, duration_s: f64, frames: u64, front_end: &'static str) -> RailSummary {
         let n = self.frames.max(1) as f64;
         RailSummary {
             duration_s,
@@ -114,6 +150,13 @@ impl RunStats {
             max_vo_error_m: self.error_max,
             distance_m: self.distance_m,
             gimbal_travel_rad: self.gimbal_travel_rad,
+            front_end,
+            track_error_px: Percentiles::of(self.track_errors_px.iter().copied()),
+            tracks_lost_per_s: if duration_s > 0.0 {
+                self.tracks_lost as f64 / duration_s
+            } else {
+                0.0
+            },
             fault: None,
             live: None,
         }

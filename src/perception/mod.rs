@@ -7,8 +7,10 @@
 pub mod camera;
 pub mod front_end;
 pub mod imu;
+pub mod pixels;
 pub mod render;
 pub mod ros;
 pub mod texture;
 pub mod tracker;
+pub mod undistort;
 pub mod vo;

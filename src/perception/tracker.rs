@@ -68,6 +68,10 @@ pub struct TrackedFeature {
     /// Whether this measurement is an injected outlier (for tests and diagnostics only; an
     /// estimator must not look).
     pub outlier: bool,
+    /// Truth (simulation only; an estimator must not look): how far `left_px` lies from
+    /// the true projection of the surface point the track started on, px. `None` where no
+    /// truth is known (live perception) or the point no longer projects into the image.
+    pub track_error_px: Option<f64>,
 }
 
 impl TrackedFeature {
@@ -81,6 +85,7 @@ impl TrackedFeature {
             position_in_cam0_m,
             age_frames: 0,
             outlier: false,
+            track_error_px: None,
         }
     }
 }
@@ -220,6 +225,9 @@ impl Tracker {
                 position_in_cam0_m: Vector3::new(n.x, n.y, 1.0) * depth,
                 age_frames: track.age_frames,
                 outlier,
+                // The model re-measures the feature itself every frame: its error is this
+                // frame's noise (and outlier offset), never a drift.
+                track_error_px: Some((left_px - left).norm()),
             });
             self.tracks.push(track);
         }

@@ -27,6 +27,9 @@ use crate::perception::ros::RosConfig;
 pub struct StereoSpec {
     pub camera: StereoCamera,
     pub rate_hz: f64,
+    /// How long each frame is exposed, s: the camera's motion in that time blurs the
+    /// rendered image.
+    pub exposure_s: f64,
 }
 
 /// IMU noise (continuous-time densities, as in Kalibr/EuRoC files).

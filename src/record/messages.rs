@@ -445,6 +445,10 @@ pub struct FeatureRecord {
     pub active: bool,
     /// Torque of this feature about the camera x and y axes, N·m.
     pub torque_n_m: [f64; 2],
+    /// Simulation truth: how far the track lies from the true reprojection of the surface
+    /// point it started on, px.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_error_px: Option<f64>,
 }
 
 /// `/gaze/features`: the features at one perception sample (those that acted on the

@@ -23,6 +23,7 @@ pub mod header;
 pub mod live;
 pub mod messages;
 pub mod reader;
+pub mod stats;
 pub mod synthetic;
 pub mod topics;
 pub mod writer;

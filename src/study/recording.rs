@@ -174,6 +174,7 @@ impl Sink for StudyRecorder {
                 visible: term.visible,
                 active: term.active,
                 torque_n_m: term.torque_n_m,
+                track_error_px: None,
             })
             .collect();
         let message = Features {
