@@ -328,18 +328,32 @@ impl Renderer {
         let mut depth = vec![0.0f32; w];
         let mut sum = vec![0.0f32; w];
         for y in 0..h {
-            sum.fill(0.0);
-            for view in &views {
-                self.shade_row(view, y, &mut colour, &mut depth);
-                for (s, c) in sum.iter_mut().zip(&colour) {
-                    *s += c * weight;
+            if let [view] = views.as_slice() {
+                self.shade_row(view, y, &mut sum, &mut depth);
+            } else {
+                sum.fill(0.0);
+                for view in &views {
+                    self.shade_row(view, y, &mut colour, &mut depth);
+                    for (s, c) in sum.iter_mut().zip(&colour) {
+                        *s += c * weight;
+                    }
                 }
             }
             let noise_row = &self.noise[((y + oy) & (NOISE_SIDE - 1)) * NOISE_SIDE..][..NOISE_SIDE];
             let row = &mut out[y * w..(y + 1) * w];
-            for (x, (o, s)) in row.iter_mut().zip(&sum).enumerate() {
-                let n = f32::from(noise_row[(x + ox) & (NOISE_SIDE - 1)]);
-                *o = (s + n * noise_gain + 0.5).clamp(0.0, 255.0) as u8;
+            // The tile row from the offset, wrapping: in contiguous pieces (vectorised).
+            let mut x = 0;
+            while x < w {
+                let start = (x + ox) & (NOISE_SIDE - 1);
+                let n = (w - x).min(NOISE_SIDE - start);
+                for ((o, s), &z) in row[x..x + n]
+                    .iter_mut()
+                    .zip(&sum[x..x + n])
+                    .zip(&noise_row[start..start + n])
+                {
+                    *o = (s + f32::from(z) * noise_gain + 0.5).clamp(0.0, 255.0) as u8;
+                }
+                x += n;
             }
         }
     }
@@ -614,6 +628,49 @@ impl Renderer {
             let list = &view.tile_lists[tile];
             let log2_pixel = self.tile_log2_pixel[tile];
             let xs = tx * TILE..((tx + 1) * TILE).min(w);
+            if list.is_empty() {
+                // Background only (the common case above and below the walls).
+                for x in xs {
+                    let [rx, ry] = rays[x];
+                    let up = view.up[0] * rx + view.up[1] * ry + view.up[2];
+                    let elevation = up / (rx * rx + ry * ry + 1.0).sqrt();
+                    colour[x] = BACKGROUND_DN + BACKGROUND_SLOPE_DN * elevation;
+                    depth[x] = f32::INFINITY;
+                }
+                continue;
+            }
+            if let [slot] = list.as_slice() {
+                // One candidate (most tiles): its hit or the background.
+                let s = &view.surfaces[*slot as usize];
+                let min_t = MIN_DEPTH_M as f32;
+                // The intersections first, branch-free (vectorised), then the shading.
+                let mut hit = [[0.0f32; 3]; TILE];
+                for (h, &[rx, ry]) in hit.iter_mut().zip(&rays[xs.clone()]) {
+                    let nd = s.n[0] * rx + s.n[1] * ry + s.n[2];
+                    let t = s.nc / nd;
+                    let a = t * (s.u[0] * rx + s.u[1] * ry + s.u[2]) - s.uc;
+                    let b = t * (s.v[0] * rx + s.v[1] * ry + s.v[2]) - s.vc;
+                    *h = [t, a, b];
+                }
+                for (x, &[t, a, b]) in xs.zip(&hit) {
+                    let [rx, ry] = rays[x];
+                    if t > min_t && a.abs() <= s.half[0] && b.abs() <= s.half[1] {
+                        colour[x] = if let Some(mip) = s.texture {
+                            let lod = 2.0 * log2_approx(t) + log2_pixel + s.lod_offset;
+                            mip.sample(a, b, lod)
+                        } else {
+                            s.plain_dn
+                        };
+                        depth[x] = t;
+                    } else {
+                        let up = view.up[0] * rx + view.up[1] * ry + view.up[2];
+                        let elevation = up / (rx * rx + ry * ry + 1.0).sqrt();
+                        colour[x] = BACKGROUND_DN + BACKGROUND_SLOPE_DN * elevation;
+                        depth[x] = f32::INFINITY;
+                    }
+                }
+                continue;
+            }
             for x in xs {
                 let [rx, ry] = rays[x];
                 let mut best_t = f32::INFINITY;
