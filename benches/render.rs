@@ -6,6 +6,10 @@
 //! * `render_fast_pan`: a 3 rad/s pan during a 10 ms exposure (≈ 10 px of image motion
 //!   at the centre, more at the edges: the sub-render cap of 16);
 //! * `renderer_new`: the precomputation (ray table, textures and mip chains, noise tile).
+//!
+//! Measured (release, one core of this 2-core machine, shared with other builds): still
+//! 2.85 ms, fast pan 49.6 ms (16 sub-renders, 3.1 ms each), set-up 53 ms; the target of
+//! ≤ 2 ms still is not met yet (the texture lookup is about a third of the time).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use gaze::experiment::run::world_from_base;
