@@ -17,7 +17,7 @@
 //!   hides the wall behind it and a wall hides blobs behind it. Blob edges are
 //!   anti-aliased over a pixel.
 //! * **Background** (nothing hit): a smooth sky-to-floor gradient of the ray's elevation
-//!   in the world (about 0.05 DN/px: no corners), fixed to the world like the rest.
+//!   in the world (under 0.1 DN/px: no corners), fixed to the world like the rest.
 //! * **Lens**: each pixel's undistorted ray is precomputed once ([`Pinhole::normalised_from_pixel`]);
 //!   rendering through it gives the distorted image a real lens gives, so a point is drawn
 //!   where [`Pinhole::project`] puts it.

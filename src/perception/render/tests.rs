@@ -457,3 +457,71 @@ fn a_still_camera_renders_once_and_a_moving_one_up_to_the_cap() {
     assert!((2..=3).contains(&small), "{small}");
     assert_eq!(renderer.blur_samples(&turn(0.2)), 16);
 }
+
+#[test]
+fn the_rail_start_view_has_corners_on_textured_patches_and_features_only() {
+    // experiments/rail.toml from the rail's start pose: the wall 1.5 m ahead, the plain
+    // patches ahead and to the right, textured ones to the left, the close cluster.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
+    let exp = crate::config::load_rail_experiment(&path).unwrap();
+    let scene = exp.scene.generate(exp.seed);
+    let stereo = exp.rig.stereo.camera;
+    let world_from_cam0 = crate::experiment::run::world_from_base(0.0, exp.rig.base_height_m)
+        * exp
+            .pan_tilt
+            .chain
+            .base_from_camera(&exp.controller.initial_angles_rad);
+    let cam0_from_world = world_from_cam0.inverse();
+    let renderer = Renderer::new(&stereo.left, &scene, 1, RenderOptions::default());
+    let mut front_end = FrontEnd::new(&stereo, FrontEndConfig::default()).unwrap();
+    let frame = front_end
+        .process(
+            &render(&renderer, cam0_from_world, 0, 0),
+            &render(&renderer, cam1_from(&cam0_from_world), 0, 1),
+        )
+        .unwrap();
+    let mut on = std::collections::BTreeMap::new();
+    for t in &frame.tracks {
+        let what = match renderer.surface_point(&cam0_from_world, &t.cam0_px) {
+            Some(SurfacePoint {
+                what: Hit::Surface(i),
+                ..
+            }) => format!("{:?} patch {i}", scene.surfaces[i].texture),
+            Some(SurfacePoint {
+                what: Hit::Feature(_),
+                ..
+            }) => "feature".to_string(),
+            None => "background".to_string(),
+        };
+        *on.entry(what).or_insert(0) += 1;
+    }
+    eprintln!("rail start: {} detected: {on:?}", frame.detected);
+    // One corner per grid cell at most (6 × 5 cells for 25 tracks): the cells over the
+    // textured patches and the features, none over the plain ones.
+    assert!(frame.detected >= 10);
+    // A corner may sit on a plain patch's border with a textured one or next to a blob
+    // (its window reaches over), but not inside: none further than a window from both.
+    for t in &frame.tracks {
+        if let Some(SurfacePoint {
+            what: Hit::Surface(i),
+            ..
+        }) = renderer.surface_point(&cam0_from_world, &t.cam0_px)
+            && scene.surfaces[i].texture == SurfaceTexture::Plain
+        {
+            let near_other = (-10..=10).any(|d| {
+                let px = t.cam0_px + Vector2::new(f64::from(d), 0.0);
+                let hit = renderer.surface_point(&cam0_from_world, &px);
+                !matches!(hit, Some(SurfacePoint { what: Hit::Surface(j), .. }) if j == i)
+            }) || (-10..=10).any(|d| {
+                let px = t.cam0_px + Vector2::new(0.0, f64::from(d));
+                let hit = renderer.surface_point(&cam0_from_world, &px);
+                !matches!(hit, Some(SurfacePoint { what: Hit::Surface(j), .. }) if j == i)
+            });
+            assert!(
+                near_other,
+                "a corner inside plain patch {i} at {:?}",
+                t.cam0_px
+            );
+        }
+    }
+}
