@@ -85,8 +85,14 @@ impl StereoRenderer {
             end: cam1_from_cam0 * cam0.end,
         };
         let [left, right] = &mut self.images;
-        self.renderer.render(&cam0, index, 0, left);
-        self.renderer.render(&cam1, index, 1, right);
+        let renderer = &self.renderer;
+        // The two cameras on two threads: rendering is most of an image run's time, and
+        // each image depends on nothing but the scene and its pose (the same bytes either
+        // way).
+        std::thread::scope(|scope| {
+            scope.spawn(|| renderer.render(&cam1, index, 1, right));
+            renderer.render(&cam0, index, 0, left);
+        });
     }
 
     /// The last rendered images, cam0 and cam1 (mono8, row-major).
