@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The sweep benchmark (issue 16): the same sweep — experiments/rail.toml, 10 seeds, gaze off
-# and on, no images: 20 runs — with 1 worker and with 2, three rounds each, alternating; the
+# The sweep benchmark (issue 16): the same sweep — experiments/rail.toml with the model front
+# end, 10 seeds, gaze off and on, no images: 20 runs — with 1 worker and with 2, three rounds each, alternating; the
 # throughput (runs a minute, each run's simulation, recording and analysis in its own
 # process), the ratio of 2 workers to 1 (target ≥ 1.7 on a 2-core machine), and the largest
 # peak RSS of one run's process (target < 150 MB). A release build; run it on a quiet
@@ -26,6 +26,8 @@ name = "bench"
 experiment = "$PWD/experiments/rail.toml"
 seeds = { from = 1, count = 10 }
 gaze = ["off", "on"]
+[sweep.grid]
+"tracker.front_end" = ["model"]
 TOML
 for mode in free pinned; do
     echo "$mode: workers  round  runs  wall s   runs/min  peak RSS MB"
