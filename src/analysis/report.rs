@@ -159,6 +159,35 @@ fn run_title(summary: &RunSummary) -> String {
     }
 }
 
+/// The front end's track error against the truth, per frame; `None` without truth (only a
+/// simulated run knows where a track should be).
+fn track_error_panel(f: &[FrameRow], s: &RunSummary) -> Option<Panel> {
+    if f.iter().all(|r| r.track_error_p50_px.is_none()) {
+        return None;
+    }
+    let kind = s
+        .front_end
+        .as_ref()
+        .and_then(|m| m.kind.as_deref())
+        .unwrap_or("unknown");
+    let mut panel = Panel::new(
+        format!("Track error against the truth ({kind} front end)"),
+        "time [s]",
+        "error [px]",
+    );
+    panel.lines.push(Line::new(
+        "largest of the frame",
+        series(f, |r| r.track_error_max_px),
+        TRUTH,
+    ));
+    panel.lines.push(Line::new(
+        "median of the frame",
+        series(f, |r| r.track_error_p50_px),
+        ACTIVE,
+    ));
+    Some(panel)
+}
+
 /// The figures of a run's report, with their file stems.
 pub fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
     let f = &analysis.frames;
@@ -236,28 +265,7 @@ pub fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
         .push(Line::new("S", series(f, |r| r.score), SECOND));
     features.panels.push(with_bands(score, lost));
 
-    // The front end's truth: only simulated runs know where a track should be.
-    if f.iter().any(|r| r.track_error_p50_px.is_some()) {
-        let kind = s
-            .front_end
-            .as_ref()
-            .and_then(|m| m.kind.as_deref())
-            .unwrap_or("unknown");
-        let mut panel = Panel::new(
-            format!("Track error against the truth ({kind} front end)"),
-            "time [s]",
-            "error [px]",
-        );
-        panel.lines.push(Line::new(
-            "largest of the frame",
-            series(f, |r| r.track_error_max_px),
-            TRUTH,
-        ));
-        panel.lines.push(Line::new(
-            "median of the frame",
-            series(f, |r| r.track_error_p50_px),
-            ACTIVE,
-        ));
+    if let Some(panel) = track_error_panel(f, s) {
         features.panels.push(with_bands(panel, lost));
     }
 
