@@ -126,7 +126,7 @@ pub trait Perception {
 /// Where the simulated perception's features come from.
 enum Features {
     /// The model tracker on the scene; the renderer only when images are recorded.
-    Model(Tracker, Option<StereoRenderer>),
+    Model(Tracker, Option<Box<StereoRenderer>>),
     /// The image front end on the rendered images.
     Image(Box<PixelTracker>),
 }
@@ -175,7 +175,14 @@ impl SimulatedPerception {
         let features = match exp.front_end {
             FrontEndKind::Model => Features::Model(
                 Tracker::new(camera, exp.tracker),
-                images.then(|| StereoRenderer::new(&camera, &scene, render_seed, exposure_s)),
+                images.then(|| {
+                    Box::new(StereoRenderer::new(
+                        &camera,
+                        &scene,
+                        render_seed,
+                        exposure_s,
+                    ))
+                }),
             ),
             FrontEndKind::Image => Features::Image(Box::new(PixelTracker::new(
                 camera,

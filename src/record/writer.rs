@@ -334,7 +334,7 @@ impl RecorderBuilder {
         let sink = match self.options.writer {
             WriterThread::Inline => Sink::Inline {
                 grouper: Box::new(self.grouper),
-                writer: Some(self.writer),
+                writer: Some(Box::new(self.writer)),
             },
             WriterThread::Own => {
                 let (tx, thread) =
@@ -376,7 +376,7 @@ fn spawn_writer(
     image_bytes: &Arc<Budget>,
     options: &RecorderOptions,
     path: PathBuf,
-) -> Result<(SyncSender<Job>, JoinHandle<Result<(), RecordError>>), RecordError> {
+) -> Result<(SyncSender<Job>, WriterHandle), RecordError> {
     // A job is an image or a batch of state messages; a batch holds some 80 messages
     // (STATE_BATCH_NS of the rail's state), so the queue holds about as many messages
     // as the options say, and as many images as it always did.
@@ -446,16 +446,19 @@ fn handle(
     }
 }
 
+/// The writer thread, joined for how it ended.
+type WriterHandle = JoinHandle<Result<(), RecordError>>;
+
 /// Where the recorder's jobs go.
 enum Sink {
     Thread {
         tx: Option<SyncSender<Job>>,
-        thread: Option<JoinHandle<Result<(), RecordError>>>,
+        thread: Option<WriterHandle>,
     },
     /// `writer` is `None` once the file is finished (or failed).
     Inline {
         grouper: Box<ChunkGrouper>,
-        writer: Option<McapWriter>,
+        writer: Option<Box<McapWriter>>,
     },
 }
 

@@ -15,7 +15,9 @@
 //!    track keeps its id and ages by one frame.
 //! 2. **Detect.** When fewer than [`FrontEndConfig::max_features`] (ROVIO's 25) remain,
 //!    Shi–Tomasi corners are found on a grid of cells (at most a few per cell, counting the
-//!    tracks already there, so they spread over the image), at least
+//!    tracks already there, so they spread over the image; when that leaves slots free —
+//!    texture in a few cells only, as a cluster of features in empty space — the strongest
+//!    corners anywhere fill them), at least
 //!    [`FrontEndConfig::min_distance_px`] from every track and from each other and scoring
 //!    at least [`FrontEndConfig::min_corner_score`] (absolute: sensor noise on a plain
 //!    surface must not pass as a corner) and at least a window from the border; the
@@ -445,13 +447,26 @@ impl FrontEnd {
         if free == 0 {
             return 0;
         }
+        let cells = (self.config.grid_cols * self.config.grid_rows) as usize;
+        // First spread over the grid; then, if the view has texture in only a few cells (a
+        // cluster of features in empty space), the strongest corners anywhere fill the
+        // rest, still `min_distance_px` apart.
+        let mut added = self.add_corners(self.config.max_features.div_ceil(cells), free);
+        if added < free as u32 {
+            added += self.add_corners(free, free - added as usize);
+        }
+        added
+    }
+
+    /// Detects corners with at most `per_cell` in each grid cell (counting the tracks
+    /// there) and starts tracks on the strongest `limit`; how many it started.
+    fn add_corners(&mut self, per_cell: usize, limit: usize) -> u32 {
         self.points.clear();
         self.points.extend(self.tracks.iter().map(|t| t.position));
-        let cells = (self.config.grid_cols * self.config.grid_rows) as usize;
         let grid = Grid {
             cols: self.config.grid_cols,
             rows: self.config.grid_rows,
-            max_per_cell: self.config.max_features.div_ceil(cells) as u32,
+            max_per_cell: per_cell as u32,
         };
         let corners = self.detector.detect_grid(
             &self.cam0,
@@ -467,19 +482,20 @@ impl FrontEnd {
         let (w, h) = (self.width, self.height);
         let inside =
             |c: &&Corner| c.x >= border && c.y >= border && c.x + border < w && c.y + border < h;
+        let min_score = self.config.min_corner_score;
+        let positions: Vec<(f32, f32)> = corners
+            .iter()
+            .filter(|c| c.score >= min_score)
+            .filter(inside)
+            .take(limit)
+            .map(Corner::position)
+            .collect();
         let plane = Plane {
             pixels: self.cam0.as_raw(),
             width: w as usize,
             height: h as usize,
         };
-        let mut added = 0;
-        for corner in corners
-            .iter()
-            .filter(|c| c.score >= self.config.min_corner_score)
-            .filter(inside)
-            .take(free)
-        {
-            let position = corner.position();
+        for &position in &positions {
             let anchor = self.config.anchor.and_then(|config| {
                 Anchor::at(plane, f64::from(position.0), f64::from(position.1), &config)
             });
@@ -491,9 +507,8 @@ impl FrontEnd {
                 anchor,
             });
             self.next_id += 1;
-            added += 1;
         }
-        added
+        positions.len() as u32
     }
 
     /// Matches every track in cam1 (step 3 of the module doc) and reports the tracks.
