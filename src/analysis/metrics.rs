@@ -20,7 +20,7 @@ use super::trajectory::{
 };
 use crate::record::messages::{ServoStatus, VoStatus};
 use crate::record::reader::Stamped;
-use crate::record::stats::Percentiles;
+use crate::record::stats::{Percentiles, tracks_ended};
 
 /// How a run is analysed.
 #[derive(Clone, Debug, PartialEq)]
@@ -502,7 +502,7 @@ fn front_end(series: &RunSeries) -> Option<FrontEndMetrics> {
     let lost: usize = series
         .tracks
         .windows(2)
-        .map(|w| w[0].ids.iter().filter(|id| !w[1].ids.contains(id)).count())
+        .map(|w| tracks_ended(&w[0].ids, &w[1].ids))
         .sum();
     // The run's span of frames plus one frame period: the same seconds the run's own
     // summary divides by.

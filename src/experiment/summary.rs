@@ -9,7 +9,7 @@
 use serde::Serialize;
 
 use crate::perception::tracker::TrackedFeature;
-use crate::record::stats::Percentiles;
+use crate::record::stats::{Percentiles, tracks_ended};
 
 /// The run's summary.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -88,7 +88,7 @@ pub struct RunStats {
     pub distance_m: f64,
     pub gimbal_travel_rad: f64,
     track_errors_px: Vec<f64>,
-    /// The track ids of the last frame, sorted.
+    /// The track ids of the last frame (and this one's, reused).
     last_ids: Vec<u64>,
     ids: Vec<u64>,
     tracks_lost: u64,
@@ -102,13 +102,7 @@ impl RunStats {
             .extend(tracked.iter().filter_map(|f| f.track_error_px));
         self.ids.clear();
         self.ids.extend(tracked.iter().map(|f| f.id));
-        self.ids.sort_unstable();
-        let gone = self
-            .last_ids
-            .iter()
-            .filter(|id| self.ids.binary_search(id).is_err())
-            .count();
-        self.tracks_lost += gone as u64;
+        self.tracks_lost += tracks_ended(&self.last_ids, &self.ids) as u64;
         std::mem::swap(&mut self.ids, &mut self.last_ids);
     }
 

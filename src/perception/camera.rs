@@ -42,6 +42,16 @@ impl Pinhole {
         }
     }
 
+    /// The same intrinsics without distortion: the camera the rectified (undistorted)
+    /// image belongs to.
+    pub fn undistorted(&self) -> Pinhole {
+        Pinhole {
+            k1: 0.0,
+            k2: 0.0,
+            ..*self
+        }
+    }
+
     /// The full field of view (horizontal, vertical) of the undistorted model, rad.
     pub fn fov_rad(&self) -> [f64; 2] {
         [

@@ -24,8 +24,8 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rustc_hash::FxHashMap;
 
-use super::camera::{Pinhole, StereoCamera};
-use super::front_end::{FrontEnd, FrontEndConfig, FrontEndError, FrontEndFrame};
+use super::camera::StereoCamera;
+use super::front_end::{FrontEnd, FrontEndConfig, FrontEndError};
 use super::render::{Exposure, RenderOptions, Renderer};
 use super::tracker::TrackedFeature;
 use super::undistort::Undistort;
@@ -117,7 +117,6 @@ pub struct PixelTracker {
     initial_depth_m: f64,
     /// The surface point each live track started on, world frame.
     starts: FxHashMap<u64, Vector3<f64>>,
-    last: Option<FrontEndFrame>,
 }
 
 impl PixelTracker {
@@ -131,13 +130,11 @@ impl PixelTracker {
         config: FrontEndConfig,
         initial_depth_m: f64,
     ) -> Result<PixelTracker, FrontEndError> {
-        let ideal = |p: Pinhole| Pinhole {
-            k1: 0.0,
-            k2: 0.0,
-            ..p
-        };
-        let rectified =
-            StereoCamera::new(ideal(camera.left), ideal(camera.right), camera.baseline_m);
+        let rectified = StereoCamera::new(
+            camera.left.undistorted(),
+            camera.right.undistorted(),
+            camera.baseline_m,
+        );
         Ok(PixelTracker {
             camera,
             rectified,
@@ -147,7 +144,6 @@ impl PixelTracker {
             front_end: FrontEnd::new(&rectified, config)?,
             initial_depth_m,
             starts: FxHashMap::default(),
-            last: None,
         })
     }
 
@@ -204,7 +200,6 @@ impl PixelTracker {
             self.starts
                 .retain(|id, _| tracked.iter().any(|f| f.id == *id));
         }
-        self.last = Some(frame);
         Ok(tracked)
     }
 
@@ -212,16 +207,12 @@ impl PixelTracker {
     pub fn images(&self) -> [&[u8]; 2] {
         self.renderer.images()
     }
-
-    /// What the front end made of the last frame.
-    pub fn last_frame(&self) -> Option<&FrontEndFrame> {
-        self.last.as_ref()
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::perception::camera::Pinhole;
 
     #[test]
     fn the_exposure_is_centred_on_the_stamp_and_spans_the_motion() {

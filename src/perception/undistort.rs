@@ -30,11 +30,7 @@ impl Undistort {
         if lens.k1 == 0.0 && lens.k2 == 0.0 {
             return None;
         }
-        let ideal = Pinhole {
-            k1: 0.0,
-            k2: 0.0,
-            ..*lens
-        };
+        let ideal = lens.undistorted();
         let (width, height) = (lens.width as usize, lens.height as usize);
         let mut taps = Vec::with_capacity(width * height);
         let max_x = (width - 1) as f64;
@@ -97,11 +93,7 @@ mod tests {
     #[test]
     fn undistorted_image_shows_at_each_pixel_what_the_ideal_pinhole_would() {
         let lens = lens();
-        let ideal = Pinhole {
-            k1: 0.0,
-            k2: 0.0,
-            ..lens
-        };
+        let ideal = lens.undistorted();
         // A scene that is a smooth function of the normalised ray: the distorted image
         // samples it through the lens, the ideal image directly.
         let scene = |n: Vector2<f64>| 128.0 + 90.0 * (6.0 * n.x).sin() * (5.0 * n.y).cos();

@@ -36,6 +36,12 @@ impl Percentiles {
     }
 }
 
+/// How many of the `previous` frame's track ids are gone from the `current` one: the
+/// tracks that ended (a frame holds at most a few dozen, so a scan is the fastest).
+pub fn tracks_ended(previous: &[u64], current: &[u64]) -> usize {
+    previous.iter().filter(|id| !current.contains(id)).count()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,5 +54,12 @@ mod tests {
         assert!((p.p95 - 4.8).abs() < 1e-12);
         assert_eq!(Percentiles::of([f64::NAN]), None);
         assert_eq!(Percentiles::of([]), None);
+    }
+
+    #[test]
+    fn an_ended_track_is_one_that_was_there_and_is_not_any_more() {
+        assert_eq!(tracks_ended(&[1, 2, 3], &[3, 4, 1]), 1);
+        assert_eq!(tracks_ended(&[], &[1]), 0);
+        assert_eq!(tracks_ended(&[5, 6], &[]), 2);
     }
 }
