@@ -9,7 +9,10 @@ src/ import which, and how long the functions are.
     making the rooms depend on each other. Two rooms that import each other fail the check;
     every longer cycle is listed too (it fails as well).
   * Length: every `fn` outside test code (a `#[cfg(test)]` module, a `tests.rs` file) is
-    measured from its `fn` line to its closing brace; longer than MAX_LINES fails.
+    measured from its `fn` line to its closing brace; longer than MAX_LINES fails. The
+    body is found by scanning the signature's brackets (`signature_end`): a `;` inside
+    `[f64; 2]`, `impl Fn(&str) -> [u8; 4]` or `Foo<{ N + 1 }>` is part of the signature,
+    only one at bracket depth 0 ends a declaration without a body (a trait method).
 
 Usage: scripts/check-house.py [--max-lines N] [--graph]
        (from anywhere; --graph prints each room's imports)
@@ -38,7 +41,7 @@ HOUSE = {
     "study": ("the chapter-4 studies and their recording", ["controller", "geometry", "record", "scene"]),
     "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "rig", "scene"]),
     "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "profile", "record"]),
-    "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "scene", "study"]),
+    "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "rig", "scene", "study"]),
     "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "record", "study"]),
     "commands": ("one file per subcommand: parse, call the library, print", None),
 }
@@ -64,7 +67,7 @@ def strip(text):
                     j += 1
             out.append("\n" * text.count("\n", i, j))
             i = j
-        elif c == "r" and re.match(r'r#*"', text[i:i + 10]) and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
+        elif c == "r" and re.match(r'r#*"', text[i:i + 10]) and raw_string_starts(text, i):
             hashes = re.match(r'r(#*)"', text[i:]).group(1)
             end = text.find('"' + hashes, i + 2 + len(hashes))
             end = n if end < 0 else end + 1 + len(hashes)
@@ -90,6 +93,18 @@ def strip(text):
     return "".join(out)
 
 
+def is_ident(c):
+    return c.isalnum() or c == "_"
+
+
+def raw_string_starts(text, i):
+    """Whether the `r` at `i` opens a raw string: `r"`, or `br"`/`cr"` (a byte or C string),
+    not the end of an identifier such as `for"`."""
+    if i == 0 or not is_ident(text[i - 1]):
+        return True
+    return text[i - 1] in "bc" and (i == 1 or not is_ident(text[i - 2]))
+
+
 def rooms():
     found = {}
     for p in sorted(SRC.iterdir()):
@@ -100,11 +115,63 @@ def rooms():
     return found
 
 
+# A `#[cfg(test)]` item: further attributes, a visibility and qualifiers may come between.
+TEST_ITEM = re.compile(
+    r"#\[cfg\(test\)\]\s*(#\[[^\]]*\]\s*)*(pub(\([^)]*\))?\s+)?((const|async|unsafe)\s+)*(mod|fn|impl)\b")
+FN = re.compile(r"\bfn\s+([A-Za-z_][A-Za-z0-9_]*)")
+CLOSER = {")": "(", "]": "[", ">": "<", "}": "{"}
+
+
+def signature_end(code, at):
+    """The index of the `{` that opens the body of the item whose signature starts at `at`,
+    or None when the signature ends with a `;` (a trait method or an extern fn without a
+    body, `mod x;`). `code` is stripped (no comments or strings).
+
+    Only a `{` or `;` at bracket depth 0 of the signature counts: one inside `()`, `[]` or
+    `<>` belongs to it (`[f64; 2]`, `Result<[f64; 3], E>`, `impl Fn(&str) -> [u8; 4]`,
+    `Point { x, y }: Point`, `Foo<{ N + 1 }>`). The `>` of `->` and `=>` closes nothing;
+    inside braces nested in the signature (a const argument) only braces count, since a
+    `<` there compares."""
+    stack = []
+    k, n = at, len(code)
+    while k < n:
+        c = code[k]
+        if c in "-=" and code.startswith(">", k + 1):
+            k += 2
+            continue
+        if stack and stack[-1] == "{":
+            if c == "{":
+                stack.append(c)
+            elif c == "}":
+                stack.pop()
+        elif c in "([<":
+            stack.append(c)
+        elif c == "{":
+            if not stack:
+                return k
+            stack.append(c)
+        elif c in ")]":
+            # An unclosed `<` before it compared (it opened nothing): drop it.
+            while stack and stack[-1] == "<":
+                stack.pop()
+            if stack and stack[-1] == CLOSER[c]:
+                stack.pop()
+        elif c == ">":
+            if stack and stack[-1] == "<":
+                stack.pop()
+        elif c == ";" and not stack:
+            return None
+        k += 1
+    return None
+
+
 def test_spans(code):
-    """Line ranges of `#[cfg(test)]` items (modules and functions)."""
+    """Line ranges of `#[cfg(test)]` items (modules, functions, impl blocks)."""
     spans = []
-    for m in re.finditer(r"#\[cfg\(test\)\]\s*(pub(\([^)]*\))?\s+)?(mod|fn|impl)\b[^;{]*\{", code):
-        start = m.end() - 1
+    for m in TEST_ITEM.finditer(code):
+        start = signature_end(code, m.end())
+        if start is None:  # `mod tests;`: out of line (a `tests.rs` is left out by its name)
+            continue
         end = match_brace(code, start)
         spans.append((code.count("\n", 0, m.start()), code.count("\n", 0, end)))
     return spans
@@ -125,18 +192,14 @@ def match_brace(code, open_at):
 def long_functions(path, code, max_lines):
     tests = test_spans(code)
     found = []
-    for m in re.finditer(r"\bfn\s+([A-Za-z_][A-Za-z0-9_]*)", code):
+    for m in FN.finditer(code):
         line = code.count("\n", 0, m.start())
         if any(a <= line <= b for a, b in tests):
             continue
-        # The body: the first `{` after the signature, unless a `;` comes first (a trait
-        # method without a body).
-        k = m.end()
-        while k < len(code) and code[k] not in "{;":
-            k += 1
-        if k >= len(code) or code[k] == ";":
+        body = signature_end(code, m.end())
+        if body is None:  # no body: a trait method, an extern fn
             continue
-        end = match_brace(code, k)
+        end = match_brace(code, body)
         lines = code.count("\n", m.start(), end) + 1
         if lines > max_lines:
             found.append((path, line + 1, m.group(1), lines))

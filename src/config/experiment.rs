@@ -244,6 +244,8 @@ pub(super) fn sources(path: &Path, text: &str, profile: &RigProfile) -> Vec<Sour
     ]
 }
 
+/// The `[controller]` table into the controller's settings; every field it leaves out has
+/// the report's value (module doc). Shared by the studies and the rail (`config::rail`).
 pub(super) fn controller(
     c: &Checker,
     raw: &RawController,
@@ -267,8 +269,51 @@ pub(super) fn controller(
         crate::controller::STEP_RANGE_S,
         "s; the report integrates at 1 ms",
     )?;
-    let timing = match raw.timing.as_deref().unwrap_or("sample-and-hold") {
-        "continuous" => Timing::Continuous,
+    let timing = timing(c, raw, step_s)?;
+    let compensation = c.positive_each(
+        "controller.damping_compensation",
+        raw.damping_compensation.unwrap_or([3.0, 2.3]),
+    )?;
+    let max_features = c.at_most(
+        "controller.max_features",
+        raw.max_features.unwrap_or(25),
+        crate::controller::MAX_FEATURES,
+        "ROVIO tracks 25",
+    )?;
+    if max_features == 0 {
+        return Err(c.invalid(
+            "controller.max_features",
+            0,
+            "must be at least 1 (it divides the stiffness, eq. 4.12)",
+        ));
+    }
+    let tuning = tuning(c, &raw.tuning, profile, inertia)?;
+    let (penalties, score_alpha) = penalties(c, raw)?;
+    let initial = initial_angles(c, raw.initial_angles_rad.as_ref(), profile)?;
+    Ok(ControllerConfig {
+        gaze_on,
+        timing,
+        step_s,
+        max_features,
+        use_field_of_view: raw.field_of_view.unwrap_or(true),
+        field_of_view_rad: profile.fov_rad,
+        spring_onset_s: c.non_negative(
+            "controller.spring_onset_s",
+            raw.spring_onset_s.unwrap_or(0.0),
+        )?,
+        penalties,
+        score_alpha,
+        tuning,
+        damping_compensation: compensation,
+        initial_angles_rad: initial,
+    })
+}
+
+/// When the controller sees the features: continuously, or sampled at the perception rate
+/// and held, some periods late; a period must be a whole number of steps of `step_s`.
+fn timing(c: &Checker, raw: &RawController, step_s: f64) -> Result<Timing, ConfigError> {
+    match raw.timing.as_deref().unwrap_or("sample-and-hold") {
+        "continuous" => Ok(Timing::Continuous),
         "sample-and-hold" => {
             let rate_hz = c.positive(
                 "controller.perception_rate_hz",
@@ -290,78 +335,49 @@ pub(super) fn controller(
                     "the perception period must be a whole number of controller.step_s",
                 ));
             }
-            timing
+            Ok(timing)
         }
-        other => {
-            return Err(c.invalid(
-                "controller.timing",
-                format!("{other:?}"),
-                "must be \"continuous\" or \"sample-and-hold\"",
-            ));
-        }
-    };
-    let compensation = c.positive_each(
-        "controller.damping_compensation",
-        raw.damping_compensation.unwrap_or([3.0, 2.3]),
-    )?;
-    let max_features = c.at_most(
-        "controller.max_features",
-        raw.max_features.unwrap_or(25),
-        crate::controller::MAX_FEATURES,
-        "ROVIO tracks 25",
-    )?;
-    if max_features == 0 {
-        return Err(c.invalid(
-            "controller.max_features",
-            0,
-            "must be at least 1 (it divides the stiffness, eq. 4.12)",
-        ));
+        other => Err(c.invalid(
+            "controller.timing",
+            format!("{other:?}"),
+            "must be \"continuous\" or \"sample-and-hold\"",
+        )),
     }
+}
+
+/// The springs: tuned from the inertia for a peak speed (the profile's servo speed unless
+/// given) at an initial error of `max_displacement_rad` (π/2 unless given), then any
+/// stiffness or damping the file sets outright.
+fn tuning(
+    c: &Checker,
+    raw: &RawTuning,
+    profile: &RigProfile,
+    inertia: [f64; 3],
+) -> Result<Tuning, ConfigError> {
     let max_speed = c.positive(
         "controller.tuning.max_speed_rad_s",
-        raw.tuning
-            .max_speed_rad_s
-            .unwrap_or(profile.servo_max_speed_rad_s),
+        raw.max_speed_rad_s.unwrap_or(profile.servo_max_speed_rad_s),
     )?;
     let x0 = c.positive(
         "controller.tuning.max_displacement_rad",
-        raw.tuning
-            .max_displacement_rad
+        raw.max_displacement_rad
             .unwrap_or(std::f64::consts::FRAC_PI_2),
     )?;
     let mut tuning = Tuning::from_inertia(inertia, max_speed, x0);
-    if let Some(k) = raw.tuning.stiffness_n_m_rad {
+    if let Some(k) = raw.stiffness_n_m_rad {
         tuning.stiffness_n_m_rad = c.positive_each("controller.tuning.stiffness_n_m_rad", k)?;
     }
-    if let Some(d) = raw.tuning.damping_n_m_s_rad {
+    if let Some(d) = raw.damping_n_m_s_rad {
         tuning.damping_n_m_s_rad = c.positive_each("controller.tuning.damping_n_m_s_rad", d)?;
     }
-    let alpha = match &raw.alpha {
-        None => (true, Alpha::REPORT),
-        Some(a) => {
-            let [near, start, end] =
-                c.positive_each("controller.alpha.breakpoints_m", a.breakpoints_m)?;
-            if !(near <= start && start < end) {
-                return Err(c.invalid(
-                    "controller.alpha.breakpoints_m",
-                    format!("{:?}", a.breakpoints_m),
-                    "must be increasing: [near, far start, far end]",
-                ));
-            }
-            if !(a.floor > 0.0 && a.floor <= 1.0) {
-                return Err(c.invalid("controller.alpha.floor", a.floor, "must be in (0, 1]"));
-            }
-            (
-                a.enabled,
-                Alpha {
-                    near_m: near,
-                    far_start_m: start,
-                    far_end_m: end,
-                    floor: a.floor,
-                },
-            )
-        }
-    };
+    Ok(tuning)
+}
+
+/// The penalties α–δ and the α the score uses. Left out, α, β (π/2) and γ (1 s) act with
+/// the report's values and δ does not; `enabled = false` turns one off, but α still
+/// weighs the score.
+fn penalties(c: &Checker, raw: &RawController) -> Result<(Penalties, Alpha), ConfigError> {
+    let (alpha_on, alpha) = alpha(c, raw.alpha.as_ref())?;
     let beta = match &raw.beta {
         None => Some(Beta {
             limit_rad: std::f64::consts::FRAC_PI_2,
@@ -385,42 +401,64 @@ pub(super) fn controller(
             d.enabled.then_some(Delta { max_distance_m })
         }
     };
-    let mut initial = [0.0; 2];
-    if let Some(a) = &raw.initial_angles_rad {
-        for (j, spec) in profile.pan_tilt.joints.iter().enumerate() {
-            let (name, v) = match spec.role {
-                JointRole::Pan => ("controller.initial_angles_rad.pan", a.pan),
-                JointRole::Tilt => ("controller.initial_angles_rad.tilt", a.tilt),
-            };
-            let v = c.finite(name, v)?;
-            if v < spec.limits_rad[0] || v > spec.limits_rad[1] {
-                return Err(c.invalid(name, v, "is outside the joint limits of the profile"));
-            }
-            initial[j] = v;
-        }
+    let penalties = Penalties {
+        alpha: alpha_on.then_some(alpha),
+        beta,
+        gamma,
+        delta,
+    };
+    Ok((penalties, alpha))
+}
+
+/// The distance weight α (the report's unless given) and whether it acts on the torque:
+/// breakpoints increasing, the floor in (0, 1].
+fn alpha(c: &Checker, raw: Option<&RawAlpha>) -> Result<(bool, Alpha), ConfigError> {
+    let Some(a) = raw else {
+        return Ok((true, Alpha::REPORT));
+    };
+    let [near, start, end] = c.positive_each("controller.alpha.breakpoints_m", a.breakpoints_m)?;
+    if !(near <= start && start < end) {
+        return Err(c.invalid(
+            "controller.alpha.breakpoints_m",
+            format!("{:?}", a.breakpoints_m),
+            "must be increasing: [near, far start, far end]",
+        ));
     }
-    Ok(ControllerConfig {
-        gaze_on,
-        timing,
-        step_s,
-        max_features,
-        use_field_of_view: raw.field_of_view.unwrap_or(true),
-        field_of_view_rad: profile.fov_rad,
-        spring_onset_s: c.non_negative(
-            "controller.spring_onset_s",
-            raw.spring_onset_s.unwrap_or(0.0),
-        )?,
-        penalties: Penalties {
-            alpha: alpha.0.then_some(alpha.1),
-            beta,
-            gamma,
-            delta,
-        },
-        score_alpha: alpha.1,
-        tuning,
-        damping_compensation: compensation,
-        initial_angles_rad: initial,
-    })
+    if !(a.floor > 0.0 && a.floor <= 1.0) {
+        return Err(c.invalid("controller.alpha.floor", a.floor, "must be in (0, 1]"));
+    }
+    let alpha = Alpha {
+        near_m: near,
+        far_start_m: start,
+        far_end_m: end,
+        floor: a.floor,
+    };
+    Ok((a.enabled, alpha))
+}
+
+/// The joint angles the run starts at, in the profile's joint order: zero unless given,
+/// and within the profile's joint limits.
+fn initial_angles(
+    c: &Checker,
+    raw: Option<&RawAngles>,
+    profile: &RigProfile,
+) -> Result<[f64; 2], ConfigError> {
+    let mut initial = [0.0; 2];
+    let Some(a) = raw else {
+        return Ok(initial);
+    };
+    for (j, spec) in profile.pan_tilt.joints.iter().enumerate() {
+        let (name, v) = match spec.role {
+            JointRole::Pan => ("controller.initial_angles_rad.pan", a.pan),
+            JointRole::Tilt => ("controller.initial_angles_rad.tilt", a.tilt),
+        };
+        let v = c.finite(name, v)?;
+        if v < spec.limits_rad[0] || v > spec.limits_rad[1] {
+            return Err(c.invalid(name, v, "is outside the joint limits of the profile"));
+        }
+        initial[j] = v;
+    }
+    Ok(initial)
 }
 
 pub(super) fn vector(c: &Checker, field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> {

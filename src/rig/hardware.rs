@@ -462,6 +462,152 @@ fn startup_step<T>(
     })
 }
 
+/// Answers a stop request (Ctrl-C) between start-up steps: a hang at start-up (a servo
+/// slow to answer) is not a reason to carry on.
+fn unless_stop_requested(stop: &AtomicBool, step: String) -> Result<(), HardwareError> {
+    if stop.load(Ordering::SeqCst) {
+        return Err(HardwareError::StopRequested { step });
+    }
+    Ok(())
+}
+
+/// Pings every servo and checks its model and alert bit before anything is written: a
+/// mismatch moves nothing.
+fn check_servos(
+    bus: &mut DynamixelBus,
+    servos: &[Servo; 3],
+    stop: &AtomicBool,
+) -> Result<(), HardwareError> {
+    for s in servos {
+        unless_stop_requested(stop, format!("pinging servo {}", s.name()))?;
+        let reply = bus.ping(s.id).map_err(|source| HardwareError::Absent {
+            id: s.id,
+            role: s.role.name(),
+            source,
+        })?;
+        if reply.model_number != s.table.model_number {
+            return Err(HardwareError::WrongModel {
+                id: s.id,
+                role: s.role.name(),
+                found: reply.model_number,
+                model: s.table.key.clone(),
+                expected: s.table.model_number,
+            });
+        }
+        if reply.alert {
+            let bits = startup_step(
+                s,
+                "reading hardware error status",
+                bus.read_register(s.id, s.table, "hardware_error_status"),
+            )?;
+            return Err(HardwareError::AlertAtStart {
+                id: s.id,
+                role: s.role.name(),
+                bits: bits as u8,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Sets up one servo with its torque off: operating mode (velocity for the belt, position
+/// for pan and tilt), the current limit its load is a fraction of, then the belt's Goal
+/// Velocity 0 or the joint's limits and speed ([`set_up_joint`]).
+fn set_up_servo(
+    bus: &mut DynamixelBus,
+    s: &mut Servo,
+    profile: &RigProfile,
+) -> Result<(), HardwareError> {
+    startup_step(
+        s,
+        "torque off",
+        bus.write_register(s.id, s.table, "torque_enable", 0),
+    )?;
+    let mode = if s.role == ServoRole::Belt {
+        VELOCITY_MODE
+    } else {
+        POSITION_MODE
+    };
+    startup_step(
+        s,
+        "operating mode",
+        bus.write_register(s.id, s.table, "operating_mode", mode),
+    )?;
+    let velocity_limit = startup_step(
+        s,
+        "reading velocity limit",
+        bus.read_register(s.id, s.table, "velocity_limit"),
+    )?;
+    if s.table.senses_current() {
+        let raw = startup_step(
+            s,
+            "reading current limit",
+            bus.read_register(s.id, s.table, "current_limit"),
+        )?;
+        s.max_current_ma = s
+            .table
+            .register("current_limit")
+            .map(|r| r.to_unit(raw))
+            .filter(|ma| *ma > 0.0);
+    }
+    if s.role == ServoRole::Belt {
+        startup_step(
+            s,
+            "belt goal velocity 0",
+            bus.write_register(s.id, s.table, "goal_velocity", 0),
+        )?;
+        return Ok(());
+    }
+    set_up_joint(bus, s, profile, velocity_limit)
+}
+
+/// A pan or tilt servo's position limits (the profile's joint limits, within the
+/// register's range) and Profile Velocity (the profile's servo speed, within the servo's
+/// `velocity_limit`).
+fn set_up_joint(
+    bus: &mut DynamixelBus,
+    s: &mut Servo,
+    profile: &RigProfile,
+    velocity_limit: i64,
+) -> Result<(), HardwareError> {
+    let [lo, hi] = joint_limits_rad(profile, s.role);
+    let (a, b) = (s.ticks(lo), s.ticks(hi));
+    let r = s.table.register("min_position_limit");
+    let [reg_min, reg_max] = r.map_or([0, 4095], |r| r.range.unwrap_or([0, 4095]));
+    s.limits_ticks = [
+        a.min(b).clamp(reg_min, reg_max),
+        a.max(b).clamp(reg_min, reg_max),
+    ];
+    startup_step(
+        s,
+        "min position limit",
+        bus.write_register(s.id, s.table, "min_position_limit", s.limits_ticks[0]),
+    )?;
+    startup_step(
+        s,
+        "max position limit",
+        bus.write_register(s.id, s.table, "max_position_limit", s.limits_ticks[1]),
+    )?;
+    let pv = (s.velocity_units(profile.servo_max_speed_rad_s).round() as i64)
+        .clamp(1, velocity_limit.max(1));
+    startup_step(
+        s,
+        "profile velocity",
+        bus.write_register(s.id, s.table, "profile_velocity", pv),
+    )
+}
+
+/// The limits of the profile's joint that the pan or tilt servo drives, rad.
+fn joint_limits_rad(profile: &RigProfile, role: ServoRole) -> [f64; 2] {
+    let j = profile
+        .pan_tilt
+        .joints
+        .iter()
+        .find(|j| role.name() == j.role.name())
+        .expect("a pan-tilt unit has a pan and a tilt joint");
+    j.limits_rad
+}
+
 /// One read of the joints and the base, with their measured rates.
 #[derive(Clone, Copy, Debug)]
 struct Reading {
@@ -528,44 +674,7 @@ impl DynamixelRig {
                 .reply_timeout_ms
                 .map(|ms| Duration::from_secs_f64(ms / 1e3)),
         );
-        // A stop request (Ctrl-C) is answered between start-up steps: a hang at start-up
-        // (a servo slow to answer) is not a reason to carry on.
-        let stopped = |step: String| -> Result<(), HardwareError> {
-            if control.stop.load(Ordering::SeqCst) {
-                return Err(HardwareError::StopRequested { step });
-            }
-            Ok(())
-        };
-        // Every servo is checked before anything is written: a mismatch moves nothing.
-        for s in &servos {
-            stopped(format!("pinging servo {}", s.name()))?;
-            let reply = bus.ping(s.id).map_err(|source| HardwareError::Absent {
-                id: s.id,
-                role: s.role.name(),
-                source,
-            })?;
-            if reply.model_number != s.table.model_number {
-                return Err(HardwareError::WrongModel {
-                    id: s.id,
-                    role: s.role.name(),
-                    found: reply.model_number,
-                    model: s.table.key.clone(),
-                    expected: s.table.model_number,
-                });
-            }
-            if reply.alert {
-                let bits = startup_step(
-                    s,
-                    "reading hardware error status",
-                    bus.read_register(s.id, s.table, "hardware_error_status"),
-                )?;
-                return Err(HardwareError::AlertAtStart {
-                    id: s.id,
-                    role: s.role.name(),
-                    bits: bits as u8,
-                });
-            }
-        }
+        check_servos(&mut bus, &servos, &control.stop)?;
         let belt = (servos[2].id, servos[2].table);
         let all: Vec<(u8, &'static ControlTable)> =
             servos.iter().map(|s| (s.id, s.table)).collect();
@@ -575,86 +684,12 @@ impl DynamixelRig {
             let stop = guard.emergency_stop()?;
             *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(stop);
         }
-        let joint_limits = |role: ServoRole| {
-            let j = profile
-                .pan_tilt
-                .joints
-                .iter()
-                .find(|j| role.name() == j.role.name())
-                .expect("a pan-tilt unit has a pan and a tilt joint");
-            j.limits_rad
-        };
         for s in servos.iter_mut() {
-            stopped(format!("setting up servo {}", s.name()))?;
-            let bus = guard.bus();
-            startup_step(
-                s,
-                "torque off",
-                bus.write_register(s.id, s.table, "torque_enable", 0),
-            )?;
-            let mode = if s.role == ServoRole::Belt {
-                VELOCITY_MODE
-            } else {
-                POSITION_MODE
-            };
-            startup_step(
-                s,
-                "operating mode",
-                bus.write_register(s.id, s.table, "operating_mode", mode),
-            )?;
-            let velocity_limit = startup_step(
-                s,
-                "reading velocity limit",
-                bus.read_register(s.id, s.table, "velocity_limit"),
-            )?;
-            if s.table.senses_current() {
-                let raw = startup_step(
-                    s,
-                    "reading current limit",
-                    bus.read_register(s.id, s.table, "current_limit"),
-                )?;
-                s.max_current_ma = s
-                    .table
-                    .register("current_limit")
-                    .map(|r| r.to_unit(raw))
-                    .filter(|ma| *ma > 0.0);
-            }
-            if s.role == ServoRole::Belt {
-                startup_step(
-                    s,
-                    "belt goal velocity 0",
-                    bus.write_register(s.id, s.table, "goal_velocity", 0),
-                )?;
-                continue;
-            }
-            let [lo, hi] = joint_limits(s.role);
-            let (a, b) = (s.ticks(lo), s.ticks(hi));
-            let r = s.table.register("min_position_limit");
-            let [reg_min, reg_max] = r.map_or([0, 4095], |r| r.range.unwrap_or([0, 4095]));
-            s.limits_ticks = [
-                a.min(b).clamp(reg_min, reg_max),
-                a.max(b).clamp(reg_min, reg_max),
-            ];
-            startup_step(
-                s,
-                "min position limit",
-                bus.write_register(s.id, s.table, "min_position_limit", s.limits_ticks[0]),
-            )?;
-            startup_step(
-                s,
-                "max position limit",
-                bus.write_register(s.id, s.table, "max_position_limit", s.limits_ticks[1]),
-            )?;
-            let pv = (s.velocity_units(profile.servo_max_speed_rad_s).round() as i64)
-                .clamp(1, velocity_limit.max(1));
-            startup_step(
-                s,
-                "profile velocity",
-                bus.write_register(s.id, s.table, "profile_velocity", pv),
-            )?;
+            unless_stop_requested(&control.stop, format!("setting up servo {}", s.name()))?;
+            set_up_servo(guard.bus(), s, profile)?;
         }
         for s in &servos {
-            stopped(format!("torque on for servo {}", s.name()))?;
+            unless_stop_requested(&control.stop, format!("torque on for servo {}", s.name()))?;
             startup_step(
                 s,
                 "torque on",
