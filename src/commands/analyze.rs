@@ -323,13 +323,19 @@ fn analyze_files(
     Ok(Outcome::Success)
 }
 
+/// A trajectory file, with one warning if it repeats stamps (evo reads such files too).
 fn read(path: &Path) -> anyhow::Result<Trajectory> {
     let result = if path.extension().is_some_and(|e| e == "csv") {
         read_euroc_csv(path)
     } else {
         read_tum(path)
     };
-    result.map_err(|e| bad_input(e, "expected TUM (t x y z qx qy qz qw) or EuRoC CSV (.csv)"))
+    let read = result
+        .map_err(|e| bad_input(e, "expected TUM (t x y z qx qy qz qw) or EuRoC CSV (.csv)"))?;
+    if let Some(repeated) = &read.repeated_stamps {
+        eprintln!("gaze: warning: {}: {repeated}", path.display());
+    }
+    Ok(read.trajectory)
 }
 
 /// Bad trajectories are bad input (exit 2), with a hint.

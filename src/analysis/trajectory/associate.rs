@@ -149,7 +149,13 @@ pub fn associate_with(
         Association::Interpolate => 0.0,
     };
     let stamps = &reference.stamps_s;
-    let mut spacings: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    // Repeated stamps (spacing 0) are left out of the median: a file with many of them
+    // would otherwise allow no gap at all.
+    let mut spacings: Vec<f64> = stamps
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|&d| d > 0.0)
+        .collect();
     spacings.sort_by(f64::total_cmp);
     let max_gap_s = spacings
         .get(spacings.len() / 2)

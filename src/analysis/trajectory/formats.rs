@@ -31,33 +31,105 @@ fn pose_from(position_m: [f64; 3], q_wxyz: [f64; 4]) -> Isometry3<f64> {
     )
 }
 
-/// Adds one pose, after the checks every trajectory must pass: stamps that increase (an
-/// association and an RPE need an order in time; equal or falling stamps are a broken file,
-/// not a trajectory) and a quaternion that is a rotation (a zero or non-finite quaternion
-/// has no direction to normalise to, and would make every error NaN).
-fn push_pose(
-    trajectory: &mut Trajectory,
-    (file, line, text): (&Path, usize, &str),
-    stamp_s: f64,
-    position_m: [f64; 3],
-    q_wxyz: [f64; 4],
-) -> Result<(), TrajectoryError> {
-    if let Some(&previous) = trajectory.stamps_s.last()
-        && !(stamp_s > previous)
-    {
-        let reason = format!(
-            "stamp {stamp_s} is not after the previous one ({previous}): stamps must increase"
-        );
-        return Err(parse_error(file, line, text, reason));
+/// A trajectory as read from a file, with what the reader noticed but accepted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryFile {
+    pub trajectory: Trajectory,
+    /// The first stamp that repeats the one before it, if any: real recorders write them
+    /// (evo's test data: the EuRoC VIO estimate `V102.txt` has 4, the TUM `fr2_desk` ground
+    /// truth 3), and evo reads them; a caller warns once.
+    pub repeated_stamps: Option<RepeatedStamps>,
+}
+
+/// Where a file first repeats a stamp, and how many poses in all repeat their predecessor's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RepeatedStamps {
+    pub first_line: usize,
+    pub stamp_s: f64,
+    pub count: usize,
+}
+
+impl std::fmt::Display for RepeatedStamps {
+    /// What association then does is evo's `matching_time_indices`: each pose finds its
+    /// nearest partner on its own, so the poses of one repeated stamp may pair with the same
+    /// pose of the other trajectory; a stamp that meets repeats in the trajectory searched
+    /// pairs with the last of them on an exact match, with the first when it comes from
+    /// before them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let all = match self.count {
+            1 => String::new(),
+            n => format!(" ({n} poses in all repeat the stamp before them)"),
+        };
+        write!(
+            f,
+            "line {}: stamp {} repeats the one before it{all}; all poses are kept and \
+             associated one by one, as evo does",
+            self.first_line, self.stamp_s
+        )
     }
-    let norm = q_wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
-    if !(norm > 1e-6) {
-        let reason = format!("the quaternion has norm {norm}: not a rotation");
-        return Err(parse_error(file, line, text, reason));
+}
+
+/// Builds a [`TrajectoryFile`] line by line, with the checks every trajectory must pass.
+#[derive(Default)]
+struct Reader {
+    trajectory: Trajectory,
+    repeated_stamps: Option<RepeatedStamps>,
+}
+
+impl Reader {
+    /// Adds one pose, after the checks: stamps that do not go back (association and RPE
+    /// need an order in time; a stamp that falls is a broken file), and a quaternion that
+    /// is a rotation (a zero or non-finite quaternion has no direction to normalise to, and
+    /// would make every error NaN). A stamp equal to the one before is accepted, as evo
+    /// accepts it, and noted.
+    fn push(
+        &mut self,
+        (file, line, text): (&Path, usize, &str),
+        stamp_s: f64,
+        position_m: [f64; 3],
+        q_wxyz: [f64; 4],
+    ) -> Result<(), TrajectoryError> {
+        if let Some(&previous) = self.trajectory.stamps_s.last() {
+            if stamp_s == previous {
+                match &mut self.repeated_stamps {
+                    Some(repeated) => repeated.count += 1,
+                    None => {
+                        self.repeated_stamps = Some(RepeatedStamps {
+                            first_line: line,
+                            stamp_s,
+                            count: 1,
+                        })
+                    }
+                }
+            } else if !(stamp_s > previous) {
+                let reason = format!(
+                    "stamp {stamp_s} is before the previous one ({previous}): stamps must not \
+                     go back"
+                );
+                return Err(parse_error(file, line, text, reason));
+            }
+        }
+        let norm = q_wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+        if !(norm > 1e-6) {
+            let reason = format!("the quaternion has norm {norm}: not a rotation");
+            return Err(parse_error(file, line, text, reason));
+        }
+        self.trajectory.stamps_s.push(stamp_s);
+        self.trajectory.poses.push(pose_from(position_m, q_wxyz));
+        Ok(())
     }
-    trajectory.stamps_s.push(stamp_s);
-    trajectory.poses.push(pose_from(position_m, q_wxyz));
-    Ok(())
+
+    fn finish(self, file: &Path) -> Result<TrajectoryFile, TrajectoryError> {
+        if self.trajectory.is_empty() {
+            return Err(TrajectoryError::Empty {
+                file: file.to_path_buf(),
+            });
+        }
+        Ok(TrajectoryFile {
+            trajectory: self.trajectory,
+            repeated_stamps: self.repeated_stamps,
+        })
+    }
 }
 
 fn parse_error(file: &Path, line: usize, text: &str, reason: impl Into<String>) -> TrajectoryError {
@@ -91,11 +163,11 @@ const TUM_FIELDS: [&str; 8] = ["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", 
 
 /// Parses a TUM trajectory (`timestamp tx ty tz qx qy qz qw` per line, whitespace separated,
 /// `#` starts a comment line, stamps in seconds). `file` only names the source in errors.
-pub fn parse_tum(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError> {
-    let mut trajectory = Trajectory::default();
+pub fn parse_tum(text: &str, file: &Path) -> Result<TrajectoryFile, TrajectoryError> {
+    let mut reader = Reader::default();
     // About 60 bytes a line: reserve once instead of growing through 100 000 poses.
-    trajectory.stamps_s.reserve(text.len() / 60);
-    trajectory.poses.reserve(text.len() / 60);
+    reader.trajectory.stamps_s.reserve(text.len() / 60);
+    reader.trajectory.poses.reserve(text.len() / 60);
     let mut first_line = 0;
     for (index, raw) in text.lines().enumerate() {
         let line = index + 1;
@@ -124,25 +196,20 @@ pub fn parse_tum(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError>
         for (k, field) in fields.iter().enumerate() {
             v[k] = parse_f64(file, line, field, TUM_FIELDS[k])?;
         }
-        if trajectory.is_empty() {
+        if reader.trajectory.is_empty() {
             first_line = line;
         }
         // TUM stores the quaternion x y z w; w goes first for nalgebra (and evo's np.roll).
-        push_pose(
-            &mut trajectory,
+        reader.push(
             (file, line, trimmed),
             v[0],
             [v[1], v[2], v[3]],
             [v[7], v[4], v[5], v[6]],
         )?;
     }
-    if trajectory.is_empty() {
-        return Err(TrajectoryError::Empty {
-            file: file.to_path_buf(),
-        });
-    }
-    check_not_nanoseconds(&trajectory.stamps_s, file, first_line)?;
-    Ok(trajectory)
+    let read = reader.finish(file)?;
+    check_not_nanoseconds(&read.trajectory.stamps_s, file, first_line)?;
+    Ok(read)
 }
 
 /// Rejects stamps that are nanoseconds in a seconds field: with them no stamp associates
@@ -178,9 +245,9 @@ fn check_not_nanoseconds(
 /// `#` header, first column integer nanoseconds, then `p_RS_R` x y z (m), then `q_RS` w x y z
 /// (w first); further columns (velocity, biases) are ignored, as in evo's
 /// `tools/file_interface.py: read_euroc_csv_trajectory`, which divides the stamps by 1e9.
-pub fn parse_euroc_csv(text: &str, file: &Path) -> Result<Trajectory, TrajectoryError> {
+pub fn parse_euroc_csv(text: &str, file: &Path) -> Result<TrajectoryFile, TrajectoryError> {
     const NAMES: [&str; 7] = ["p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"];
-    let mut trajectory = Trajectory::default();
+    let mut reader = Reader::default();
     for (index, raw) in text.lines().enumerate() {
         let line = index + 1;
         let trimmed = raw.trim();
@@ -212,20 +279,14 @@ pub fn parse_euroc_csv(text: &str, file: &Path) -> Result<Trajectory, Trajectory
             v[k] = parse_f64(file, line, fields[k + 1], NAMES[k])?;
         }
         // Same rounding as evo: the integer becomes the nearest f64, then divides by 1e9.
-        push_pose(
-            &mut trajectory,
+        reader.push(
             (file, line, trimmed),
             stamp_ns as f64 / 1e9,
             [v[0], v[1], v[2]],
             [v[3], v[4], v[5], v[6]],
         )?;
     }
-    if trajectory.is_empty() {
-        return Err(TrajectoryError::Empty {
-            file: file.to_path_buf(),
-        });
-    }
-    Ok(trajectory)
+    reader.finish(file)
 }
 
 /// A regular file's text; a device or a pipe (`/dev/zero`) is refused, since it would be
@@ -241,11 +302,11 @@ fn read_text(path: &Path) -> Result<String, TrajectoryError> {
     std::fs::read_to_string(path).map_err(fail)
 }
 
-pub fn read_tum(path: &Path) -> Result<Trajectory, TrajectoryError> {
+pub fn read_tum(path: &Path) -> Result<TrajectoryFile, TrajectoryError> {
     parse_tum(&read_text(path)?, path)
 }
 
-pub fn read_euroc_csv(path: &Path) -> Result<Trajectory, TrajectoryError> {
+pub fn read_euroc_csv(path: &Path) -> Result<TrajectoryFile, TrajectoryError> {
     parse_euroc_csv(&read_text(path)?, path)
 }
 
@@ -284,7 +345,7 @@ mod tests {
     fn tum_round_trip_is_exact_in_stamps_and_positions() {
         let reference = winding_reference(20);
         let text = format_tum(&reference);
-        let back = parse_tum(&text, Path::new("round.tum")).unwrap();
+        let back = parse_tum(&text, Path::new("round.tum")).unwrap().trajectory;
         assert_eq!(back.stamps_s, reference.stamps_s);
         assert_eq!(back.positions(), reference.positions());
         for (a, b) in back.poses.iter().zip(&reference.poses) {
@@ -295,7 +356,7 @@ mod tests {
     #[test]
     fn tum_parse_skips_comments_and_reads_xyzw() {
         let text = "# timestamp tx ty tz qx qy qz qw\n\n1.5 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n  # late comment\n1.6\t1 2 3 0 0 0 1\n";
-        let t = parse_tum(text, Path::new("a.tum")).unwrap();
+        let t = parse_tum(text, Path::new("a.tum")).unwrap().trajectory;
         assert_eq!(t.stamps_s, vec![1.5, 1.6]);
         assert_eq!(t.positions()[0], Vector3::new(1.0, 2.0, 3.0));
         let yaw = t.poses[0].rotation.scaled_axis();
@@ -321,6 +382,54 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert_eq!(message, "e.tum: no poses");
+    }
+
+    #[test]
+    fn repeated_stamps_are_read_and_noted_and_falling_stamps_are_refused() {
+        // Two repeats, the first on line 4 (comments count as lines): every pose is kept.
+        let text = "# t x y z qx qy qz qw\n0.0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n0.1 2 0 0 0 0 0 1\n0.2 3 0 0 0 0 0 1\n0.2 4 0 0 0 0 0 1\n";
+        let read = parse_tum(text, Path::new("est.tum")).unwrap();
+        assert_eq!(read.trajectory.stamps_s, vec![0.0, 0.1, 0.1, 0.2, 0.2]);
+        assert_eq!(read.trajectory.positions()[2], Vector3::new(2.0, 0.0, 0.0));
+        let repeated = read.repeated_stamps.unwrap();
+        assert_eq!(
+            (repeated.first_line, repeated.stamp_s, repeated.count),
+            (4, 0.1, 2)
+        );
+        assert!(
+            repeated
+                .to_string()
+                .starts_with("line 4: stamp 0.1 repeats"),
+            "{repeated}"
+        );
+        // EuRoC's integer nanoseconds, likewise.
+        let csv = "#t\n1403636579758555392,1,2,3,1,0,0,0\n1403636579758555392,1,2,3,1,0,0,0\n";
+        let read = parse_euroc_csv(csv, Path::new("gt.csv")).unwrap();
+        assert_eq!(read.trajectory.len(), 2);
+        assert_eq!(read.repeated_stamps.unwrap().first_line, 3);
+        assert_eq!(
+            parse_tum("0 0 0 0 0 0 0 1\n", Path::new("one.tum"))
+                .unwrap()
+                .repeated_stamps,
+            None
+        );
+        // A stamp that goes back is a broken file, named by its line.
+        let text = "0.0 0 0 0 0 0 0 1\n0.2 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 1\n";
+        let message = parse_tum(text, Path::new("back.tum"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            message,
+            "back.tum:3: stamp 0.1 is before the previous one (0.2): stamps must not go back: `0.1 0 0 0 0 0 0 1`"
+        );
+        let csv = "2000000000,1,2,3,1,0,0,0\n1000000000,1,2,3,1,0,0,0\n";
+        let message = parse_euroc_csv(csv, Path::new("gt.csv"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.starts_with("gt.csv:2: stamp 1 is before the previous one (2)"),
+            "{message}"
+        );
     }
 
     #[test]
@@ -363,7 +472,9 @@ mod tests {
         let text = "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1]\n\
                     1403636579758555392,4.688319,-1.786938,0.783338,0.534108,-0.153029,-0.827383,-0.082152,-0.027876\n\
                     1403636579763555584,4.688177,-1.786770,0.787350,0.534640,-0.152990,-0.826976,-0.082863,-0.029272\n";
-        let t = parse_euroc_csv(text, Path::new("data.csv")).unwrap();
+        let t = parse_euroc_csv(text, Path::new("data.csv"))
+            .unwrap()
+            .trajectory;
         assert_eq!(t.len(), 2);
         assert_eq!(t.stamps_s[0], 1403636579758555392u64 as f64 / 1e9);
         assert!((t.stamps_s[1] - t.stamps_s[0] - 0.005).abs() < 1e-6);

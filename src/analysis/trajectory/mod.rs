@@ -28,7 +28,10 @@ pub use associate::{
     Association, MAX_INTERPOLATION_GAP, associate, associate_indices, associate_with,
     matching_time_indices,
 };
-pub use formats::{format_tum, parse_euroc_csv, parse_tum, read_euroc_csv, read_tum, write_tum};
+pub use formats::{
+    RepeatedStamps, TrajectoryFile, format_tum, parse_euroc_csv, parse_tum, read_euroc_csv,
+    read_tum, write_tum,
+};
 pub use metrics::{
     FinalDrift, RpeDelta, RpeOptions, Statistics, ape_translation, final_drift, rpe_pairs,
     rpe_translation,
