@@ -19,7 +19,9 @@ use super::ground_truth::{self, BasePosition, Belt};
 use crate::controller::JointRole;
 use crate::geometry::TwoAxisChain;
 use crate::record::Recording;
-use crate::record::messages::{GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose};
+use crate::record::messages::{
+    EventKind, GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose,
+};
 use crate::record::reader::Stamped;
 use crate::record::topics;
 
@@ -185,7 +187,7 @@ impl RunSeries {
         let vo_status = batch.decode(topics::VO_STATUS)?;
         let gaze = batch.decode(topics::GAZE_STATE)?;
         let rail = batch.decode(topics::RAIL_COMMAND)?;
-        let tracks = batch
+        let tracks: Vec<FrameTracks> = batch
             .decode(topics::GAZE_FEATURES)?
             .into_iter()
             .map(|m| FrameTracks {
@@ -199,6 +201,56 @@ impl RunSeries {
                     .collect(),
             })
             .collect();
+        // A run's messages are logged on its clock, which ends where the run says it
+        // finished: a later log time (an edited or corrupt file) is not the run's.
+        if let Some(finished_ns) = finished_ns(recording)? {
+            let latest = [
+                (
+                    topics::SERVO_PAN.name,
+                    pan.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (
+                    topics::SERVO_TILT.name,
+                    tilt.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (
+                    topics::SERVO_BELT.name,
+                    belt_status.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (topics::VO_POSE.name, vo_pose.iter().map(|m| m.0).max()),
+                (
+                    topics::VO_STATUS.name,
+                    vo_status.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (
+                    topics::GAZE_STATE.name,
+                    gaze.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (
+                    topics::RAIL_COMMAND.name,
+                    rail.iter().map(|m| m.log_time_ns).max(),
+                ),
+                (
+                    topics::GAZE_FEATURES.name,
+                    tracks.iter().map(|t| t.stamp_ns).max(),
+                ),
+            ];
+            for (topic, latest) in latest {
+                if let Some(stamp_ns) = latest
+                    && stamp_ns > finished_ns
+                {
+                    return Err(AnalysisError::BadMessage {
+                        path,
+                        topic,
+                        stamp_ns,
+                        reason: format!(
+                            "logged after the run finished (at {finished_ns} ns, /events): its \
+                             log time is not the run's clock"
+                        ),
+                    });
+                }
+            }
+        }
         for (topic, empty) in [
             (topics::SERVO_BELT.name, belt_status.is_empty()),
             (topics::SERVO_PAN.name, pan.is_empty()),
@@ -260,6 +312,20 @@ fn config(recording: &Recording) -> Result<RecordedExperiment, AnalysisError> {
             key: "gaze.config/experiment",
             reason: format!("not a rail experiment's configuration: {e}"),
         })
+}
+
+/// The log time of the run's last "run finished" event, if it has one (a killed run has
+/// none).
+fn finished_ns(recording: &mut Recording) -> Result<Option<u64>, AnalysisError> {
+    if recording.channel(topics::EVENTS.name).is_none() {
+        return Ok(None);
+    }
+    Ok(recording
+        .read_topic(topics::EVENTS, 0..u64::MAX)?
+        .iter()
+        .filter(|e| e.message.kind == EventKind::RunFinished)
+        .map(|e| e.log_time_ns)
+        .max())
 }
 
 fn run_info(recording: &mut Recording) -> Result<RunInfo, AnalysisError> {

@@ -1,7 +1,9 @@
 //! `gaze info FILE.mcap`: what a recording holds — topics with schemas, message counts and
 //! rates, duration, dropped images, metadata and attachments; `--json` prints the same as
 //! one JSON document. A file without a summary (a crashed or cut run) is read by a linear
-//! scan and the warning on stderr says how much was recovered; that is not an error.
+//! scan and the warning on stderr says how much was recovered; that is not an error. The
+//! writer is named from the MCAP header; whether the recorder closed the file is said only
+//! of files gaze's own recorder wrote (a ROS 2 bag has no gaze closing record to miss).
 
 use std::path::PathBuf;
 
@@ -35,15 +37,31 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Success)
 }
 
+/// A header's library as written, or a word for an empty one.
+fn library_name(library: &str) -> &str {
+    if library.is_empty() {
+        "an unnamed library"
+    } else {
+        library
+    }
+}
+
 fn print_info(info: &RecordingInfo) {
+    // gaze's closing record is gaze's own: a file another writer made is not faulted for
+    // lacking it.
     let status = match (info.indexed, info.complete) {
-        (true, true) => "complete, indexed".to_string(),
-        (true, false) => "indexed, but the recorder did not close it".to_string(),
-        (false, _) => {
-            "no summary: read by a linear scan (gaze recover rebuilds the index)".to_string()
-        }
+        (true, Some(true)) => "complete, indexed",
+        (true, Some(false)) => "indexed, but the recorder did not close it",
+        (true, None) => "indexed",
+        (false, _) => "no summary: read by a linear scan (gaze recover rebuilds the index)",
+    };
+    let writer = match &info.writer {
+        Some(w) if w.profile.is_empty() => format!("{} (no profile)", library_name(&w.library)),
+        Some(w) => format!("{} (profile {})", library_name(&w.library), w.profile),
+        None => "unknown (no readable MCAP header)".to_string(),
     };
     println!("file:        {}", info.path.display());
+    println!("writer:      {writer}");
     println!("status:      {status}");
     if let Some(chunks) = info.chunks {
         println!("chunks:      {chunks}");

@@ -14,12 +14,12 @@
 //! stroke, with 0 at the cart's start. A positive pulley rate moves the cart toward +x.
 //! Units: m, s, rad.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::profile::BeltSpec;
 
 /// The requested motion of one out-and-back run.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Trapezoid {
     pub cruise_speed_m_s: f64,
     /// Used for both the acceleration and the deceleration.
@@ -114,6 +114,28 @@ impl Serialize for MotionPlan {
     }
 }
 
+impl Trapezoid {
+    /// Time to reach the cruise speed, `v / a`, s.
+    fn ramp_s(&self) -> f64 {
+        self.cruise_speed_m_s / self.acceleration_m_s2
+    }
+
+    /// Time at the cruise speed in one leg (≥ 0), s.
+    fn cruise_s(&self) -> f64 {
+        let v = self.cruise_speed_m_s;
+        ((self.stroke_m - v * v / self.acceleration_m_s2) / v).max(0.0)
+    }
+
+    /// The whole run of this motion, from 0 to standing again after `end_s`, s: what a
+    /// reader of a recording bounds the run's clock by (the loop ends there).
+    pub fn run_s(&self) -> f64 {
+        let leg_s = 2.0 * self.ramp_s() + self.cruise_s();
+        // In the order MotionPlan always summed it (start, then the motion, then standing):
+        // the same bits, so the schedule's duration does not move.
+        self.start_s + (2.0 * leg_s + self.dwell_s) + self.end_s
+    }
+}
+
 impl MotionPlan {
     /// Validates the trapezoid on `belt` within the rail's soft limits `rail_limits_m`. A
     /// stroke too short to reach the cruise speed is an error rather than a silent
@@ -182,8 +204,8 @@ impl MotionPlan {
         Ok(MotionPlan {
             trapezoid,
             pulley_radius_m: belt.pulley_radius_m(),
-            ramp_s: v / a,
-            cruise_s: ((stroke_m - needed_m) / v).max(0.0),
+            ramp_s: trapezoid.ramp_s(),
+            cruise_s: trapezoid.cruise_s(),
         })
     }
 
@@ -208,7 +230,7 @@ impl MotionPlan {
 
     /// The whole run: back at the start, then standing for `end_s`, s.
     pub fn run_s(&self) -> f64 {
-        self.end_s() + self.trapezoid.end_s
+        self.trapezoid.run_s()
     }
 
     /// One leg at `tau_s ∈ [0, leg_s)` after its start.

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::motion::Trapezoid;
 use super::schedule::{FrameInput, GazeStep, Schedule};
 use crate::controller::{Controller, ControllerConfig, ControllerError, FeatureInCamera, PanTilt};
 use crate::record::messages::{Event, EventKind};
@@ -29,6 +30,17 @@ pub enum ReplayError {
     Config { path: String, reason: String },
     #[error("{path}: no {topic} messages to replay (is this a rail run?)")]
     Empty { path: String, topic: &'static str },
+    #[error(
+        "{path}: {topic} has a message logged at {log_time_ns} ns, after the run's end at \
+         {run_end_ns} ns (the recorded motion's run plus one step): its log times are not the \
+         run's clock"
+    )]
+    BeyondRun {
+        path: String,
+        topic: &'static str,
+        log_time_ns: u64,
+        run_end_ns: u64,
+    },
     #[error("{path}: the recorded controller cannot be rebuilt: {source}")]
     Controller {
         path: String,
@@ -45,6 +57,7 @@ impl ReplayError {
             // A controller the recorded configuration cannot rebuild is the file's fault.
             ReplayError::Config { .. }
             | ReplayError::Empty { .. }
+            | ReplayError::BeyondRun { .. }
             | ReplayError::Controller { .. } => true,
         }
     }
@@ -58,6 +71,7 @@ struct RecordedConfig {
     controller: ControllerConfig,
     recording: RecordedRecording,
     rig: RecordedRig,
+    motion: Trapezoid,
 }
 
 #[derive(Deserialize)]
@@ -97,9 +111,13 @@ impl ReplayReport {
     }
 }
 
-/// Replays `recording` (module doc).
-pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
-    let path = recording.path().display().to_string();
+/// The recorded configuration and the loop's schedule over the recorded motion's run, with
+/// the values the schedule is built from checked (the controller checks its own).
+fn recorded_config(
+    recording: &Recording,
+    path: &str,
+) -> Result<(RecordedConfig, Schedule), ReplayError> {
+    let path = path.to_string();
     let text = recording
         .metadata()
         .get(crate::record::header::CONFIG_METADATA)
@@ -113,7 +131,7 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         path: path.clone(),
         reason: e.to_string(),
     })?;
-    // The rates set the schedule's periods; the controller checks its own parameters.
+    // The rates set the schedule's periods.
     for (field, rate_hz) in [
         ("rig.stereo.rate_hz", config.rig.stereo.rate_hz),
         ("recording.state_rate_hz", config.recording.state_rate_hz),
@@ -125,6 +143,26 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
             });
         }
     }
+    let run_s = config.motion.run_s();
+    if !(0.0..1e7).contains(&run_s) {
+        return Err(ReplayError::Config {
+            path,
+            reason: format!("motion: a run of {run_s} s: must be finite, below 1e7 s"),
+        });
+    }
+    let schedule = Schedule::new(
+        config.controller.step_s,
+        config.rig.stereo.rate_hz,
+        config.recording.state_rate_hz,
+        run_s,
+    );
+    Ok((config, schedule))
+}
+
+/// Replays `recording` (module doc).
+pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
+    let path = recording.path().display().to_string();
+    let (config, schedule) = recorded_config(recording, &path)?;
     let frames: BTreeMap<u64, Vec<FeatureInCamera>> = recording
         .read_topic(topics::GAZE_FEATURES, 0..u64::MAX)?
         .into_iter()
@@ -153,12 +191,31 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     let events = recording.read_topic(topics::EVENTS, 0..u64::MAX)?;
     let held = held_intervals(events.iter().map(|e| &e.message));
 
-    let schedule = Schedule::new(
-        config.controller.step_s,
-        config.rig.stereo.rate_hz,
-        config.recording.state_rate_hz,
-        0.0,
-    );
+    // The replay steps the run's clock to the last recorded state: a log time past the
+    // run's end (a corrupt or edited file) would have it step for centuries.
+    let run_end_ns = schedule.duration_ns.saturating_add(schedule.step_ns);
+    let latest = [
+        (
+            topics::GAZE_FEATURES.name,
+            frames.keys().next_back().copied(),
+        ),
+        (
+            topics::GAZE_STATE.name,
+            states.iter().map(|s| s.log_time_ns).max(),
+        ),
+    ];
+    for (topic, latest) in latest {
+        if let Some(log_time_ns) = latest
+            && log_time_ns > run_end_ns
+        {
+            return Err(ReplayError::BeyondRun {
+                path,
+                topic,
+                log_time_ns,
+                run_end_ns,
+            });
+        }
+    }
     let controller = Controller::new(config.controller, config.pan_tilt, config.inertia_kg_m2)
         .map_err(|source| ReplayError::Controller {
             path: path.clone(),

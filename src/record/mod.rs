@@ -30,7 +30,7 @@ pub mod writer;
 
 use std::path::PathBuf;
 
-pub use reader::{ChannelInfo, Recording, RecordingInfo, TopicBatch, recover};
+pub use reader::{ChannelInfo, Recording, RecordingInfo, TopicBatch, WriterInfo, recover};
 pub use writer::{
     Channel, ChunkCompression, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions,
     RecorderReport, WriterThread,

@@ -101,6 +101,51 @@ pub struct Recording {
     chunk_count: Option<u64>,
     warning: Option<String>,
     last_read: ReadStats,
+    /// The MCAP header's `library` and `profile`; `None` if the file does not start with a
+    /// readable header record.
+    writer: Option<WriterInfo>,
+}
+
+/// Which writer made a file, from its MCAP header (`library`: e.g. `gaze 0.1.0`, `rosbag2`,
+/// `mcap go v1.2.0`; `profile`: `ros1`, `ros2`, or empty).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct WriterInfo {
+    pub library: String,
+    pub profile: String,
+}
+
+impl WriterInfo {
+    /// gaze's own recorder made the file (its library is `gaze <version>`): only then does
+    /// the file carry gaze's closing record, and only then can its absence mean anything.
+    pub fn is_gaze(&self) -> bool {
+        self.library == "gaze" || self.library.starts_with("gaze ")
+    }
+}
+
+/// The header record right after the magic, read without trusting its length beyond 1 MiB
+/// (a header holds two short strings).
+fn read_writer(file: &mut File) -> std::io::Result<Option<WriterInfo>> {
+    const OP_HEADER: u8 = 0x01;
+    let mut prefix = [0u8; 9];
+    file.seek(SeekFrom::Start(MAGIC.len() as u64))?;
+    if read_up_to(file, &mut prefix)? < prefix.len() || prefix[0] != OP_HEADER {
+        return Ok(None);
+    }
+    let length = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+    if length > 1 << 20 {
+        return Ok(None);
+    }
+    let mut data = vec![0u8; length as usize];
+    if read_up_to(file, &mut data)? < data.len() {
+        return Ok(None);
+    }
+    Ok(match mcap::parse_record(OP_HEADER, &data) {
+        Ok(Record::Header(h)) => Some(WriterInfo {
+            library: h.library,
+            profile: h.profile,
+        }),
+        _ => None,
+    })
 }
 
 /// What the last [`Recording::for_each`] had to load from disk.
@@ -241,7 +286,9 @@ impl Recording {
             chunk_count: None,
             warning: None,
             last_read: ReadStats::default(),
+            writer: None,
         };
+        recording.writer = read_writer(&mut recording.file).map_err(io)?;
         let fits = summary_fits(&mut recording.file, size).map_err(io)?;
         let why_scan = match fits.map(|()| read_summary(&mut recording.file, size)) {
             Ok(Ok(Some(summary))) if summary.stats.is_some() => {
@@ -272,13 +319,14 @@ impl Recording {
             path.display(),
             recording.channels.len(),
         ));
-        if recording.channels.is_empty() && recovered == 0 {
-            if let Some(reason) = scan.stopped {
-                return Err(RecordError::NothingRecovered {
-                    path: path.to_path_buf(),
-                    reason,
-                });
-            }
+        if recording.channels.is_empty()
+            && recovered == 0
+            && let Some(reason) = scan.stopped
+        {
+            return Err(RecordError::NothingRecovered {
+                path: path.to_path_buf(),
+                reason,
+            });
         }
         Ok(recording)
     }
@@ -357,7 +405,9 @@ impl Recording {
     }
 
     /// Calls `f` for every message on `topics` (all topics if empty) with a log time in
-    /// `range`, in log-time order when indexed and file order when scanned.
+    /// `range`, in log-time order when indexed and file order when scanned. A range that
+    /// ends at `u64::MAX` reads to the end of time, `u64::MAX` included: every log time is
+    /// some message's, and `0..u64::MAX` ("all") would otherwise hide one at the largest.
     pub fn for_each(
         &mut self,
         topics: &[&str],
@@ -372,9 +422,10 @@ impl Recording {
             .collect();
         match &self.index {
             Index::Summary(summary) => {
-                let mut options = IndexedReaderOptions::new()
-                    .starting_at(range.start)
-                    .ending_before(range.end);
+                let mut options = IndexedReaderOptions::new().starting_at(range.start);
+                if range.end != u64::MAX {
+                    options = options.ending_before(range.end);
+                }
                 if !topics.is_empty() {
                     options = options.include_topics(topics.iter().map(|t| t.to_string()));
                 }
@@ -512,6 +563,11 @@ impl Recording {
         self.metadata.contains_key(SUMMARY_METADATA)
     }
 
+    /// The writer named by the file's header.
+    pub fn writer(&self) -> Option<&WriterInfo> {
+        self.writer.as_ref()
+    }
+
     /// Everything `gaze info` shows.
     pub fn info(&mut self) -> Result<RecordingInfo, RecordError> {
         let (start, end) = self.time_range_ns.unwrap_or((0, 0));
@@ -533,10 +589,12 @@ impl Recording {
                 }
             })
             .collect();
+        let by_gaze = self.writer.as_ref().is_some_and(WriterInfo::is_gaze);
         Ok(RecordingInfo {
             path: self.path.clone(),
+            writer: self.writer.clone(),
             indexed: self.indexed(),
-            complete: self.complete(),
+            complete: by_gaze.then(|| self.complete()),
             warning: self.warning.clone(),
             messages: self.counts.values().sum(),
             chunks: self.chunk_count,
@@ -735,7 +793,7 @@ impl Recording {
                         Some((a, b)) => (a.min(t), b.max(t)),
                     });
                     if (wanted.is_empty() || wanted.contains(&header.channel_id))
-                        && range.contains(&t)
+                        && (range.contains(&t) || range.end == u64::MAX && t == u64::MAX)
                     {
                         f(RawMessage {
                             channel,
@@ -1054,8 +1112,11 @@ pub struct RecordingInfo {
     pub path: PathBuf,
     /// The file has its own summary (index).
     pub indexed: bool,
-    /// The recorder closed the file (its closing metadata record is there).
-    pub complete: bool,
+    /// The MCAP header's writer (library and profile), if the header could be read.
+    pub writer: Option<WriterInfo>,
+    /// For a file gaze's recorder wrote: whether it closed the file (its closing metadata
+    /// record is there). `None` for a file another writer made, which has no such record.
+    pub complete: Option<bool>,
     pub warning: Option<String>,
     pub messages: u64,
     pub chunks: Option<u64>,
