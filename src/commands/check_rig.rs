@@ -172,6 +172,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             return Err(UsageError(format!("{flag} {value}: must be positive")).into());
         }
     }
+    super::check_port(&args.port)?;
     // The IMU connects before anything moves: an unreachable master is bad input.
     let mut imu = if args.ros {
         Some(live_imu(&args, &profile)?)

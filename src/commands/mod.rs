@@ -178,6 +178,21 @@ pub(crate) fn stop_on_signals(
 /// sent even while the loop waits for a reply) and an exit at once ([`stop_on_signals`]).
 /// Warns when the port's USB-serial adapter holds replies back (`latency_timer` > 1 ms).
 /// A profile that does not match the bus is bad input (exit 2).
+/// A `--port` must name a character device (a serial port, or the pseudo-terminal
+/// `gaze emulate --port-link` links to): a missing path or a directory is bad input, said
+/// before anything connects or moves.
+pub(crate) fn check_port(port: &std::path::Path) -> anyhow::Result<()> {
+    use std::os::unix::fs::FileTypeExt as _;
+    let reason = match std::fs::metadata(port) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => "no such file".to_string(),
+        Err(e) => e.to_string(),
+        Ok(m) if m.file_type().is_char_device() => return Ok(()),
+        Ok(m) if m.is_dir() => "a directory, not a serial port".to_string(),
+        Ok(_) => "not a character device (a serial port)".to_string(),
+    };
+    Err(UsageError(format!("--port {}: {reason}", port.display())).into())
+}
+
 pub(crate) fn start_servos(
     bus: &crate::profile::ServoBus,
     port: &std::path::Path,

@@ -374,6 +374,9 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             return Err(UsageError(message).into());
         }
     }
+    if let Some(port) = &args.port {
+        super::check_port(port)?;
+    }
     let first_seed = args.seed.unwrap_or(base.seed);
     let info = run_info(if args.port.is_some() {
         crate::experiment::recording::HARDWARE_BACKEND
@@ -649,11 +652,10 @@ fn record_rail_run(
             &mut progress,
         ),
     }
-    .map_err(|e| {
+    .inspect_err(|_| {
         if let Some(bar) = &bar {
             bar.finish_and_clear();
         }
-        e
     })
     .with_context(|| {
         format!(

@@ -265,6 +265,13 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
                 "must be [lower, upper] around zero",
             ));
         }
+        if !crate::rig::servo::inside_one_turn(lo, hi) {
+            return Err(c.invalid(
+                &field("limits_rad"),
+                format!("[{lo}, {hi}]"),
+                "must lie inside one encoder turn, [-π, π) rad (single-turn servos)",
+            ));
+        }
         let offset = if i == 0 {
             lengths[0]
         } else {

@@ -39,6 +39,13 @@ pub fn ticks_from_rad(angle_rad: f64) -> i64 {
     CENTRE_TICK + (angle_rad / RAD_PER_TICK).round() as i64
 }
 
+/// Whether joint limits `[min_rad, max_rad]` are ordered and every angle in them has its own
+/// tick in 0 … 4095: a single-turn servo cannot be told a goal outside one turn. The profile
+/// reader checks this too, so that a profile the servo model would refuse is bad input.
+pub fn inside_one_turn(min_rad: f64, max_rad: f64) -> bool {
+    min_rad < max_rad && min_rad >= -PI && ticks_from_rad(max_rad) < TICKS_PER_REV
+}
+
 /// The joint angle of an encoder reading.
 pub fn rad_from_ticks(ticks: i64) -> f64 {
     (ticks - CENTRE_TICK) as f64 * RAD_PER_TICK
@@ -344,7 +351,7 @@ impl PositionServo {
             });
         }
         // Single-turn: every angle in the limits must have its own tick in 0 … 4095.
-        if !(min_rad < max_rad && min_rad >= -PI && ticks_from_rad(max_rad) < TICKS_PER_REV) {
+        if !inside_one_turn(min_rad, max_rad) {
             return Err(ServoError::JointLimits {
                 servo: c.name.clone(),
                 min_rad,
