@@ -26,6 +26,12 @@ pub struct PathHistory {
     kept: u64,
 }
 
+impl Default for PathHistory {
+    fn default() -> PathHistory {
+        PathHistory::new()
+    }
+}
+
 impl PathHistory {
     pub fn new() -> PathHistory {
         PathHistory {

@@ -293,8 +293,8 @@ impl RunSink for RailRecorder {
         self.recorder.log(&channel, t, &status)?;
         let poses = [f.vo_world_from_cam0, f.world_from_cam0];
         let kinds = if self.truth { 2 } else { 1 };
-        for k in 0..kinds {
-            if let Some(path) = self.paths[k].frame(t, f.index, &poses[k]) {
+        for (k, pose) in poses.iter().enumerate().take(kinds) {
+            if let Some(path) = self.paths[k].frame(t, f.index, pose) {
                 let channel = self.channels.paths[k];
                 self.recorder.log(&channel, t, &path)?;
             }

@@ -128,7 +128,7 @@ pub fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
         let inner = &body[at..at + take];
         match *field {
             StringMap => string_map_fits(&inner[4..]).map_err(|e| fail(&e))?,
-            FixedEntries(size) if (inner.len() - 4) % size != 0 => {
+            FixedEntries(size) if !(inner.len() - 4).is_multiple_of(size) => {
                 return Err(fail(&format!(
                     "holds {} bytes, not whole entries of {size}",
                     inner.len() - 4

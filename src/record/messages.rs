@@ -84,6 +84,9 @@ pub fn json_schema<T: JsonSchema>() -> String {
 /// out of a message when absent, never `null`: `skip_serializing_if`, and out of
 /// `required`), and a `oneOf` of string constants (or of enums of them) becomes
 /// `"type": "string"` with `enum`, the variants' docs joined into the description. Everything else is kept as it is.
+/// A string constant of an enum's schema and its variant's doc, if any.
+type ConstWithDoc = (serde_json::Value, Option<serde_json::Value>);
+
 fn foxglove_subset(schema: &mut serde_json::Value) {
     use serde_json::Value;
     let Value::Object(map) = schema else {
@@ -98,7 +101,7 @@ fn foxglove_subset(schema: &mut serde_json::Value) {
     if let Some(Value::Array(variants)) = map.get("oneOf") {
         // Each alternative is one string constant (a variant with docs) or an `enum` of
         // them (schemars groups the variants without docs).
-        let consts: Option<Vec<Vec<(Value, Option<Value>)>>> = variants
+        let consts: Option<Vec<Vec<ConstWithDoc>>> = variants
             .iter()
             .map(|v| {
                 if v.get("type").is_some_and(|t| t != "string") {
