@@ -272,11 +272,31 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
+/// One resample of `n` values: `n` indices into them, drawn with replacement.
+fn draw(n: usize, rng: &mut ChaCha8Rng) -> impl Iterator<Item = usize> + '_ {
+    (0..n).map(move |_| rng.random_range(0..n))
+}
+
 fn resampled_mean(v: &[f64], rng: &mut ChaCha8Rng) -> f64 {
-    (0..v.len())
-        .map(|_| v[rng.random_range(0..v.len())])
-        .sum::<f64>()
-        / v.len() as f64
+    draw(v.len(), rng).map(|i| v[i]).sum::<f64>() / v.len() as f64
+}
+
+/// The resamples the bootstrap draws with `options`: for each of `options.samples`
+/// resamples, one list of indices per entry of `lengths` (that side's number of values),
+/// drawn in that order. [`mean_ci95`] and the paired comparison draw one side, `[pairs]`
+/// (the pairs in the baseline's order); the unpaired comparison draws `[active, baseline]`.
+/// The bootstrap draws through the same code, so a test can recompute its interval from
+/// the very same resamples with an implementation of its own (`tests/bootstrap.rs`).
+pub fn resample_indices(lengths: &[usize], options: BootstrapOptions) -> Vec<Vec<Vec<usize>>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    (0..options.samples)
+        .map(|_| {
+            lengths
+                .iter()
+                .map(|&n| draw(n, &mut rng).collect())
+                .collect()
+        })
+        .collect()
 }
 
 /// 95 % percentile-bootstrap interval of the mean of `values` (one side's spread, as the
