@@ -66,19 +66,21 @@ fn trajectories(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
 }
 
 /// A command run as evo needs: evo writes its settings under `$HOME` on first use, and
-/// matplotlib must not look for a display.
+/// matplotlib must not look for a display. It runs in that scratch `$HOME` too.
 fn evo_command(program: PathBuf, home: &Path) -> Command {
     let mut cmd = Command::new(program);
-    cmd.env("HOME", home).env("MPLBACKEND", "Agg");
+    cmd.env("HOME", home)
+        .env("MPLBACKEND", "Agg")
+        .current_dir(home);
     cmd
 }
 
 fn evo(args: &[&str], home: &Path) -> serde_json::Value {
-    let o = evo_command(python(), home)
-        .arg(root().join("tests/evo_check.py"))
-        .args(args)
-        .output()
-        .unwrap();
+    let o = common::output(
+        evo_command(python(), home)
+            .arg(root().join("tests/evo_check.py"))
+            .args(args),
+    );
     assert!(o.status.success(), "evo: {}", stderr(&o));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -161,18 +163,18 @@ fn statistics_agree_with_evo_to_1e_6() {
 fn evo_cli(program: &str, args: &[&str], dir: &Path, name: &str) -> serde_json::Value {
     let python = python();
     let zip = dir.join(format!("{name}.zip"));
-    let o = evo_command(python.with_file_name(program), dir)
-        .args(args)
-        .arg("--save_results")
-        .arg(&zip)
-        .output()
-        .unwrap();
+    let o = common::output(
+        evo_command(python.with_file_name(program), dir)
+            .args(args)
+            .arg("--save_results")
+            .arg(&zip),
+    );
     assert!(o.status.success(), "{program}: {}", stderr(&o));
-    let o = Command::new(&python)
-        .args(["-c", "import json, sys, zipfile; print(zipfile.ZipFile(sys.argv[1]).read('stats.json').decode())"])
-        .arg(&zip)
-        .output()
-        .unwrap();
+    let o = common::output(
+        Command::new(&python)
+            .args(["-c", "import json, sys, zipfile; print(zipfile.ZipFile(sys.argv[1]).read('stats.json').decode())"])
+            .arg(&zip),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -278,4 +280,139 @@ fn bad_trajectories_are_refused_with_a_hint() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("/no/such.tum"), "{}", stderr(&o));
+}
+
+/// `lines` of a TUM file without its comment lines, each `(stamp text, rest)`.
+fn tum_rows(path: &Path) -> Vec<(String, String)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let (t, rest) = l.split_once(' ').unwrap();
+            (t.to_string(), rest.to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn repeated_stamps_are_read_as_evo_reads_them() {
+    // Real recorders repeat stamps (evo's own test data: the EuRoC VIO estimate V102.txt 4
+    // times, the TUM fr2_desk ground truth 3 times). Here: the reference writes a few poses
+    // twice with the same stamp (the second a millimetre away), the estimate gives a few
+    // poses the stamp of the one before; and the reference once more as EuRoC CSV. evo_ape
+    // and evo_rpe, the programs, must give our numbers to 1e-6.
+    let dir = tempfile::tempdir().unwrap();
+    let (r, e) = trajectories(dir.path());
+    let mut reference = Vec::new();
+    for (i, (t, rest)) in tum_rows(&r).into_iter().enumerate() {
+        reference.push(format!("{t} {rest}"));
+        if i % 97 == 5 {
+            let v: Vec<f64> = rest.split(' ').map(|x| x.parse().unwrap()).collect();
+            let moved: Vec<String> = v
+                .iter()
+                .enumerate()
+                .map(|(k, x)| if k == 0 { x + 0.001 } else { *x }.to_string())
+                .collect();
+            reference.push(format!("{t} {}", moved.join(" ")));
+        }
+    }
+    let estimate_rows = tum_rows(&e);
+    let mut estimate = Vec::new();
+    for (i, (t, rest)) in estimate_rows.iter().enumerate() {
+        let stamp = if i % 53 == 7 {
+            &estimate_rows[i - 1].0
+        } else {
+            t
+        };
+        estimate.push(format!("{stamp} {rest}"));
+    }
+    let r_rep = dir.path().join("ref-repeated.tum");
+    let e_rep = dir.path().join("est-repeated.tum");
+    std::fs::write(&r_rep, reference.join("\n") + "\n").unwrap();
+    std::fs::write(&e_rep, estimate.join("\n") + "\n").unwrap();
+    // The reference as EuRoC ground truth: integer nanoseconds, w first.
+    let csv: Vec<String> = reference
+        .iter()
+        .map(|row| {
+            let v: Vec<f64> = row.split(' ').map(|x| x.parse().unwrap()).collect();
+            format!(
+                "{},{},{},{},{},{},{},{}",
+                (v[0] * 1e9).round() as u64,
+                v[1],
+                v[2],
+                v[3],
+                v[7],
+                v[4],
+                v[5],
+                v[6]
+            )
+        })
+        .collect();
+    let r_csv = dir.path().join("ref-repeated.csv");
+    std::fs::write(
+        &r_csv,
+        format!("#timestamp,x,y,z,qw,qx,qy,qz\n{}\n", csv.join("\n")),
+    )
+    .unwrap();
+    let (r_rep, e_rep, r_csv) = (
+        r_rep.to_str().unwrap(),
+        e_rep.to_str().unwrap(),
+        r_csv.to_str().unwrap(),
+    );
+    for (program, format, reference, flags, align, metric) in [
+        ("evo_ape", "tum", r_rep, &[][..], "none", "ape"),
+        ("evo_ape", "tum", r_rep, &["-a"][..], "se3", "ape"),
+        ("evo_ape", "tum", r_rep, &["-as"][..], "sim3", "ape"),
+        ("evo_ape", "euroc", r_csv, &["-a"][..], "se3", "ape"),
+        (
+            "evo_rpe",
+            "tum",
+            r_rep,
+            &["-a", "--delta", "1", "--delta_unit", "f"][..],
+            "se3",
+            "rpe",
+        ),
+    ] {
+        let mut args = vec![format, reference, e_rep];
+        args.extend_from_slice(flags);
+        let name = format!("{program}-{format}-{align}");
+        let theirs = evo_cli(program, &args, dir.path(), &name);
+        let o = gaze(&[
+            "analyze",
+            "--reference",
+            reference,
+            "--estimate",
+            e_rep,
+            "--align",
+            align,
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        // One warning per file that repeats stamps, naming it and the first repeat's line.
+        let warnings: Vec<&str> = std::str::from_utf8(&o.stderr)
+            .unwrap()
+            .lines()
+            .filter(|l| l.starts_with("gaze: warning:"))
+            .collect();
+        assert_eq!(warnings.len(), 2, "{warnings:?}");
+        let line = if format == "euroc" { 8 } else { 7 };
+        assert!(
+            warnings[0].contains(&format!("{reference}: line {line}: stamp"))
+                && warnings[1].contains(&format!("{e_rep}: line 8: stamp")),
+            "{warnings:?}"
+        );
+        let ours: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        for stat in ["rmse", "mean", "median", "std", "min", "max", "sse"] {
+            let (a, b) = (
+                ours[metric][stat].as_f64().unwrap(),
+                theirs[stat].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() <= 1e-6, "{name} {stat}: ours {a}, evo {b}");
+        }
+        eprintln!(
+            "{name}: rmse ours {} evo {}",
+            ours[metric]["rmse"], theirs["rmse"]
+        );
+    }
 }

@@ -64,14 +64,9 @@ fn degenerate_trajectories_are_bad_input_named_by_file_and_line() {
             vec!["one.tum against", "ref.tum", "empty list of pose pairs"],
         ),
         (
-            "equal.tum",
-            vec!["0 0 0 0 0 0 0 1", "0 1 0 0 0 0 0 1"],
-            vec!["equal.tum:2", "stamp 0 is not after the previous one"],
-        ),
-        (
             "falling.tum",
             vec!["2 0 0 0 0 0 0 1", "1 1 0 0 0 0 0 1"],
-            vec!["falling.tum:2", "stamp 1 is not after the previous one (2)"],
+            vec!["falling.tum:2", "stamp 1 is before the previous one (2)"],
         ),
         (
             "zero-q.tum",
@@ -105,7 +100,32 @@ fn degenerate_trajectories_are_bad_input_named_by_file_and_line() {
         "--estimate",
         csv.to_str().unwrap(),
     ]);
-    refused(&o, &["falling.csv:3", "stamps must increase"]);
+    refused(&o, &["falling.csv:3", "stamps must not go back"]);
+    // A stamp repeated is what real recorders write, and evo reads it: a warning naming
+    // the file and the line, once, and the numbers.
+    let equal = tum(
+        d,
+        "equal.tum",
+        &[
+            "0 0 0 0 0 0 0 1",
+            "0 1 0 0 0 0 0 1",
+            "1 1 0 0 0 0 0 1",
+            "1 2 0 0 0 0 0 1",
+        ],
+    );
+    let o = gaze(&["analyze", "--reference", &reference, "--estimate", &equal]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let warnings: Vec<String> = stderr(&o)
+        .lines()
+        .filter(|l| l.contains("warning"))
+        .map(str::to_string)
+        .collect();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].contains("equal.tum: line 2: stamp 0 repeats the one before it (2 poses"),
+        "{warnings:?}"
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("APE m: rmse"));
 
     for (flag, value) in [
         ("--t-max-diff", "-inf"),
@@ -438,4 +458,163 @@ fn devices_huge_bodies_and_device_outputs_are_refused_at_once() {
     let o = gaze(&["run", "--replay", nothing.to_str().unwrap()]);
     let text = refused(&o, &["nothing.mcap"]);
     assert_eq!(text.matches("nothing.mcap").count(), 1, "{text}");
+}
+
+/// Runs `gaze ARGS` in a scratch directory; kills it and fails the test if it has not
+/// ended after `deadline`.
+fn gaze_within(args: &[&str], deadline: std::time::Duration) -> Output {
+    use std::process::{Command, Stdio};
+    let scratch = tempfile::tempdir().unwrap();
+    let mut child = Command::new(common::binary())
+        .args(args)
+        .current_dir(scratch.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > deadline {
+            child.kill().unwrap();
+            let o = child.wait_with_output().unwrap();
+            panic!(
+                "gaze {args:?} still running after {deadline:?}:\n{}",
+                stderr(&o)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn log_times_beyond_the_run_are_refused_by_every_reader_of_the_run_clock() {
+    // A real recording with one /gaze/state log time changed by the independent MCAP
+    // library: to 0, to 2^63 and 2^64 − 1 (beyond any run), and backwards (before the
+    // message preceding it). Replay stepped the run's clock up to the last state's log
+    // time: at 2^63 it spun for centuries. Every reader must end within seconds; a log
+    // time after the run is exit 2 naming the topic and the time.
+    let dir = tempfile::tempdir().unwrap();
+    let recording = common::short_rail_recording(dir.path());
+    let five_s = std::time::Duration::from_secs(5);
+    for value in [
+        "0",
+        "9223372036854775808",
+        "18446744073709551615",
+        "backwards",
+    ] {
+        let mutated = dir.path().join(format!("mutated-{value}.mcap"));
+        let o = std::process::Command::new(common::python())
+            .arg(root().join("tests/mutate_log_time.py"))
+            .arg(&recording)
+            .arg(&mutated)
+            .args(["/gaze/state", "40", value])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let log_time = String::from_utf8_lossy(&o.stdout).trim().to_string();
+        let beyond = value.len() > 10;
+        let analysis = dir.path().join(format!("analysis-{value}"));
+        let tum = dir.path().join(format!("tum-{value}"));
+        let m = mutated.to_str().unwrap();
+        for args in [
+            vec!["run", "--replay", m],
+            vec![
+                "analyze",
+                m,
+                "--out",
+                analysis.to_str().unwrap(),
+                "--no-plots",
+            ],
+            vec!["export", m, "--tum", tum.to_str().unwrap()],
+        ] {
+            let o = gaze_within(&args, five_s);
+            let text = stderr(&o);
+            eprintln!(
+                "{value} {args:?}: exit {:?}: {}",
+                o.status.code(),
+                text.trim()
+            );
+            assert!(!text.contains("panicked"), "{args:?}: {text}");
+            if beyond {
+                refused(&o, &["/gaze/state", &log_time]);
+            } else {
+                // Inside the run's span: the replay finds the state it cannot match
+                // (exit 1 says so), the analysis and the export read it.
+                assert!(matches!(o.status.code(), Some(0..=1)), "{args:?}: {text}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_limit_a_later_stage_enforces_is_checked_when_the_profile_is_read() {
+    // Joint limits outside one encoder turn passed the profile check and failed at the
+    // servo model with exit 1 ("cannot build the simulated rig: … inside one encoder turn").
+    let dir = tempfile::tempdir().unwrap();
+    let rail = std::fs::read_to_string(root().join("experiments/rail.toml")).unwrap();
+    let profile = std::fs::read_to_string(root().join("profiles/vi-sensor-rail.toml")).unwrap();
+    for (limits, shown) in [
+        ("[-1.2, 100000000]", "[-1.2, 100000000]"),
+        ("[-3.2, 1.2]", "[-3.2, 1.2]"),
+        ("[-1.2, 3.1414]", "[-1.2, 3.1414]"),
+    ] {
+        assert!(profile.contains("limits_rad = [-1.2, 1.2]"));
+        let edited = dir.path().join("turn.toml");
+        std::fs::write(
+            &edited,
+            profile.replace(
+                "limits_rad = [-1.2, 1.2]",
+                &format!("limits_rad = {limits}"),
+            ),
+        )
+        .unwrap();
+        let exp = dir.path().join("exp.toml");
+        std::fs::write(
+            &exp,
+            rail.replace("../profiles/vi-sensor-rail.toml", edited.to_str().unwrap()),
+        )
+        .unwrap();
+        let out = dir.path().join("never.mcap");
+        let o = gaze(&["run", exp.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        refused(
+            &o,
+            &[
+                "turn.toml: joints[1].limits_rad",
+                shown,
+                "inside one encoder turn",
+            ],
+        );
+        assert!(!out.exists(), "refused before a recording exists");
+    }
+}
+
+#[test]
+fn a_port_that_is_not_a_character_device_is_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let profile = root().join("profiles/rail-hardware.toml");
+    let missing = dir.path().join("ttyNONE");
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    for (port, why) in [
+        (missing.as_path(), "no such file"),
+        (dir.path(), "a directory, not a serial port"),
+        (file.as_path(), "not a character device"),
+    ] {
+        let port = port.to_str().unwrap();
+        let out = dir.path().join("never.mcap");
+        let o = gaze(&[
+            "run",
+            exp.to_str().unwrap(),
+            "--port",
+            port,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        refused(&o, &[&format!("--port {port}: {why}")]);
+        assert!(!out.exists(), "refused before a recording exists");
+        let o = gaze(&["check-rig", profile.to_str().unwrap(), "--port", port]);
+        refused(&o, &[&format!("--port {port}: {why}")]);
+    }
 }

@@ -146,16 +146,15 @@ fn recordings_are_never_overwritten_without_force() {
     assert!(forced.status.success(), "{}", stderr(&forced));
     // Without --out, runs go to runs/ with the start time in the name.
     let cwd = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args([
+    let o = gaze_in(
+        cwd.path(),
+        &[
             "run",
             &seed("single-feature-discrete.toml"),
             "--gaze",
             "off",
-        ])
-        .current_dir(cwd.path())
-        .output()
-        .unwrap();
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let names: Vec<String> = std::fs::read_dir(cwd.path().join("runs"))
         .unwrap()
@@ -365,12 +364,14 @@ fn a_closed_stdout_ends_a_reading_command_quietly() {
         (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1]))
     };
     drop(read_end);
-    let o = Command::new(common::binary())
-        .args(["info", path.to_str().unwrap()])
+    let mut cmd = Command::new(common::binary());
+    cmd.args(["info", path.to_str().unwrap()])
+        .current_dir(dir.path())
+        .stdin(Stdio::null())
         .stdout(Stdio::from(write_end))
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
+        .stderr(Stdio::piped());
+    let what = common::command_line(&cmd);
+    let o = common::finish_within(common::spawn(&mut cmd), &what, common::DEADLINE);
     assert_eq!(
         o.status.signal(),
         Some(libc::SIGPIPE),
@@ -379,4 +380,44 @@ fn a_closed_stdout_ends_a_reading_command_quietly() {
         stderr(&o)
     );
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+}
+
+/// The README's promise for a build without the `ros` feature (`cargo test
+/// --no-default-features`, which the test command runs): it refuses `--ros` with exit 2 and
+/// says why, before anything connects or moves. `/dev/null` is a character device, so the
+/// port check lets the run get as far as live perception.
+#[cfg(not(feature = "ros"))]
+#[test]
+fn a_build_without_the_ros_bridge_refuses_ros_with_exit_2() {
+    let exp = root().join("experiments/rail-hardware-short.toml");
+    let profile = root().join("profiles/rail-hardware.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.mcap");
+    for args in [
+        vec![
+            "run",
+            exp.to_str().unwrap(),
+            "--port",
+            "/dev/null",
+            "--ros",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        vec![
+            "check-rig",
+            profile.to_str().unwrap(),
+            "--port",
+            "/dev/null",
+            "--ros",
+        ],
+    ] {
+        let o = gaze(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("--ros: this gaze was built without the ROS bridge"),
+            "{}",
+            stderr(&o)
+        );
+        assert!(!out.exists());
+    }
 }

@@ -7,28 +7,31 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
-use common::{Running, python, root, stderr};
+use common::{Lines, READY, Running, python, root, stderr};
 
 #[test]
 fn the_robotis_sdk_pings_reads_and_writes_the_emulator() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("ttyDXL");
     let profile = root().join("profiles/rail-hardware.toml");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(["emulate", "--json", "--realtime", "--profile"])
+    let mut cmd = Command::new(common::binary());
+    cmd.args(["emulate", "--json", "--realtime", "--profile"])
         .arg(&profile)
         .arg("--port-link")
         .arg(&link)
+        .current_dir(dir.path())
+        .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("gaze starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        .stderr(Stdio::piped());
+    let what = common::command_line(&cmd);
+    let mut child = common::spawn(&mut cmd);
+    let mut lines = Lines::new(child.stderr.take().unwrap(), &what);
     let mut running = Running(Some(child));
-    let ready = lines.next().expect("a ready line").unwrap();
+    let ready = lines
+        .next_within(READY)
+        .unwrap_or_else(|| panic!("{what}: its output ended before a ready line"));
     assert!(
         ready.contains(
             "gaze: emulating pan 1 (XM430-W350), tilt 2 (XL430-W250), belt 3 (XM430-W350)"
@@ -42,12 +45,12 @@ fn the_robotis_sdk_pings_reads_and_writes_the_emulator() {
             .is_symlink()
     );
 
-    let o = Command::new(python())
-        .arg(root().join("tests/dxl_sdk_check.py"))
-        .arg(&link)
-        .args(["1000000", "1", "2", "3"])
-        .output()
-        .expect("python runs");
+    let o = common::output(
+        Command::new(python())
+            .arg(root().join("tests/dxl_sdk_check.py"))
+            .arg(&link)
+            .args(["1000000", "1", "2", "3"]),
+    );
     assert!(o.status.success(), "the sdk script failed:\n{}", stderr(&o));
     let sdk: serde_json::Value = serde_json::from_slice(&o.stdout).expect("the script prints JSON");
     assert_eq!(sdk["errors"], serde_json::json!([]), "{sdk:#}");
@@ -85,15 +88,18 @@ fn the_robotis_sdk_pings_reads_and_writes_the_emulator() {
     );
 
     // SIGTERM by PID: the emulator stops cleanly, removes its link, reports the traffic.
-    let mut child = running.0.take().unwrap();
+    let child = running.0.take().unwrap();
     let pid = child.id() as libc::pid_t;
     // SAFETY: signalling our own child by its PID.
     assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
-    let status = child.wait().unwrap();
-    assert!(status.success(), "{status:?}");
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    let report: serde_json::Value = serde_json::from_str(&out).expect("a JSON report");
+    let o = common::finish_within(child, &what, common::EMULATOR_STOP);
+    assert!(
+        o.status.success(),
+        "{}: {:?}",
+        o.status,
+        lines.rest_within(common::EMULATOR_STOP)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).expect("a JSON report");
     assert!(
         std::fs::symlink_metadata(&link).is_err(),
         "the link is removed"

@@ -27,6 +27,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+mod common;
+
 use proptest::prelude::*;
 use proptest::sample::Index;
 use proptest::test_runner::{Config, RngAlgorithm, RngSeed, TestCaseError, TestRunner};
@@ -1245,7 +1247,7 @@ fn trajectory_files_are_an_error_or_a_value() {
                 };
                 let e = parse_tum(&estimate, Path::new("estimate.tum"));
                 if let (Ok(r), Ok(e)) = (&r, &e) {
-                    metrics(r, e, max_diff);
+                    metrics(&r.trajectory, &e.trajectory, max_diff);
                 }
             })?;
             Ok(())
@@ -1267,7 +1269,7 @@ fn trajectory_readers_refuse_a_zero_quaternion() {
         })
     };
     let tum = "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 0\n";
-    if let Ok(t) = parse_tum(tum, Path::new("estimate.tum")) {
+    if let Ok(t) = parse_tum(tum, Path::new("estimate.tum")).map(|r| r.trajectory) {
         assert!(
             finite(&t),
             "estimate.tum line 2: zero quaternion accepted as {:?}",
@@ -1275,7 +1277,7 @@ fn trajectory_readers_refuse_a_zero_quaternion() {
         );
     }
     let csv = "1000000000,0,0,0,1,0,0,0\n2000000000,1,0,0,0,0,0,0\n";
-    if let Ok(t) = parse_euroc_csv(csv, Path::new("truth.csv")) {
+    if let Ok(t) = parse_euroc_csv(csv, Path::new("truth.csv")).map(|r| r.trajectory) {
         assert!(finite(&t), "truth.csv line 2: zero quaternion accepted");
     }
 }
@@ -1461,24 +1463,37 @@ fn the_cli_mutation_campaign_finds_nothing_in_a_short_run() {
     let python = std::env::var("GAZE_PYTHON").unwrap_or_else(|_| "python3".to_string());
     let out = tempfile::tempdir().unwrap();
     let seconds = std::env::var("GAZE_FUZZ_CLI_SECONDS").unwrap_or_else(|_| "35".to_string());
-    let status = std::process::Command::new(python)
-        .arg(repo().join("scripts/fuzz-cli.py"))
-        .args(["--binary", env!("CARGO_BIN_EXE_gaze")])
-        .args(["--seconds", &seconds, "--seed", "17"])
-        .args(["--fail-on", "panic,abort,hang,contract-break"])
-        .arg("--out")
-        .arg(out.path())
-        .status()
-        .expect("python3 runs scripts/fuzz-cli.py");
-    if !status.success() {
+    // The campaign's own length on top of the usual deadline (its set-up runs gaze a few
+    // times, and each case has the script's own timeout).
+    let deadline = common::DEADLINE + Duration::from_secs(seconds.parse().unwrap_or(35));
+    let o = common::try_output_within(
+        std::process::Command::new(python)
+            .arg(repo().join("scripts/fuzz-cli.py"))
+            .arg("--binary")
+            .arg(common::binary())
+            .args(["--seconds", &seconds, "--seed", "17"])
+            .args(["--fail-on", "panic,abort,hang,contract-break"])
+            .arg("--out")
+            .arg(out.path()),
+        deadline,
+    )
+    .expect("python3 runs scripts/fuzz-cli.py");
+    // Shown when the test fails (or with --nocapture).
+    eprintln!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        common::stderr(&o)
+    );
+    if !o.status.success() {
         // Keep the reproducers: the temporary directory would remove them.
         let keep = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fuzz-cli-findings");
         let _ = std::fs::remove_dir_all(&keep);
-        let _ = std::process::Command::new("cp")
-            .arg("-r")
-            .arg(out.path())
-            .arg(&keep)
-            .status();
+        let _ = common::output(
+            std::process::Command::new("cp")
+                .arg("-r")
+                .arg(out.path())
+                .arg(&keep),
+        );
         panic!(
             "the CLI mutation campaign found panics, aborts, hangs or contract breaks \
              (reproducers in {})",

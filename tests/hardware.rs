@@ -5,31 +5,27 @@
 //! write, every dropped reply, ignored instruction and raised hardware error, with times
 //! on the emulator's clock). Both processes are started and stopped by PID.
 //!
-//! Every test here needs real time (a 20 Hz loop, stops within 100 ms), so they take one
-//! lock and run one at a time instead of fighting over the cores. Times that cross the two
-//! processes (a signal sent by the test, the stop the emulator received) are compared on
-//! CLOCK_MONOTONIC, which is one clock for the whole machine on Linux: the emulator's
-//! report gives its time 0 on it (`clock_origin_monotonic_ns`).
+//! Every test here needs real time (a 20 Hz loop, stops within 100 ms), so they take the
+//! cores lock (`common::cores`) and run one at a time instead of fighting over the cores.
+//! Times that cross the two processes (a signal sent by the test, the stop the emulator
+//! received) are compared on CLOCK_MONOTONIC, which is one clock for the whole machine on
+//! Linux: the emulator's report gives its time 0 on it (`clock_origin_monotonic_ns`).
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::MutexGuard;
 
-use common::{Emulator, events, root, stderr};
+use common::{DEADLINE, Emulator, Lines, READY, events, root, stderr};
 use gaze::record::Recording;
 use gaze::record::messages::{EventKind, ServoStatus};
 use gaze::rig::emulator::pty::monotonic_ns;
 use serde_json::Value;
 
 /// Held by every test of this file: one real-time run at a time.
-static REAL_TIME: Mutex<()> = Mutex::new(());
-
 fn real_time() -> MutexGuard<'static, ()> {
-    // A test that failed while holding it poisons it; the next may still run.
-    REAL_TIME.lock().unwrap_or_else(|p| p.into_inner())
+    common::cores()
 }
 
 fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
@@ -307,8 +303,7 @@ struct SlowRun {
     path: std::path::PathBuf,
     running: common::Running,
     pid: libc::pid_t,
-    lines: std::io::Lines<BufReader<std::process::ChildStderr>>,
-    seen: Vec<String>,
+    lines: Lines,
 }
 
 impl SlowRun {
@@ -328,18 +323,20 @@ impl SlowRun {
         std::fs::write(&exp_path, exp).unwrap();
         let emulator = emulate(dir, &["all:slow=400"]);
         let path = dir.join("slow.mcap");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-            .arg("run")
+        let mut cmd = Command::new(common::binary());
+        cmd.arg("run")
             .arg(&exp_path)
             .arg("--port")
             .arg(&emulator.link)
             .arg("--out")
             .arg(&path)
+            .current_dir(dir)
+            .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let lines = BufReader::new(child.stderr.take().unwrap()).lines();
+            .stderr(Stdio::piped());
+        let what = common::command_line(&cmd);
+        let mut child = common::spawn(&mut cmd);
+        let lines = Lines::new(child.stderr.take().unwrap(), &what);
         let pid = child.id() as libc::pid_t;
         let mut run = SlowRun {
             emulator,
@@ -347,24 +344,13 @@ impl SlowRun {
             running: common::Running(Some(child)),
             pid,
             lines,
-            seen: Vec::new(),
         };
         run.wait_for("recording to");
         run
     }
 
     fn wait_for(&mut self, what: &str) {
-        loop {
-            let line = self
-                .lines
-                .next()
-                .unwrap_or_else(|| panic!("no {what:?} line: {:?}", self.seen))
-                .unwrap();
-            self.seen.push(line.clone());
-            if line.contains(what) {
-                return;
-            }
-        }
+        self.lines.until(what, READY);
     }
 
     fn signal(&self, signal: libc::c_int) {
@@ -374,9 +360,11 @@ impl SlowRun {
 
     /// Waits for gaze to end: its exit code, every stderr line, the emulator's report.
     fn finish(mut self) -> (Option<i32>, Vec<String>, Value, std::path::PathBuf) {
-        let status = self.running.0.take().unwrap().wait().unwrap();
-        self.seen.extend(self.lines.map_while(Result::ok));
-        (status.code(), self.seen, stop(self.emulator), self.path)
+        let mut child = self.running.0.take().unwrap();
+        let status = common::wait_within(&mut child, "gaze run (slow servos)", DEADLINE);
+        self.lines.rest_within(DEADLINE);
+        let seen = self.lines.seen().to_vec();
+        (status.code(), seen, stop(self.emulator), self.path)
     }
 }
 
@@ -428,12 +416,31 @@ fn a_second_signal_exits_at_once_after_sending_the_stop() {
     );
     let origin_ns = report["clock_origin_monotonic_ns"].as_u64().unwrap();
     assert_stopped(&report, &[1, 2, 3], second_ns - origin_ns);
+    // The slow stop was not waited for: the recording has no footer. gaze info reads what
+    // it holds and says it is not complete; or, as here on a 2-core machine, where the exit
+    // comes a second or two into a run whose servos answer 400 ms late and the writer has
+    // not yet put one whole record after the header, it refuses the file as truncated with
+    // nothing to recover (exit 2). Either way gaze info runs to its end and says which: a
+    // missing file, a crash or output that is not JSON fails the test (the test once took
+    // any of them for "not complete").
+    assert!(path.exists(), "{} was never written", path.display());
     let o = common::gaze(&["info", path.to_str().unwrap(), "--json"]);
-    let info: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
-    assert_ne!(
-        info["complete"], true,
-        "the slow stop was not waited for: {info:#}"
-    );
+    let err = stderr(&o);
+    if o.status.success() {
+        let info: Value = serde_json::from_slice(&o.stdout).expect("gaze info --json prints JSON");
+        assert_eq!(
+            info["complete"], false,
+            "the slow stop was not waited for: {info:#}"
+        );
+    } else {
+        assert_eq!(o.status.code(), Some(2), "gaze info: {:?}: {err}", o.status);
+        assert!(
+            err.contains("no complete record after the header: nothing could be recovered")
+                && err.contains("truncated")
+                && !err.contains("panicked"),
+            "gaze info: {err}"
+        );
+    }
 }
 
 #[test]
@@ -492,30 +499,22 @@ fn a_disconnected_servo_stops_the_run_within_100_ms() {
 
 /// `gaze run` on the short experiment against `emulator`, stderr piped; returns once it
 /// says it records (the run's clock starts with the recording), with the rest of stderr.
-fn start_run(
-    emulator: &Emulator,
-    path: &Path,
-) -> (
-    common::Running,
-    std::io::Lines<BufReader<std::process::ChildStderr>>,
-) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gaze"))
-        .args(["run", &experiment("rail-hardware-short.toml"), "--port"])
+fn start_run(emulator: &Emulator, path: &Path) -> (common::Running, Lines) {
+    let mut cmd = Command::new(common::binary());
+    cmd.args(["run", &experiment("rail-hardware-short.toml"), "--port"])
         .arg(&emulator.link)
         .arg("--out")
         .arg(path)
+        .current_dir(path.parent().unwrap())
+        .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    loop {
-        let line = lines.next().expect("gaze run says it records").unwrap();
-        if line.contains("recording to") {
-            break;
-        }
-    }
-    (common::Running(Some(child)), lines)
+        .stderr(Stdio::piped());
+    let what = common::command_line(&cmd);
+    let mut child = common::spawn(&mut cmd);
+    let mut lines = Lines::new(child.stderr.take().unwrap(), &what);
+    let running = common::Running(Some(child));
+    lines.until("recording to", READY);
+    (running, lines)
 }
 
 /// The events of a run that a fault ended: one fault containing `cause`, and the last
@@ -542,14 +541,14 @@ fn a_signal_stops_the_run_safely(signal: libc::c_int, name: &str) {
     let dir = tempfile::tempdir().unwrap();
     let emulator = emulate(dir.path(), &[]);
     let path = dir.path().join(format!("{name}.mcap"));
-    let (mut running, lines) = start_run(&emulator, &path);
+    let (mut running, mut lines) = start_run(&emulator, &path);
     std::thread::sleep(std::time::Duration::from_secs(2));
     let mut child = running.0.take().unwrap();
     let signalled_ns = monotonic_ns();
     // SAFETY: signalling our own child by its PID.
     assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, signal) }, 0);
-    let status = child.wait().unwrap();
-    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = common::wait_within(&mut child, &format!("gaze run ({name})"), DEADLINE);
+    let rest = lines.rest_within(DEADLINE);
     let report = stop(emulator);
     assert_eq!(status.code(), Some(3), "{name}: {rest:?}");
     assert!(
@@ -621,15 +620,15 @@ fn the_serial_port_vanishing_mid_run_stops_it_and_keeps_the_recording() {
     let dir = tempfile::tempdir().unwrap();
     let mut emulator = emulate(dir.path(), &[]);
     let path = dir.path().join("vanished.mcap");
-    let (mut running, lines) = start_run(&emulator, &path);
+    let (mut running, mut lines) = start_run(&emulator, &path);
     std::thread::sleep(std::time::Duration::from_secs(2));
     // SIGKILL: the emulator cannot tidy up, its master side of the pty just closes.
     let mut killed = emulator.running.0.take().unwrap();
     killed.kill().unwrap();
     killed.wait().unwrap();
     let mut child = running.0.take().unwrap();
-    let status = child.wait().unwrap();
-    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = common::wait_within(&mut child, "gaze run (port vanished)", DEADLINE);
+    let rest = lines.rest_within(DEADLINE);
     assert_eq!(status.code(), Some(3), "{rest:?}");
     let link = emulator.link.display().to_string();
     let said = rest

@@ -13,60 +13,50 @@
 //!
 //! `scripts/test.sh` installs Node's packages (`scripts/foxglove-packages.sh`); without them
 //! these tests fail and say so.
+//!
+//! Every test here holds the cores lock (`common::cores`): the runs in real time (the live
+//! rates, the pace with a stalled client, the hardware run on the shipped limit of 3 missed
+//! replies) must not share the 2 cores, and the others run the rail, whose image front end
+//! renders even with `--no-images` (a second of it at a paced run's start is enough to fail
+//! the pace).
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
 use std::time::Duration;
 
-use common::{Running, binary, root, stderr};
+use common::{DEADLINE, Lines, Running, binary, root, stderr};
 use serde_json::Value;
 
 /// `gaze run ARGS --live 127.0.0.1:0` started in `dir`, with the port it serves on; its
-/// stderr lines keep coming on the receiver (and are drained, so the run never blocks).
+/// stderr lines keep coming (and are drained, so the run never blocks).
 struct LiveRun {
     running: Running,
     port: u16,
-    lines: mpsc::Receiver<String>,
+    lines: Lines,
 }
 
 fn start_live(dir: &Path, args: &[&str]) -> LiveRun {
-    let mut child = Command::new(binary())
-        .arg("run")
+    let mut cmd = Command::new(binary());
+    cmd.arg("run")
         .args(args)
         .args(["--live", "127.0.0.1:0"])
         .current_dir(dir)
+        .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("gaze starts");
-    let (tx, lines) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            eprintln!("gaze: | {line}");
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
+        .stderr(Stdio::piped());
+    let what = common::command_line(&cmd);
+    let mut child = common::spawn(&mut cmd);
+    let mut lines = Lines::echoed(child.stderr.take().unwrap(), &what, "gaze: | ");
     let running = Running(Some(child));
     let prefix = "gaze: live view on ws://127.0.0.1:";
-    let port = loop {
-        let line = lines
-            .recv_timeout(Duration::from_secs(60))
-            .expect("gaze says where the live view is");
-        if let Some(rest) = line.strip_prefix(prefix) {
-            let port: String = rest.chars().take_while(char::is_ascii_digit).collect();
-            break port.parse().unwrap();
-        }
-    };
+    let line = lines.until(prefix, Duration::from_secs(60));
+    let rest = line.strip_prefix(prefix).unwrap();
+    let port: String = rest.chars().take_while(char::is_ascii_digit).collect();
     LiveRun {
         running,
-        port,
+        port: port.parse().unwrap(),
         lines,
     }
 }
@@ -74,8 +64,9 @@ fn start_live(dir: &Path, args: &[&str]) -> LiveRun {
 impl LiveRun {
     /// Waits for the run to end by itself; its exit code and the rest of its stderr.
     fn wait(mut self) -> (Option<i32>, String) {
-        let status = self.running.0.take().unwrap().wait().unwrap();
-        let rest: Vec<String> = self.lines.iter().collect();
+        let mut child = self.running.0.take().unwrap();
+        let status = common::wait_within(&mut child, "gaze run --live", DEADLINE);
+        let rest = self.lines.rest_within(DEADLINE);
         (status.code(), rest.join("\n"))
     }
 }
@@ -120,6 +111,7 @@ fn rail() -> PathBuf {
 /// keeps what it flushed, and is read by its chunks).
 #[test]
 fn a_live_client_receives_each_topic_at_its_rate_and_the_recordings_payloads() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("live.mcap");
     let rail = rail();
@@ -206,6 +198,7 @@ fn a_live_client_receives_each_topic_at_its_rate_and_the_recordings_payloads() {
 /// and the recording holds what a run without `--live` holds, byte for byte.
 #[test]
 fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     // Without --live first: the payloads to compare, and every topic a run records.
     let (exp, plain) = short_rail_without_live(dir.path());
@@ -221,8 +214,8 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
             live.to_str().unwrap(),
         ],
     );
-    let client = common::foxglove_script("live-check.mjs")
-        .args(["--url", &format!("ws://127.0.0.1:{}", run.port)])
+    let mut cmd = common::foxglove_script("live-check.mjs");
+    cmd.args(["--url", &format!("ws://127.0.0.1:{}", run.port)])
         .args([
             "--topics",
             &all_topics.join(","),
@@ -230,9 +223,12 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
             "--seconds",
             "120",
         ])
+        .current_dir(dir.path())
+        .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
+        .stderr(Stdio::piped());
+    let what = common::command_line(&cmd);
+    let client = common::try_spawn(&mut cmd)
         .expect("node runs scripts/foxglove/live-check.mjs (scripts/foxglove-packages.sh)");
     let mut client = Running(Some(client));
     // The run ends by itself, and in its time: the server does not wait for the client.
@@ -244,7 +240,7 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
     let client = client.0.take().unwrap();
     // SAFETY: signalling our own child by its PID.
     unsafe { libc::kill(client.id() as libc::pid_t, libc::SIGTERM) };
-    let o = client.wait_with_output().unwrap();
+    let o = common::finish_within(client, &what, DEADLINE);
     let report: Value = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
     // The stalled client saw every channel advertised and subscribed to each.
     assert_eq!(
@@ -283,6 +279,7 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
 /// a screenshot for a person to look at (`GAZE_KEEP_SCREENSHOTS=DIR` keeps it).
 #[test]
 fn foxglove_studio_watches_a_run_live() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let (_, plain) = short_rail_without_live(dir.path());
     let info = common::gaze(&["info", plain.to_str().unwrap(), "--json"]);
@@ -335,6 +332,7 @@ fn foxglove_studio_watches_a_run_live() {
 /// The hardware path: a run on the emulated servos serves their status live.
 #[test]
 fn a_hardware_run_serves_the_servos_live() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let emulator = common::emulate(dir.path(), &[]);
     let exp = root().join("experiments/rail-hardware-short.toml");
@@ -383,6 +381,7 @@ fn a_hardware_run_serves_the_servos_live() {
 /// `--live` on an address another program holds: exit 2 naming it, and no recording.
 #[test]
 fn an_address_in_use_is_exit_2_before_anything_is_recorded() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = taken.local_addr().unwrap().to_string();
@@ -409,6 +408,7 @@ fn an_address_in_use_is_exit_2_before_anything_is_recorded() {
 /// Any address but loopback is served only when given, and the run says what it exposes.
 #[test]
 fn a_non_loopback_address_is_served_with_a_warning() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let exp = root().join("experiments/rail-hardware-short.toml");
     let path = dir.path().join("open.mcap");

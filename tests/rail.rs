@@ -1,6 +1,13 @@
 //! The rail experiment at the process boundary: `gaze run experiments/rail.toml` records
 //! every topic of DESIGN.md §5 at its rate, the independent reader accepts the file, the
 //! summary prints, and the same seed gives the same messages.
+//!
+//! Every test here holds the cores lock (`common::cores`) from start to end: the paced runs
+//! (their pace and what a kill loses are real time) must not share the 2 cores, and every
+//! other test runs the rail, whose image front end renders and tracks images with
+//! `--no-images` or without. Even a second of another run at a paced run's start makes its
+//! later messages look early (the pace is measured from the first second's most punctual
+//! message), so the short runs take it too.
 
 use gaze::record::Recording;
 
@@ -14,6 +21,7 @@ fn rail() -> String {
 
 #[test]
 fn the_rail_run_records_every_topic_at_its_rate() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("rail.mcap");
     let o = gaze(&["run", &rail(), "--out", path.to_str().unwrap(), "--json"]);
@@ -90,6 +98,7 @@ fn the_rail_run_records_every_topic_at_its_rate() {
 
 #[test]
 fn same_seed_same_messages_and_gaze_off_holds_the_neutral_pose() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let mut runs = Vec::new();
     for (name, gaze_switch, seed) in [("a", "on", "3"), ("b", "on", "3"), ("c", "off", "3")] {
@@ -140,6 +149,7 @@ fn same_seed_same_messages_and_gaze_off_holds_the_neutral_pose() {
 #[test]
 fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
     use std::time::Duration;
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("killed.mcap");
     let killed = run_and_kill(
@@ -164,6 +174,7 @@ fn a_killed_rail_run_with_images_loses_at_most_the_last_second() {
 /// time, a small share of one core even for a debug build beside other tests.
 #[test]
 fn a_paced_run_keeps_its_pace() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let experiment = common::short_rail(dir.path());
     let path = dir.path().join("paced.mcap");
@@ -204,6 +215,7 @@ fn a_paced_run_keeps_its_pace() {
 /// says so, and exits 3 — and keeps every state message, in a file that reads back whole.
 #[test]
 fn dropped_images_are_exit_3_and_the_state_is_kept() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let experiment = common::short_rail(dir.path());
     let text = std::fs::read_to_string(&experiment).unwrap().replace(
@@ -289,6 +301,7 @@ fn dropped_images_are_exit_3_and_the_state_is_kept() {
 fn ground_truth_from_the_belt_matches_the_simulated_truth() {
     use gaze::analysis::ground_truth::{Belt, base_positions};
     use gaze::record::messages::PoseInFrame;
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("rail.mcap");
     let o = gaze(&[
@@ -342,6 +355,7 @@ fn ground_truth_from_the_belt_matches_the_simulated_truth() {
 #[test]
 fn ground_truth_needs_the_belt() {
     use gaze::analysis::ground_truth::base_positions;
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("study.mcap");
     let study = root().join("experiments/seed/single-feature-discrete.toml");
@@ -359,6 +373,7 @@ fn ground_truth_needs_the_belt() {
 
 #[test]
 fn a_set_of_runs_gaze_both_and_repeated_seeds() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("set");
     let o = common::rail_set(&out, 5);
@@ -399,6 +414,7 @@ fn a_set_of_runs_gaze_both_and_repeated_seeds() {
 
 #[test]
 fn a_replay_reproduces_the_recorded_setpoints_and_bad_input_is_exit_2() {
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = common::short_rail_recording(dir.path());
     let o = gaze(&["run", "--replay", path.to_str().unwrap(), "--json"]);

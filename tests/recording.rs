@@ -55,6 +55,8 @@ fn every_topic_passes_the_independent_reader() {
 
 #[test]
 fn study_recording_passes_the_independent_reader_and_matches_the_summary() {
+    // Heavy (a 30 000-state study and the Python reader over it): not beside the paced run.
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("wall.mcap");
     let o = gaze(&[
@@ -151,6 +153,8 @@ fn long_experiment(dir: &Path) -> PathBuf {
 
 #[test]
 fn a_killed_run_loses_at_most_the_last_second() {
+    // Real time (a paced run, what the kill loses): the cores to itself.
+    let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("runs");
     // An earlier recording in the same directory.
@@ -360,11 +364,11 @@ fn the_validator_rejects_a_bad_crc_and_a_schema_violation() {
 
 /// Runs the independent validator on `path` and returns what it did.
 fn validator(path: &std::path::Path) -> std::process::Output {
-    std::process::Command::new(common::python())
-        .arg(root().join("tests/validate_mcap.py"))
-        .arg(path)
-        .output()
-        .unwrap()
+    common::output(
+        std::process::Command::new(common::python())
+            .arg(root().join("tests/validate_mcap.py"))
+            .arg(path),
+    )
 }
 
 #[test]
@@ -530,4 +534,64 @@ fn a_disk_that_fails_mid_run_stops_it_and_keeps_what_was_written() {
     assert!(o.status.success(), "{}", stderr(&o));
     let report = validate(&fixed, false);
     assert_eq!(report["per_topic"]["/imu0"], imu.len());
+}
+
+#[test]
+fn info_names_the_writer_and_says_nothing_of_gaze_closing_a_foreign_file() {
+    // A ROS 2 bag as `ros2 bag record` writes it (profile ros2, library rosbag2), indexed:
+    // it has no gaze closing record and must not be said to lack one.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bag.mcap");
+    {
+        let options = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library("libmcap 1.4.0");
+        let mut w = options
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(&path).unwrap(),
+            ))
+            .unwrap();
+        let schema = w
+            .add_schema("std_msgs/msg/String", "ros2msg", b"string data")
+            .unwrap();
+        let channel = w
+            .add_channel(schema, "/chatter", "cdr", &Default::default())
+            .unwrap();
+        for i in 0..3u64 {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i as u32,
+                log_time: 1_700_000_000_000_000_000 + i * 100_000_000,
+                publish_time: 1_700_000_000_000_000_000 + i * 100_000_000,
+            };
+            w.write_to_known_channel(&header, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00")
+                .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let o = gaze(&["info", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("writer:      libmcap 1.4.0 (profile ros2)"),
+        "{text}"
+    );
+    assert!(text.contains("status:      indexed\n"), "{text}");
+    assert!(!text.contains("recorder"), "{text}");
+    let o = gaze(&["info", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["writer"]["library"], "libmcap 1.4.0");
+    assert_eq!(info["writer"]["profile"], "ros2");
+    assert_eq!(info["complete"], serde_json::Value::Null, "{info:#}");
+    assert_eq!(info["indexed"], true);
+
+    // gaze's own recording: its writer, and complete.
+    let own = common::short_rail_recording(dir.path());
+    let o = gaze(&["info", own.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let library = info["writer"]["library"].as_str().unwrap();
+    assert!(library.starts_with("gaze "), "{library}");
+    assert_eq!(info["complete"], true);
 }

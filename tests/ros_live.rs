@@ -28,12 +28,10 @@ use gaze::record::Recording;
 use gaze::record::messages::{Event, EventKind, Features, GazeState, Imu};
 use serde_json::Value;
 
-/// The live runs keep real time on 2 cores with two image streams each: one at a time, so
-/// that one run's load does not make another lose messages.
-static LIVE: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
+/// The live runs keep real time on 2 cores with two image streams each: one at a time (the
+/// cores lock), so that one run's load does not make another lose messages.
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+    common::cores()
 }
 
 /// `gaze emulate` serving the shipped hardware profile, and its link.
@@ -106,18 +104,19 @@ fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Mast
             "missed_replies = 10\nreply_timeout_ms = 200",
         )
     });
-    let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    let mut command = Command::new(common::binary());
     command
         .args(["run"])
         .arg(experiment)
         .arg("--port")
         .arg(link)
         .args(["--ros", "--ros-master", master_uri, "--json", "--out"])
-        .arg(out);
+        .arg(out)
+        .current_dir(out.parent().unwrap());
     if let Some(m) = master {
         m.env(&mut command);
     }
-    command.output().expect("gaze runs")
+    common::output(&mut command)
 }
 
 /// A live run against the emulator and `master`'s stream, recorded to `dir/file`: gaze's
@@ -452,16 +451,17 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     let path = dir.path().join("stop.mcap");
     let o = std::thread::scope(|scope| {
         let handle = scope.spawn(|| {
-            let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+            let mut command = Command::new(common::binary());
             command
                 .arg("run")
                 .arg(&exp_path)
                 .arg("--port")
                 .arg(&link)
                 .args(["--ros", "--ros-master", &master.uri, "--out"])
-                .arg(&path);
+                .arg(&path)
+                .current_dir(dir.path());
             master.env(&mut command);
-            command.output().expect("gaze runs")
+            common::output(&mut command)
         });
         master.wait_ready("rovio", &mut stream, Duration::from_secs(60));
         std::thread::sleep(Duration::from_secs(1));
@@ -579,7 +579,7 @@ fn check_rig_integrates_the_live_imu_over_each_move() {
     );
     let (emulator, link) = emulate(dir.path());
     let profile = root().join("profiles/rail-hardware.toml");
-    let mut command = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    let mut command = Command::new(common::binary());
     command
         .args(["check-rig", profile.to_str().unwrap(), "--port"])
         .arg(&link)
@@ -590,9 +590,10 @@ fn check_rig_integrates_the_live_imu_over_each_move() {
             "--ros-master",
             &master.uri,
             "--json",
-        ]);
+        ])
+        .current_dir(dir.path());
     master.env(&mut command);
-    let o = command.output().unwrap();
+    let o = common::output(&mut command);
     let report = stop(emulator);
     assert_stopped_safely(&report);
     // The fixture's rotation is not the joints': the check fails, and says how.

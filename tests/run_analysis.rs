@@ -306,7 +306,32 @@ fn a_set_is_compared_paired_by_seed() {
     let d = m["difference"].as_f64().unwrap();
     let ci = m["ci95"].as_array().unwrap();
     let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
-    assert!(lo <= d + 1e-12 && d <= hi + 1e-12, "{lo} {d} {hi}");
+    // With two pairs, that the interval spans the mean says nothing (every interval of two
+    // does). What it must be: a resample's mean difference is d1 or d2 (a quarter of the
+    // time each) or their mean (half), so of 10 000 resamples the 2.5 % and 97.5 % points
+    // are the two per-seed differences themselves. An interval of the sides resampled
+    // apart, of unmatched seeds or of another metric would be something else.
+    let seed_col = header.iter().position(|h| *h == "seed").unwrap();
+    let value = |side: &str, seed: &str| -> f64 {
+        let row = rows.iter().find(|r| r[0] == side && r[seed_col] == seed);
+        row.unwrap()[col].parse().unwrap()
+    };
+    let mut per_seed: Vec<f64> = rows
+        .iter()
+        .filter(|r| r[0] == "baseline")
+        .map(|r| value("active", &r[seed_col]) - value("baseline", &r[seed_col]))
+        .collect();
+    per_seed.sort_by(f64::total_cmp);
+    assert_eq!(per_seed.len(), 2);
+    assert!(per_seed[1] - per_seed[0] > 1e-6, "{per_seed:?}");
+    assert!(
+        (lo - per_seed[0]).abs() < 1e-12 && (hi - per_seed[1]).abs() < 1e-12,
+        "[{lo}, {hi}] against the per-seed differences {per_seed:?}"
+    );
+    assert!(
+        (d - (per_seed[0] + per_seed[1]) / 2.0).abs() < 1e-12,
+        "{d} {per_seed:?}"
+    );
 }
 
 #[test]

@@ -6,7 +6,10 @@
 //! And on Slurm for real: a single-node cluster on loopback (`scripts/slurm-cluster.sh`;
 //! Debian's slurm-wlm and munge, which the test command installs) runs the same sweep as a
 //! job array with its collect job after it, and gives the local table; an array task killed
-//! mid-way is listed by `collect`, and rerunning that index alone completes the table.
+//! mid-way is listed by `collect`, and rerunning that index alone completes the table. One
+//! killed while it records (a slow cell, its `.mcap.partial` seen growing) leaves its cut
+//! recording and no result; `collect` lists it with a rerun line, and that line, run as
+//! printed, gives the clean run's row and recording.
 
 mod common;
 
@@ -15,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{binary, gaze, payloads, short_rail, stderr};
+use common::{DEADLINE, binary, gaze, payloads, short_rail, stderr};
 
 /// A sweep of the short rail run: two speeds, `seeds`, both sides (`4 × seeds` runs).
 fn sweep_file(dir: &Path, seeds: &str, speeds: &str) -> PathBuf {
@@ -213,13 +216,14 @@ fn results(out: &Path) -> BTreeMap<PathBuf, String> {
 
 /// Starts `gaze ARGS` (a sweep into `out`) and returns once `n` results exist.
 fn sweep_until(args: &[&str], cwd: &Path, out: &Path, n: usize) -> std::process::Child {
-    let mut child = Command::new(binary())
-        .args(args)
-        .current_dir(cwd)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = common::spawn(
+        Command::new(binary())
+            .args(args)
+            .current_dir(cwd)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    );
     let start = Instant::now();
     while results(out).len() < n {
         assert!(start.elapsed() < Duration::from_secs(120), "no results");
@@ -243,12 +247,12 @@ fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
         "2",
     ];
     // Task 3 panics: it fails, the 19 others finish, and the sweep says so with exit 3.
-    let o = Command::new(binary())
-        .args(args)
-        .env("GAZE_TEST_PANIC_TASK", "3")
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
+    let o = common::output(
+        Command::new(binary())
+            .args(args)
+            .env("GAZE_TEST_PANIC_TASK", "3")
+            .current_dir(dir.path()),
+    );
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(stderr(&o).contains("task 3 ("), "{}", stderr(&o));
     let table = rows(&out);
@@ -341,7 +345,7 @@ fn ctrl_c_starts_nothing_new_lets_the_running_finish_and_resume_completes() {
     // What the terminal's Ctrl-C sends to the sweep (its runs are a process group apart).
     let pid = libc::pid_t::try_from(child.id()).unwrap();
     assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
-    let o = child.wait_with_output().unwrap();
+    let o = common::finish_within(child, "gaze sweep (after SIGINT)", DEADLINE);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(
@@ -499,6 +503,8 @@ fn a_cell_the_profile_refuses_is_exit_2_and_nothing_runs() {
 struct Cluster {
     state: tempfile::TempDir,
     conf: PathBuf,
+    /// Where the clients and `gaze` run: a scratch directory, never the checkout.
+    cwd: PathBuf,
 }
 
 impl Cluster {
@@ -509,14 +515,19 @@ impl Cluster {
             .tempdir_in("/tmp")
             .unwrap();
         let started = Instant::now();
-        let o = Command::new(common::root().join("scripts/slurm-cluster.sh"))
-            .arg("start")
-            .arg(state.path())
-            .output()
-            .unwrap();
+        // The daemons keep the directory they start in: one that lasts as long as they do.
+        let cwd = state.path().join("cwd");
+        std::fs::create_dir(&cwd).unwrap();
+        let o = common::output(
+            Command::new(common::root().join("scripts/slurm-cluster.sh"))
+                .arg("start")
+                .arg(state.path())
+                .current_dir(&cwd),
+        );
         let cluster = Cluster {
             conf: state.path().join("slurm.conf"),
             state,
+            cwd,
         };
         assert!(
             o.status.success(),
@@ -534,12 +545,13 @@ impl Cluster {
     fn command(&self, program: impl AsRef<std::ffi::OsStr>) -> Command {
         let mut c = Command::new(program);
         c.env("SLURM_CONF", &self.conf)
-            .env_remove("GAZE_TEST_STALL_TASK");
+            .env_remove("GAZE_TEST_STALL_TASK")
+            .current_dir(&self.cwd);
         c
     }
 
     fn output(&self, program: &str, args: &[&str]) -> String {
-        let o = self.command(program).args(args).output().unwrap();
+        let o = common::output(self.command(program).args(args));
         assert!(o.status.success(), "{program} {args:?}: {}", stderr(&o));
         String::from_utf8(o.stdout).unwrap()
     }
@@ -572,10 +584,13 @@ impl Cluster {
 
 impl Drop for Cluster {
     fn drop(&mut self) {
-        let _ = Command::new(common::root().join("scripts/slurm-cluster.sh"))
-            .arg("stop")
-            .arg(self.state.path())
-            .status();
+        // Never a panic here: a failing test is unwinding through this drop.
+        common::clean_up(
+            Command::new(common::root().join("scripts/slurm-cluster.sh"))
+                .arg("stop")
+                .arg(self.state.path()),
+            DEADLINE,
+        );
     }
 }
 
@@ -601,11 +616,17 @@ fn submit(cluster: &Cluster, file: &Path, out: &Path, stall: Option<usize>) -> (
     if let Some(index) = stall {
         c.env("GAZE_TEST_STALL_TASK", index.to_string());
     }
-    let o = c.output().unwrap();
+    let o = common::output(&mut c);
     assert!(o.status.success(), "{}", stderr(&o));
     let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let script = std::fs::read_to_string(out.join("sweep.sbatch")).unwrap();
     assert!(script.contains("#SBATCH --array=0-7%2"), "{script}");
+    // The jobs run in the sweep's directory, not in the submitter's.
+    let chdir = format!(
+        "#SBATCH --chdir={}\n",
+        out.canonicalize().unwrap().display()
+    );
+    assert!(script.contains(&chdir), "{script}");
     (doc["array_job"].to_string(), doc["collect_job"].to_string())
 }
 
@@ -660,11 +681,11 @@ fn a_sweep_on_slurm_gives_the_local_table_and_a_killed_task_reruns_alone() {
     cluster.wait_gone(&collect);
     assert_eq!(cluster.state_of(&element), "CANCELLED");
     assert_eq!(cluster.state_of(&collect), "CANCELLED");
-    let o = cluster
-        .command(binary())
-        .args(["sweep", "collect", killed.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let o = common::output(cluster.command(binary()).args([
+        "sweep",
+        "collect",
+        killed.to_str().unwrap(),
+    ]));
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     let script = killed.join("sweep.sbatch");
@@ -679,11 +700,145 @@ fn a_sweep_on_slurm_gives_the_local_table_and_a_killed_task_reruns_alone() {
         &["--parsable", "--array=5", script.to_str().unwrap()],
     );
     cluster.wait_gone(job.trim());
-    let o = cluster
-        .command(binary())
-        .args(["sweep", "collect", killed.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let o = common::output(cluster.command(binary()).args([
+        "sweep",
+        "collect",
+        killed.to_str().unwrap(),
+    ]));
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(without_wall_time(&killed), without_wall_time(&local));
+}
+
+/// Waits until `path` exists and has grown between two looks a quarter second apart (a run
+/// writing its recording); its size at the second look.
+fn growing(path: &Path) -> u64 {
+    let start = Instant::now();
+    let mut last = None;
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "{} never grew (last size {last:?})",
+            path.display()
+        );
+        let size = std::fs::metadata(path).ok().map(|m| m.len());
+        if let (Some(before), Some(now)) = (last, size)
+            && now > before
+            && before > 0
+        {
+            return now;
+        }
+        last = size;
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+#[test]
+fn a_slurm_task_killed_while_it_records_is_listed_and_its_rerun_line_completes_it() {
+    // A sweep on two workers, then two array tasks at once: the cores are this test's.
+    let _cores = common::cores();
+    let dir = tempfile::tempdir().unwrap();
+    // Task 0 at 0.08 m/s (7 s simulated), task 1 at 0.02 m/s (22 s simulated, some 10 to
+    // 25 s of a debug build, its recording growing all along): time enough to kill task 1
+    // while it records, without a test hook (a sweep task keeps no pace of its own).
+    let experiment = short_rail(dir.path());
+    let file = dir.path().join("slow-sweep.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "[sweep]\nname = \"slow\"\nexperiment = {:?}\nseeds = [1]\ngaze = [\"on\"]\n\
+             [sweep.grid]\n\"rail.cruise_speed_m_s\" = [0.08, 0.02]\n",
+            experiment.display().to_string()
+        ),
+    )
+    .unwrap();
+    // The clean run, to compare with.
+    let local = dir.path().join("local");
+    let o = sweep(&[
+        file.to_str().unwrap(),
+        "--out",
+        local.to_str().unwrap(),
+        "--workers",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cluster = Cluster::start();
+
+    let killed = dir.path().join("killed");
+    let o = common::output(
+        cluster
+            .command(binary())
+            .args(["sweep", file.to_str().unwrap(), "--out"])
+            .arg(&killed)
+            .args(["--slurm", "--submit", "--array-limit", "2", "--json"]),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (array, collect) = (doc["array_job"].to_string(), doc["collect_job"].to_string());
+    let element = format!("{array}_1");
+    let cell = killed.join("runs/cell-001");
+    let partial = cell.join("seed-1-on.mcap.partial");
+    // Killed (scancel: SIGTERM, which gaze does not catch, then SIGKILL) once its recording
+    // is seen growing.
+    let size = growing(&partial);
+    assert_eq!(cluster.state_of(&element), "RUNNING");
+    cluster.output("scancel", &[&element]);
+    cluster.wait_gone(&array);
+    cluster.wait_gone(&collect);
+    assert_eq!(cluster.state_of(&element), "CANCELLED");
+    assert_eq!(cluster.state_of(&collect), "CANCELLED");
+    eprintln!("slurm: task 1 killed with {size} bytes of its recording written");
+
+    // What the kill left: the recording cut short (messages in it, no summary), no whole
+    // recording and no result; and nothing writes to it any more.
+    let left = std::fs::metadata(&partial).unwrap().len();
+    assert!(left >= size, "{left} < {size}");
+    std::thread::sleep(Duration::from_secs(1));
+    assert_eq!(std::fs::metadata(&partial).unwrap().len(), left);
+    assert!(!cell.join("seed-1-on.mcap").exists() && !cell.join("seed-1-on.json").exists());
+    let messages = common::stamps(&partial, &[]).len();
+    assert!(messages > 100, "{messages} messages in the cut recording");
+
+    // collect lists it, with the line that reruns it.
+    let o = common::output(
+        cluster
+            .command(binary())
+            .args(["sweep", "collect"])
+            .arg(&killed),
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(said.contains("missing tasks: 1\n"), "{said}");
+    let rerun = said
+        .lines()
+        .find_map(|l| l.strip_prefix("rerun them: "))
+        .unwrap_or_else(|| panic!("no rerun line in {said}"));
+    let rerun = rerun.split("   (or").next().unwrap().trim();
+    let script = killed.join("sweep.sbatch");
+    assert_eq!(rerun, format!("sbatch --array=1 {}", script.display()));
+    let table = rows(&killed);
+    assert_eq!(
+        (&*table[0]["status"], &*table[1]["status"]),
+        ("ok", "missing")
+    );
+
+    // The rerun line as printed (with --parsable, for the job's id) completes the table,
+    // whose every row is then the clean run's, and the killed task's recording its.
+    let words: Vec<&str> = rerun.split_whitespace().collect();
+    let job = cluster.output(words[0], &[&["--parsable"], &words[1..]].concat());
+    cluster.wait_gone(job.trim());
+    assert_eq!(cluster.state_of(job.trim()), "COMPLETED");
+    let o = common::output(
+        cluster
+            .command(binary())
+            .args(["sweep", "collect"])
+            .arg(&killed),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(without_wall_time(&killed), without_wall_time(&local));
+    let row = &rows(&killed)[1];
+    assert_eq!(
+        payloads(&killed.join(&row["recording"])),
+        payloads(&local.join(&row["recording"]))
+    );
+    assert!(!partial.exists(), "the rerun left the cut recording");
 }

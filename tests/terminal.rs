@@ -62,7 +62,7 @@ struct TerminalRun {
 fn run_on_terminal(out: &Path, extra: &[&str], stdout_piped: bool) -> TerminalRun {
     let (mut master, slave) = open_pty();
     let experiment = root().join("experiments/rail-hardware-short.toml");
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gaze"));
+    let mut cmd = Command::new(common::binary());
     cmd.arg("run")
         .arg(&experiment)
         .args(["--pace", "4", "--out"])
@@ -76,7 +76,8 @@ fn run_on_terminal(out: &Path, extra: &[&str], stdout_piped: bool) -> TerminalRu
     } else {
         cmd.stdout(Stdio::from(slave.try_clone().unwrap()));
     }
-    let mut child = common::Running(Some(cmd.spawn().expect("gaze starts")));
+    let what = common::command_line(&cmd);
+    let mut child = common::Running(Some(common::spawn(&mut cmd)));
     // Only the child holds the slave now (the command kept its copies): the master's reads
     // end (EIO) when it exits.
     drop(cmd);
@@ -96,16 +97,13 @@ fn run_on_terminal(out: &Path, extra: &[&str], stdout_piped: bool) -> TerminalRu
         }
         bytes
     });
-    let mut c = child.0.take().unwrap();
-    let mut stdout = Vec::new();
-    if let Some(mut pipe) = c.stdout.take() {
-        pipe.read_to_end(&mut stdout).unwrap();
-    }
-    let status = c.wait().unwrap();
+    // stdout (when piped) read, and the exit waited for, within the deadline; past it the
+    // run is killed, which also ends the terminal's reader.
+    let o = common::finish_within(child.0.take().unwrap(), &what, common::DEADLINE);
     TerminalRun {
-        code: status.code(),
+        code: o.status.code(),
         terminal: reader.join().unwrap(),
-        stdout,
+        stdout: o.stdout,
     }
 }
 

@@ -4,10 +4,11 @@
 //! out; the command calls `sbatch`.
 //!
 //! Invariants: the array is `0-(N-1)` with at most `array_limit` tasks at once (`%K`); every
-//! path in the script is absolute (a job runs wherever Slurm starts it); each array task asks
-//! for one CPU, since a run is one thread of simulation plus the recorder's writer; the logs
-//! go to `DIR/slurm/`. Slurm's own limit (`MaxArraySize`, 1001 by default) is the cluster's:
-//! a larger sweep is refused by `sbatch`, which says so.
+//! path in the script is absolute (a job runs wherever Slurm starts it); each job runs in the
+//! sweep's directory (`--chdir=DIR`), not in the directory `sbatch` was called from; each
+//! array task asks for one CPU, since a run is one thread of simulation plus the recorder's
+//! writer; the logs go to `DIR/slurm/`. Slurm's own limit (`MaxArraySize`, 1001 by default)
+//! is the cluster's: a larger sweep is refused by `sbatch`, which says so.
 
 use std::path::Path;
 
@@ -34,8 +35,16 @@ fn quoted(text: &str) -> String {
     }
 }
 
-/// A batch script: the shebang, `comment`, the job's own `#SBATCH` lines, the options'
-/// (partition, time), its log under `DIR/slurm/`, and `gaze ARGS` as its one command.
+/// A batch script: the shebang, `comment`, the job's own `#SBATCH` lines, its working
+/// directory `DIR`, the options' (partition, time), its log under `DIR/slurm/`, and `gaze
+/// ARGS` as its one command.
+///
+/// Without `--chdir` Slurm runs a job in the directory `sbatch` was called from (often a
+/// checkout, or a home directory); nothing the job means to write depends on it (every
+/// path here is absolute), but anything written relative to it would land there. `DIR` is
+/// the sweep's own directory: it exists before submission (the manifest is in it), every
+/// task already reads and writes under it, so the job can use it, and a stray file there
+/// stays with the sweep it came from.
 fn script(
     gaze: &Path,
     dir: &Path,
@@ -48,6 +57,10 @@ fn script(
     let mut lines = vec!["#!/bin/bash".to_string()];
     lines.extend(comment.iter().map(|c| format!("# {c}")));
     lines.extend(job.iter().map(|j| format!("#SBATCH {j}")));
+    lines.push(format!(
+        "#SBATCH --chdir={}",
+        quoted(&dir.display().to_string())
+    ));
     lines.push(format!(
         "#SBATCH --output={}",
         quoted(&format!("{}/slurm/{log}", dir.display()))
@@ -170,6 +183,7 @@ mod tests {
             "#SBATCH --partition=debug",
             "#SBATCH --time=00:10:00",
             "#SBATCH --cpus-per-task=1",
+            "#SBATCH --chdir='/data/my sweep'",
             "#SBATCH --output='/data/my sweep/slurm/task-%A_%a.out'",
             "exec /opt/gaze/bin/gaze sweep run-task '/data/my sweep' --index \"$SLURM_ARRAY_TASK_ID\"",
         ] {
@@ -186,6 +200,7 @@ mod tests {
         assert!(!plain.contains("--partition"), "{plain}");
         let c = collect_script(Path::new("/g"), Path::new("/d"), "x", &options);
         assert!(c.lines().any(|l| l == "exec /g sweep collect /d"), "{c}");
+        assert!(c.lines().any(|l| l == "#SBATCH --chdir=/d"), "{c}");
         assert!(c.lines().any(|l| l == "#SBATCH --partition=debug"), "{c}");
     }
 

@@ -1,12 +1,445 @@
 //! Helpers shared by the integration tests: running the `gaze` binary, the shipped files,
 //! and the independent MCAP validator (`tests/validate_mcap.py`, run with `GAZE_PYTHON`,
 //! the virtualenv interpreter that `scripts/test.sh` makes).
+//!
+//! Every child process a test starts goes through [`spawn`] or [`output_within`]: it runs in
+//! a scratch directory (never the checkout), in a process group of its own, and it has a
+//! deadline ([`DEADLINE`] unless the call gives another). A child that hangs is killed with
+//! its group when the deadline passes and fails its one test, naming the command line, the
+//! deadline and what it printed, instead of taking CI's whole job and saying nothing. Waits
+//! on a long-lived child (a ready line, its exit after a signal) go through [`Lines`] and
+//! [`wait_within`], which have deadlines too.
+//!
+//! The tests of one binary run on parallel threads. Those that need real time, and those
+//! that load the cores (image runs, several runs at once, sweeps with workers), hold
+//! [`cores`] from start to end, so that a heavy test never runs beside a timed one.
 
 // Each test crate uses its own subset of these.
 #![allow(dead_code)]
 
+use std::ffi::OsStr;
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::{Arc, Mutex, MutexGuard, mpsc};
+use std::time::{Duration, Instant};
+
+/// How long a child a test starts may run unless the call says otherwise. The longest
+/// legitimate runs of the suite (the shipped 58 s rail experiment with images, unpaced; a
+/// 20-run sweep on two workers; Foxglove Studio opening a rail recording) take a minute or
+/// two of a debug build on a loaded 2-core machine: five minutes is well over that, and far
+/// under CI's 90.
+pub const DEADLINE: Duration = Duration::from_secs(300);
+
+/// How long a long-lived child (an emulator, a run the test will signal) may take to say
+/// it is ready: seconds normally, so two minutes is a hang.
+pub const READY: Duration = Duration::from_secs(120);
+
+static CORES: Mutex<()> = Mutex::new(());
+
+/// "Needs the cores": held from start to end by every test of a binary that needs real
+/// time (a paced run's lag, a hardware run's 20 Hz loop and 100 ms stops, live rates) and
+/// by every heavy one (image runs, several runs at once, sweeps with workers). Cargo runs
+/// the test binaries one after another, but the tests of one binary on parallel threads:
+/// without it a timed test shares the 2 cores with an image run and misses its bounds.
+pub fn cores() -> MutexGuard<'static, ()> {
+    // A test that failed while holding it poisons it; the next may still run.
+    CORES.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// `cmd` as a shell-like line, with the directory it runs in: what a deadline's message
+/// names.
+pub fn command_line(cmd: &Command) -> String {
+    let word = |w: &OsStr| {
+        let w = w.to_string_lossy();
+        if !w.is_empty()
+            && w.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "/._-+=:,@%".contains(c))
+        {
+            w.into_owned()
+        } else {
+            format!("'{}'", w.replace('\'', r"'\''"))
+        }
+    };
+    let mut line = word(cmd.get_program());
+    for arg in cmd.get_args() {
+        line.push(' ');
+        line.push_str(&word(arg));
+    }
+    if let Some(dir) = cmd.get_current_dir() {
+        line.push_str(&format!(" (in {})", dir.display()));
+    }
+    line
+}
+
+/// Starts `cmd`, which must have a scratch `current_dir` (a test's child never runs in the
+/// checkout, where a regression's stray file would land), in a process group of its own (so
+/// that killing it at a deadline takes whatever it started too) and with
+/// `PR_SET_PDEATHSIG` (it dies with the test's thread: an interrupted test run leaves no
+/// emulator serving for ever, though the group keeps the terminal's Ctrl-C from it).
+#[track_caller]
+pub fn spawn(cmd: &mut Command) -> Child {
+    match try_spawn(cmd) {
+        Ok(child) => child,
+        Err(e) => panic!("{}: cannot start: {e}", command_line(cmd)),
+    }
+}
+
+/// [`spawn`], with the error of a program that cannot be started returned (for a hint).
+#[track_caller]
+pub fn try_spawn(cmd: &mut Command) -> std::io::Result<Child> {
+    use std::os::unix::process::CommandExt;
+    assert!(
+        cmd.get_current_dir().is_some(),
+        "{}: a test's child runs in a scratch directory (set current_dir)",
+        command_line(cmd)
+    );
+    cmd.process_group(0);
+    // SAFETY: the closure runs in the child between fork and exec and only calls prctl,
+    // which is async-signal-safe; it allocates nothing.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.spawn()
+}
+
+/// Runs `cmd` to its end (stdin empty, stdout and stderr captured, as `Command::output`)
+/// within [`DEADLINE`].
+#[track_caller]
+pub fn output(cmd: &mut Command) -> Output {
+    output_within(cmd, DEADLINE)
+}
+
+/// Runs `cmd` to its end within `deadline`: stdin empty, stdout and stderr captured (read on
+/// threads of their own, so a full pipe cannot block the child), in a scratch directory of
+/// its own unless it has one. Past the deadline the child is killed with its process group
+/// and the test panics, naming the command, the deadline and what it printed so far.
+#[track_caller]
+pub fn output_within(cmd: &mut Command, deadline: Duration) -> Output {
+    match try_output_within(cmd, deadline) {
+        Ok(output) => output,
+        Err(e) => panic!("{}: cannot start: {e}", command_line(cmd)),
+    }
+}
+
+/// [`output_within`], with the error of a program that cannot be started returned (for a
+/// hint such as how to install it); a deadline still panics.
+#[track_caller]
+pub fn try_output_within(cmd: &mut Command, deadline: Duration) -> std::io::Result<Output> {
+    let scratch = match cmd.get_current_dir() {
+        Some(_) => None,
+        None => {
+            let dir = tempfile::tempdir().expect("a scratch directory");
+            cmd.current_dir(dir.path());
+            Some(dir)
+        }
+    };
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let what = command_line(cmd);
+    let child = try_spawn(cmd)?;
+    let output = finish_within(child, &what, deadline);
+    // Removed only once the child is gone.
+    drop(scratch);
+    Ok(output)
+}
+
+/// What a reader thread or the exit watcher says.
+enum Done {
+    Exited,
+    Closed,
+}
+
+/// A pipe read to its end on a thread of its own, its bytes visible so far at any time.
+struct Capture {
+    bytes: Arc<Mutex<Vec<u8>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Capture {
+    fn start(pipe: Option<impl Read + Send + 'static>, done: &mpsc::Sender<Done>) -> Capture {
+        let bytes = Arc::new(Mutex::new(Vec::new()));
+        let thread = pipe.map(|mut pipe| {
+            let (bytes, done) = (bytes.clone(), done.clone());
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 8192];
+                loop {
+                    match pipe.read(&mut buf) {
+                        Ok(0) => break,
+                        Ok(n) => bytes.lock().unwrap().extend_from_slice(&buf[..n]),
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(_) => break,
+                    }
+                }
+                let _ = done.send(Done::Closed);
+            })
+        });
+        Capture { bytes, thread }
+    }
+
+    fn so_far(&self) -> String {
+        let bytes = self.bytes.lock().unwrap();
+        // The end is what says why a child hangs; a whole run's log would bury it.
+        let from = bytes.len().saturating_sub(16 * 1024);
+        let cut = if from > 0 { "[…] " } else { "" };
+        format!("{cut}{}", String::from_utf8_lossy(&bytes[from..]))
+    }
+
+    fn finish(mut self) -> Vec<u8> {
+        if let Some(thread) = self.thread.take() {
+            thread.join().expect("a pipe reader");
+        }
+        std::mem::take(&mut *self.bytes.lock().unwrap())
+    }
+}
+
+/// Sends `Done::Exited` once `child` has exited, leaving it unreaped (`WNOWAIT`): until the
+/// test reaps it, its PID and its process group's ID cannot be given to another process,
+/// so a kill by them reaches only what the test started.
+fn watch_exit(child: &Child, done: mpsc::Sender<Done>) {
+    let pid = child.id() as libc::id_t;
+    std::thread::spawn(move || {
+        loop {
+            // SAFETY: waitid writes only into the siginfo_t we own.
+            let rc = unsafe {
+                let mut info: libc::siginfo_t = std::mem::zeroed();
+                libc::waitid(libc::P_PID, pid, &mut info, libc::WEXITED | libc::WNOWAIT)
+            };
+            if rc == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+                break;
+            }
+        }
+        let _ = done.send(Done::Exited);
+    });
+}
+
+/// SIGKILL to `child`'s process group (when it leads one) and to it, then reaps it. Only
+/// for a child not yet reaped, whose IDs are still its own.
+fn kill_unreaped(child: &mut Child) {
+    let pid = child.id() as libc::pid_t;
+    // SAFETY: getpgid and killpg on our own unreaped child's IDs (see watch_exit).
+    unsafe {
+        if libc::getpgid(pid) == pid {
+            libc::killpg(pid, libc::SIGKILL);
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Waits for `child`, whose stdout and stderr (those that are piped) are read here, to
+/// exit and close them within `deadline` of now; `what` names it (see [`command_line`]).
+/// Past the deadline the child is killed with its process group, and the test panics with
+/// what it printed so far.
+#[track_caller]
+pub fn finish_within(child: Child, what: &str, deadline: Duration) -> Output {
+    match finish(child, what, deadline) {
+        Ok(output) => output,
+        Err(overdue) => panic!("{overdue}"),
+    }
+}
+
+/// Runs `cmd` (in a scratch directory unless it has one) to its end within `deadline`,
+/// never panicking: for a clean-up in a `Drop`, where a panic during a failing test's
+/// unwinding would abort the whole test binary. Past the deadline the child is killed with
+/// its group and the reason is written to stderr. Whether it ran and exited 0.
+pub fn clean_up(cmd: &mut Command, deadline: Duration) -> bool {
+    let scratch = tempfile::tempdir().ok();
+    if let (None, Some(dir)) = (cmd.get_current_dir(), &scratch) {
+        cmd.current_dir(dir.path());
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let what = command_line(cmd);
+    let Ok(child) = try_spawn(cmd) else {
+        eprintln!("{what}: cannot start");
+        return false;
+    };
+    match finish(child, &what, deadline) {
+        Ok(o) => o.status.success(),
+        Err(overdue) => {
+            eprintln!("{overdue}");
+            false
+        }
+    }
+}
+
+/// [`finish_within`]'s work: the output, or past the deadline (the child killed) what to
+/// say.
+fn finish(mut child: Child, what: &str, deadline: Duration) -> Result<Output, String> {
+    let started = Instant::now();
+    let (done, events) = mpsc::channel();
+    let stdout = Capture::start(child.stdout.take(), &done);
+    let stderr = Capture::start(child.stderr.take(), &done);
+    let mut pending =
+        1 + usize::from(stdout.thread.is_some()) + usize::from(stderr.thread.is_some());
+    watch_exit(&child, done);
+    let mut exited = false;
+    while pending > 0 {
+        match events.recv_timeout(deadline.saturating_sub(started.elapsed())) {
+            Ok(Done::Exited) => {
+                exited = true;
+                pending -= 1;
+            }
+            Ok(Done::Closed) => pending -= 1,
+            Err(_) => {
+                kill_unreaped(&mut child);
+                let state = if exited {
+                    "exited, but what it started still holds its output open"
+                } else {
+                    "still running"
+                };
+                return Err(format!(
+                    "{what}: {state} after its deadline of {deadline:?}: killed with its \
+                     process group\n--- stdout so far:\n{}\n--- stderr so far:\n{}",
+                    stdout.so_far(),
+                    stderr.so_far()
+                ));
+            }
+        }
+    }
+    let status = child.wait().expect("reaping the child");
+    let took = started.elapsed();
+    if took > deadline / 2 {
+        // Shown with the test's output if it fails: a run this slow is near its deadline.
+        eprintln!("{what}: took {took:.0?} of its deadline of {deadline:?}");
+    }
+    Ok(Output {
+        status,
+        stdout: stdout.finish(),
+        stderr: stderr.finish(),
+    })
+}
+
+/// Waits for `child` to exit within `deadline` of now, its pipes left to the test (which
+/// reads them itself, e.g. with [`Lines`]); past it, the child is killed with its process
+/// group and the test panics naming `what`.
+#[track_caller]
+pub fn wait_within(child: &mut Child, what: &str, deadline: Duration) -> ExitStatus {
+    let (done, events) = mpsc::channel();
+    watch_exit(child, done);
+    if events.recv_timeout(deadline).is_err() {
+        kill_unreaped(child);
+        panic!(
+            "{what}: still running after its deadline of {deadline:?}: killed with its \
+             process group (its output is the test's: see above)"
+        );
+    }
+    child.wait().expect("reaping the child")
+}
+
+/// A child's pipe read line by line on a thread of its own: a wait for a line has a
+/// deadline (a child that hangs before its ready line fails the test, saying what it said
+/// so far), and the pipe is drained to its end even once the test stops reading, so the
+/// child never blocks on a full pipe nor fails on a closed one.
+pub struct Lines {
+    lines: mpsc::Receiver<String>,
+    what: String,
+    seen: Vec<String>,
+}
+
+impl Lines {
+    pub fn new(pipe: impl Read + Send + 'static, what: &str) -> Lines {
+        Lines::start(pipe, what, None)
+    }
+
+    /// As [`Lines::new`], each line also written to the test's stderr after `prefix` as it
+    /// comes (shown when the test fails, or with `--nocapture`).
+    pub fn echoed(pipe: impl Read + Send + 'static, what: &str, prefix: &'static str) -> Lines {
+        Lines::start(pipe, what, Some(prefix))
+    }
+
+    fn start(pipe: impl Read + Send + 'static, what: &str, echo: Option<&'static str>) -> Lines {
+        use std::io::BufRead;
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut pipe = std::io::BufReader::new(pipe);
+            let mut line = Vec::new();
+            let mut listening = true;
+            loop {
+                line.clear();
+                match pipe.read_until(b'\n', &mut line) {
+                    Ok(0) | Err(_) => break,
+                    Ok(_) => {}
+                }
+                let text = String::from_utf8_lossy(&line)
+                    .trim_end_matches(['\n', '\r'])
+                    .to_string();
+                if let Some(prefix) = echo {
+                    eprintln!("{prefix}{text}");
+                }
+                // Once the test has dropped its end, go on reading (and dropping) to the end.
+                listening = listening && tx.send(text).is_ok();
+            }
+        });
+        Lines {
+            lines,
+            what: what.to_string(),
+            seen: Vec::new(),
+        }
+    }
+
+    /// Every line read so far.
+    pub fn seen(&self) -> &[String] {
+        &self.seen
+    }
+
+    /// The next line, or `None` once the pipe is closed; panics if none comes within
+    /// `deadline`.
+    #[track_caller]
+    pub fn next_within(&mut self, deadline: Duration) -> Option<String> {
+        match self.lines.recv_timeout(deadline) {
+            Ok(line) => {
+                self.seen.push(line.clone());
+                Some(line)
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => None,
+            Err(mpsc::RecvTimeoutError::Timeout) => panic!(
+                "{}: no line within {deadline:?}; it said:\n{}",
+                self.what,
+                self.seen.join("\n")
+            ),
+        }
+    }
+
+    /// Reads up to the first line containing `text` and returns it; panics if the pipe
+    /// closes first or no such line comes within `deadline`.
+    #[track_caller]
+    pub fn until(&mut self, text: &str, deadline: Duration) -> String {
+        let started = Instant::now();
+        loop {
+            let left = deadline.saturating_sub(started.elapsed());
+            match self.next_within(left) {
+                Some(line) if line.contains(text) => return line,
+                Some(_) => {}
+                None => panic!(
+                    "{}: no {text:?} line before its output ended:\n{}",
+                    self.what,
+                    self.seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    /// The lines left, to the end of the pipe (the child has exited or is about to); panics
+    /// if the pipe is still open after `deadline`.
+    #[track_caller]
+    pub fn rest_within(&mut self, deadline: Duration) -> Vec<String> {
+        let started = Instant::now();
+        let mut rest = Vec::new();
+        while let Some(line) = self.next_within(deadline.saturating_sub(started.elapsed())) {
+            rest.push(line);
+        }
+        rest
+    }
+}
 
 /// The `gaze` binary the tests run: the one cargo built, or `GAZE_TEST_BINARY` (to run a
 /// test against another build, e.g. to show that it fails on the code before a fix).
@@ -20,18 +453,17 @@ pub fn binary() -> PathBuf {
 /// that writes a recording or a report where it should not cannot dirty the repository
 /// (and the test sees it nowhere, since the directory goes). Paths in `args` are
 /// absolute.
+#[track_caller]
 pub fn gaze(args: &[&str]) -> Output {
     let scratch = tempfile::tempdir().expect("a scratch directory");
     gaze_in(scratch.path(), args)
 }
 
-/// Runs `gaze` in `cwd` (recordings made without `--out` go to `cwd/runs/`).
+/// Runs `gaze` in `cwd` (recordings made without `--out` go to `cwd/runs/`), within
+/// [`DEADLINE`].
+#[track_caller]
 pub fn gaze_in(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(binary())
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("gaze runs")
+    output(Command::new(binary()).args(args).current_dir(cwd))
 }
 
 pub fn root() -> PathBuf {
@@ -70,7 +502,7 @@ pub fn validate(path: &Path, allow_truncated: bool) -> serde_json::Value {
     if allow_truncated {
         cmd.arg("--allow-truncated");
     }
-    let o = cmd.output().expect("python runs");
+    let o = output(&mut cmd);
     assert!(
         o.status.success(),
         "validator rejected {}:\n{}",
@@ -116,24 +548,27 @@ pub fn wall_ns() -> u64 {
 /// Starts `gaze run ARGS` (in a scratch directory), waits for its `recording to` line,
 /// lets it run `after`, and kills it with SIGKILL.
 pub fn run_and_kill(args: &[&str], after: std::time::Duration) -> Killed {
-    use std::io::{BufRead, BufReader};
-    use std::process::Stdio;
     let scratch = tempfile::tempdir().expect("a scratch directory");
-    let mut child = Command::new(binary())
-        .arg("run")
+    let mut cmd = Command::new(binary());
+    cmd.arg("run")
         .args(args)
         .current_dir(scratch.path())
+        .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("gaze starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let line = lines.next().unwrap().unwrap();
+        .stderr(Stdio::piped());
+    let what = command_line(&cmd);
+    let mut running = Running(Some(spawn(&mut cmd)));
+    let child = running.0.as_mut().unwrap();
+    let mut lines = Lines::new(child.stderr.take().unwrap(), &what);
+    let line = lines
+        .next_within(READY)
+        .unwrap_or_else(|| panic!("{what}: its output ended before it said where it records"));
     assert!(line.contains("recording to"), "{line}");
     let started = std::time::Instant::now();
     std::thread::sleep(after);
     let at_wall_ns = wall_ns();
-    child.kill().unwrap(); // SIGKILL
+    let mut child = running.0.take().unwrap();
+    child.kill().unwrap(); // SIGKILL, by PID: the run alone, as a crash would end it
     let after_s = started.elapsed().as_secs_f64();
     child.wait().unwrap();
     Killed {
@@ -155,15 +590,19 @@ pub fn stamps(path: &Path, topics: &[&str]) -> Vec<(u64, u64)> {
     stamps
 }
 
-/// A child process that is killed (by PID) and reaped when dropped, unless the test took it
-/// out to stop it itself: a test that fails halfway leaves no process behind.
+/// A child process that is killed (by PID, with the process group [`spawn`] gave it) and
+/// reaped when dropped, unless the test took it out to stop it itself: a test that fails
+/// halfway leaves no process behind.
 pub struct Running(pub Option<Child>);
 
 impl Drop for Running {
     fn drop(&mut self) {
         if let Some(mut child) = self.0.take() {
-            let _ = child.kill();
-            let _ = child.wait();
+            // A child already reaped (try_wait saw it exit) is not killed: its IDs may be
+            // another process's by now.
+            if let Ok(None) = child.try_wait() {
+                kill_unreaped(&mut child);
+            }
         }
     }
 }
@@ -173,20 +612,25 @@ impl Drop for Running {
 pub fn rail_set(out: &Path, first_seed: u64) -> Output {
     let experiment = root().join("experiments/rail.toml");
     let seed = first_seed.to_string();
-    gaze(&[
-        "run",
-        experiment.to_str().unwrap(),
-        "--gaze",
-        "both",
-        "--repeat",
-        "2",
-        "--seed",
-        &seed,
-        "--no-images",
-        "--json",
-        "--out",
-        out.to_str().unwrap(),
-    ])
+    // Four 58 s runs, each rendering and tracking its images, in one process (two minutes
+    // on a loaded 2-core machine): twice the usual deadline.
+    output_within(
+        Command::new(binary()).args([
+            "run",
+            experiment.to_str().unwrap(),
+            "--gaze",
+            "both",
+            "--repeat",
+            "2",
+            "--seed",
+            &seed,
+            "--no-images",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        2 * DEADLINE,
+    )
 }
 
 /// One servo's entry of `gaze emulate --json`'s report, by id.
@@ -205,6 +649,8 @@ pub fn emulated_servo(report: &serde_json::Value, id: u64) -> serde_json::Value 
 pub struct Emulator {
     pub running: Running,
     pub link: PathBuf,
+    /// Its stderr after the ready line, drained so that it never blocks on it.
+    pub stderr: Lines,
 }
 
 /// Starts the emulator with `faults` (`--fault` specs) and waits for its ready line. It
@@ -213,7 +659,6 @@ pub struct Emulator {
 /// beside the tests must not make them late (it did: "servo 1 (pan): 3 replies in a row
 /// missed" in a run of the shipped profile while a release build ran).
 pub fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
-    use std::io::{BufRead, BufReader};
     let link = dir.join("ttyDXL");
     let mut cmd = Command::new(binary());
     cmd.args(["emulate", "--json", "--realtime", "--profile"])
@@ -223,32 +668,44 @@ pub fn emulate(dir: &Path, faults: &[&str]) -> Emulator {
     for f in faults {
         cmd.args(["--fault", f]);
     }
-    let mut child = cmd
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("gaze emulate starts");
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let ready = lines.next().expect("a ready line").unwrap();
+    cmd.current_dir(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let what = command_line(&cmd);
+    let mut running = Running(Some(spawn(&mut cmd)));
+    let pipe = running.0.as_mut().unwrap().stderr.take().unwrap();
+    let mut stderr = Lines::new(pipe, &what);
+    let ready = stderr
+        .next_within(READY)
+        .unwrap_or_else(|| panic!("{what}: its output ended before a ready line"));
     assert!(ready.contains("gaze: emulating"), "{ready}");
     Emulator {
-        running: Running(Some(child)),
+        running,
         link,
+        stderr,
     }
 }
 
+/// How long an emulator may take to stop after SIGTERM (it answers within milliseconds).
+pub const EMULATOR_STOP: Duration = Duration::from_secs(60);
+
 /// SIGTERM by PID; the emulator's JSON report.
 pub fn stop_emulator(mut emulator: Emulator) -> serde_json::Value {
-    let mut child = emulator.running.0.take().unwrap();
+    let child = emulator.running.0.take().unwrap();
     // SAFETY: signalling our own child by its PID.
     assert_eq!(
         unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
         0
     );
-    assert!(child.wait().unwrap().success());
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    serde_json::from_str(&out).expect("a JSON report")
+    let o = finish_within(child, "gaze emulate (after SIGTERM)", EMULATOR_STOP);
+    assert!(
+        o.status.success(),
+        "gaze emulate: {}: {}",
+        o.status,
+        emulator.stderr.rest_within(EMULATOR_STOP).join("\n")
+    );
+    serde_json::from_slice(&o.stdout).expect("a JSON report")
 }
 
 /// A recording's `/events`, in order.
@@ -319,7 +776,7 @@ pub fn gaze_limited(
             Ok(())
         });
     }
-    cmd.output().expect("gaze runs")
+    output(&mut cmd)
 }
 
 /// `experiments/rail-hardware-short.toml` on the simulated rig, without images, recorded to
@@ -458,7 +915,7 @@ pub fn run_foxglove_script<S: AsRef<std::ffi::OsStr>>(
     script: &str,
     args: &[S],
 ) -> (Option<i32>, serde_json::Value, String) {
-    let o = foxglove_script(script).args(args).output().unwrap_or_else(|e| {
+    let o = try_output_within(foxglove_script(script).args(args), DEADLINE).unwrap_or_else(|e| {
         panic!("node scripts/foxglove/{script}: {e}: install Node.js and run scripts/foxglove-packages.sh")
     });
     let report = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
