@@ -460,31 +460,13 @@ fn devices_huge_bodies_and_device_outputs_are_refused_at_once() {
     assert_eq!(text.matches("nothing.mcap").count(), 1, "{text}");
 }
 
-/// Runs `gaze ARGS` in a scratch directory; kills it and fails the test if it has not
-/// ended after `deadline`.
+/// Runs `gaze ARGS` in a scratch directory; kills it (with its process group) and fails the
+/// test, saying what it printed, if it has not ended after `deadline`.
 fn gaze_within(args: &[&str], deadline: std::time::Duration) -> Output {
-    use std::process::{Command, Stdio};
-    let scratch = tempfile::tempdir().unwrap();
-    let mut child = Command::new(common::binary())
-        .args(args)
-        .current_dir(scratch.path())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let started = std::time::Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if started.elapsed() > deadline {
-            child.kill().unwrap();
-            let o = child.wait_with_output().unwrap();
-            panic!(
-                "gaze {args:?} still running after {deadline:?}:\n{}",
-                stderr(&o)
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+    common::output_within(
+        std::process::Command::new(common::binary()).args(args),
+        deadline,
+    )
 }
 
 #[test]
@@ -504,13 +486,13 @@ fn log_times_beyond_the_run_are_refused_by_every_reader_of_the_run_clock() {
         "backwards",
     ] {
         let mutated = dir.path().join(format!("mutated-{value}.mcap"));
-        let o = std::process::Command::new(common::python())
-            .arg(root().join("tests/mutate_log_time.py"))
-            .arg(&recording)
-            .arg(&mutated)
-            .args(["/gaze/state", "40", value])
-            .output()
-            .unwrap();
+        let o = common::output(
+            std::process::Command::new(common::python())
+                .arg(root().join("tests/mutate_log_time.py"))
+                .arg(&recording)
+                .arg(&mutated)
+                .args(["/gaze/state", "40", value]),
+        );
         assert!(o.status.success(), "{}", stderr(&o));
         let log_time = String::from_utf8_lossy(&o.stdout).trim().to_string();
         let beyond = value.len() > 10;
