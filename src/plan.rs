@@ -178,16 +178,22 @@ pub fn prepare_outputs(paths: &[PathBuf], force: bool) -> Result<(), PlanError> 
 }
 
 /// Holds a run back to `factor` × real time: at run time `t_s` it waits until `t_s /
-/// factor` has passed on the caller's clock since the pacer was made.
+/// factor` has passed on the caller's clock since the loop first asked. Run time 0 is that
+/// first call, not the pacer's making: the loop's set-up (the VO, the renderer, the
+/// `run started` event) is not run time, so a slow start-up neither shortens the first
+/// second nor lets a message out early — and every message a paced run logs is logged at
+/// least `t_s / factor` after the one that opened the run.
 pub struct Pacer<'a> {
     factor: f64,
     elapsed: &'a dyn Fn() -> Duration,
     sleep: &'a dyn Fn(Duration),
+    /// `elapsed` at the first call: the wall time of run time 0.
+    origin: std::cell::Cell<Option<Duration>>,
 }
 
 impl<'a> Pacer<'a> {
-    /// `factor` must be positive and finite (the command line checks it); `elapsed` is the
-    /// time since the run started.
+    /// `factor` must be positive and finite (the command line checks it); `elapsed` is a
+    /// monotonic clock from any origin.
     pub fn new(
         factor: f64,
         elapsed: &'a dyn Fn() -> Duration,
@@ -197,12 +203,19 @@ impl<'a> Pacer<'a> {
             factor,
             elapsed,
             sleep,
+            origin: std::cell::Cell::new(None),
         }
     }
 
     pub fn wait_for(&self, t_s: f64) {
-        let due = Duration::try_from_secs_f64(t_s / self.factor).unwrap_or(Duration::MAX);
-        if let Some(wait) = due.checked_sub((self.elapsed)()) {
+        let now = (self.elapsed)();
+        let origin = self.origin.get().unwrap_or(now);
+        self.origin.set(Some(origin));
+        let due = Duration::try_from_secs_f64(t_s / self.factor)
+            .ok()
+            .and_then(|after| origin.checked_add(after))
+            .unwrap_or(Duration::MAX);
+        if let Some(wait) = due.checked_sub(now) {
             (self.sleep)(wait);
         }
     }
@@ -269,23 +282,32 @@ mod tests {
     }
 
     #[test]
-    fn the_pacer_sleeps_until_the_run_time_is_due() {
+    fn the_pacer_sleeps_until_the_run_time_is_due_counted_from_its_first_call() {
         let now = Cell::new(Duration::from_millis(100));
         let slept = Cell::new(Duration::ZERO);
         let elapsed = || now.get();
         let sleep = |d: Duration| slept.set(slept.get() + d);
         let pacer = Pacer::new(2.0, &elapsed, &sleep);
+        // Set-up took 0.1 s before the first call: run time 0 is now, not the making.
+        pacer.wait_for(0.0);
+        assert_eq!(slept.get(), Duration::ZERO);
         pacer.wait_for(1.0);
-        assert_eq!(slept.get(), Duration::from_millis(400));
-        now.set(Duration::from_secs(1));
+        assert_eq!(slept.get(), Duration::from_millis(500));
+        now.set(Duration::from_millis(700));
         pacer.wait_for(1.0);
         assert_eq!(
             slept.get(),
-            Duration::from_millis(400),
+            Duration::from_millis(500),
             "already due: no sleep"
         );
+        // A late loop is not made to wait for what is already past, nor does it shift the
+        // origin: 2 s of run time is due at 0.1 + 1.0 s.
+        now.set(Duration::from_millis(1000));
+        pacer.wait_for(2.0);
+        assert_eq!(slept.get(), Duration::from_millis(600));
         // A time too far to represent waits as long as it can rather than panicking.
         let tiny = Pacer::new(1e-308, &elapsed, &sleep);
+        tiny.wait_for(0.0);
         now.set(Duration::MAX);
         tiny.wait_for(1.0);
     }

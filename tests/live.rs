@@ -39,7 +39,8 @@ struct LiveRun {
 
 fn start_live(dir: &Path, args: &[&str]) -> LiveRun {
     let mut cmd = Command::new(binary());
-    cmd.arg("run")
+    common::urgent(&mut cmd)
+        .arg("run")
         .args(args)
         .args(["--live", "127.0.0.1:0"])
         .current_dir(dir)
@@ -74,9 +75,9 @@ impl LiveRun {
 /// `node scripts/foxglove/live-check.mjs --url ws://127.0.0.1:PORT ARGS`: its report.
 fn live_check(port: u16, args: &[&str]) -> (Option<i32>, Value, String) {
     let url = format!("ws://127.0.0.1:{port}");
-    let mut all = vec!["--url", &url];
-    all.extend_from_slice(args);
-    common::run_foxglove_script("live-check.mjs", &all)
+    let mut cmd = common::foxglove_script("live-check.mjs");
+    common::urgent(&mut cmd).args(["--url", &url]).args(args);
+    common::foxglove_output(&mut cmd)
 }
 
 /// Messages per second of log time of `topic` in a recording.
@@ -215,7 +216,8 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
         ],
     );
     let mut cmd = common::foxglove_script("live-check.mjs");
-    cmd.args(["--url", &format!("ws://127.0.0.1:{}", run.port)])
+    common::urgent(&mut cmd)
+        .args(["--url", &format!("ws://127.0.0.1:{}", run.port)])
         .args([
             "--topics",
             &all_topics.join(","),
@@ -260,7 +262,7 @@ fn a_client_that_never_reads_changes_neither_the_timing_nor_the_recording() {
     // shutdown (a server waiting for the stalled client would take the client's 120 s).
     assert!(ended_s < 40.0, "the run took {ended_s:.1} s to end");
 
-    let lag = common::PaceLag::of(&common::stamps(&live, &["/gaze/state"]), 1.0);
+    let lag = common::PaceLag::of(&live, "/gaze/state", 1.0);
     lag.print("states with a stalled live client");
     lag.assert_kept();
 

@@ -10,10 +10,11 @@
 //! message), so the short runs take it too.
 
 use gaze::record::Recording;
+use std::process::Command;
 
 mod common;
 
-use common::{gaze, root, run_and_kill, stamps, stderr, validate};
+use common::{gaze, root, run_and_kill, stderr, validate};
 
 fn rail() -> String {
     root().join("experiments/rail.toml").display().to_string()
@@ -178,19 +179,15 @@ fn a_paced_run_keeps_its_pace() {
     let dir = tempfile::tempdir().unwrap();
     let experiment = common::short_rail(dir.path());
     let path = dir.path().join("paced.mcap");
-    let o = gaze(&[
-        "run",
-        experiment.to_str().unwrap(),
-        "--no-images",
-        "--pace",
-        "2",
-        "--out",
-        path.to_str().unwrap(),
-    ]);
+    let o = common::output(
+        common::urgent(&mut Command::new(common::binary()))
+            .args(["run", experiment.to_str().unwrap(), "--no-images"])
+            .args(["--pace", "2", "--out", path.to_str().unwrap()])
+            .current_dir(dir.path()),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
-    let stamps = stamps(&path, &["/gaze/state"]);
-    assert!(stamps.len() > 100, "{} states", stamps.len());
-    let lag = common::PaceLag::of(&stamps, 2.0);
+    let lag = common::PaceLag::of(&path, "/gaze/state", 2.0);
+    assert!(lag.sorted_s.len() > 100, "{} states", lag.sorted_s.len());
     lag.print("states");
     lag.assert_kept();
 

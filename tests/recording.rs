@@ -578,6 +578,8 @@ fn info_names_the_writer_and_says_nothing_of_gaze_closing_a_foreign_file() {
     );
     assert!(text.contains("status:      indexed\n"), "{text}");
     assert!(!text.contains("recorder"), "{text}");
+    // Nor said to lack gaze's count of dropped images.
+    assert!(!text.contains("dropped"), "{text}");
     let o = gaze(&["info", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

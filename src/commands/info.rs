@@ -73,9 +73,14 @@ fn print_info(info: &RecordingInfo) {
         info.end_ns as f64 * 1e-9
     );
     println!("messages:    {}", info.messages);
+    // Dropped images are counted in gaze's own /events; another writer's file has no such
+    // count to lack.
     match info.images_dropped {
         Some(n) => println!("dropped:     {n} images"),
-        None => println!("dropped:     unknown (no /events topic)"),
+        None if info.writer.as_ref().is_some_and(|w| w.is_gaze()) => {
+            println!("dropped:     unknown (no /events topic)")
+        }
+        None => {}
     }
     println!("topics:");
     let width = info.topics.iter().map(|t| t.topic.len()).max().unwrap_or(0);

@@ -85,6 +85,23 @@ pub fn spawn(cmd: &mut Command) -> Child {
     }
 }
 
+/// Gives a real-time test's process a larger share of the CPU (nice −10) where the system
+/// allows it, and leaves it at the normal one where it does not. A paced or live run is
+/// asserted to keep its pace, which it does with a small share of one core; but beside a
+/// release build or the heavy tests, at equal priority, it gets less than that share at
+/// times, and the test would measure the machine's load instead of gaze's pacing.
+pub fn urgent(cmd: &mut Command) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: setpriority is async-signal-safe; its failure (no permission) is ignored.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setpriority(libc::PRIO_PROCESS, 0, -10);
+            Ok(())
+        });
+    }
+    cmd
+}
+
 /// [`spawn`], with the error of a program that cannot be started returned (for a hint).
 #[track_caller]
 pub fn try_spawn(cmd: &mut Command) -> std::io::Result<Child> {
@@ -808,34 +825,36 @@ pub fn payloads(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
     all
 }
 
-/// How late a paced run logged its messages, from their `(log_time, publish_time)` stamps
-/// ([`stamps`]) at `factor` × real time, sorted, s (negative: early).
+/// How late a paced run logged `topic`'s messages, from their `(log_time, publish_time)`
+/// stamps ([`stamps`]) at `factor` × real time, sorted, s (negative: early).
 pub struct PaceLag {
     pub sorted_s: Vec<f64>,
     pub sim_s: f64,
 }
 
 impl PaceLag {
-    /// The wall time each message implies for run time 0 is its stamp minus its run time at
-    /// `factor`; a pacer holds every message to at least its due time, so each implies the
-    /// start or later. The start is taken from the most punctual message of the first
-    /// second: one of its hundred states is logged on time even on a loaded machine,
-    /// whereas a reference message that happened to be late would make every later one
-    /// look early.
-    pub fn of(stamps: &[(u64, u64)], factor: f64) -> PaceLag {
-        let log0 = stamps[0].0;
-        let implied_s =
-            |&(log, publish): &(u64, u64)| publish as f64 * 1e-9 - log as f64 * 1e-9 / factor;
-        let start_s = stamps
+    /// The pacer counts run time from the loop's first message, which comes after the
+    /// `run started` event (log time 0): so a message logged at run time `t` is due no
+    /// sooner than `t / factor` after that event's wall stamp, and its lag is what it came
+    /// later than that. The reference is a bound the pacer guarantees, not a message that
+    /// happened to be punctual — a loaded start cannot make the rest look early.
+    pub fn of(path: &Path, topic: &str, factor: f64) -> PaceLag {
+        let events = stamps(path, &["/events"]);
+        let &(started_log, started_ns) = events.first().expect("a run started event");
+        assert_eq!(started_log, 0, "the run started event is at log time 0");
+        let messages = stamps(path, &[topic]);
+        assert!(!messages.is_empty(), "{topic}: no messages");
+        let mut sorted_s: Vec<f64> = messages
             .iter()
-            .take_while(|&&(log, _)| log - log0 <= 1_000_000_000)
-            .map(implied_s)
-            .fold(f64::INFINITY, f64::min);
-        let mut sorted_s: Vec<f64> = stamps.iter().map(|m| implied_s(m) - start_s).collect();
+            .map(|&(log, publish)| {
+                let due_ns = started_ns as i128 + (log as f64 / factor).round() as i128;
+                (publish as i128 - due_ns) as f64 * 1e-9
+            })
+            .collect();
         sorted_s.sort_by(f64::total_cmp);
         PaceLag {
             sorted_s,
-            sim_s: (stamps.last().unwrap().0 - log0) as f64 * 1e-9,
+            sim_s: (messages.last().unwrap().0 - messages[0].0) as f64 * 1e-9,
         }
     }
 
@@ -847,8 +866,9 @@ impl PaceLag {
     /// Keeping up: half the messages within 50 ms of their time, 95 % within a quarter
     /// second (a loaded machine delays some; a pacer that sleeps too long delays all).
     pub fn assert_kept(&self) {
+        // The pacer's due time goes through f64 seconds: a microsecond is its rounding.
         let early_s = -self.sorted_s[0];
-        assert!(early_s < 0.002, "a message {early_s} s early");
+        assert!(early_s < 1e-6, "a message {early_s} s early");
         assert!(
             self.quantile(0.5) < 0.05,
             "median lag {} s",
@@ -915,8 +935,16 @@ pub fn run_foxglove_script<S: AsRef<std::ffi::OsStr>>(
     script: &str,
     args: &[S],
 ) -> (Option<i32>, serde_json::Value, String) {
-    let o = try_output_within(foxglove_script(script).args(args), DEADLINE).unwrap_or_else(|e| {
-        panic!("node scripts/foxglove/{script}: {e}: install Node.js and run scripts/foxglove-packages.sh")
+    foxglove_output(foxglove_script(script).args(args))
+}
+
+/// Runs a Node check made by [`foxglove_script`] to its end: as [`run_foxglove_script`].
+pub fn foxglove_output(cmd: &mut Command) -> (Option<i32>, serde_json::Value, String) {
+    let o = try_output_within(cmd, DEADLINE).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e}: install Node.js and run scripts/foxglove-packages.sh",
+            command_line(cmd)
+        )
     });
     let report = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
     (o.status.code(), report, stderr(&o))

@@ -103,6 +103,11 @@ impl Process {
         let log = log_dir.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).expect("log file");
         let err = file.try_clone().expect("log file");
+        // A ROS process writes beside itself at times (roslaunch's logs, a core dump): in
+        // the test's log directory, never the checkout.
+        if command.get_current_dir().is_none() {
+            command.current_dir(log_dir);
+        }
         let child = command
             .stdin(Stdio::null())
             .stdout(file)
