@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Checks the shape of the house (DESIGN.md §1, README "Layout"): which top-level rooms of
+"""Checks the shape of the house (docs/architecture.md §1): which top-level rooms of
 src/ import which, and how long the functions are.
 
   * Imports: a room is a top-level module of src/ (a file `src/x.rs` or a folder `src/x/`).
@@ -27,7 +27,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parent.parent / "src"
 ENTRY = {"lib", "main"}
 
-# The house (README "Layout"): each room, what it is for, and the rooms it may import.
+# The house (docs/architecture.md §1): each room, what it is for, and the rooms it may import.
 # A room importing one not listed fails the check, so this table and the code agree.
 HOUSE = {
     "geometry": ("screw theory: twists, Adjoint, exponentials; the two-joint chain (FK, IK)", []),

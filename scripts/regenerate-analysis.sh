@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Regenerates analysis/ (DESIGN.md §1): the reports `gaze analyze` and `gaze compare` make
-# for the shipped rail experiments, so that readers see the tool's output without running
-# it. For each of experiments/rail.toml and experiments/rail-euroc.toml, with each front end
-# (`image`, the experiments' own, into analysis/<experiment>/; `model`, into
-# analysis/<experiment>-model/): 20 seeds with gaze off and on (`--gaze both --repeat 20`,
-# no images recorded), one report per side for seed 1, and the comparison of the 20 against
-# the 20. The recordings themselves are temporary. The four sets run side by side, two at a
-# time (one per core).
+# Regenerates analysis/ (docs/architecture.md §1): the reports `gaze analyze` and
+# `gaze compare` make for the shipped rail experiments, so that readers see the tool's
+# output without running it. For each of experiments/rail.toml and
+# experiments/rail-euroc.toml, with each front end (`image`, the experiments' own, into
+# analysis/<experiment>/; `model`, into analysis/<experiment>-model/): 20 seeds with gaze
+# off and on (`--gaze both --repeat 20`, no images recorded), one report per side for seed
+# 1, and the comparison of the 20 against the 20. The recordings themselves are temporary.
+# The four sets run side by side, two at a time (one per core).
 #
 # Usage: scripts/regenerate-analysis.sh        (release build; about ten minutes)
 set -euo pipefail

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The test command (README): sets up what the tests need, then builds and runs every test
-# target — unit tests, the tests in tests/, and the benchmarks once each in test mode —
-# with one persistent target directory.
+# The test command (README, docs/testing.md): sets up what the tests need, then builds and
+# runs every test target — unit tests, the tests in tests/, and the benchmarks once each in
+# test mode — with one persistent target directory.
 #
 # Set-up: a temporary virtualenv with the independent MCAP reader (PyPI mcap,
 # mcap-protobuf-support, jsonschema) and evo for tests/recording.rs, rail.rs and
@@ -64,7 +64,7 @@ status=0
 cargo fmt --check || status=$?
 cargo clippy --locked --all-targets -- -D warnings || status=$?
 cargo test --locked --all-targets "$@" || status=$?
-# The README's promise for a build without the ROS bridge: it builds, and its command-line
+# docs/ros.md's promise for a build without the ROS bridge: it builds, and its command-line
 # tests pass, among them the refusal of `--ros` with exit 2, a test only such a build
 # compiles. Run after the default build's tests: both builds write the same
 # target/debug/gaze.

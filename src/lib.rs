@@ -1,8 +1,9 @@
 //! gaze: perception-aware visual odometry experiments. A virtual mass-spring-damper model,
 //! pulled by the features the VO tracks, steers a pan-tilt stereo camera toward
-//! feature-rich regions (the report in `shared/reference`, chapters 3–5; `DESIGN.md`).
+//! feature-rich regions (the report in `shared/reference`, chapters 3–5;
+//! `docs/architecture.md`).
 //!
-//! Rooms, ground floor first (README "Layout" gives what each may import, and
+//! Rooms, ground floor first (docs/architecture.md §1 gives what each may import, and
 //! `scripts/check-house.py` checks it): [`geometry`] (screw theory, the pan-tilt chain),
 //! [`scene`] (feature sets), [`controller`] (the virtual model), [`record`] (MCAP
 //! recordings), [`plan`] (which runs, their files, pacing), [`perception`] (camera, tracker,

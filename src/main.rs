@@ -1,6 +1,6 @@
 //! The `gaze` binary: parse the command line, dispatch to `commands::<name>::run`, and map
 //! the outcome to an exit code (0 success, 1 failure, 2 bad usage or input, 3 completed
-//! with data lost; DESIGN.md §6).
+//! with data lost; docs/architecture.md §6).
 
 use std::process::ExitCode;
 

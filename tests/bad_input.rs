@@ -1,8 +1,8 @@
-//! Bad input at the process boundary (DESIGN.md §6): every input a fuzz campaign broke gaze
-//! with is exit 2 with a message that names the file (and line, field or offset) and the
-//! value, said once, without Rust `Debug` text or terminal escapes; no corrupt length field
-//! makes gaze ask for more memory than the file is worth; and a report is never mixed into
-//! an earlier one.
+//! Bad input at the process boundary (docs/architecture.md §6): every input a fuzz campaign
+//! broke gaze with is exit 2 with a message that names the file (and line, field or offset)
+//! and the value, said once, without Rust `Debug` text or terminal escapes; no corrupt
+//! length field makes gaze ask for more memory than the file is worth; and a report is
+//! never mixed into an earlier one.
 
 use std::path::Path;
 use std::process::Output;

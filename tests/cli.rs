@@ -382,7 +382,7 @@ fn a_closed_stdout_ends_a_reading_command_quietly() {
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
 }
 
-/// The README's promise for a build without the `ros` feature (`cargo test
+/// docs/ros.md's promise for a build without the `ros` feature (`cargo test
 /// --no-default-features`, which the test command runs): it refuses `--ros` with exit 2 and
 /// says why, before anything connects or moves. `/dev/null` is a character device, so the
 /// port check lets the run get as far as live perception.

@@ -1,4 +1,4 @@
-//! The shape of the house (README "Layout"): `scripts/check-house.py` finds no room that
+//! The shape of the house (docs/architecture.md §1): `scripts/check-house.py` finds no room that
 //! imports one the house table does not allow (and so no two rooms that import each other),
 //! and no function outside the tests longer than 150 lines. The script is the check; this
 //! test makes it part of the test command.

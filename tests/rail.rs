@@ -1,6 +1,6 @@
 //! The rail experiment at the process boundary: `gaze run experiments/rail.toml` records
-//! every topic of DESIGN.md §5 at its rate, the independent reader accepts the file, the
-//! summary prints, and the same seed gives the same messages.
+//! every topic of docs/architecture.md §5 at its rate, the independent reader accepts the
+//! file, the summary prints, and the same seed gives the same messages.
 //!
 //! Every test here holds the cores lock (`common::cores`) from start to end: the paced runs
 //! (their pace and what a kill loses are real time) must not share the 2 cores, and every

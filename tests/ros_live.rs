@@ -487,10 +487,10 @@ fn a_profile_that_says_stop_ends_the_run_safely_when_the_stream_stops() {
     assert_stopped_safely(&report);
 }
 
-/// DESIGN.md §6: exit 3 is "completed, but data was lost". Three of the stream's clouds are
-/// undecodable (`--bad-clouds 3`: they lack ROVIO's fields from `d` on), so the bridge
-/// rejects them: the run completes, says on stderr that live messages were lost, records
-/// which in `/events`, keeps the recording, stops the servos safely, and exits 3.
+/// docs/architecture.md §6: exit 3 is "completed, but data was lost". Three of the stream's
+/// clouds are undecodable (`--bad-clouds 3`: they lack ROVIO's fields from `d` on), so the
+/// bridge rejects them: the run completes, says on stderr that live messages were lost,
+/// records which in `/events`, keeps the recording, stops the servos safely, and exits 3.
 #[test]
 fn live_messages_lost_on_the_way_are_exit_3_and_the_recording_is_kept() {
     if !ros::require("live_messages_lost_on_the_way_are_exit_3_and_the_recording_is_kept") {

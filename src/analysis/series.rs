@@ -1,6 +1,6 @@
 //! One rail run's time series, read from its recording: what the analysis needs and nothing
 //! more. Images are never read: the reader asks only for state topics, and the chunk index
-//! lets it skip every image chunk (DESIGN.md §7, mcap).
+//! lets it skip every image chunk (docs/architecture.md §7, mcap).
 //!
 //! Read: `/servo/pan`, `/servo/tilt`, `/servo/belt` (20 Hz; the belt's multi-turn ticks are
 //! the ground truth), `/vo/pose` and `/vo/status` (per camera frame), `/gaze/state` (S and

@@ -1,6 +1,6 @@
 //! The gaze controller: a virtual mass-spring-damper model pulled by the features the VO
-//! tracks (report §3.1–3.3, §4.2; DESIGN.md §3). Its virtual joint angles are the servo
-//! setpoints.
+//! tracks (report §3.1–3.3, §4.2; docs/architecture.md §3). Its virtual joint angles are
+//! the servo setpoints.
 //!
 //! Per visible feature at `p` in the camera frame: angular errors `ε_x = atan2(−y, z)`,
 //! `ε_y = atan2(x, z)` (eq. 3.10), torsional spring torque `K_f ε` about the camera x and y

@@ -1,4 +1,4 @@
-//! The rail experiment's recording: every topic of DESIGN.md §5 at its native rate.
+//! The rail experiment's recording: every topic of docs/architecture.md §5 at its native rate.
 //!
 //! The [`RunSink`] the loop writes to. Per camera frame (20 Hz): both images (as the
 //! perception renders or receives them, unless images are off), the calibration, the
@@ -12,7 +12,8 @@
 //! in simulation (where the rig's pose is the truth), `/rig/measured_base` on hardware
 //! (backend `dynamixel`), where it is only what the loop believed (the belt servo's last
 //! reading, extrapolated and blended between reads): the ground truth of a hardware run is
-//! the belt servo's position on `/servo/belt`, which `gaze analyze` reads (DESIGN.md §4).
+//! the belt servo's position on `/servo/belt`, which `gaze analyze` reads
+//! (docs/architecture.md §4).
 //! Metadata and attachments as for the studies (`record::header`), backend `sim`,
 //! `dynamixel` on hardware.
 

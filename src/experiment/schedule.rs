@@ -136,7 +136,8 @@ impl GazeStep {
     /// with the frame's features, between frames (a perception rate above the camera's)
     /// with the features the last frame gave. Perceiving twice in one step would push the
     /// same torque through the delay line twice and so skip the one-period delay of
-    /// DESIGN.md §3 (the loop did that at frames until the fix that came with this note).
+    /// docs/architecture.md §3 (the loop did that at frames until the fix that came with
+    /// this note).
     pub fn step(&mut self, frame: FrameInput<'_>, holding: bool) -> Stepped {
         if let FrameInput::New(features) = frame {
             self.features.clear();
@@ -206,7 +207,7 @@ mod tests {
         assert_eq!(samples, 3, "one sample per frame");
         // The sample at t = 0 has no torque (γ = 0 for a feature of age 0, eq. 3.16); the
         // one at the second frame has, and it is applied one period later, from the third
-        // frame on (DESIGN.md §3). Sampling twice per frame applied it at once.
+        // frame on (docs/architecture.md §3). Sampling twice per frame applied it at once.
         assert_eq!(first_torque_ns, Some(2 * schedule.frame_period_ns));
     }
 

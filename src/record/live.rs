@@ -37,7 +37,7 @@ use super::messages::SchemaDef;
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
 /// Messages our queue holds between the loop and the server before it drops (a few frames'
-/// worth of everything at the rates of DESIGN.md §5).
+/// worth of everything at the rates of docs/architecture.md §5).
 pub const LIVE_QUEUE_MESSAGES: usize = 512;
 
 /// The live stream keeps up to this multiple of real time; a faster run (an unpaced

@@ -1,4 +1,4 @@
-//! The messages of a recording and their schemas (DESIGN.md §5).
+//! The messages of a recording and their schemas (docs/architecture.md §5).
 //!
 //! Images, calibration, poses and transforms are Foxglove's protobuf messages (re-exported
 //! from the `foxglove` crate, which also supplies their schemas as file descriptor sets).

@@ -3,7 +3,7 @@
 //!
 //! - [`messages`] holds the message types: Foxglove's protobuf schemas for images,
 //!   calibration, poses and transforms, and our own JSON-schema messages for the rest
-//!   (DESIGN.md §5). Each JSON channel carries the JSON Schema of its Rust type.
+//!   (docs/architecture.md §5). Each JSON channel carries the JSON Schema of its Rust type.
 //! - [`writer`] is the [`Recorder`]: the control loop hands it encoded messages through a
 //!   bounded queue and a writer thread does the disk work. Messages are grouped into chunks
 //!   by [`Family`] (images apart from the small state topics), and every group is flushed

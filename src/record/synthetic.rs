@@ -1,5 +1,5 @@
 //! A rig-like recording made of synthetic data, for the recorder's benchmarks and for the
-//! tests that check every topic of DESIGN.md §5 against an independent reader.
+//! tests that check every topic of docs/architecture.md §5 against an independent reader.
 //!
 //! Per 50 ms frame (20 Hz): two 752 × 480 mono8 images (optional) and the calibration,
 //! three servo statuses, the rail command, the gaze features (25), a VO pose and status,

@@ -1,8 +1,8 @@
-//! The topics of gaze's recordings, DESIGN.md §5, in one place: each a typed descriptor
-//! ([`Topic`]: its name, its message type and its chunk [`Family`]) that writers add and
-//! readers read by, so that a name is spelt once. [`RigChannels`] adds every rail-rig
-//! topic: the rail experiment and the synthetic rig-like data (benchmarks, tests) record
-//! exactly the same ones.
+//! The topics of gaze's recordings, docs/architecture.md §5, in one place: each a typed
+//! descriptor ([`Topic`]: its name, its message type and its chunk [`Family`]) that writers
+//! add and readers read by, so that a name is spelt once. [`RigChannels`] adds every
+//! rail-rig topic: the rail experiment and the synthetic rig-like data (benchmarks, tests)
+//! record exactly the same ones.
 
 use std::marker::PhantomData;
 

@@ -399,8 +399,9 @@ impl Driver<'_> {
     }
 }
 
-/// Which way the camera's optical axis swings, in the base frame's words (DESIGN §2: x
-/// along the rail, the first stroke's way; z up; y to the left facing along x).
+/// Which way the camera's optical axis swings, in the base frame's words
+/// (docs/architecture.md §2: x along the rail, the first stroke's way; z up; y to the left
+/// facing along x).
 fn optical_axis_motion(profile: &RigProfile, from: &[f64; 2], to: &[f64; 2]) -> String {
     let chain = &profile.pan_tilt.chain;
     let forward = |q: &[f64; 2]| chain.base_from_camera_rotation(q) * Vector3::z();

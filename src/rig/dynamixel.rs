@@ -3,9 +3,11 @@
 //! from a [`ControlTable`], sync-read the status block of several servos into typed
 //! fields, and sync-write goals. The rig layer (safety, control loop) builds on this.
 //!
-//! The port is opened with `serialport` (built without its libudev feature, DESIGN §7) as a
-//! native tty in exclusive mode (no second program on the bus; cleared again on drop), and
-//! its file descriptor handed to `serial2`, which `dynamixel2::Bus` owns. Known defects of dynamixel2 0.9.1 and how this module meets them:
+//! The port is opened with `serialport` (built without its libudev feature,
+//! docs/architecture.md §7) as a native tty in exclusive mode (no second program on the
+//! bus; cleared again on drop), and its file descriptor handed to `serial2`, which
+//! `dynamixel2::Bus` owns. Known defects of dynamixel2 0.9.1 and how this module meets
+//! them:
 //! - `Bus::bulk_read` encodes wrongly for more than one servo: we use sync read only.
 //! - `Bus::sync_read` drops the per-servo errors it collects and returns the replies that
 //!   did arrive as success; `Bus::sync_read_cb` expects the replies strictly in order, so a

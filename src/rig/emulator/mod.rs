@@ -94,7 +94,7 @@ pub struct Faults {
     /// as a servo whose cable came off.
     pub disconnect_after: Option<u32>,
     /// Send a malformed status packet of this LEN (0 … 3) right before each reply: the
-    /// packets that make `dynamixel2` 0.9.1 panic (DESIGN §7).
+    /// packets that make `dynamixel2` 0.9.1 panic (docs/architecture.md §7).
     pub short_status: Option<u8>,
     /// Raise a hardware error (the bits) once n instructions have reached the servo, as a
     /// servo that overheats or overloads mid-run.
