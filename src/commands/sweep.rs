@@ -266,13 +266,20 @@ fn run_child(exe: &Path, dir: &Path, index: usize) -> Result<(), String> {
         .stderr(Stdio::piped())
         // Ctrl-C at the terminal goes to the sweep alone, which lets the runs finish.
         .process_group(0);
-    // SAFETY: the closure runs in the child between fork and exec and only calls prctl,
-    // which is async-signal-safe; it allocates nothing.
+    let sweep = std::process::id() as libc::pid_t;
+    // SAFETY: the closure runs in the child between fork and exec and only calls prctl and
+    // getppid, which are async-signal-safe; it allocates nothing.
     unsafe {
-        command.pre_exec(|| {
+        command.pre_exec(move || {
             // The child dies with the sweep (a killed sweep leaves no orphan runs behind).
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            // A sweep killed between the fork and the prctl sends no signal: the child
+            // would run its task as an orphan, beside the resumed sweep's run of the same
+            // task (they removed each other's `.partial`). Seen on a loaded machine.
+            if libc::getppid() != sweep {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
             }
             Ok(())
         });
