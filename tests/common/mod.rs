@@ -112,12 +112,18 @@ pub fn try_spawn(cmd: &mut Command) -> std::io::Result<Child> {
         command_line(cmd)
     );
     cmd.process_group(0);
-    // SAFETY: the closure runs in the child between fork and exec and only calls prctl,
-    // which is async-signal-safe; it allocates nothing.
+    let test = std::process::id() as libc::pid_t;
+    // SAFETY: the closure runs in the child between fork and exec and only calls prctl and
+    // getppid, which are async-signal-safe; it allocates nothing.
     unsafe {
-        cmd.pre_exec(|| {
+        cmd.pre_exec(move || {
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            // As `gaze sweep` does for its workers: a test killed between the fork and the
+            // prctl sends no signal, so the child must not start as an orphan.
+            if libc::getppid() != test {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
             }
             Ok(())
         });
