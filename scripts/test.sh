@@ -63,7 +63,8 @@ status=0
 # The house's style first (seconds): formatting, and clippy with warnings as errors.
 cargo fmt --check || status=$?
 cargo clippy --locked --all-targets -- -D warnings || status=$?
-cargo test --locked --all-targets "$@" || status=$?
+# Every test binary runs even when one fails: a CI log then names all the failures at once.
+cargo test --locked --all-targets --no-fail-fast "$@" || status=$?
 # docs/ros.md's promise for a build without the ROS bridge: it builds, and its command-line
 # tests pass, among them the refusal of `--ros` with exit 2, a test only such a build
 # compiles. Run after the default build's tests: both builds write the same
