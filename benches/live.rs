@@ -20,8 +20,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use gaze::experiment::recording::RailRecorder;
-use gaze::record::header::RunInfo;
+use gaze::experiment::session::{self, Recorded, RecordingSpec};
+use gaze::record::header::Provenance;
 use gaze::record::live::LiveServer;
 use gaze::record::{Overflow, RecorderOptions};
 use tungstenite::Message;
@@ -118,26 +118,24 @@ fn run_once(
         live: server.as_ref().map(LiveServer::view),
         ..RecorderOptions::default()
     };
-    let mut recorder = RailRecorder::create(&out, options, exp, true, &RunInfo::default())
-        .expect("the recording starts");
-    let thread = server.as_ref().map(|s| {
-        let port = s.addr().port();
-        let received = Arc::clone(&received);
-        std::thread::spawn(move || client(port, received, client_core))
-    });
-    if let Some(server) = &server {
-        // The client has subscribed to every channel before the clock starts.
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while server.subscriptions() < recorder.channel_count() as u64 {
-            assert!(Instant::now() < deadline, "the client did not subscribe");
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-    let start = Instant::now();
-    let mut rig = exp.simulated_rig().expect("the rig builds");
-    gaze::experiment::run::run_simulated(exp, &mut rig, true, &mut recorder, &mut |_| {})
-        .expect("the run completes");
-    let report = recorder.finish().expect("the recording closes");
+    let spec = RecordingSpec {
+        path: &out,
+        options,
+        images: true,
+        info: &Provenance::default(),
+        realtime: false,
+    };
+    let mut subscribed = Subscribed {
+        server: server.as_ref(),
+        received: Arc::clone(&received),
+        client_core,
+        thread: None,
+        start: Instant::now(),
+    };
+    let rig = || session::simulated_rig(exp);
+    let Recorded { report, .. } =
+        session::record(exp, || Ok(None), rig, spec, &mut subscribed).expect("the run completes");
+    let Subscribed { thread, start, .. } = subscribed;
     let wall_s = start.elapsed().as_secs_f64();
     let counts = server.map(|server| {
         let live = server.stop();
@@ -153,6 +151,33 @@ fn run_once(
     });
     std::fs::remove_file(&out).unwrap();
     (wall_s, counts)
+}
+
+/// Starts the client once the recording (and so every channel) exists, and the clock once
+/// the client has subscribed to every channel.
+struct Subscribed<'a> {
+    server: Option<&'a LiveServer>,
+    received: Arc<Received>,
+    client_core: Option<usize>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    start: Instant,
+}
+
+impl session::Hooks for Subscribed<'_> {
+    fn recording_started(&mut self, _path: &Path, channels: usize) {
+        if let Some(server) = self.server {
+            let port = server.addr().port();
+            let received = Arc::clone(&self.received);
+            let core = self.client_core;
+            self.thread = Some(std::thread::spawn(move || client(port, received, core)));
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while server.subscriptions() < channels as u64 {
+                assert!(Instant::now() < deadline, "the client did not subscribe");
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        self.start = Instant::now();
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

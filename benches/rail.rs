@@ -15,9 +15,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use gaze::experiment::recording::RailRecorder;
+use gaze::experiment::session::{self, Quiet, Recorded, RecordingSpec};
 use gaze::experiment::{FrontEndKind, RailExperiment};
-use gaze::record::header::RunInfo;
+use gaze::record::header::Provenance;
 use gaze::record::{Overflow, RecorderOptions};
 
 fn main() {
@@ -49,23 +49,27 @@ fn main() {
             ..shipped.clone()
         };
         let out = dir.path().join(format!("rail-{run}.mcap"));
-        let options = RecorderOptions {
-            overflow: Overflow::Wait,
-            ..RecorderOptions::default()
+        let spec = RecordingSpec {
+            path: &out,
+            options: RecorderOptions {
+                overflow: Overflow::Wait,
+                ..RecorderOptions::default()
+            },
+            images,
+            info: &Provenance::default(),
+            realtime: false,
         };
         let start = Instant::now();
-        let mut recorder = RailRecorder::create(&out, options, &exp, images, &RunInfo::default())
-            .expect("the recording starts");
-        let mut rig = exp.simulated_rig().expect("the rig builds");
-        let summary = gaze::experiment::run::run_simulated(
+        let Recorded {
+            summary, report, ..
+        } = session::record(
             &exp,
-            &mut rig,
-            images,
-            &mut recorder,
-            &mut |_| {},
+            || Ok(None),
+            || session::simulated_rig(&exp),
+            spec,
+            &mut Quiet,
         )
         .expect("the run completes");
-        let report = recorder.finish().expect("the recording closes");
         let wall_s = start.elapsed().as_secs_f64();
         // What a run must hold, measured or not: every camera frame, and images only when asked.
         let expected_frames = (duration_s * exp.rig.stereo.rate_hz) as u64;

@@ -30,19 +30,21 @@ ENTRY = {"lib", "main"}
 # The house (docs/architecture.md §1): each room, what it is for, and the rooms it may import.
 # A room importing one not listed fails the check, so this table and the code agree.
 HOUSE = {
+    "text": ("text for people: an error and its causes on one line, terminal escapes removed", []),
     "geometry": ("screw theory: twists, Adjoint, exponentials; the two-joint chain (FK, IK)", []),
     "scene": ("feature sets: points, seeded clouds, tori, patched walls", ["geometry"]),
     "controller": ("the virtual model: springs, penalties, tuning, joint-space dynamics", ["geometry"]),
-    "record": ("MCAP: messages and schemas, topics, the run header, writer, reader, recovery", []),
-    "plan": ("which runs a command makes, their file names, no overwriting, pacing", []),
+    "record": ("MCAP: messages and schemas, topics, the run header, writer, reader, recovery", ["text"]),
+    "recorded": ("a recording's configuration read back: gaze.config's versioned layout as types", ["controller", "record"]),
+    "plan": ("which runs a command makes, their file names, no overwriting, atomic writes, pacing", []),
     "perception": ("camera models, tracker, IMU, rendering, stereo VO; the ROS 1 bridge", ["geometry", "scene"]),
     "profile": ("the rig as validated data: pan-tilt unit, rail rig, servo bus, control tables, live settings", ["controller", "perception"]),
     "rig": ("the Rig trait; the simulated and Dynamixel rigs, Protocol 2.0, the emulator, check-rig", ["controller", "profile", "record"]),
     "study": ("the chapter-4 studies and their recording", ["controller", "geometry", "record", "scene"]),
-    "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "rig", "scene"]),
-    "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "profile", "record"]),
+    "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "recorded", "rig", "scene"]),
+    "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "plan", "profile", "record", "recorded"]),
     "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "rig", "scene", "study"]),
-    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "record", "study"]),
+    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "plan", "record", "study", "text"]),
     "commands": ("one file per subcommand: parse, call the library, print", None),
 }
 

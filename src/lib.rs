@@ -4,14 +4,16 @@
 //! `docs/architecture.md`).
 //!
 //! Rooms, ground floor first (docs/architecture.md §1 gives what each may import, and
-//! `scripts/check-house.py` checks it): [`geometry`] (screw theory, the pan-tilt chain),
-//! [`scene`] (feature sets), [`controller`] (the virtual model), [`record`] (MCAP
-//! recordings), [`plan`] (which runs, their files, pacing), [`perception`] (camera, tracker,
-//! IMU, rendering, VO, the ROS bridge), [`profile`] (the rig as validated data), [`rig`] (the
-//! `Rig` trait and its simulated and Dynamixel backends), [`study`] (the report's chapter-4
-//! studies), [`experiment`] (the rail experiment and its loop), [`analysis`] (ground truth,
-//! trajectory metrics computed as evo computes them), [`config`] (TOML files into the
-//! validated types), [`sweep`] (a sweep's tasks, the local pool, results, Slurm arrays) and [`commands`] (one file per subcommand).
+//! `scripts/check-house.py` checks it): [`text`] (error messages, printable text),
+//! [`geometry`] (screw theory, the pan-tilt chain), [`scene`] (feature sets), [`controller`]
+//! (the virtual model), [`record`] (MCAP recordings), [`recorded`] (a recording's
+//! configuration read back), [`plan`] (which runs, their files, atomic writes, pacing),
+//! [`perception`] (camera, tracker, IMU, rendering, VO, the ROS bridge), [`profile`] (the rig
+//! as validated data), [`rig`] (the `Rig` trait and its simulated and Dynamixel backends),
+//! [`study`] (the report's chapter-4 studies), [`experiment`] (the rail experiment and its
+//! loop), [`analysis`] (ground truth, trajectory metrics computed as evo computes them),
+//! [`config`] (TOML files into the validated types), [`sweep`] (a sweep's tasks, the local
+//! pool, results, Slurm arrays) and [`commands`] (one file per subcommand).
 //! Nothing below `commands` reads the environment, and no loop, model or recording reads a
 //! clock: time and seeds are passed in (the hardware rig's `RealClock` and live
 //! perception's clocks by the command), so the same seed gives the same run. What waits on
@@ -28,7 +30,9 @@ pub mod perception;
 pub mod plan;
 pub mod profile;
 pub mod record;
+pub mod recorded;
 pub mod rig;
 pub mod scene;
 pub mod study;
 pub mod sweep;
+pub mod text;

@@ -7,7 +7,8 @@
 //! gaze switch (`rail-active.mcap`, a set `rail-active-seed3.mcap`); without `--out` they go
 //! under `runs/` and also carry the start time (`stamp`, from [`compact_stamp`]), so the same
 //! command run twice never collides. The start time is passed in: nothing here reads a clock.
-//! Pacing waits on a clock and a sleep the caller gives.
+//! Pacing waits on a clock and a sleep the caller gives. Every file a command writes whole
+//! (a report's table, a sweep's plan and results) goes through [`write_atomically`].
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -55,6 +56,28 @@ pub fn compact_stamp(rfc3339: &str) -> String {
         .chars()
         .filter(|c| !matches!(c, '-' | ':'))
         .collect()
+}
+
+/// The name a file has while it is written: `NAME.partial` (a recording of a sweep's task,
+/// a file written atomically).
+pub fn partial(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
+/// Writes `path` through `NAME.partial` and a rename, synced before the rename: a reader
+/// (or a process killed mid-write) finds the old file or the new one, never half of one.
+/// `write` fills the partial file.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let partial = partial(path);
+    let mut file = std::fs::File::create(&partial)?;
+    write(&mut file)?;
+    file.sync_all()?;
+    std::fs::rename(&partial, path)
 }
 
 /// How a file name says which side a run is on.

@@ -465,43 +465,12 @@ fn a_replay_reproduces_the_recorded_setpoints_and_bad_input_is_exit_2() {
     }
 }
 
-/// Copies the recording `from` to `to` record by record with `edit` applied to the
-/// resolved configuration (`gaze.config`, key `experiment`).
+/// Copies the recording `from` to `to` with the first `old` in the resolved configuration
+/// (`gaze.config`, key `experiment`) replaced by `new`.
 fn with_config_edited(from: &std::path::Path, to: &std::path::Path, old: &str, new: &str) {
-    use mcap::records::Record;
-    let bytes = std::fs::read(from).unwrap();
-    let mut w =
-        mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(to).unwrap())).unwrap();
-    let mut edited = false;
-    for record in mcap::read::ChunkFlattener::new(&bytes).unwrap() {
-        match record.unwrap() {
-            Record::Schema { header, data } => {
-                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
-                    .unwrap();
-            }
-            Record::Channel(c) => {
-                w.add_channel_with_id(
-                    c.id,
-                    c.schema_id,
-                    &c.topic,
-                    &c.message_encoding,
-                    &c.metadata,
-                )
-                .unwrap();
-            }
-            Record::Message { header, data } => w.write_to_known_channel(&header, &data).unwrap(),
-            Record::Metadata(mut m) => {
-                if m.name == "gaze.config" {
-                    let text = m.metadata.get_mut("experiment").unwrap();
-                    assert!(text.contains(old), "{old} in the recorded configuration");
-                    *text = text.replacen(old, new, 1);
-                    edited = true;
-                }
-                w.write_metadata(&m).unwrap();
-            }
-            _ => {}
-        }
-    }
-    w.finish().unwrap();
-    assert!(edited);
+    common::with_metadata_edited(from, to, "gaze.config", |m| {
+        let text = m.get_mut("experiment").unwrap();
+        assert!(text.contains(old), "{old} in the recorded configuration");
+        *text = text.replacen(old, new, 1);
+    });
 }

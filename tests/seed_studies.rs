@@ -6,7 +6,7 @@ use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::PathBuf;
 
 use gaze::controller::{FeatureInCamera, JointRole, Tuning, angular_error, in_field_of_view};
-use gaze::study::{self, RunSummary, Study};
+use gaze::study::{self, Study, StudySummary};
 use nalgebra::Vector3;
 
 fn seed_file(name: &str) -> PathBuf {
@@ -21,7 +21,7 @@ fn load(name: &str) -> Study {
 
 /// Runs a study (gaze as in the file, or forced) and returns its summaries and, per run,
 /// the score S of every row.
-fn run(name: &str, gaze_on: Option<bool>) -> (Study, Vec<RunSummary>, Vec<Vec<f64>>) {
+fn run(name: &str, gaze_on: Option<bool>) -> (Study, Vec<StudySummary>, Vec<Vec<f64>>) {
     let mut s = load(name);
     if let Some(on) = gaze_on {
         s.controller.gaze_on = on;
@@ -33,7 +33,7 @@ fn run(name: &str, gaze_on: Option<bool>) -> (Study, Vec<RunSummary>, Vec<Vec<f6
 }
 
 /// The features in the camera frame at the run's final angles (static base).
-fn features_at_end(s: &Study, r: &RunSummary) -> Vec<FeatureInCamera> {
+fn features_at_end(s: &Study, r: &StudySummary) -> Vec<FeatureInCamera> {
     features_at(s, r.r#final.pan_rad, r.r#final.tilt_rad)
 }
 
@@ -328,7 +328,7 @@ fn distance_penalty_prefers_the_near_torus() {
     let (s, without, _) = run("distance-no-alpha", None);
     let (_, with, _) = run("distance-alpha", None);
     let (_, off, _) = run("distance-alpha", Some(false));
-    let torus_in_view = |r: &RunSummary| {
+    let torus_in_view = |r: &StudySummary| {
         features_at_end(&s, r)
             .iter()
             .filter(|f| {

@@ -33,6 +33,8 @@ pub enum AnalysisError {
     Record(#[from] RecordError),
     #[error(transparent)]
     GroundTruth(#[from] ground_truth::GroundTruthError),
+    #[error(transparent)]
+    Recorded(#[from] crate::recorded::RecordedError),
     #[error("{path}: no {topic} messages ({hint})")]
     MissingTopic {
         path: String,
@@ -85,6 +87,7 @@ impl AnalysisError {
                 e.is_bad_input()
             }
             AnalysisError::GroundTruth(_)
+            | AnalysisError::Recorded(_)
             | AnalysisError::MissingTopic { .. }
             | AnalysisError::BadMessage { .. }
             | AnalysisError::Metadata { .. }

@@ -92,44 +92,6 @@ pub struct FrameTracks {
     pub errors_px: Vec<f64>,
 }
 
-/// The part of `gaze.config` the analysis needs. Unknown fields are ignored on purpose: the
-/// configuration grows, and old recordings must stay readable.
-#[derive(serde::Deserialize)]
-struct RecordedConfig {
-    experiment: RecordedExperiment,
-}
-
-#[derive(serde::Deserialize)]
-struct RecordedExperiment {
-    rig: RecordedRig,
-    pan_tilt: RecordedPanTiltConfig,
-    #[serde(default)]
-    vo: Option<RecordedVo>,
-    #[serde(default)]
-    front_end: Option<String>,
-}
-
-#[derive(serde::Deserialize)]
-struct RecordedRig {
-    base_height_m: f64,
-}
-
-#[derive(serde::Deserialize)]
-struct RecordedPanTiltConfig {
-    chain: TwoAxisChain,
-    joints: [RecordedJoint; 2],
-}
-
-#[derive(serde::Deserialize)]
-struct RecordedJoint {
-    role: JointRole,
-}
-
-#[derive(serde::Deserialize)]
-struct RecordedVo {
-    min_inliers: usize,
-}
-
 /// The VO's minimum inliers when the recording does not say (`VoConfig`'s default).
 const DEFAULT_MIN_INLIERS: usize = 10;
 
@@ -165,7 +127,7 @@ impl RunSeries {
                 return Err(missing(topic, hint));
             }
         }
-        let pan_tilt_config = config(recording)?;
+        let config = crate::recorded::rail(recording)?;
         let info = run_info(recording)?;
         let belt = Belt::from_recording(recording)?;
         // One pass over the file for every topic (each chunk decompressed once).
@@ -265,14 +227,12 @@ impl RunSeries {
             info,
             belt,
             pan_tilt: RecordedPanTilt {
-                chain: pan_tilt_config.pan_tilt.chain,
-                roles: pan_tilt_config.pan_tilt.joints.map(|j| j.role),
+                chain: config.pan_tilt.chain,
+                roles: config.pan_tilt.joints.map(|j| j.role),
             },
-            base_height_m: pan_tilt_config.rig.base_height_m,
-            vo_min_inliers: pan_tilt_config
-                .vo
-                .map_or(DEFAULT_MIN_INLIERS, |v| v.min_inliers),
-            front_end: pan_tilt_config.front_end,
+            base_height_m: config.rig.base_height_m,
+            vo_min_inliers: config.vo.map_or(DEFAULT_MIN_INLIERS, |v| v.min_inliers),
+            front_end: config.front_end,
             tracks,
             pan,
             tilt,
@@ -292,26 +252,6 @@ impl RunSeries {
             JointRole::Tilt => &self.tilt,
         }
     }
-}
-
-fn config(recording: &Recording) -> Result<RecordedExperiment, AnalysisError> {
-    let path = recording.path().display().to_string();
-    let text = recording
-        .metadata()
-        .get(crate::record::header::CONFIG_METADATA)
-        .and_then(|m| m.get("experiment"))
-        .ok_or_else(|| AnalysisError::Metadata {
-            path: path.clone(),
-            key: "gaze.config/experiment",
-            reason: "missing: the VO base pose needs the recorded pan-tilt chain".into(),
-        })?;
-    serde_json::from_str::<RecordedConfig>(&format!("{{\"experiment\":{text}}}"))
-        .map(|c| c.experiment)
-        .map_err(|e| AnalysisError::Metadata {
-            path,
-            key: "gaze.config/experiment",
-            reason: format!("not a rail experiment's configuration: {e}"),
-        })
 }
 
 /// The log time of the run's last "run finished" event, if it has one (a killed run has

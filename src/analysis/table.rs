@@ -51,38 +51,30 @@ impl Table {
     pub fn write(&self, dir: &Path, stem: &str) -> Result<(), AnalysisError> {
         let parquet = dir.join(format!("{stem}.parquet"));
         let mut df = self.frame(&parquet)?;
-        write_atomically(&parquet, |file| {
+        write_table(&parquet, |file| {
             ParquetWriter::new(file)
                 .with_compression(ParquetCompression::Uncompressed)
                 .finish(&mut df)
                 .map(|_| ())
         })?;
         let csv = dir.join(format!("{stem}.csv"));
-        write_atomically(&csv, |file| {
+        write_table(&csv, |file| {
             CsvWriter::new(file).include_header(true).finish(&mut df)
         })
     }
 }
 
-fn write_atomically(
+/// Writes `path` atomically (`plan::write_atomically`) with `write`, a polars writer.
+fn write_table(
     path: &Path,
     write: impl FnOnce(&mut File) -> polars::prelude::PolarsResult<()>,
 ) -> Result<(), AnalysisError> {
-    let partial = path.with_extension(format!(
-        "{}.partial",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let io = |source| AnalysisError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut file = File::create(&partial).map_err(io)?;
-    write(&mut file).map_err(|e| AnalysisError::Table {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    file.sync_all().map_err(io)?;
-    std::fs::rename(&partial, path).map_err(io)
+    crate::plan::write_atomically(path, |file| write(file).map_err(std::io::Error::other)).map_err(
+        |source| AnalysisError::Write {
+            path: path.to_path_buf(),
+            source,
+        },
+    )
 }
 
 /// The per-frame table of a run (one row per VO frame).

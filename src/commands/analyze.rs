@@ -246,7 +246,11 @@ fn analyze_files(
         reference_path.display()
     );
     let bad_pair = |e: TrajectoryError, hint: &str| -> anyhow::Error {
-        UsageError(format!("{pair}: {} (hint: {hint})", super::full_text(&e))).into()
+        UsageError(format!(
+            "{pair}: {} (hint: {hint})",
+            crate::text::error_text(&e)
+        ))
+        .into()
     };
     let (reference, ids) = associate_with(&reference, &estimate, association(args), args.t_offset)
         .map_err(|e| bad_pair(e, "the trajectories do not overlap in time (within --t-max-diff); check the time units and --t-offset"))?;
@@ -340,5 +344,5 @@ fn read(path: &Path) -> anyhow::Result<Trajectory> {
 
 /// Bad trajectories are bad input (exit 2), with a hint.
 fn bad_input(e: TrajectoryError, hint: &str) -> anyhow::Error {
-    UsageError(format!("{} (hint: {hint})", super::full_text(&e))).into()
+    UsageError(format!("{} (hint: {hint})", crate::text::error_text(&e))).into()
 }

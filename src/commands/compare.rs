@@ -54,7 +54,7 @@ fn side(
     gaze_on: bool,
     options: &AnalyzeOptions,
 ) -> anyhow::Result<Vec<RunAnalysis>> {
-    let files = recordings(path).map_err(|e| UsageError(super::full_text(&e)))?;
+    let files = recordings(path).map_err(|e| UsageError(crate::text::error_text(&e)))?;
     let bar = ctx.stderr_is_terminal.then(|| {
         let bar = ProgressBar::new(files.len() as u64);
         bar.set_style(

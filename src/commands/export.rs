@@ -53,7 +53,7 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     }
     let bad = |e: crate::analysis::AnalysisError| -> anyhow::Error {
         if e.is_bad_input() {
-            UsageError(super::full_text(&e)).into()
+            UsageError(crate::text::error_text(&e)).into()
         } else {
             e.into()
         }

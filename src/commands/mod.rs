@@ -290,7 +290,7 @@ impl NoRosBridge {
 }
 
 #[cfg(not(feature = "ros"))]
-impl crate::experiment::perception::Perception for NoRosBridge {
+impl crate::experiment::perceiver::Perceiver for NoRosBridge {
     fn front_end(&self) -> &'static str {
         "ros"
     }
@@ -301,10 +301,8 @@ impl crate::experiment::perception::Perception for NoRosBridge {
         _index: u64,
         _world_from_cam0: &nalgebra::Isometry3<f64>,
         _sink: &mut dyn crate::experiment::sink::RunSink,
-    ) -> Result<
-        crate::experiment::perception::PerceivedFrame,
-        crate::experiment::run::ExperimentError,
-    > {
+    ) -> Result<crate::experiment::perceiver::PerceivedFrame, crate::experiment::run::ExperimentError>
+    {
         match *self {}
     }
 }
@@ -314,32 +312,9 @@ impl crate::experiment::perception::Perception for NoRosBridge {
 #[error("{0}")]
 pub struct UsageError(pub String);
 
-/// The message for an error and its causes, joined by ": " as anyhow's `{:#}` does, but
-/// without a cause whose text the message already holds (errors that print their source
-/// would otherwise say it twice) and without control characters (terminal escapes).
+/// The message for an error and its causes on one line (`crate::text`).
 pub fn error_message(error: &anyhow::Error) -> String {
-    join_causes(error.chain())
-}
-
-/// An error and its sources as one line (as [`error_message`]), for errors that become a
-/// [`UsageError`]'s text: `e.to_string()` alone drops the sources ("cannot read", but why).
-pub fn full_text(error: &(dyn std::error::Error + 'static)) -> String {
-    join_causes(std::iter::successors(Some(error), |e| e.source()))
-}
-
-fn join_causes<'a>(causes: impl Iterator<Item = &'a (dyn std::error::Error + 'static)>) -> String {
-    let mut message = String::new();
-    for cause in causes {
-        let text = cause.to_string();
-        if message.contains(&text) {
-            continue;
-        }
-        if !message.is_empty() {
-            message.push_str(": ");
-        }
-        message.push_str(&text);
-    }
-    crate::record::writer::printable(&message)
+    crate::text::causes_text(error.chain())
 }
 
 /// Bad input (a configuration or usage error anywhere in the chain) is exit code 2;
@@ -371,7 +346,7 @@ pub fn analyze_run(
     let mut warn = |warning: &str| eprintln!("gaze: warning: {warning}");
     match crate::analysis::analyze_recording(path, options, &mut warn) {
         Ok(analysis) => Ok(analysis),
-        Err(e) if e.is_bad_input() => Err(UsageError(full_text(&e)).into()),
+        Err(e) if e.is_bad_input() => Err(UsageError(crate::text::error_text(&e)).into()),
         Err(e) => {
             Err(anyhow::Error::from(e).context(format!("{}: cannot analyse", path.display())))
         }

@@ -13,16 +13,14 @@ use anyhow::Context as _;
 use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
-use crate::controller::{FeatureInCamera, FeatureTerm, JointRole, Timing};
-use crate::experiment::recording::RailRecorder;
+use crate::controller::{JointRole, Timing};
 use crate::plan;
-use crate::record::header::RunInfo;
+use crate::record::header::{Backend, Provenance};
 use crate::record::live::LiveServer;
 use crate::record::{Overflow, PublishClock, RecordError, RecorderOptions};
 use crate::rig::Rig;
-use crate::rig::hardware::LoopJitter;
 use crate::study::recording::StudyRecorder;
-use crate::study::{self, Row, RunSummary, Sink, Study};
+use crate::study::{Study, StudySummary};
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Debug, clap::Args)]
@@ -199,7 +197,7 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     if let Some(seed) = args.seed {
         study.seed = seed;
     }
-    let info = run_info("sim-study");
+    let info = provenance(Backend::SimStudy);
     let speeds = study.motion.speeds();
     let paths = plan::study_paths(
         args.out.as_deref(),
@@ -214,7 +212,7 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     let mut summaries = Vec::new();
     let mut reports = Vec::new();
     for (speed, path) in speeds.iter().zip(&paths) {
-        let mut recorder = StudyRecorder::create(
+        let recorder = StudyRecorder::create(
             path,
             recorder_options(
                 args.pace,
@@ -228,22 +226,17 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         .map_err(usage_if_exists)
         .context("cannot start the recording")?;
         eprintln!("gaze: recording to {}", path.display());
-        let summary = match args.pace {
-            Some(factor) => {
-                let start = Instant::now();
-                let elapsed = || start.elapsed();
-                let mut paced = Paced {
-                    inner: &mut recorder,
-                    pacer: plan::Pacer::new(factor, &elapsed, &std::thread::sleep),
-                };
-                study::run_one(&study, &scene, *speed, &mut paced)
+        let start = Instant::now();
+        let elapsed = || start.elapsed();
+        let pacer = args
+            .pace
+            .map(|factor| plan::Pacer::new(factor, &elapsed, &std::thread::sleep));
+        let mut progress = |t_s: f64| {
+            if let Some(pacer) = &pacer {
+                pacer.wait_for(t_s);
             }
-            None => study::run_one(&study, &scene, *speed, &mut recorder),
-        }
-        .context("cannot run the study")?;
-        let report = recorder
-            .finish()
-            .with_context(|| format!("{}: cannot finish the recording", path.display()))?;
+        };
+        let (summary, report) = recorder.record(&study, &scene, *speed, &mut progress)?;
         let messages: u64 = report.messages.values().sum();
         eprintln!("gaze: recorded {} ({messages} messages)", path.display());
         summaries.push(summary);
@@ -378,10 +371,10 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         super::check_port(port)?;
     }
     let first_seed = args.seed.unwrap_or(base.seed);
-    let info = run_info(if args.port.is_some() {
-        crate::experiment::recording::HARDWARE_BACKEND
+    let info = provenance(if args.port.is_some() {
+        Backend::Dynamixel
     } else {
-        "sim"
+        Backend::Sim
     });
     let runs = plan::rail_runs(
         &base.name,
@@ -403,8 +396,13 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
         exp.controller.gaze_on = run.gaze_on;
         exp.seed = run.seed;
         let images = exp.recording.images && !args.no_images;
-        let (summary, report, dropped, jitter) =
-            record_rail_run(ctx, &args, &exp, images, &run.path, &info, live.as_ref())?;
+        let crate::experiment::session::Recorded {
+            summary,
+            report,
+            images_dropped: dropped,
+            loop_period: jitter,
+            ..
+        } = record_rail_run(ctx, &args, &exp, images, &run.path, &info, live.as_ref())?;
         dropped_total += dropped;
         // Said with what the stop reached, in record_rail_run.
         if summary.fault.is_some() {
@@ -492,9 +490,9 @@ fn realtime(profile: &crate::profile::RigProfile) -> bool {
 
 /// Live perception (`--ros`), or in a build without the ROS bridge a type with no values.
 #[cfg(feature = "ros")]
-type LivePerception = crate::experiment::live::LivePerception;
+type LivePerceiver = crate::experiment::live::LivePerceiver;
 #[cfg(not(feature = "ros"))]
-type LivePerception = super::NoRosBridge;
+type LivePerceiver = super::NoRosBridge;
 
 /// Connects live perception (`--ros`): the master from `--ros-master`, else
 /// $ROS_MASTER_URI, else the profile's `ros.master_uri`. A master that cannot be reached is
@@ -503,7 +501,7 @@ type LivePerception = super::NoRosBridge;
 fn live_perception(
     args: &Args,
     exp: &crate::experiment::RailExperiment,
-) -> anyhow::Result<LivePerception> {
+) -> anyhow::Result<LivePerceiver> {
     let config = super::ros_config(&exp.profile, args.ros_master.as_deref());
     let master = config.master_uri.clone();
     eprintln!("gaze: connecting to the ROS master at {master}");
@@ -516,7 +514,7 @@ fn live_perception(
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64)
     });
-    crate::experiment::live::LivePerception::connect(config, exp.profile.live, monotonic, unix)
+    crate::experiment::live::LivePerceiver::connect(config, exp.profile.live, monotonic, unix)
         .map_err(|e| {
             anyhow::Error::new(UsageError(format!(
                 "{}: --ros: {e}",
@@ -529,7 +527,7 @@ fn live_perception(
 fn live_perception(
     _args: &Args,
     _exp: &crate::experiment::RailExperiment,
-) -> anyhow::Result<LivePerception> {
+) -> anyhow::Result<LivePerceiver> {
     Err(super::NoRosBridge::usage_error("--ros"))
 }
 
@@ -561,52 +559,23 @@ fn rail_rig(args: &Args, exp: &crate::experiment::RailExperiment) -> anyhow::Res
     Ok(Box::new(rig))
 }
 
-/// One rail run into `path`: the recording, the loop with its progress bar, the summary.
-fn record_rail_run(
-    ctx: &Context,
-    args: &Args,
-    exp: &crate::experiment::RailExperiment,
-    images: bool,
-    path: &Path,
-    info: &RunInfo,
-    live_view: Option<&LiveServer>,
-) -> anyhow::Result<(
-    crate::experiment::summary::RailSummary,
-    crate::record::RecorderReport,
-    u64,
-    Option<LoopJitter>,
-)> {
-    // Live perception connects first: an unreachable master is bad input, and nothing
-    // has moved.
-    let mut live = if args.ros {
-        Some(live_perception(args, exp)?)
-    } else {
-        None
-    };
-    // The servos start (or refuse to) before a recording exists.
-    let mut rig = rail_rig(args, exp)?;
-    // A hardware run keeps real time: images the disk cannot take are dropped.
-    let options = recorder_options(
-        args.pace.or(args.port.as_ref().map(|_| 1.0)),
-        exp.recording.image_budget_bytes,
-        live_view,
-    );
-    let live_images = live.is_some() && exp.profile.ros.images;
-    let mut recorder = RailRecorder::create_for(
-        path,
-        options,
-        exp,
-        if live.is_some() { live_images } else { images },
-        live.is_some(),
-        info,
-    )
-    .map_err(usage_if_exists)
-    .context("cannot start the recording")?;
-    eprintln!("gaze: recording to {}", path.display());
-    // After the recorder's threads exist, which would otherwise inherit SCHED_FIFO; only the
-    // loop's thread runs real-time.
-    if args.port.is_some() && realtime(&exp.profile) {
-        match crate::rig::realtime::enter() {
+/// What the terminal sees of a rail session: the pacer (`--pace`), the progress bar and
+/// the messages.
+struct Terminal<'a> {
+    pacer: Option<plan::Pacer<'a>>,
+    bar: Option<ProgressBar>,
+    /// When the recording started: the real-time factors are of the loop alone.
+    wall: Instant,
+}
+
+impl crate::experiment::session::Hooks for Terminal<'_> {
+    fn recording_started(&mut self, path: &Path, _channels: usize) {
+        eprintln!("gaze: recording to {}", path.display());
+        self.wall = Instant::now();
+    }
+
+    fn realtime(&mut self, entered: Result<(), crate::rig::realtime::RealtimeError>) {
+        match entered {
             Ok(()) => eprintln!(
                 "gaze: real-time mode: the loop runs SCHED_FIFO priority {}, memory locked",
                 crate::rig::realtime::PRIORITY
@@ -614,68 +583,83 @@ fn record_rail_run(
             Err(refusal) => eprintln!("gaze: warning: real-time mode refused: {refusal}"),
         }
     }
-    let duration_s = exp.motion.run_s();
-    let bar = ctx.stderr_is_terminal.then(|| {
-        let bar = ProgressBar::new((duration_s * 1000.0) as u64);
-        bar.set_style(
-            ProgressStyle::with_template("{bar:40} {pos:>6}/{len} ms simulated  {msg}")
-                .expect("a valid template"),
-        );
-        bar
-    });
-    let wall = Instant::now();
-    let elapsed = || wall.elapsed();
-    let pacer = args
-        .pace
-        .map(|factor| plan::Pacer::new(factor, &elapsed, &std::thread::sleep));
-    let mut progress = |t_s: f64| {
-        if let Some(pacer) = &pacer {
+
+    fn progress(&mut self, t_s: f64) {
+        if let Some(pacer) = &self.pacer {
             pacer.wait_for(t_s);
         }
-        if let Some(bar) = &bar {
+        if let Some(bar) = &self.bar {
             bar.set_position((t_s * 1000.0) as u64);
-            let elapsed = wall.elapsed().as_secs_f64();
+            let elapsed = self.wall.elapsed().as_secs_f64();
             if elapsed > 0.0 {
                 bar.set_message(format!("{:.0}× real time", t_s / elapsed));
             }
         }
-    };
-    let summary = match live.as_mut() {
-        Some(live) => {
-            crate::experiment::run::run(exp, rig.as_mut(), live, &mut recorder, &mut progress)
-        }
-        None => crate::experiment::run::run_simulated(
-            exp,
-            rig.as_mut(),
-            images,
-            &mut recorder,
-            &mut progress,
-        ),
     }
-    .inspect_err(|_| {
-        if let Some(bar) = &bar {
+
+    fn loop_ended(&mut self) {
+        if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
-    })
-    .with_context(|| {
-        format!(
-            "the rail experiment failed ({} keeps what was recorded before the failure: \
-             gaze info reads it, gaze recover rebuilds its index)",
-            path.display()
-        )
-    })?;
-    // The bridge unsubscribes before the servos stop.
-    drop(live);
-    let jitter = rig.loop_period();
-    // Whether the fault's safe stop went out: after a port failure it could not.
-    let stop_reached = rig.stop_reached();
-    // Belt stopped and torque off (the guard's drop) before the recording is closed.
-    drop(rig);
-    if let Some(bar) = &bar {
-        bar.finish_and_clear();
     }
-    if let Some(fault) = &summary.fault {
-        let stop = if stop_reached {
+}
+
+/// One rail run into `path` through the rail session (`experiment::session`, which keeps
+/// the safety order), with the progress bar, and what the terminal is told after it.
+fn record_rail_run(
+    ctx: &Context,
+    args: &Args,
+    exp: &crate::experiment::RailExperiment,
+    images: bool,
+    path: &Path,
+    info: &Provenance,
+    live_view: Option<&LiveServer>,
+) -> anyhow::Result<crate::experiment::session::Recorded> {
+    use crate::experiment::session::{self, RecordingSpec, SessionError};
+    let connect = || -> anyhow::Result<Option<Box<dyn crate::experiment::perceiver::Perceiver>>> {
+        if !args.ros {
+            return Ok(None);
+        }
+        Ok(Some(Box::new(live_perception(args, exp)?)))
+    };
+    // A hardware run keeps real time: images the disk cannot take are dropped.
+    let options = recorder_options(
+        args.pace.or(args.port.as_ref().map(|_| 1.0)),
+        exp.recording.image_budget_bytes,
+        live_view,
+    );
+    let spec = RecordingSpec {
+        path,
+        options,
+        images,
+        info,
+        realtime: args.port.is_some() && realtime(&exp.profile),
+    };
+    let duration_s = exp.motion.run_s();
+    let clock = Instant::now();
+    let elapsed = || clock.elapsed();
+    let mut terminal = Terminal {
+        pacer: args
+            .pace
+            .map(|factor| plan::Pacer::new(factor, &elapsed, &std::thread::sleep)),
+        bar: ctx.stderr_is_terminal.then(|| {
+            let bar = ProgressBar::new((duration_s * 1000.0) as u64);
+            bar.set_style(
+                ProgressStyle::with_template("{bar:40} {pos:>6}/{len} ms simulated  {msg}")
+                    .expect("a valid template"),
+            );
+            bar
+        }),
+        wall: clock,
+    };
+    let recorded = session::record(exp, connect, || rail_rig(args, exp), spec, &mut terminal)
+        .map_err(|e| match e {
+            SessionError::Setup(e) => e,
+            SessionError::Create(e) => usage_if_exists(e).context("cannot start the recording"),
+            other => other.into(),
+        })?;
+    if let Some(fault) = &recorded.summary.fault {
+        let stop = if recorded.stop_reached {
             "servos stopped, torque off"
         } else {
             "the safe stop could not be sent: the servos keep their last goals (a moving belt \
@@ -683,18 +667,14 @@ fn record_rail_run(
         };
         eprintln!("gaze: fault: {fault}; {stop}");
     }
-    let dropped = recorder.images_dropped();
-    let report = recorder
-        .finish()
-        .with_context(|| format!("{}: cannot finish the recording", path.display()))?;
-    let messages: u64 = report.messages.values().sum();
-    let wall_s = wall.elapsed().as_secs_f64();
+    let messages: u64 = recorded.report.messages.values().sum();
+    let wall_s = terminal.wall.elapsed().as_secs_f64();
     eprintln!(
         "gaze: recorded {} ({messages} messages, {:.0}× real time)",
         path.display(),
-        summary.duration_s / wall_s
+        recorded.summary.duration_s / wall_s
     );
-    Ok((summary, report, dropped, jitter))
+    Ok(recorded)
 }
 
 fn print_rail(
@@ -728,11 +708,11 @@ fn print_rail(
 }
 
 /// What the recording says about the run: this build, `backend`, and the start time now.
-pub(crate) fn run_info(backend: &str) -> RunInfo {
-    RunInfo {
+pub(crate) fn provenance(backend: Backend) -> Provenance {
+    Provenance {
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
         git_revision: option_env!("GAZE_GIT_REVISION").map(str::to_string),
-        backend: backend.to_string(),
+        backend,
         start_wall_time: humantime::format_rfc3339_seconds(SystemTime::now()).to_string(),
     }
 }
@@ -754,35 +734,9 @@ fn usage_if_exists(e: RecordError) -> anyhow::Error {
     }
 }
 
-/// Holds the study back to its pacer's multiple of real time.
-struct Paced<'a> {
-    inner: &'a mut StudyRecorder,
-    pacer: plan::Pacer<'a>,
-}
-
-impl Sink for Paced<'_> {
-    fn wants_features(&mut self, t_s: f64) -> bool {
-        self.inner.wants_features(t_s)
-    }
-
-    fn features(
-        &mut self,
-        t_s: f64,
-        features: &[FeatureInCamera],
-        terms: &[FeatureTerm],
-    ) -> Result<(), RecordError> {
-        self.inner.features(t_s, features, terms)
-    }
-
-    fn row(&mut self, row: &Row) -> Result<(), RecordError> {
-        self.pacer.wait_for(row.gaze.t_s);
-        self.inner.row(row)
-    }
-}
-
 /// The JSON summary: study identity, the controller as tuned, and the run's response (at
 /// the top level for one run, as `sweep` with one entry per base speed otherwise).
-pub fn document(experiment: &Path, study: &Study, summaries: &[RunSummary]) -> serde_json::Value {
+pub fn document(experiment: &Path, study: &Study, summaries: &[StudySummary]) -> serde_json::Value {
     let c = &study.controller;
     let pan = study.pan_tilt.joint(JointRole::Pan);
     let tilt = study.pan_tilt.joint(JointRole::Tilt);
@@ -837,7 +791,7 @@ pub fn document(experiment: &Path, study: &Study, summaries: &[RunSummary]) -> s
     doc
 }
 
-fn print_table(experiment: &Path, study: &Study, summaries: &[RunSummary]) {
+fn print_table(experiment: &Path, study: &Study, summaries: &[StudySummary]) {
     let gaze = if study.controller.gaze_on {
         "on"
     } else {

@@ -28,7 +28,7 @@ use crate::sweep::pool::{Event, run_pool};
 use crate::sweep::results::{Collected, collect, write_outputs};
 use crate::sweep::slurm::{SlurmOptions, array_list, array_script, collect_script, parse_job_id};
 use crate::sweep::task::{Status, TaskResult, run_task, write_result};
-use crate::sweep::{Plan, SweepError, plan, read_plan, write_plan};
+use crate::sweep::{SweepError, SweepPlan, plan, read_plan, write_plan};
 
 /// Test hooks: `gaze sweep run-task` panics (or waits ten minutes, to be killed), before its
 /// run, for the task of this index. How the tests make a task panic, or die mid-way under
@@ -104,7 +104,7 @@ pub fn run(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
 /// Sweep errors that are bad input become usage errors (exit 2).
 fn usage(e: SweepError) -> anyhow::Error {
     if e.is_bad_input() {
-        UsageError(super::full_text(&e)).into()
+        UsageError(crate::text::error_text(&e)).into()
     } else {
         e.into()
     }
@@ -199,13 +199,13 @@ fn ending(collected: &Collected) -> Outcome {
 fn run_local(
     ctx: &Context,
     dir: &Path,
-    plan: &Plan,
+    plan: &SweepPlan,
     pending: &[usize],
     workers: usize,
     stop: &std::sync::atomic::AtomicBool,
 ) -> anyhow::Result<Vec<usize>> {
     let exe = std::env::current_exe().context("cannot find the gaze executable")?;
-    let info = super::run::run_info("sim");
+    let info = super::run::provenance(crate::record::header::Backend::Sim);
     // A run's outcome: `None` when it finished, else its error (read once, here).
     let run = |_worker: usize, index: usize| -> Option<String> {
         let task = &plan.tasks[index];
@@ -416,7 +416,7 @@ fn children_peak_rss_mb() -> Option<f64> {
 fn report(
     json_out: bool,
     dir: &Path,
-    plan: &Plan,
+    plan: &SweepPlan,
     collected: &Collected,
     outputs: &crate::sweep::results::Outputs,
     timing: Option<Timing>,
@@ -476,7 +476,7 @@ fn report(
 }
 
 /// `--slurm`: the scripts, and with `--submit` the array and the collect job after it.
-fn slurm(args: &Args, dir: &Path, plan: &Plan) -> anyhow::Result<Outcome> {
+fn slurm(args: &Args, dir: &Path, plan: &SweepPlan) -> anyhow::Result<Outcome> {
     let exe = std::env::current_exe().context("cannot find the gaze executable")?;
     let options = SlurmOptions {
         partition: args.partition.clone(),
@@ -578,7 +578,7 @@ fn run_one(dir: &Path, index: usize) -> anyhow::Result<Outcome> {
         eprintln!("gaze: task {index}: made to wait by {STALL_HOOK}");
         std::thread::sleep(std::time::Duration::from_secs(600));
     }
-    let info = super::run::run_info("sim");
+    let info = super::run::provenance(crate::record::header::Backend::Sim);
     let start = Instant::now();
     let elapsed = || start.elapsed().as_secs_f64();
     let result = run_task(&dir, &plan, index, &info, &elapsed).map_err(usage)?;

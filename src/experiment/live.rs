@@ -26,7 +26,7 @@
 
 use nalgebra::Isometry3;
 
-use super::perception::{PerceivedFrame, Perception, StreamChange};
+use super::perceiver::{PerceivedFrame, Perceiver, StreamChange};
 use super::run::ExperimentError;
 use super::sink::{CameraImage, RunSink};
 use super::summary::{LiveSummary, LiveTopic};
@@ -39,7 +39,7 @@ use crate::record::RecordError;
 use crate::record::messages::EventKind;
 
 /// The live source of the loop's perception.
-pub struct LivePerception {
+pub struct LivePerceiver {
     bridge: RosBridge,
     settings: LiveSettings,
     cloud_topic: String,
@@ -64,7 +64,7 @@ pub struct LivePerception {
     latencies_ns: Vec<i64>,
 }
 
-impl LivePerception {
+impl LivePerceiver {
     /// Connects to the master and subscribes (fails within `connect_timeout_s` when the
     /// master cannot be reached: nothing has moved yet). `monotonic` stamps arrivals;
     /// `unix` (ns since the Unix epoch) is compared with the publishers' ROS stamps.
@@ -73,10 +73,10 @@ impl LivePerception {
         settings: LiveSettings,
         monotonic: Clock,
         unix: Clock,
-    ) -> Result<LivePerception, RosError> {
+    ) -> Result<LivePerceiver, RosError> {
         let cloud_topic = config.topics.cloud.clone();
         let bridge = RosBridge::connect(config, monotonic.clone())?;
-        Ok(LivePerception {
+        Ok(LivePerceiver {
             bridge,
             settings,
             cloud_topic,
@@ -192,7 +192,7 @@ impl LivePerception {
     }
 }
 
-impl LivePerception {
+impl LivePerceiver {
     /// The summary of what the streams delivered.
     fn summary(&self) -> LiveSummary {
         let mut ms: Vec<f64> = self
@@ -226,7 +226,7 @@ impl LivePerception {
     }
 }
 
-impl Perception for LivePerception {
+impl Perceiver for LivePerceiver {
     fn front_end(&self) -> &'static str {
         "ros"
     }

@@ -114,6 +114,20 @@ impl Serialize for MotionPlan {
     }
 }
 
+/// The motion a recording's configuration holds (`crate::recorded`, the same fields).
+impl From<crate::recorded::MotionConfig> for Trapezoid {
+    fn from(m: crate::recorded::MotionConfig) -> Trapezoid {
+        Trapezoid {
+            cruise_speed_m_s: m.cruise_speed_m_s,
+            acceleration_m_s2: m.acceleration_m_s2,
+            stroke_m: m.stroke_m,
+            dwell_s: m.dwell_s,
+            start_s: m.start_s,
+            end_s: m.end_s,
+        }
+    }
+}
+
 impl Trapezoid {
     /// Time to reach the cruise speed, `v / a`, s.
     fn ramp_s(&self) -> f64 {

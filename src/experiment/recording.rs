@@ -27,7 +27,7 @@ use super::run::world_from_base;
 use super::sink::{BeltCommand, CameraImage, FrameRecord, RunSink};
 use crate::controller::JointRole;
 use crate::perception::camera::Pinhole;
-use crate::record::header::{RunInfo, write_run_header};
+use crate::record::header::{Backend, Provenance, write_run_header};
 use crate::record::messages::{
     CameraCalibration, EventKind, FeatureRecord, Features, FrameTransforms, GazeState, Imu,
     PanTiltValue, PoseInFrame, RailCommand, RawImage, ServoStatus, VoStatus, frame_transform,
@@ -67,9 +67,6 @@ struct Reused {
     vo_pose: PoseInFrame,
 }
 
-/// The backend of a run on the Dynamixel servos (`RunInfo::backend`).
-pub const HARDWARE_BACKEND: &str = "dynamixel";
-
 /// The belt servo's direction (+1 or −1) for the ground truth.
 fn belt_direction(profile: &crate::profile::RigProfile) -> i8 {
     profile
@@ -85,7 +82,7 @@ impl RailRecorder {
         options: RecorderOptions,
         exp: &RailExperiment,
         images: bool,
-        info: &RunInfo,
+        info: &Provenance,
     ) -> Result<RailRecorder, RecordError> {
         RailRecorder::create_for(path, options, exp, images, false, info)
     }
@@ -98,12 +95,12 @@ impl RailRecorder {
         exp: &RailExperiment,
         images: bool,
         live: bool,
-        info: &RunInfo,
+        info: &Provenance,
     ) -> Result<RailRecorder, RecordError> {
         let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
         let mut b = RecorderBuilder::create(path, options)?;
         // On hardware the base pose is only what the loop measured (module doc).
-        let base_topic = if info.backend == HARDWARE_BACKEND {
+        let base_topic = if info.backend == Backend::Dynamixel {
             crate::record::topics::MEASURED_BASE
         } else {
             crate::record::topics::GROUND_TRUTH_BASE
@@ -164,7 +161,7 @@ impl RailRecorder {
         Ok(RailRecorder {
             reused,
             recorder,
-            truth: info.backend != HARDWARE_BACKEND,
+            truth: info.backend != Backend::Dynamixel,
             paths: [
                 crate::experiment::paths::PathHistory::new(),
                 crate::experiment::paths::PathHistory::new(),

@@ -13,19 +13,22 @@
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use super::motion::Trapezoid;
 use super::schedule::{FrameInput, GazeStep, Schedule};
-use crate::controller::{Controller, ControllerConfig, ControllerError, FeatureInCamera, PanTilt};
+use crate::controller::{Controller, ControllerError, FeatureInCamera};
 use crate::record::messages::{Event, EventKind};
 use crate::record::topics;
 use crate::record::{RecordError, Recording};
+use crate::recorded::RailConfig;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     #[error(transparent)]
     Record(#[from] RecordError),
+    #[error(transparent)]
+    Recorded(#[from] crate::recorded::RecordedError),
     #[error("{path}: metadata gaze.config: {reason} (is this a rail run?)")]
     Config { path: String, reason: String },
     #[error("{path}: no {topic} messages to replay (is this a rail run?)")]
@@ -55,38 +58,13 @@ impl ReplayError {
         match self {
             ReplayError::Record(e) => e.is_bad_input(),
             // A controller the recorded configuration cannot rebuild is the file's fault.
-            ReplayError::Config { .. }
+            ReplayError::Recorded(_)
+            | ReplayError::Config { .. }
             | ReplayError::Empty { .. }
             | ReplayError::BeyondRun { .. }
             | ReplayError::Controller { .. } => true,
         }
     }
-}
-
-/// The parts of `gaze.config` the controller is built from.
-#[derive(Deserialize)]
-struct RecordedConfig {
-    pan_tilt: PanTilt,
-    inertia_kg_m2: [f64; 3],
-    controller: ControllerConfig,
-    recording: RecordedRecording,
-    rig: RecordedRig,
-    motion: Trapezoid,
-}
-
-#[derive(Deserialize)]
-struct RecordedRecording {
-    state_rate_hz: f64,
-}
-
-#[derive(Deserialize)]
-struct RecordedRig {
-    stereo: RecordedStereo,
-}
-
-#[derive(Deserialize)]
-struct RecordedStereo {
-    rate_hz: f64,
 }
 
 /// How the replayed setpoints compare with the recorded ones.
@@ -111,26 +89,15 @@ impl ReplayReport {
     }
 }
 
-/// The recorded configuration and the loop's schedule over the recorded motion's run, with
-/// the values the schedule is built from checked (the controller checks its own).
+/// The recorded configuration ([`crate::recorded`]) and the loop's schedule over the
+/// recorded motion's run, with the values the schedule is built from checked (the
+/// controller checks its own).
 fn recorded_config(
     recording: &Recording,
     path: &str,
-) -> Result<(RecordedConfig, Schedule), ReplayError> {
+) -> Result<(RailConfig, Schedule), ReplayError> {
     let path = path.to_string();
-    let text = recording
-        .metadata()
-        .get(crate::record::header::CONFIG_METADATA)
-        .and_then(|m| m.get("experiment"))
-        .cloned()
-        .ok_or_else(|| ReplayError::Config {
-            path: path.clone(),
-            reason: "missing".to_string(),
-        })?;
-    let config: RecordedConfig = serde_json::from_str(&text).map_err(|e| ReplayError::Config {
-        path: path.clone(),
-        reason: e.to_string(),
-    })?;
+    let config = crate::recorded::rail(recording)?;
     // The rates set the schedule's periods.
     for (field, rate_hz) in [
         ("rig.stereo.rate_hz", config.rig.stereo.rate_hz),
@@ -143,7 +110,7 @@ fn recorded_config(
             });
         }
     }
-    let run_s = config.motion.run_s();
+    let run_s = Trapezoid::from(config.motion).run_s();
     if !(0.0..1e7).contains(&run_s) {
         return Err(ReplayError::Config {
             path,

@@ -1,5 +1,5 @@
 //! The control loop of the rail experiment, shared by every [`Rig`] and every
-//! [`Perception`].
+//! [`Perceiver`].
 //!
 //! The loop follows its [`Schedule`]: per step (1 ms) the gaze steps ([`GazeStep`], the
 //! same function a replay steps) and the rig advances. At the control rate (the camera's,
@@ -24,8 +24,8 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 use super::RailExperiment;
-use super::perception::{
-    PerceivedFrame, Perception, SimulatedPerception, StreamChange, tracking_event,
+use super::perceiver::{
+    PerceivedFrame, Perceiver, SimulatedPerceiver, StreamChange, tracking_event,
 };
 use super::schedule::{FrameInput, GazeStep, Schedule};
 use super::sink::{BeltCommand, FrameRecord, RunSink};
@@ -58,7 +58,7 @@ pub enum ExperimentError {
 pub fn run(
     exp: &RailExperiment,
     rig: &mut dyn Rig,
-    perception: &mut dyn Perception,
+    perception: &mut dyn Perceiver,
     sink: &mut dyn RunSink,
     progress: &mut dyn FnMut(f64),
 ) -> Result<RailSummary, ExperimentError> {
@@ -120,7 +120,7 @@ pub fn run_simulated(
 ) -> Result<RailSummary, ExperimentError> {
     let schedule = schedule(exp);
     let start = camera_pose(exp, rig);
-    let mut perception = SimulatedPerception::new(exp, &schedule, start, images)?;
+    let mut perception = SimulatedPerceiver::new(exp, &schedule, start, images)?;
     run(exp, rig, &mut perception, sink, progress)
 }
 
@@ -134,7 +134,7 @@ pub fn schedule(exp: &RailExperiment) -> Schedule {
     )
 }
 
-fn camera_pose(exp: &RailExperiment, rig: &dyn Rig) -> Isometry3<f64> {
+pub(super) fn camera_pose(exp: &RailExperiment, rig: &dyn Rig) -> Isometry3<f64> {
     let p = rig.pose();
     world_from_base(p.base_m, exp.rig.base_height_m) * exp.pan_tilt.chain.base_from_camera(&p.q_rad)
 }
@@ -183,7 +183,7 @@ impl<'a> RailLoop<'a> {
         &mut self,
         t_ns: u64,
         rig: &mut dyn Rig,
-        perception: &mut dyn Perception,
+        perception: &mut dyn Perceiver,
         sink: &mut dyn RunSink,
         progress: &mut dyn FnMut(f64),
     ) -> Result<u64, ExperimentError> {
@@ -272,7 +272,7 @@ impl<'a> RailLoop<'a> {
         t_ns: u64,
         holding: bool,
         rig: &mut dyn Rig,
-        perception: &mut dyn Perception,
+        perception: &mut dyn Perceiver,
         sink: &mut dyn RunSink,
     ) -> Result<(), ExperimentError> {
         let t_s = t_ns as f64 / 1e9;

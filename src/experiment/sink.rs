@@ -27,7 +27,7 @@ pub struct FrameRecord<'a> {
     pub vo_state: TrackingState,
     pub vo_inliers: usize,
     pub vo_rms_px: Option<f64>,
-    /// The VO's verdict per matched feature (id, inlier), [`crate::experiment::perception::PerceivedFrame::vo_matches`].
+    /// The VO's verdict per matched feature (id, inlier), [`crate::experiment::perceiver::PerceivedFrame::vo_matches`].
     pub vo_matches: &'a [(u64, bool)],
 }
 

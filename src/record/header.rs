@@ -12,6 +12,10 @@ use super::{RecordError, RecorderBuilder};
 pub const RUN_METADATA: &str = "gaze";
 /// The metadata record holding the resolved configuration.
 pub const CONFIG_METADATA: &str = "gaze.config";
+/// The layout version of `gaze.config`, written beside the configuration (its readers are
+/// in `crate::recorded`, which says what each version holds). Bump it when the layout
+/// changes in a way an older reader would misread.
+pub const CONFIG_VERSION: u32 = 1;
 
 /// A file a run's configuration was read from, kept verbatim for the recording.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,30 +25,53 @@ pub struct SourceFile {
     pub text: String,
 }
 
-/// What the recording says about the run beyond its configuration.
+/// Where a run came from, beyond its configuration: the build, the rig it ran on and when
+/// it started.
 #[derive(Clone, Debug, Default)]
-pub struct RunInfo {
+pub struct Provenance {
     pub tool_version: String,
     pub git_revision: Option<String>,
-    /// `sim-study` for the chapter-4 studies, `sim` or `dynamixel` for the rail.
-    pub backend: String,
+    pub backend: Backend,
     /// RFC 3339, UTC.
     pub start_wall_time: String,
 }
 
+/// What a run ran on, as the `gaze` metadata's `backend` names it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Backend {
+    /// The simulated rail rig (`sim`).
+    #[default]
+    Sim,
+    /// A chapter-4 study (`sim-study`).
+    SimStudy,
+    /// The Dynamixel servos of a real rig, or their emulator (`dynamixel`).
+    Dynamixel,
+}
+
+impl Backend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Sim => "sim",
+            Backend::SimStudy => "sim-study",
+            Backend::Dynamixel => "dynamixel",
+        }
+    }
+}
+
 /// Writes what every recording starts with: the `gaze` metadata record (`run`, completed
 /// with the tool's version, git revision and the experiment file), `gaze.config` (the
-/// resolved configuration as JSON under `config.0`), and the source files as attachments.
+/// resolved configuration as JSON under `config.0`, and its layout's `version`), and the
+/// source files as attachments.
 pub fn write_run_header<T: serde::Serialize>(
     b: &mut RecorderBuilder,
-    info: &RunInfo,
+    info: &Provenance,
     mut run: BTreeMap<String, String>,
     config: (&str, &T),
     sources: &[SourceFile],
 ) -> Result<(), RecordError> {
     run.insert("tool".to_string(), "gaze".to_string());
     run.insert("version".to_string(), info.tool_version.clone());
-    run.insert("backend".to_string(), info.backend.clone());
+    run.insert("backend".to_string(), info.backend.as_str().to_string());
     run.insert("start_wall_time".to_string(), info.start_wall_time.clone());
     if let Some(rev) = &info.git_revision {
         run.insert("git_revision".to_string(), rev.clone());
@@ -62,7 +89,10 @@ pub fn write_run_header<T: serde::Serialize>(
     })?;
     b.metadata(
         CONFIG_METADATA,
-        BTreeMap::from([(config.0.to_string(), json)]),
+        BTreeMap::from([
+            (config.0.to_string(), json),
+            ("version".to_string(), CONFIG_VERSION.to_string()),
+        ]),
     )?;
     for source in sources {
         b.attach(

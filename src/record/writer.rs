@@ -1025,31 +1025,10 @@ pub(crate) fn mcap_reason(e: &mcap::McapError) -> String {
     // The I/O variant's own text ("I/O error from writing, or reading a compression
     // stream") hides the system's reason (a full disk, a file-size limit).
     if let mcap::McapError::Io(io) = e {
-        return printable(&format!("i/o error: {io}"));
+        return crate::text::printable(&format!("i/o error: {io}"));
     }
     let text = e.to_string();
-    printable(text.lines().next().unwrap_or("").trim())
-}
-
-/// `text` without terminal escape sequences (ESC [ … letter) and control characters; line
-/// breaks and tabs become spaces. For messages that end up on a user's terminal.
-pub fn printable(text: &str) -> String {
-    let mut clean = String::with_capacity(text.len());
-    let mut chars = text.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else if c == '\n' || c == '\t' {
-            clean.push(' ');
-        } else if !c.is_control() {
-            clean.push(c);
-        }
-    }
-    clean
+    crate::text::printable(text.lines().next().unwrap_or("").trim())
 }
 
 pub(crate) fn mcap_error(path: &Path, source: mcap::McapError) -> RecordError {

@@ -201,7 +201,7 @@ pub struct Score {
 
 /// Summary of one run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct RunSummary {
+pub struct StudySummary {
     pub base_speed_m_s: Option<f64>,
     pub duration_s: f64,
     pub r#final: Final,
@@ -222,7 +222,7 @@ pub struct RunSummary {
 pub fn run(
     study: &Study,
     sink: &mut dyn FnMut(usize, &Row),
-) -> Result<Vec<RunSummary>, StudyError> {
+) -> Result<Vec<StudySummary>, StudyError> {
     let scene = study.scene.generate(study.seed);
     study
         .motion
@@ -239,7 +239,7 @@ pub fn run_one(
     scene: &Scene,
     speed: Option<f64>,
     sink: &mut dyn Sink,
-) -> Result<RunSummary, StudyError> {
+) -> Result<StudySummary, StudyError> {
     let mut controller = Controller::new(
         study.controller.clone(),
         study.pan_tilt.clone(),
@@ -354,7 +354,7 @@ impl Metrics {
         speed: Option<f64>,
         duration: f64,
         motion: &Motion,
-    ) -> RunSummary {
+    ) -> StudySummary {
         let last = self.angles.last().copied().unwrap_or(self.initial);
         let mut settling = [0.0; 2];
         let mut overshoot = [0.0; 2];
@@ -398,7 +398,7 @@ impl Metrics {
                 .map(|(_, sum)| sum / (end_m - start_m).norm()),
             Motion::Static { .. } => None,
         };
-        RunSummary {
+        StudySummary {
             base_speed_m_s: speed,
             duration_s: duration,
             r#final: Final {

@@ -17,9 +17,9 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 
-use super::{Row, Sink, Study};
+use super::{Row, Sink, Study, StudyError, StudySummary};
 use crate::controller::{FeatureInCamera, FeatureTerm, JointRole};
-use crate::record::header::{RunInfo, write_run_header};
+use crate::record::header::{Provenance, write_run_header};
 use crate::record::messages::{
     EventKind, FeatureRecord, Features, FrameTransforms, GazeState, PanTiltValue, StudyBase,
     frame_transform, stamp_ns,
@@ -55,7 +55,7 @@ impl StudyRecorder {
         options: RecorderOptions,
         study: &Study,
         speed_m_s: Option<f64>,
-        info: &RunInfo,
+        info: &Provenance,
     ) -> Result<StudyRecorder, RecordError> {
         let mut b = RecorderBuilder::create(path, options)?;
         let state = b.add(topics::GAZE_STATE)?;
@@ -109,6 +109,31 @@ impl StudyRecorder {
     }
 
     /// Ends the run (an `/events` entry) and closes the file with its summary.
+    /// Runs `study` at `speed_m_s` into this recording and finishes it: the one sequence
+    /// `gaze run STUDY` and a sweep's study task record with. `progress` is called with each
+    /// integration step's time (s) before its row is logged (a pacer waits there). When the
+    /// run fails the recording is closed without its end-of-run marker, keeping what was
+    /// recorded.
+    pub fn record(
+        mut self,
+        study: &Study,
+        scene: &crate::scene::Scene,
+        speed_m_s: Option<f64>,
+        progress: &mut dyn FnMut(f64),
+    ) -> Result<(StudySummary, RecorderReport), StudyRunError> {
+        let path = self.recorder.path().to_path_buf();
+        let mut sink = Progressed {
+            inner: &mut self,
+            progress,
+        };
+        let summary = super::run_one(study, scene, speed_m_s, &mut sink)
+            .map_err(|source| StudyRunError::Run { source })?;
+        let report = self
+            .finish()
+            .map_err(|source| StudyRunError::Finish { path, source })?;
+        Ok((summary, report))
+    }
+
     pub fn finish(mut self) -> Result<RecorderReport, RecordError> {
         let t = stamp_ns(self.last_t_s);
         self.recorder
@@ -140,6 +165,48 @@ impl StudyRecorder {
                 .map(|(parent, child, pose)| frame_transform(stamp, parent, child, pose))
                 .collect(),
         }
+    }
+}
+
+/// Why a recorded study run ended without a finished recording.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyRunError {
+    #[error("the study failed: {source}")]
+    Run {
+        #[source]
+        source: StudyError,
+    },
+    #[error("{}: cannot finish the recording: {source}", path.display())]
+    Finish {
+        path: std::path::PathBuf,
+        #[source]
+        source: RecordError,
+    },
+}
+
+/// The recorder, with `progress` told each row's time before the row is logged.
+struct Progressed<'a> {
+    inner: &'a mut StudyRecorder,
+    progress: &'a mut dyn FnMut(f64),
+}
+
+impl Sink for Progressed<'_> {
+    fn wants_features(&mut self, t_s: f64) -> bool {
+        self.inner.wants_features(t_s)
+    }
+
+    fn features(
+        &mut self,
+        t_s: f64,
+        features: &[FeatureInCamera],
+        terms: &[FeatureTerm],
+    ) -> Result<(), RecordError> {
+        self.inner.features(t_s, features, terms)
+    }
+
+    fn row(&mut self, row: &Row) -> Result<(), RecordError> {
+        (self.progress)(row.gaze.t_s);
+        self.inner.row(row)
     }
 }
 

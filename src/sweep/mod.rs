@@ -196,7 +196,7 @@ impl Task {
 
 /// A planned sweep: what the directory holds, before or after any run.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Plan {
+pub struct SweepPlan {
     pub info: SweepInfo,
     /// Each cell's experiment text, by cell index.
     pub cell_texts: Vec<String>,
@@ -273,7 +273,7 @@ pub fn task_experiment(
 
 /// Plans every task of a sweep (cells outermost, then seeds, then sides, as
 /// [`Sweep::runs`]; a study's speeds innermost).
-pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
+pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> {
     let kind = if sweep
         .cells
         .first()
@@ -394,29 +394,17 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<Plan, SweepError> {
         tasks: tasks.len(),
         tool_version: tool_version.to_string(),
     };
-    Ok(Plan {
+    Ok(SweepPlan {
         info,
         cell_texts: sweep.cells.iter().map(|c| c.text.clone()).collect(),
         tasks,
     })
 }
 
-/// The name a file has while it is written (`NAME.partial`): a recording, a result.
-pub(crate) fn partial(path: &Path) -> PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(".partial");
-    PathBuf::from(name)
-}
-
-/// Writes `contents` to `path` through a temporary file and a rename: a reader sees the old
-/// file or the new one, never half of one.
-pub(crate) fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), SweepError> {
+/// Writes `contents` to `path` atomically (`plan::write_atomically`).
+pub(crate) fn write_file(path: &Path, contents: &[u8]) -> Result<(), SweepError> {
     use std::io::Write as _;
-    let partial = partial(path);
-    let mut file = std::fs::File::create(&partial).map_err(io(path))?;
-    file.write_all(contents).map_err(io(path))?;
-    file.sync_all().map_err(io(path))?;
-    std::fs::rename(&partial, path).map_err(io(path))
+    crate::plan::write_atomically(path, |file| file.write_all(contents)).map_err(io(path))
 }
 
 fn create_dir(path: &Path) -> Result<(), SweepError> {
@@ -426,7 +414,7 @@ fn create_dir(path: &Path) -> Result<(), SweepError> {
 /// Writes the plan into `dir` (sweep.json, manifest.jsonl, cells/). A directory that holds
 /// another plan is refused unless `resume` (then the new plan replaces it; results whose
 /// hash is a task's are kept by the runner).
-pub fn write_plan(dir: &Path, plan: &Plan, resume: bool) -> Result<(), SweepError> {
+pub fn write_plan(dir: &Path, plan: &SweepPlan, resume: bool) -> Result<(), SweepError> {
     let manifest = dir.join(MANIFEST_FILE);
     if !resume && manifest.exists() {
         return Err(SweepError::Exists {
@@ -436,20 +424,20 @@ pub fn write_plan(dir: &Path, plan: &Plan, resume: bool) -> Result<(), SweepErro
     }
     create_dir(&dir.join("cells"))?;
     for (cell, text) in plan.info.cells.iter().zip(&plan.cell_texts) {
-        write_atomically(&dir.join(&cell.experiment), text.as_bytes())?;
+        write_file(&dir.join(&cell.experiment), text.as_bytes())?;
     }
     let mut lines = String::new();
     for task in &plan.tasks {
         lines.push_str(&serde_json::to_string(task).expect("a task serialises"));
         lines.push('\n');
     }
-    write_atomically(&manifest, lines.as_bytes())?;
+    write_file(&manifest, lines.as_bytes())?;
     let info = serde_json::to_string_pretty(&plan.info).expect("the sweep serialises") + "\n";
-    write_atomically(&dir.join(SWEEP_FILE), info.as_bytes())
+    write_file(&dir.join(SWEEP_FILE), info.as_bytes())
 }
 
 /// Reads the plan a sweep directory holds.
-pub fn read_plan(dir: &Path) -> Result<Plan, SweepError> {
+pub fn read_plan(dir: &Path) -> Result<SweepPlan, SweepError> {
     let not_a_sweep = |reason: String| SweepError::NotASweep {
         dir: dir.to_path_buf(),
         reason,
@@ -521,7 +509,7 @@ pub fn read_plan(dir: &Path) -> Result<Plan, SweepError> {
                 .map_err(|e| not_a_sweep(format!("cannot read {}: {e}", path.display())))?,
         );
     }
-    Ok(Plan {
+    Ok(SweepPlan {
         info,
         cell_texts,
         tasks,
@@ -599,7 +587,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let plan = plan(&small_sweep(), "0.1.0").unwrap();
         write_plan(dir.path(), &plan, false).unwrap();
-        let info = crate::record::header::RunInfo::default();
+        let info = crate::record::header::Provenance::default();
         let result = task::TaskResult::failed(&plan.tasks[1], "made up".into(), 0.5, &info);
         task::write_result(dir.path(), &plan.tasks[1], &result).unwrap();
         let files = [

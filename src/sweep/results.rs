@@ -19,7 +19,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::task::{Status, TaskResult, read_result};
-use super::{Kind, Plan, SweepError, Task, write_atomically};
+use super::{Kind, SweepError, SweepPlan, Task, write_file};
 use crate::analysis::compare::{
     BootstrapOptions, Compared, Comparison, METRICS, Metric, compare, compare_metrics,
     markdown_table, mean_ci95,
@@ -197,7 +197,7 @@ impl Collected {
 }
 
 /// Reads every task's result in `dir`; a stale one (another config hash) is missing.
-pub fn collect(dir: &Path, plan: &Plan) -> Collected {
+pub fn collect(dir: &Path, plan: &SweepPlan) -> Collected {
     let results = plan
         .tasks
         .iter()
@@ -207,7 +207,7 @@ pub fn collect(dir: &Path, plan: &Plan) -> Collected {
 }
 
 /// One row per task (module doc).
-pub fn table(plan: &Plan, collected: &Collected) -> Table {
+pub fn table(plan: &SweepPlan, collected: &Collected) -> Table {
     let tasks = &plan.tasks;
     let result = |i: usize| collected.results[i].as_ref();
     let mut columns = vec![(
@@ -338,7 +338,7 @@ impl Unit {
 }
 
 /// Every unit of the plan, in task order.
-fn units(plan: &Plan) -> Vec<Unit> {
+fn units(plan: &SweepPlan) -> Vec<Unit> {
     let mut units: Vec<Unit> = Vec::new();
     for task in &plan.tasks {
         let unit = Unit::of(task);
@@ -352,7 +352,7 @@ fn units(plan: &Plan) -> Vec<Unit> {
 /// The finished tasks of `unit` on one side, in the order `gaze compare` reads their
 /// recordings (by name).
 fn side_runs<'a>(
-    plan: &'a Plan,
+    plan: &'a SweepPlan,
     collected: &'a Collected,
     unit: Unit,
     gaze: &str,
@@ -372,7 +372,7 @@ fn side_runs<'a>(
 
 /// Every cell's (and speed's) baseline-vs-active comparison.
 pub fn comparisons(
-    plan: &Plan,
+    plan: &SweepPlan,
     collected: &Collected,
     options: BootstrapOptions,
 ) -> Vec<CellComparison> {
@@ -422,7 +422,11 @@ fn describe(parameters: &BTreeMap<String, serde_json::Value>, keys: &[String]) -
 
 /// A unit's parameters: its cell's grid values, and a study's base speed when the study
 /// has more than one.
-fn unit_parameters(plan: &Plan, unit: Unit, speeds: bool) -> BTreeMap<String, serde_json::Value> {
+fn unit_parameters(
+    plan: &SweepPlan,
+    unit: Unit,
+    speeds: bool,
+) -> BTreeMap<String, serde_json::Value> {
     let mut parameters = plan.info.cells[unit.cell].parameters.clone();
     if speeds && let Some(v) = unit.speed {
         parameters.insert(BASE_SPEED.to_string(), serde_json::json!(v));
@@ -434,7 +438,7 @@ fn unit_parameters(plan: &Plan, unit: Unit, speeds: bool) -> BTreeMap<String, se
 /// speed): a panel per combination of the other parameters' values, a line per side (mean
 /// over seeds) with its 95 % band.
 pub fn figures(
-    plan: &Plan,
+    plan: &SweepPlan,
     collected: &Collected,
     options: BootstrapOptions,
 ) -> Vec<(String, Figure)> {
@@ -533,7 +537,7 @@ pub fn figures(
 /// The summary: the counts, what failed and what is missing, per cell the comparison table,
 /// and the plots.
 pub fn markdown(
-    plan: &Plan,
+    plan: &SweepPlan,
     collected: &Collected,
     cells: &[CellComparison],
     plots: &[(String, String)],
@@ -623,7 +627,7 @@ pub struct Outputs {
 /// Writes the table, the summary (Markdown and JSON) and the plots into `dir`.
 pub fn write_outputs(
     dir: &Path,
-    plan: &Plan,
+    plan: &SweepPlan,
     collected: &Collected,
 ) -> Result<Outputs, SweepError> {
     let options = BootstrapOptions::default();
@@ -643,7 +647,7 @@ pub fn write_outputs(
         }
     }
     let summary = dir.join("summary.md");
-    write_atomically(
+    write_file(
         &summary,
         markdown(plan, collected, &cells, &plots).as_bytes(),
     )?;
@@ -656,7 +660,7 @@ pub fn write_outputs(
         "cells": cells,
     });
     let text = serde_json::to_string_pretty(&json).expect("the summary serialises") + "\n";
-    write_atomically(&dir.join("summary.json"), text.as_bytes())?;
+    write_file(&dir.join("summary.json"), text.as_bytes())?;
     Ok(Outputs {
         results: vec![dir.join("results.parquet"), dir.join("results.csv")],
         summary,

@@ -11,12 +11,13 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{Plan, SweepError, Task, io, partial, write_atomically};
+use super::{SweepError, SweepPlan, Task, io, write_file};
 use crate::analysis::metrics::{AnalyzeOptions, RunSummary};
 use crate::experiment::RailExperiment;
-use crate::experiment::recording::RailRecorder;
-use crate::record::header::RunInfo;
+use crate::plan::partial;
+use crate::record::header::Provenance;
 use crate::record::{Overflow, RecorderOptions, WriterThread};
+use crate::text::error_text;
 
 /// How a task ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -62,7 +63,7 @@ pub struct TaskResult {
 
 impl TaskResult {
     /// A failed result for `task`, e.g. when the process running it died.
-    pub fn failed(task: &Task, error: String, wall_time_s: f64, info: &RunInfo) -> TaskResult {
+    pub fn failed(task: &Task, error: String, wall_time_s: f64, info: &Provenance) -> TaskResult {
         TaskResult {
             index: task.index,
             cell: task.cell,
@@ -96,7 +97,7 @@ pub fn write_result(dir: &Path, task: &Task, result: &TaskResult) -> Result<(), 
         std::fs::create_dir_all(parent).map_err(io(parent))?;
     }
     let text = serde_json::to_string_pretty(result).expect("a result serialises") + "\n";
-    write_atomically(&path, text.as_bytes())
+    write_file(&path, text.as_bytes())
 }
 
 /// The text of a panic's payload.
@@ -114,9 +115,9 @@ fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
 /// that is not the one planned.
 pub fn run_task(
     dir: &Path,
-    plan: &Plan,
+    plan: &SweepPlan,
     index: usize,
-    info: &RunInfo,
+    info: &Provenance,
     elapsed: &dyn Fn() -> f64,
 ) -> Result<TaskResult, SweepError> {
     let task = plan.tasks.get(index).ok_or(SweepError::NoSuchTask {
@@ -218,21 +219,6 @@ fn catch<T>(run: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
         .unwrap_or_else(|payload| Err(format!("panicked: {}", panic_text(payload.as_ref()))))
 }
 
-/// An error and its sources on one line.
-fn error_text(error: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = error.to_string();
-    let mut source = error.source();
-    while let Some(e) = source {
-        let s = e.to_string();
-        if !text.contains(&s) {
-            text.push_str(": ");
-            text.push_str(&s);
-        }
-        source = e.source();
-    }
-    text
-}
-
 /// The recording's `.partial` name, its directory made and what an earlier (killed or
 /// failed) attempt left removed.
 fn prepare(path: &Path) -> Result<PathBuf, String> {
@@ -261,7 +247,7 @@ fn record_study(
     study: &crate::study::Study,
     speed_m_s: Option<f64>,
     path: &Path,
-    info: &RunInfo,
+    info: &Provenance,
 ) -> Result<serde_json::Value, String> {
     let partial = prepare(path)?;
     let options = RecorderOptions {
@@ -269,14 +255,13 @@ fn record_study(
         writer: SWEEP_WRITER,
         ..RecorderOptions::default()
     };
-    let mut recorder =
+    let recorder =
         crate::study::recording::StudyRecorder::create(&partial, options, study, speed_m_s, info)
             .map_err(|e| format!("cannot start the recording: {}", error_text(&e)))?;
     let scene = study.scene.generate(study.seed);
-    let run = crate::study::run_one(study, &scene, speed_m_s, &mut recorder);
-    let finished = recorder.finish();
-    let summary = run.map_err(|e| format!("the study failed: {}", error_text(&e)))?;
-    finished.map_err(|e| format!("cannot finish the recording: {}", error_text(&e)))?;
+    let (summary, _) = recorder
+        .record(study, &scene, speed_m_s, &mut |_| {})
+        .map_err(|e| error_text(&e))?;
     rename(&partial, path)?;
     serde_json::to_value(&summary).map_err(|e| format!("cannot keep the summary: {e}"))
 }
@@ -287,27 +272,39 @@ fn record_study(
 /// could not reach twice one worker's throughput, and each hand-off cost context switches.
 const SWEEP_WRITER: WriterThread = WriterThread::Inline;
 
-/// The run into `path` (through its `.partial` name); an error as text for the result.
-fn record(exp: &RailExperiment, images: bool, path: &Path, info: &RunInfo) -> Result<(), String> {
+/// The run into `path` (through its `.partial` name), through the rail session `gaze run`
+/// records with (`experiment::session`); an error as text for the result.
+fn record(
+    exp: &RailExperiment,
+    images: bool,
+    path: &Path,
+    info: &Provenance,
+) -> Result<(), String> {
+    use crate::experiment::session::{self, Quiet, RecordingSpec};
     let partial = prepare(path)?;
     // A sweep keeps no real time: the recording waits for the disk, and its file is the
     // same for the same seed.
-    let options = RecorderOptions {
-        overflow: Overflow::Wait,
-        image_budget_bytes: exp.recording.image_budget_bytes,
-        writer: SWEEP_WRITER,
-        ..RecorderOptions::default()
+    let spec = RecordingSpec {
+        path: &partial,
+        options: RecorderOptions {
+            overflow: Overflow::Wait,
+            image_budget_bytes: exp.recording.image_budget_bytes,
+            writer: SWEEP_WRITER,
+            ..RecorderOptions::default()
+        },
+        images,
+        info,
+        realtime: false,
     };
-    let mut recorder = RailRecorder::create(&partial, options, exp, images, info)
-        .map_err(|e| format!("cannot start the recording: {}", error_text(&e)))?;
-    let mut rig = exp
-        .simulated_rig()
-        .map_err(|e| format!("cannot build the simulated rig: {}", error_text(&e)))?;
-    let run =
-        crate::experiment::run::run_simulated(exp, &mut rig, images, &mut recorder, &mut |_| {});
-    // The recording is closed whatever the run did: it keeps what was recorded.
-    let finished = recorder.finish();
-    run.map_err(|e| format!("the rail experiment failed: {}", error_text(&e)))?;
-    finished.map_err(|e| format!("cannot finish the recording: {}", error_text(&e)))?;
+    let rig = || session::simulated_rig(exp);
+    session::record(exp, || Ok(None), rig, spec, &mut Quiet).map_err(|e| match e {
+        session::SessionError::Setup(e) => {
+            format!("cannot build the simulated rig: {}", error_text(&e))
+        }
+        session::SessionError::Create(e) => {
+            format!("cannot start the recording: {}", error_text(&e))
+        }
+        other => error_text(&other),
+    })?;
     rename(&partial, path)
 }

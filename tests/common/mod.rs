@@ -955,3 +955,48 @@ pub fn foxglove_output(cmd: &mut Command) -> (Option<i32>, serde_json::Value, St
     let report = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
     (o.status.code(), report, stderr(&o))
 }
+
+/// Copies the recording `from` to `to` record by record (schemas, channels, messages,
+/// metadata; the rest is rebuilt by the writer) with `edit` applied to the metadata record
+/// `name`, which must exist.
+pub fn with_metadata_edited(
+    from: &Path,
+    to: &Path,
+    name: &str,
+    edit: impl Fn(&mut std::collections::BTreeMap<String, String>),
+) {
+    use mcap::records::Record;
+    let bytes = std::fs::read(from).unwrap();
+    let mut w =
+        mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(to).unwrap())).unwrap();
+    let mut edited = false;
+    for record in mcap::read::ChunkFlattener::new(&bytes).unwrap() {
+        match record.unwrap() {
+            Record::Schema { header, data } => {
+                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                    .unwrap();
+            }
+            Record::Channel(c) => {
+                w.add_channel_with_id(
+                    c.id,
+                    c.schema_id,
+                    &c.topic,
+                    &c.message_encoding,
+                    &c.metadata,
+                )
+                .unwrap();
+            }
+            Record::Message { header, data } => w.write_to_known_channel(&header, &data).unwrap(),
+            Record::Metadata(mut m) => {
+                if m.name == name {
+                    edit(&mut m.metadata);
+                    edited = true;
+                }
+                w.write_metadata(&m).unwrap();
+            }
+            _ => {}
+        }
+    }
+    w.finish().unwrap();
+    assert!(edited, "{}: no metadata record {name}", from.display());
+}

@@ -1,4 +1,5 @@
-//! What the rail loop perceives: the [`Perception`] interface, and the simulated
+//! What the rail loop perceives through: the [`Perceiver`] interface (named so that it is
+//! not taken for the `perception` room, whose parts a perceiver uses), and the simulated
 //! perception of the simulated (and hardware-in-the-loop) rig — the model tracker, the
 //! stereo VO with its IMU prediction, the IMU and the rendered images.
 //!
@@ -60,7 +61,7 @@ pub struct PerceivedFrame {
 }
 
 /// The loop's source of features, VO poses, IMU samples and images (module doc).
-pub trait Perception {
+pub trait Perceiver {
     /// Before the step at `t_ns`: what arrived since the last poll (live samples go to
     /// `sink`), and a change of the feature stream's health if there was one.
     fn poll(
@@ -132,7 +133,7 @@ enum Features {
 }
 
 /// The simulated camera, tracker, IMU and VO (module doc).
-pub struct SimulatedPerception {
+pub struct SimulatedPerceiver {
     scene: Scene,
     camera: StereoCamera,
     features: Features,
@@ -153,7 +154,7 @@ pub struct SimulatedPerception {
     last_vo_pose: Isometry3<f64>,
 }
 
-impl SimulatedPerception {
+impl SimulatedPerceiver {
     /// Perception of `exp`'s scene from a rig whose camera starts at `start_pose`;
     /// `images` records the stereo images (the image front end renders them either way).
     pub fn new(
@@ -161,7 +162,7 @@ impl SimulatedPerception {
         schedule: &Schedule,
         start_pose: Isometry3<f64>,
         images: bool,
-    ) -> Result<SimulatedPerception, ExperimentError> {
+    ) -> Result<SimulatedPerceiver, ExperimentError> {
         let rail = &exp.rig;
         let camera = rail.stereo.camera;
         let exposure_s = rail.stereo.exposure_s;
@@ -197,7 +198,7 @@ impl SimulatedPerception {
             )?)),
         };
         // Independent streams: changing one model's draws does not shift another's.
-        Ok(SimulatedPerception {
+        Ok(SimulatedPerceiver {
             scene,
             camera,
             features,
@@ -273,7 +274,7 @@ impl SimulatedPerception {
     }
 }
 
-impl Perception for SimulatedPerception {
+impl Perceiver for SimulatedPerceiver {
     fn front_end(&self) -> &'static str {
         match self.features {
             Features::Model(..) => FrontEndKind::Model.as_str(),
