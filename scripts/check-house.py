@@ -41,7 +41,7 @@ HOUSE = {
     "profile": ("the rig as validated data: pan-tilt unit, rail rig, servo bus, control tables, live settings", ["controller", "perception"]),
     "rig": ("the Rig trait; the simulated and Dynamixel rigs, Protocol 2.0, the emulator, check-rig", ["controller", "profile", "record"]),
     "study": ("the chapter-4 studies and their recording", ["controller", "geometry", "record", "scene"]),
-    "experiment": ("the rail experiment: motion plan, schedule, loop, perception, recording, replay", ["controller", "geometry", "perception", "profile", "record", "recorded", "rig", "scene"]),
+    "experiment": ("the rail experiment: motion plan, schedule, loop, perceivers, recording, replay, the run's session", ["controller", "geometry", "perception", "profile", "record", "recorded", "rig", "scene"]),
     "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "plan", "profile", "record", "recorded"]),
     "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "rig", "scene", "study"]),
     "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "plan", "record", "study", "text"]),
