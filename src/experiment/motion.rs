@@ -14,12 +14,13 @@
 //! stroke, with 0 at the cart's start. A positive pulley rate moves the cart toward +x.
 //! Units: m, s, rad.
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::profile::BeltSpec;
 
-/// The requested motion of one out-and-back run.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// The requested motion of one out-and-back run. Serialised into the recorded
+/// configuration; read back as `crate::recorded::MotionConfig`, the file's layout.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Trapezoid {
     pub cruise_speed_m_s: f64,
     /// Used for both the acceleration and the deceleration.

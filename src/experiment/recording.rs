@@ -77,19 +77,10 @@ fn belt_direction(profile: &crate::profile::RigProfile) -> i8 {
 }
 
 impl RailRecorder {
+    /// The recording of one run of `exp` (`experiment::session` creates it); with `live`,
+    /// the images are the live cameras' (written as they arrive), none is rendered, and the
+    /// metadata says `perception = ros`.
     pub fn create(
-        path: &Path,
-        options: RecorderOptions,
-        exp: &RailExperiment,
-        images: bool,
-        info: &Provenance,
-    ) -> Result<RailRecorder, RecordError> {
-        RailRecorder::create_for(path, options, exp, images, false, info)
-    }
-
-    /// As [`RailRecorder::create`]; with `live`, the images are the live cameras' (written as
-    /// they arrive), none is rendered, and the metadata says `perception = ros`.
-    pub fn create_for(
         path: &Path,
         options: RecorderOptions,
         exp: &RailExperiment,
@@ -377,7 +368,7 @@ impl RunSink for RailRecorder {
         let channel = self.channels.state;
         self.recorder.log(&channel, stamp_ns, &state)?;
         let world_from_base = world_from_base(base_m.x, self.base_height_m);
-        // In the order of the links made in `create_for`.
+        // In the order of the links made in `create`.
         let poses = [
             world_from_base,
             self.chain.joints[0].twist().exp(q[0]),

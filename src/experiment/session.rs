@@ -129,7 +129,7 @@ pub fn record<E>(
         Some(_) => exp.profile.ros.images,
         None => spec.images,
     };
-    let mut recorder = RailRecorder::create_for(
+    let mut recorder = RailRecorder::create(
         spec.path,
         spec.options,
         exp,
