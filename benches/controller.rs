@@ -2,13 +2,15 @@
 //! penalties over all features — plus one RK4 step) at 25, 100 and 1000 features, and a
 //! whole 30 s study at 1 kHz (the patched wall with δ, 100 features, every penalty on).
 //! Targets on the project machine: ≤ 2 µs per update at 25 features, ≤ 50 µs at 1000,
-//! ≤ 50 ms for the 30 s study.
+//! ≤ 50 ms for the 30 s study. The policies (`controller.policy`, issue 25): one update
+//! with the information and coverage policies at 25 features (target ≤ 20 µs) and at 300.
 
 use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use gaze::controller::{Controller, FeatureInCamera};
+use gaze::controller::policy::{Coverage, Information, Objective};
+use gaze::controller::{Controller, FeatureInCamera, Policy};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 
@@ -19,27 +21,31 @@ fn study(name: &str) -> gaze::study::Study {
     gaze::config::load_experiment(&path).expect("seed experiment loads")
 }
 
+/// `n` features spread over the view and a little beyond it, 0.5–30 m away.
+fn features(n: usize) -> Vec<FeatureInCamera> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
+    (0..n)
+        .map(|i| {
+            let d = rng.random_range(0.5..30.0);
+            let dir = Vector3::new(
+                rng.random_range(-1.4..1.4),
+                rng.random_range(-0.9..0.9),
+                1.0,
+            )
+            .normalize();
+            FeatureInCamera {
+                id: i as u64,
+                position: dir * d,
+            }
+        })
+        .collect()
+}
+
 fn update(c: &mut Criterion) {
     let s = study("motion-wall-delta.toml");
     let mut group = c.benchmark_group("controller_update");
     for n in [25usize, 100, 1000] {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
-        // Features spread over the view and a little beyond it, 0.5–30 m away.
-        let features: Vec<FeatureInCamera> = (0..n)
-            .map(|i| {
-                let d = rng.random_range(0.5..30.0);
-                let dir = Vector3::new(
-                    rng.random_range(-1.4..1.4),
-                    rng.random_range(-0.9..0.9),
-                    1.0,
-                )
-                .normalize();
-                FeatureInCamera {
-                    id: i as u64,
-                    position: dir * d,
-                }
-            })
-            .collect();
+        let features = features(n);
         let mut cfg = s.controller.clone();
         cfg.max_features = n;
         let mut controller = Controller::new(cfg, s.pan_tilt.clone(), s.inertia_kg_m2).unwrap();
@@ -49,6 +55,36 @@ fn update(c: &mut Criterion) {
                 black_box(controller.step())
             })
         });
+    }
+    group.finish();
+}
+
+fn policy_update(c: &mut Criterion) {
+    let s = study("motion-wall-delta.toml");
+    let mut group = c.benchmark_group("policy_update");
+    let information = Policy::Information(Information {
+        objective: Objective::Pose,
+        baseline_m: 0.11,
+        prior: 1e-3,
+    });
+    let coverage = Policy::Coverage(Coverage {
+        weight: 0.2,
+        epsilon_rad: 0.05,
+    });
+    for (name, policy) in [("information", information), ("coverage", coverage)] {
+        for n in [25usize, 300] {
+            let features = features(n);
+            let mut cfg = s.controller.clone();
+            cfg.max_features = n;
+            cfg.policy = policy;
+            let mut controller = Controller::new(cfg, s.pan_tilt.clone(), s.inertia_kg_m2).unwrap();
+            group.bench_with_input(BenchmarkId::new(name, n), &features, |b, f| {
+                b.iter(|| {
+                    controller.perceive(black_box(f), None);
+                    black_box(controller.step())
+                })
+            });
+        }
     }
     group.finish();
 }
@@ -66,5 +102,5 @@ fn whole_study(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, update, whole_study);
+criterion_group!(benches, update, policy_update, whole_study);
 criterion_main!(benches);

@@ -33,7 +33,7 @@ HOUSE = {
     "text": ("text for people: an error and its causes on one line, terminal escapes removed", []),
     "geometry": ("screw theory: twists, Adjoint, exponentials; the two-joint chain (FK, IK)", []),
     "scene": ("feature sets: points, seeded clouds, tori, patched walls", ["geometry"]),
-    "controller": ("the virtual model: springs, penalties, tuning, joint-space dynamics", ["geometry"]),
+    "controller": ("the virtual model: springs, penalties, policies, tuning, joint-space dynamics", ["geometry"]),
     "record": ("MCAP: messages and schemas, topics, the run header, writer, reader, recovery", ["text"]),
     "recorded": ("a recording's configuration read back: gaze.config's versioned layout as types", ["controller", "record"]),
     "plan": ("which runs a command makes, their file names, no overwriting, atomic writes, pacing", []),

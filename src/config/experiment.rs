@@ -15,8 +15,9 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
+use crate::controller::policy::{Coverage, Information, Objective};
 use crate::controller::{
-    Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
+    Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Policy, Timing, Tuning,
 };
 use crate::profile::RigProfile;
 use crate::record::header::SourceFile;
@@ -73,6 +74,26 @@ pub(super) struct RawController {
     beta: Option<RawBeta>,
     gamma: Option<RawGamma>,
     delta: Option<RawDelta>,
+    policy: Option<String>,
+    information: Option<RawInformation>,
+    coverage: Option<RawCoverage>,
+}
+
+/// `[controller.information]`: the information policy's parameters (`controller::policy`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInformation {
+    objective: Option<String>,
+    prior: Option<f64>,
+    baseline_m: Option<f64>,
+}
+
+/// `[controller.coverage]`: the coverage policy's parameters.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCoverage {
+    weight: Option<f64>,
+    epsilon_rad: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -290,6 +311,7 @@ pub(super) fn controller(
     let tuning = tuning(c, &raw.tuning, profile, inertia)?;
     let (penalties, score_alpha) = penalties(c, raw)?;
     let initial = initial_angles(c, raw.initial_angles_rad.as_ref(), profile)?;
+    let policy = policy(c, raw, profile)?;
     Ok(ControllerConfig {
         gaze_on,
         timing,
@@ -306,7 +328,72 @@ pub(super) fn controller(
         tuning,
         damping_compensation: compensation,
         initial_angles_rad: initial,
+        policy,
     })
+}
+
+/// `controller.policy` and its table: the report's springs unless the file names another.
+/// The tables of policies not chosen are checked too (a sweep over `controller.policy` keeps
+/// them all in one file). The information policy's baseline is the profile's stereo
+/// baseline unless the table gives one; a profile without stereo must give one.
+fn policy(c: &Checker, raw: &RawController, profile: &RigProfile) -> Result<Policy, ConfigError> {
+    let information = {
+        let table = raw.information.as_ref();
+        let objective = match table.and_then(|t| t.objective.as_deref()).unwrap_or("pose") {
+            "pose" => Objective::Pose,
+            "position" => Objective::Position,
+            other => {
+                return Err(c.invalid(
+                    "controller.information.objective",
+                    format!("{other:?}"),
+                    "must be \"pose\" or \"position\"",
+                ));
+            }
+        };
+        let prior = c.positive(
+            "controller.information.prior",
+            table.and_then(|t| t.prior).unwrap_or(1e-3),
+        )?;
+        let stereo = profile.rail.as_ref().map(|r| r.stereo.camera.baseline_m);
+        let baseline_m = match table.and_then(|t| t.baseline_m).or(stereo) {
+            Some(b) => c.positive("controller.information.baseline_m", b)?,
+            None if raw.policy.as_deref() == Some("information") => {
+                return Err(c.missing(
+                    "controller.information.baseline_m",
+                    "the profile has no stereo camera to take the baseline from",
+                ));
+            }
+            None => 0.0,
+        };
+        Information {
+            objective,
+            baseline_m,
+            prior,
+        }
+    };
+    let coverage = {
+        let table = raw.coverage.as_ref();
+        Coverage {
+            weight: c.non_negative(
+                "controller.coverage.weight",
+                table.and_then(|t| t.weight).unwrap_or(0.2),
+            )?,
+            epsilon_rad: c.positive(
+                "controller.coverage.epsilon_rad",
+                table.and_then(|t| t.epsilon_rad).unwrap_or(0.05),
+            )?,
+        }
+    };
+    match raw.policy.as_deref().unwrap_or("report") {
+        "report" => Ok(Policy::Report),
+        "information" => Ok(Policy::Information(information)),
+        "coverage" => Ok(Policy::Coverage(coverage)),
+        other => Err(c.invalid(
+            "controller.policy",
+            format!("{other:?}"),
+            "must be \"report\", \"information\" or \"coverage\"",
+        )),
+    }
 }
 
 /// When the controller sees the features: continuously, or sampled at the perception rate

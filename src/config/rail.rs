@@ -293,6 +293,7 @@ fn motion_error(c: &Checker<'_>, profile: &RigProfile, e: MotionError) -> Config
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::Policy;
 
     fn shipped() -> (std::path::PathBuf, String) {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
@@ -335,6 +336,60 @@ mod tests {
             n += 1;
         }
         assert_eq!(n, 6);
+    }
+
+    /// `controller.policy` picks the torque; the information policy takes the profile's
+    /// stereo baseline; a bad name or parameter is refused naming the field and value.
+    #[test]
+    fn the_policy_and_its_parameters_are_read_and_checked() {
+        use crate::controller::policy::{Information, Objective};
+        let (path, text) = shipped();
+        let report = parse_rail_experiment(&path, &text).unwrap();
+        assert_eq!(report.controller.policy, Policy::Report);
+        let with = |extra: &str| {
+            let edited = text.replacen(
+                "spring_onset_s = 0.0",
+                &format!("spring_onset_s = 0.0\n{extra}"),
+                1,
+            );
+            parse_rail_experiment(&path, &edited)
+        };
+        let e = with("policy = \"information\"").unwrap();
+        assert_eq!(
+            e.controller.policy,
+            Policy::Information(Information {
+                objective: Objective::Pose,
+                baseline_m: 0.11,
+                prior: 1e-3,
+            })
+        );
+        let e = with("policy = \"coverage\"\ncoverage = { weight = 0.3 }").unwrap();
+        assert!(matches!(e.controller.policy, Policy::Coverage(c) if c.weight == 0.3));
+        for (extra, expected) in [
+            (
+                "policy = \"springs\"",
+                "controller.policy = \"springs\": must be",
+            ),
+            (
+                "information = { objective = \"volume\" }",
+                "controller.information.objective = \"volume\"",
+            ),
+            (
+                "information = { prior = 0.0 }",
+                "controller.information.prior = 0",
+            ),
+            (
+                "coverage = { weight = -1.0 }",
+                "controller.coverage.weight = -1",
+            ),
+            (
+                "coverage = { epsilon_rad = nan }",
+                "controller.coverage.epsilon_rad = NaN",
+            ),
+        ] {
+            let err = with(extra).unwrap_err().to_string();
+            assert!(err.contains(expected), "{extra}: {err}");
+        }
     }
 
     /// Bounds that keep a run finite and its memory small, each refused by name.

@@ -13,9 +13,10 @@
 //!     "rig.profile" = ["../../profiles/vi-sensor-rail.toml"]
 //!
 //! Invariants: the grid is the Cartesian product of its keys in the file's order, the last
-//! key varying fastest (cell 0 takes every key's first value); every key must already exist
-//! in the experiment file (a typo is an error, not a new field), and a value keeps the type
-//! of the one it replaces; a path value (`rig.profile`) is relative to the sweep file, as the
+//! key varying fastest (cell 0 takes every key's first value); a key must exist in the
+//! experiment file or belong to one of its tables (`controller.policy`, left at its default,
+//! in `[controller]`): a typo is an error — no such table, or the cell's validation refuses
+//! the unknown field — not a new field; a value keeps the type of the one it replaces; a path value (`rig.profile`) is relative to the sweep file, as the
 //! experiment path is. Each cell is the experiment's text with its values set, validated as
 //! `gaze run` validates a file — so a speed above the belt's v_max is an error naming the
 //! cell, the key and the value, before any run starts. Seeds and sides are each given once.
@@ -159,12 +160,17 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
         let Some(values) = values.as_array().filter(|v| !v.is_empty()) else {
             return Err(c.invalid(&field, values, "must be a non-empty list of values"));
         };
-        let Some(current) = lookup(&base, key) else {
+        // A key the experiment leaves at its default (`controller.policy`) may be set when its
+        // table is there; the cell's validation refuses a name no table has.
+        let current = lookup(&base, key);
+        if current.is_none() && parent_table(&base, key).is_none() {
             let reason = format!("the experiment {} has no such key", experiment.display());
             return Err(c.invalid("sweep.grid", format!("{key:?}"), &reason));
-        };
+        }
         for v in values {
-            if !same_kind(current, v) {
+            if let Some(current) = current
+                && !same_kind(current, v)
+            {
                 let reason = format!(
                     "the experiment's {key} is a {}, this is a {}",
                     current.type_str(),
@@ -195,7 +201,8 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
             } else {
                 value.clone()
             };
-            *lookup_mut(&mut table, key).expect("checked above") = value;
+            let (parent, last) = parent_table(&mut table, key).expect("checked above");
+            parent.insert(last.to_string(), value);
         }
         let text = toml::to_string(&table).expect("a TOML table serialises");
         let checked = if rail {
@@ -292,21 +299,35 @@ fn cell_values(axes: &[Vec<toml::Value>], mut index: usize) -> Vec<toml::Value> 
 }
 
 fn lookup<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
-    let (path, last) = key.rsplit_once('.').unwrap_or(("", key));
-    let mut t = table;
-    for part in path.split('.').filter(|p| !p.is_empty()) {
-        t = t.get(part)?.as_table()?;
-    }
+    let (t, last) = parent_table(table, key)?;
     t.get(last)
 }
 
-fn lookup_mut<'a>(table: &'a mut toml::Table, key: &str) -> Option<&'a mut toml::Value> {
+/// The table that holds (or would hold) `key`, and the key's last part.
+fn parent_table<'a, 'k, T: ParentTable<'a>>(table: T, key: &'k str) -> Option<(T, &'k str)> {
     let (path, last) = key.rsplit_once('.').unwrap_or(("", key));
     let mut t = table;
     for part in path.split('.').filter(|p| !p.is_empty()) {
-        t = t.get_mut(part)?.as_table_mut()?;
+        t = t.child(part)?;
     }
-    t.get_mut(last)
+    Some((t, last))
+}
+
+/// A shared or a mutable TOML table, for [`parent_table`].
+trait ParentTable<'a>: Sized {
+    fn child(self, name: &str) -> Option<Self>;
+}
+
+impl<'a> ParentTable<'a> for &'a toml::Table {
+    fn child(self, name: &str) -> Option<Self> {
+        self.get(name)?.as_table()
+    }
+}
+
+impl<'a> ParentTable<'a> for &'a mut toml::Table {
+    fn child(self, name: &str) -> Option<Self> {
+        self.get_mut(name)?.as_table_mut()
+    }
 }
 
 /// Integers stand for floats (`0` for `0.0`); otherwise the same TOML type.
@@ -416,7 +437,11 @@ mod tests {
     #[test]
     fn bad_sweeps_are_errors_naming_the_field() {
         let cases = [
-            (r#""rail.cruise_speeed_m_s" = [0.02]"#, "no such key"),
+            (
+                r#""rail.cruise_speeed_m_s" = [0.02]"#,
+                "unknown field `cruise_speeed_m_s`",
+            ),
+            (r#""rail_motion.cruise_speed_m_s" = [0.02]"#, "no such key"),
             (r#""rail.cruise_speed_m_s" = []"#, "non-empty list"),
             (
                 r#""rail.cruise_speed_m_s" = ["fast"]"#,
@@ -454,6 +479,25 @@ mod tests {
             e.contains("sweep.experiment = \"../nope.toml\": cannot read"),
             "{e}"
         );
+    }
+
+    /// `controller.policy` is not in the rail experiment (the report's springs are its
+    /// default): the sweep sets it in `[controller]`, and each cell runs its policy.
+    #[test]
+    fn the_policies_sweep_sets_a_key_the_experiment_leaves_at_its_default() {
+        let s = load_sweep(&root().join("experiments/sweeps/policies.toml")).unwrap();
+        assert_eq!((s.cells.len(), s.run_count()), (18, 720));
+        let policies: Vec<_> = s
+            .cells
+            .iter()
+            .map(|cell| {
+                let e = crate::config::parse_rail_experiment(&s.experiment, &cell.text).unwrap();
+                e.controller.policy.name()
+            })
+            .collect();
+        assert_eq!(&policies[..6], ["report"; 6]);
+        assert_eq!(&policies[6..12], ["information"; 6]);
+        assert_eq!(&policies[12..], ["coverage"; 6]);
     }
 
     #[test]

@@ -18,14 +18,17 @@
 
 pub mod model;
 pub mod penalties;
+pub mod policy;
 
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasherDefault, Hasher};
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, Matrix6, Vector2, Vector3};
 
 pub use model::{CameraBody, Dynamics, JointRole, JointSpec, JointState, PanTilt, Tuning};
 pub use penalties::{Alpha, Beta, Delta, Gamma, Penalties};
+pub use policy::Policy;
+use policy::Visibility;
 
 /// Controller errors (construction only: the update itself cannot fail).
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +95,10 @@ pub struct ControllerConfig {
     /// c_comp of eq. 4.14 per camera axis (x, y); 1 for none.
     pub damping_compensation: [f64; 2],
     pub initial_angles_rad: [f64; 2],
+    /// What the features' torque rewards ([`policy`]); a configuration with the report's
+    /// springs is recorded without the key, as before policies existed.
+    #[serde(default, skip_serializing_if = "Policy::is_report")]
+    pub policy: Policy,
 }
 
 impl ControllerConfig {
@@ -243,6 +250,98 @@ pub struct Controller {
     delay_line: VecDeque<Vector2<f64>>,
     applied: Vector2<f64>,
     last_sample: Sample,
+    visibility: Visibility,
+    scratch: PolicyScratch,
+}
+
+/// A feature that acts under a policy other than the report's: where it is and what the
+/// penalties that act leave of its torque per camera axis (β, γ and the onset).
+#[derive(Clone, Copy, Debug)]
+struct Acting {
+    position: Vector3<f64>,
+    gain: [f64; 2],
+    /// Its entry in the recorded terms, when they are kept.
+    term: Option<usize>,
+}
+
+/// The policies' per-sample work space, kept so that an update allocates nothing.
+#[derive(Default)]
+struct PolicyScratch {
+    acting: Vec<Acting>,
+    infos: Vec<Matrix6<f64>>,
+    visibility: Vec<(f64, Vector2<f64>)>,
+    plain: Vec<f64>,
+    weights: Vec<f64>,
+    positions: Vec<Vector3<f64>>,
+}
+
+impl PolicyScratch {
+    /// The information policy's torque (module doc of [`policy`]), and each acting
+    /// feature's share written into `terms`.
+    fn information_torque(
+        &mut self,
+        info: &policy::Information,
+        visibility: &Visibility,
+        stiffness_per_feature: [f64; 2],
+        mut terms: Option<&mut Vec<FeatureTerm>>,
+    ) -> Vector2<f64> {
+        self.infos.clear();
+        self.visibility.clear();
+        self.plain.clear();
+        for f in &self.acting {
+            self.infos
+                .push(policy::stereo_information(&f.position, info.baseline_m));
+            let at = visibility.at(&f.position);
+            self.plain.push(at.0);
+            self.visibility.push(at);
+        }
+        let solved = policy::information_objective(
+            &self.infos,
+            &self.plain,
+            info.prior,
+            info.objective,
+            &mut self.weights,
+        );
+        let mean_weight = self.weights.iter().sum::<f64>() / self.weights.len().max(1) as f64;
+        let mut torque = Vector2::zeros();
+        if solved.is_none() || !(mean_weight > 0.0) {
+            return torque;
+        }
+        let h = visibility.half_angle_rad();
+        for ((f, (_, dv)), w) in self.acting.iter().zip(&self.visibility).zip(&self.weights) {
+            let share = w / mean_weight;
+            let feature_torque = [0, 1]
+                .map(|a| stiffness_per_feature[a] * h[a] * h[a] / 2.0 * share * dv[a] * f.gain[a]);
+            torque += Vector2::from(feature_torque);
+            if let (Some(t), Some(i)) = (terms.as_deref_mut(), f.term) {
+                t[i].torque_n_m = feature_torque;
+            }
+        }
+        torque
+    }
+
+    /// The coverage policy's image term `μ K ∂G/∂θ` (module doc of [`policy`]).
+    fn coverage_torque(
+        &mut self,
+        coverage: &policy::Coverage,
+        visibility: &Visibility,
+        stiffness: [f64; 2],
+        onset: f64,
+    ) -> Vector2<f64> {
+        self.positions.clear();
+        self.visibility.clear();
+        for f in &self.acting {
+            self.positions.push(f.position);
+            self.visibility.push(visibility.at(&f.position));
+        }
+        match policy::coverage_objective(&self.positions, &self.visibility, coverage.epsilon_rad) {
+            Some((_, gradient)) => Vector2::new(
+                coverage.weight * stiffness[0] * gradient.x * onset,
+                coverage.weight * stiffness[1] * gradient.y * onset,
+            ),
+            None => Vector2::zeros(),
+        }
+    }
 }
 
 /// The chain's geometry as a replayed recording's configuration carries it (a profile is
@@ -281,6 +380,37 @@ fn check_geometry(pan_tilt: &PanTilt) -> Result<(), ControllerError> {
                 field: "pan_tilt.chain.joints.axis",
                 value: joint.axis.norm(),
                 reason: "must be a unit vector (its norm is the value)",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A policy's parameters as a replayed configuration carries them (an experiment file is
+/// checked when it is parsed): finite, and positive where they divide or regularise.
+fn check_policy(policy: &Policy) -> Result<(), ControllerError> {
+    let numbers: &[(&'static str, f64, bool)] = match policy {
+        Policy::Report => &[],
+        Policy::Information(i) => &[
+            ("policy.baseline_m", i.baseline_m, true),
+            ("policy.prior", i.prior, true),
+        ],
+        Policy::Coverage(c) => &[
+            ("policy.weight", c.weight, false),
+            ("policy.epsilon_rad", c.epsilon_rad, true),
+        ],
+    };
+    for &(field, value, positive) in numbers {
+        let ok = value.is_finite() && (value > 0.0 || (!positive && value == 0.0));
+        if !ok {
+            return Err(ControllerError::Parameter {
+                field,
+                value,
+                reason: if positive {
+                    "must be positive"
+                } else {
+                    "must be zero or positive"
+                },
             });
         }
     }
@@ -356,6 +486,7 @@ impl Controller {
             }
         }
         check_geometry(&pan_tilt)?;
+        check_policy(&config.policy)?;
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;
@@ -397,6 +528,8 @@ impl Controller {
             applied: Vector2::zeros(),
             last_sample: Sample::default(),
             field_of_view: FieldOfView::new(config.field_of_view_rad),
+            visibility: Visibility::from_field_of_view(config.field_of_view_rad),
+            scratch: PolicyScratch::default(),
             config,
         })
     }
@@ -462,6 +595,8 @@ impl Controller {
         if let Some(t) = terms.as_deref_mut() {
             t.clear();
         }
+        let springs = cfg.policy.is_report() || matches!(cfg.policy, Policy::Coverage(_));
+        self.scratch.acting.clear();
         for f in features {
             let p = &f.position;
             let distance = p.norm();
@@ -497,11 +632,33 @@ impl Controller {
                     beta[axis] = b.weight(q_j + sign * error[axis]);
                 }
             }
+            let (alpha, delta) = if springs {
+                (alpha, delta)
+            } else {
+                // The information policy weighs distance itself (module doc of `policy`).
+                self.scratch.acting.push(Acting {
+                    position: *p,
+                    gain: [0, 1].map(|a| beta[a] * gamma * onset),
+                    term: terms.as_deref().map(Vec::len),
+                });
+                (1.0, 1.0)
+            };
+            if matches!(cfg.policy, Policy::Coverage(_)) {
+                self.scratch.acting.push(Acting {
+                    position: *p,
+                    gain: [1.0; 2],
+                    term: None,
+                });
+            }
             let common = alpha * gamma * delta * onset;
-            let feature_torque = [
-                common * beta[0] * k[0] * error[0],
-                common * beta[1] * k[1] * error[1],
-            ];
+            let feature_torque = if springs {
+                [
+                    common * beta[0] * k[0] * error[0],
+                    common * beta[1] * k[1] * error[1],
+                ]
+            } else {
+                [0.0; 2]
+            };
             torque.x += feature_torque[0];
             torque.y += feature_torque[1];
             if let Some(t) = terms.as_deref_mut() {
@@ -518,6 +675,22 @@ impl Controller {
                     delta,
                     torque_n_m: feature_torque,
                 });
+            }
+        }
+        match &cfg.policy {
+            Policy::Report => {}
+            Policy::Information(info) => {
+                torque = self
+                    .scratch
+                    .information_torque(info, &self.visibility, k, terms);
+            }
+            Policy::Coverage(coverage) => {
+                torque += self.scratch.coverage_torque(
+                    coverage,
+                    &self.visibility,
+                    cfg.tuning.stiffness_n_m_rad,
+                    onset,
+                );
             }
         }
         // A feature's age resets when it leaves the field of view.
@@ -582,6 +755,7 @@ mod tests {
             tuning: Tuning::from_inertia(inertia, 6.18, FRAC_PI_2),
             damping_compensation: [1.0, 1.0],
             initial_angles_rad: [0.0, 0.0],
+            policy: Policy::Report,
         }
     }
 
@@ -592,6 +766,104 @@ mod tests {
             report_body().inertia_kg_m2(),
         )
         .unwrap()
+    }
+
+    /// The controller in closed loop on world-fixed points (neutral-camera coordinates) for
+    /// `seconds`, seeing those inside the field of view as a tracker would; the final
+    /// (tilt, pan) in degrees.
+    fn settle(policy: Policy, world: &[Vector3<f64>], seconds: f64) -> [f64; 2] {
+        let mut cfg = config(Timing::SampleAndHold {
+            rate_hz: 20.0,
+            delay_periods: 1,
+        });
+        cfg.max_features = 25;
+        cfg.use_field_of_view = true;
+        cfg.policy = policy;
+        let mut c = controller(cfg);
+        let fov = FieldOfView::new(c.config().field_of_view_rad);
+        for _ in 0..(seconds * 1e3) as usize {
+            if c.sample_due() {
+                let camera = c.pan_tilt().chain.base_from_camera(&c.setpoints());
+                let seen: Vec<_> = (0..world.len() as u64)
+                    .map(|id| FeatureInCamera {
+                        id,
+                        position: camera
+                            .inverse_transform_point(&world[id as usize].into())
+                            .coords,
+                    })
+                    .filter(|f| fov.contains(&f.position))
+                    .collect();
+                c.perceive(&seen, None);
+            }
+            c.step();
+        }
+        c.setpoints().map(f64::to_degrees)
+    }
+
+    /// Points on a square grid of `side` points, `size_m` wide, centred at `yaw_deg` (pan
+    /// direction, positive to the camera's right) and `distance_m`.
+    fn patch(yaw_deg: f64, distance_m: f64, size_m: f64, side: usize) -> Vec<Vector3<f64>> {
+        let yaw = yaw_deg.to_radians();
+        let centre = Vector3::new(yaw.sin(), 0.0, yaw.cos()) * distance_m;
+        let across = Vector3::new(yaw.cos(), 0.0, -yaw.sin());
+        let step = size_m / (side.max(2) - 1) as f64;
+        (0..side * side)
+            .map(|k| {
+                let (i, j) = ((k % side) as f64, (k / side) as f64);
+                let offset = -size_m / 2.0;
+                centre + across * (offset + step * i) + Vector3::y() * (offset + step * j)
+            })
+            .collect()
+    }
+
+    /// Information turns toward near, spread points rather than a dense far patch that
+    /// the report's springs, counting features, follow.
+    #[test]
+    fn information_turns_toward_near_spread_points() {
+        let mut world = patch(20.0, 6.0, 0.3, 5);
+        for (yaw, d) in [(-35.0, 1.5), (-25.0, 2.5), (-15.0, 1.8), (-30.0, 2.0)] {
+            world.extend(patch(yaw, d, 0.8, 2));
+        }
+        let report = settle(Policy::Report, &world, 6.0);
+        let information = Policy::Information(policy::Information {
+            objective: policy::Objective::Pose,
+            baseline_m: 0.11,
+            prior: 1e-3,
+        });
+        let turned = settle(information, &world, 6.0);
+        // Where the pan ends against the two groups' directions (the near points' mean yaw
+        // is −26.25°, the patch's +20°).
+        let nearer_spread = |pan: f64| (pan + 26.25).abs() < (pan - 20.0).abs();
+        assert!(
+            !nearer_spread(report[1]),
+            "the springs follow the patch: {report:?}"
+        );
+        assert!(
+            nearer_spread(turned[1]),
+            "information: {turned:?} (report {report:?})"
+        );
+    }
+
+    /// Coverage turns from the cluster the springs hold toward the middle of two clusters.
+    #[test]
+    fn coverage_turns_toward_the_middle_of_two_clusters() {
+        let mut world = patch(0.0, 3.0, 0.4, 5);
+        world.extend(patch(40.0, 3.0, 0.4, 2));
+        let report = settle(Policy::Report, &world, 6.0);
+        let coverage = Policy::Coverage(policy::Coverage {
+            weight: 0.2,
+            epsilon_rad: 0.05,
+        });
+        let turned = settle(coverage, &world, 6.0);
+        // The middle of the two is 20°; the springs end at the clusters' mean (about 5°).
+        assert!(
+            report[1] < 10.0,
+            "the springs stay near the big cluster: {report:?}"
+        );
+        assert!(
+            turned[1] > report[1] + 5.0 && turned[1] < 35.0,
+            "coverage: {turned:?} (report {report:?})"
+        );
     }
 
     #[test]
