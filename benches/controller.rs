@@ -9,8 +9,8 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use gaze::controller::policy::{Coverage, Information, Objective};
-use gaze::controller::{Controller, FeatureInCamera, Policy};
+use gaze::controller::policy::{Coverage, Information, Objective, Policy};
+use gaze::controller::{Controller, FeatureInCamera};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 

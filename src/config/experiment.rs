@@ -15,9 +15,9 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
-use crate::controller::policy::{Coverage, Information, Objective};
+use crate::controller::policy::{Coverage, Information, Objective, Policy};
 use crate::controller::{
-    Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Policy, Timing, Tuning,
+    Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
 use crate::profile::RigProfile;
 use crate::record::header::SourceFile;

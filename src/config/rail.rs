@@ -293,7 +293,7 @@ fn motion_error(c: &Checker<'_>, profile: &RigProfile, e: MotionError) -> Config
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::controller::Policy;
+    use crate::controller::policy::Policy;
 
     fn shipped() -> (std::path::PathBuf, String) {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/rail.toml");
@@ -323,6 +323,22 @@ mod tests {
         let camera = euroc.profile.rail.unwrap().stereo.camera.left;
         assert_eq!(camera.fx, 458.654);
         assert_eq!(camera.k1, -0.28340811);
+    }
+
+    /// The policy scenes (issue 25) are the rail experiment in other scenes: same rig,
+    /// motion, tracker and VO.
+    #[test]
+    fn the_policy_scenes_differ_from_the_rail_experiment_only_in_their_scenes() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        let rail = load_rail_experiment(&root.join("rail.toml")).unwrap();
+        for name in ["rail-receding.toml", "rail-sparse.toml"] {
+            let e = load_rail_experiment(&root.join(name)).unwrap();
+            assert_ne!(e.scene, rail.scene, "{name}");
+            assert!(e.scene.feature_count() > 100, "{name}");
+            assert_eq!(e.motion, rail.motion, "{name}");
+            assert_eq!(e.tracker, rail.tracker, "{name}");
+            assert_eq!(e.controller, rail.controller, "{name}");
+        }
     }
 
     #[test]

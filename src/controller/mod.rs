@@ -16,8 +16,8 @@
 //!
 //! Time is passed in (seconds since the start of the run); nothing here reads a clock.
 
-pub mod model;
-pub mod penalties;
+mod model;
+mod penalties;
 pub mod policy;
 
 use std::collections::{HashMap, VecDeque};
@@ -27,8 +27,7 @@ use nalgebra::{Matrix3, Matrix6, Vector2, Vector3};
 
 pub use model::{CameraBody, Dynamics, JointRole, JointSpec, JointState, PanTilt, Tuning};
 pub use penalties::{Alpha, Beta, Delta, Gamma, Penalties};
-pub use policy::Policy;
-use policy::Visibility;
+use policy::{Policy, Visibility};
 
 /// Controller errors (construction only: the update itself cannot fail).
 #[derive(Debug, thiserror::Error)]
