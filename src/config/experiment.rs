@@ -15,7 +15,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
-use crate::controller::policy::{Coverage, Information, Objective, Policy};
+use crate::controller::policy::{Coverage, Engage, Information, Objective, Policy};
 use crate::controller::{
     Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
@@ -77,6 +77,15 @@ pub(super) struct RawController {
     policy: Option<String>,
     information: Option<RawInformation>,
     coverage: Option<RawCoverage>,
+    engage: Option<RawEngage>,
+}
+
+/// `[controller.engage]`: steer only as the view runs out of features (`policy::Engage`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEngage {
+    below: usize,
+    full: usize,
 }
 
 /// `[controller.information]`: the information policy's parameters (`controller::policy`).
@@ -312,6 +321,20 @@ pub(super) fn controller(
     let (penalties, score_alpha) = penalties(c, raw)?;
     let initial = initial_angles(c, raw.initial_angles_rad.as_ref(), profile)?;
     let policy = policy(c, raw, profile)?;
+    let engage = match &raw.engage {
+        None => None,
+        Some(e) if e.full < e.below => Some(Engage {
+            below: e.below,
+            full: e.full,
+        }),
+        Some(e) => {
+            return Err(c.invalid(
+                "controller.engage.full",
+                e.full,
+                &format!("must be below controller.engage.below ({})", e.below),
+            ));
+        }
+    };
     Ok(ControllerConfig {
         gaze_on,
         timing,
@@ -329,6 +352,7 @@ pub(super) fn controller(
         damping_compensation: compensation,
         initial_angles_rad: initial,
         policy,
+        engage,
     })
 }
 

@@ -98,6 +98,9 @@ pub struct ControllerConfig {
     /// springs is recorded without the key, as before policies existed.
     #[serde(default, skip_serializing_if = "Policy::is_report")]
     pub policy: Policy,
+    /// When the torque acts at all ([`policy::Engage`]); always when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engage: Option<policy::Engage>,
 }
 
 impl ControllerConfig {
@@ -486,6 +489,15 @@ impl Controller {
         }
         check_geometry(&pan_tilt)?;
         check_policy(&config.policy)?;
+        if let Some(engage) = &config.engage
+            && !(engage.full < engage.below)
+        {
+            return Err(ControllerError::Parameter {
+                field: "engage.full",
+                value: engage.full as f64,
+                reason: "must be below engage.below",
+            });
+        }
         check("stiffness_n_m_rad[0]", config.tuning.stiffness_n_m_rad[0])?;
         check("stiffness_n_m_rad[1]", config.tuning.stiffness_n_m_rad[1])?;
         check("max_features", config.max_features as f64)?;
@@ -694,6 +706,9 @@ impl Controller {
         }
         // A feature's age resets when it leaves the field of view.
         self.first_seen.retain(|_, (_, last)| *last == tick);
+        if let Some(engage) = &cfg.engage {
+            torque *= engage.gate(visible_count);
+        }
         self.delay_line.push_back(torque);
         self.applied = self.delay_line.pop_front().unwrap_or(torque);
         self.last_sample = Sample {
@@ -755,6 +770,7 @@ mod tests {
             damping_compensation: [1.0, 1.0],
             initial_angles_rad: [0.0, 0.0],
             policy: Policy::Report,
+            engage: None,
         }
     }
 
@@ -771,6 +787,15 @@ mod tests {
     /// `seconds`, seeing those inside the field of view as a tracker would; the final
     /// (tilt, pan) in degrees.
     fn settle(policy: Policy, world: &[Vector3<f64>], seconds: f64) -> [f64; 2] {
+        settle_engaged(policy, None, world, seconds)
+    }
+
+    fn settle_engaged(
+        policy: Policy,
+        engage: Option<policy::Engage>,
+        world: &[Vector3<f64>],
+        seconds: f64,
+    ) -> [f64; 2] {
         let mut cfg = config(Timing::SampleAndHold {
             rate_hz: 20.0,
             delay_periods: 1,
@@ -778,6 +803,7 @@ mod tests {
         cfg.max_features = 25;
         cfg.use_field_of_view = true;
         cfg.policy = policy;
+        cfg.engage = engage;
         let mut c = controller(cfg);
         let fov = FieldOfView::new(c.config().field_of_view_rad);
         for _ in 0..(seconds * 1e3) as usize {
@@ -863,6 +889,24 @@ mod tests {
             turned[1] > report[1] + 5.0 && turned[1] < 35.0,
             "coverage: {turned:?} (report {report:?})"
         );
+    }
+
+    /// With `engage`, a view holding at least `below` features leaves the gaze where it is;
+    /// one that runs short turns it as without.
+    #[test]
+    fn engage_holds_the_gaze_until_the_view_runs_short() {
+        let engage = Some(policy::Engage {
+            below: 20,
+            full: 10,
+        });
+        let full_view = patch(20.0, 3.0, 0.6, 5);
+        assert_eq!(
+            settle_engaged(Policy::Report, engage, &full_view, 3.0),
+            [0.0, 0.0]
+        );
+        let short_view = patch(20.0, 3.0, 0.6, 3);
+        let turned = settle_engaged(Policy::Report, engage, &short_view, 3.0);
+        assert!(turned[1] > 15.0, "{turned:?}");
     }
 
     #[test]

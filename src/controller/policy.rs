@@ -103,6 +103,32 @@ pub struct Coverage {
     pub epsilon_rad: f64,
 }
 
+/// Steering on need (any policy): the torque is scaled by a gate of the number `n` of
+/// features in view, 0 while `n ≥ below`, rising linearly to 1 at `n ≤ full`. With the
+/// tracker's budget full the gaze holds still, as the baseline does, and keeps its tracks
+/// young; it turns only as the view runs out of texture. Written after the first policy runs:
+/// on the wide lens, where the baseline never lost track, every policy that steered all the
+/// time raised the APE, its tracks living the whole run with three times the baseline's
+/// track error.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Engage {
+    pub below: usize,
+    pub full: usize,
+}
+
+impl Engage {
+    /// The gate at `n` features in view, 0–1.
+    pub fn gate(&self, n: usize) -> f64 {
+        if n >= self.below {
+            0.0
+        } else if n <= self.full {
+            1.0
+        } else {
+            (self.below - n) as f64 / (self.below - self.full) as f64
+        }
+    }
+}
+
 /// The smooth visibility of module doc, per camera axis: `h[0]` the half angle of `ε_x`
 /// (about the camera x axis: the vertical half field of view), `h[1]` of `ε_y`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -285,6 +311,19 @@ mod tests {
             Vector3::new(1.5, 0.8, 2.5),
             Vector3::new(-0.4, -0.9, 1.2),
         ]
+    }
+
+    #[test]
+    fn the_engage_gate_opens_as_the_view_runs_out_of_features() {
+        let e = Engage {
+            below: 25,
+            full: 15,
+        };
+        assert_eq!(e.gate(25), 0.0);
+        assert_eq!(e.gate(30), 0.0);
+        assert_eq!(e.gate(20), 0.5);
+        assert_eq!(e.gate(15), 1.0);
+        assert_eq!(e.gate(3), 1.0);
     }
 
     #[test]
