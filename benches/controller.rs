@@ -3,7 +3,8 @@
 //! whole 30 s study at 1 kHz (the patched wall with δ, 100 features, every penalty on).
 //! Targets on the project machine: ≤ 2 µs per update at 25 features, ≤ 50 µs at 1000,
 //! ≤ 50 ms for the 30 s study. The policies (`controller.policy`, issue 25): one update
-//! with the information and coverage policies at 25 features (target ≤ 20 µs) and at 300.
+//! with the information and coverage policies at 25 features (target ≤ 20 µs) and at 300
+//! (measured 4.6 and 44 µs, 5.1 and 51 µs; the report's springs 1.6 µs at 25).
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -102,5 +103,11 @@ fn whole_study(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, update, policy_update, whole_study);
+criterion_group! {
+    name = benches;
+    // No plots: criterion's plotters backend needs a system font, which this machine lacks
+    // (it panicked after the first policy benchmark).
+    config = Criterion::default().without_plots();
+    targets = update, policy_update, whole_study
+}
 criterion_main!(benches);

@@ -490,7 +490,7 @@ impl Controller {
         check_geometry(&pan_tilt)?;
         check_policy(&config.policy)?;
         if let Some(engage) = &config.engage
-            && !(engage.full < engage.below)
+            && engage.full >= engage.below
         {
             return Err(ControllerError::Parameter {
                 field: "engage.full",

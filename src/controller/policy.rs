@@ -470,7 +470,7 @@ mod tests {
         let score = |pts: &[Vector3<f64>], objective| {
             let infos: Vec<_> = pts.iter().map(|p| stereo_information(p, 0.12)).collect();
             let mut w = Vec::new();
-            let f = information_objective(&infos, &vec![1.0; 25], 1e-6, objective, &mut w);
+            let f = information_objective(&infos, &[1.0; 25], 1e-6, objective, &mut w);
             let trace: f64 = infos.iter().map(|i| i.trace()).sum();
             (f.unwrap(), trace)
         };
@@ -490,7 +490,7 @@ mod tests {
             let mixed: Vec<_> = cluster.iter().chain(&spread[..3]).copied().collect();
             let infos: Vec<_> = mixed.iter().map(|p| stereo_information(p, 0.12)).collect();
             let mut w = Vec::new();
-            information_objective(&infos, &vec![1.0; 28], 1e-6, objective, &mut w).unwrap();
+            information_objective(&infos, &[1.0; 28], 1e-6, objective, &mut w).unwrap();
             let cluster_mean = w[..25].iter().sum::<f64>() / 25.0;
             for lone in &w[25..] {
                 assert!(
