@@ -400,7 +400,7 @@ fn policy(c: &Checker, raw: &RawController, profile: &RigProfile) -> Result<Poli
         Coverage {
             weight: c.non_negative(
                 "controller.coverage.weight",
-                table.and_then(|t| t.weight).unwrap_or(0.2),
+                table.and_then(|t| t.weight).unwrap_or(0.05),
             )?,
             epsilon_rad: c.positive(
                 "controller.coverage.epsilon_rad",

@@ -379,6 +379,8 @@ mod tests {
                 prior: 1e-3,
             })
         );
+        let e = with("policy = \"coverage\"").unwrap();
+        assert!(matches!(e.controller.policy, Policy::Coverage(c) if c.weight == 0.05));
         let e = with("policy = \"coverage\"\ncoverage = { weight = 0.3 }").unwrap();
         assert!(matches!(e.controller.policy, Policy::Coverage(c) if c.weight == 0.3));
         for (extra, expected) in [

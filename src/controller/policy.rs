@@ -97,7 +97,9 @@ pub struct Coverage {
     /// μ: the coverage term's weight against the springs, rad (the springs' total torque is
     /// `K ε`, the coverage term's `μ K ∂G/∂θ`). The term adds stiffness without damping: in
     /// the controller's two-cluster test the gaze settles for μ ≤ 0.3 and runs to a joint
-    /// limit for μ ≥ 0.5 (the default is 0.2).
+    /// limit for μ ≥ 0.5; on pixels (rail-receding, seeds 1–5, image front end) μ = 0.2 set
+    /// the gaze swinging on three seeds of five (44 rad of pan travel, 13–16 s lost) and
+    /// 0.1 and 0.05 on none. The default is 0.05.
     pub weight: f64,
     /// ε: the spread of bearings below which the features count as one point, rad.
     pub epsilon_rad: f64,
