@@ -94,7 +94,7 @@ pub struct Information {
 /// The coverage policy's parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Coverage {
-    /// μ: the coverage term's weight against the springs, rad (the springs' total torque is
+    /// μ: the coverage term's weight against the springs, rad² (the springs' total torque is
     /// `K ε`, the coverage term's `μ K ∂G/∂θ`). The term adds stiffness without damping: in
     /// the controller's two-cluster test the gaze settles for μ ≤ 0.3 and runs to a joint
     /// limit for μ ≥ 0.5; on pixels (rail-receding, seeds 1–5, image front end) μ = 0.2 set
