@@ -12,14 +12,16 @@
 //!     "rail.cruise_speed_m_s" = [0.02, 0.04]
 //!     "rig.profile" = ["../../profiles/vi-sensor-rail.toml"]
 //!
-//! Invariants: the grid is the Cartesian product of its keys in the file's order, the last
-//! key varying fastest (cell 0 takes every key's first value); a key must exist in the
-//! experiment file or belong to one of its tables (`controller.policy`, left at its default,
-//! in `[controller]`): a typo is an error — no such table, or the cell's validation refuses
-//! the unknown field — not a new field; a value keeps the type of the one it replaces; a path value (`rig.profile`) is relative to the sweep file, as the
-//! experiment path is. Each cell is the experiment's text with its values set, validated as
-//! `gaze run` validates a file — so a speed above the belt's v_max is an error naming the
-//! cell, the key and the value, before any run starts. Seeds and sides are each given once.
+//! Invariants: the grid is the Cartesian product of its keys in their sorted order (the
+//! TOML table is sorted, whatever order the file writes them in), the last key varying
+//! fastest (cell 0 takes every key's first value); a key must exist in the experiment file
+//! or belong to one of its tables (`controller.policy`, left at its default, in
+//! `[controller]`): a typo is an error — no such table, or the cell's validation refuses
+//! the unknown field — not a new field; a value keeps the type of the one it replaces; a
+//! path value (`rig.profile`) is relative to the sweep file, as the experiment path is.
+//! Each cell is the experiment's text with its values set, validated as `gaze run`
+//! validates a file — so a speed above the belt's v_max is an error naming the cell, the
+//! key and the value, before any run starts. Seeds and sides are each given once.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -82,7 +84,7 @@ pub struct Sweep {
     /// The gaze sides, `false` (baseline) before `true` when both are given.
     pub gaze: Vec<bool>,
     pub images: bool,
-    /// The grid's keys, in the file's order.
+    /// The grid's keys, sorted (the order of the grid's product).
     pub keys: Vec<String>,
     pub cells: Vec<Cell>,
 }
@@ -485,6 +487,15 @@ mod tests {
     /// default): the sweep sets it in `[controller]`, and each cell runs its policy.
     #[test]
     fn the_policies_sweep_sets_a_key_the_experiment_leaves_at_its_default() {
+        for scene in ["policies-receding.toml", "policies-sparse.toml"] {
+            let other = load_sweep(&root().join("experiments/sweeps").join(scene)).unwrap();
+            assert_eq!((other.cells.len(), other.run_count()), (18, 720), "{scene}");
+            // Sorted, not in the file's order (module doc).
+            assert_eq!(
+                other.keys,
+                ["controller.policy", "rail.cruise_speed_m_s", "rig.profile"]
+            );
+        }
         let s = load_sweep(&root().join("experiments/sweeps/policies.toml")).unwrap();
         assert_eq!((s.cells.len(), s.run_count()), (18, 720));
         let policies: Vec<_> = s

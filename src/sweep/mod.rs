@@ -122,7 +122,7 @@ pub struct SweepInfo {
     /// The experiment file the cells vary (absolute): relative paths in a cell are its.
     pub experiment: PathBuf,
     pub images: bool,
-    /// The grid's keys, in the sweep file's order (the table's columns).
+    /// The grid's keys, sorted (the table's columns; `config::sweep`).
     pub keys: Vec<String>,
     pub seeds: Vec<u64>,
     /// `off`, `on` or both.
