@@ -30,10 +30,12 @@
 //!   visibility-weighted covariance of the features' bearings `(ε_x, ε_y)`: a pull toward
 //!   views whose features spread over the image. Bearings, not normalised image coordinates
 //!   `m = (x/z, y/z)`: `m` stretches toward the image border (`∂m_x/∂θ_y = −(1 + m_x²)`), so
-//!   its covariance grows when a cluster is pushed to the edge, and in closed loop a
-//!   weight of 0.5 drove the gaze past its clusters to the joint limit; a rotation shifts
-//!   bearings without stretching them (`∂ε/∂θ ≈ −I`), so only the visibilities and the
-//!   spread move `G`.
+//!   its covariance grows when a cluster is pushed toward the edge, a reward for losing it;
+//!   a rotation shifts bearings without stretching them (`∂ε/∂θ ≈ −I`), so only the
+//!   visibilities and the spread move `G`. The term adds stiffness without damping: too
+//!   large a weight sets the gaze swinging ([`Coverage::weight`]).
+//! - **engage** (with any policy, [`Engage`]): the torque gated by the number of features
+//!   in view, so that the gaze steers only as the view runs out of texture.
 //!
 //! Rotations: `θ_a` turns the camera about its own axis `a`; a fixed point moves in the camera
 //! frame as `∂p/∂θ_a = −e_a × p`. Units: metres, radians; information in units of σ_b².
