@@ -4,7 +4,7 @@
 //! Targets on the project machine: ≤ 2 µs per update at 25 features, ≤ 50 µs at 1000,
 //! ≤ 50 ms for the 30 s study. The policies (`controller.policy`, issue 25): one update
 //! with the information and coverage policies at 25 features (target ≤ 20 µs) and at 300
-//! (measured 4.6 and 44 µs, 5.1 and 51 µs; the report's springs 1.6 µs at 25).
+//! (measured 4.2 and 34 µs, 3.0 and 28 µs; the report's springs 1.6 µs at 25).
 
 use std::hint::black_box;
 use std::path::PathBuf;

@@ -261,6 +261,8 @@ pub struct Controller {
 #[derive(Clone, Copy, Debug)]
 struct Acting {
     position: Vector3<f64>,
+    /// Its angular errors (eq. 3.10), from the springs' pass.
+    error: [f64; 2],
     gain: [f64; 2],
     /// Its entry in the recorded terms, when they are kept.
     term: Option<usize>,
@@ -275,6 +277,7 @@ struct PolicyScratch {
     plain: Vec<f64>,
     weights: Vec<f64>,
     positions: Vec<Vector3<f64>>,
+    bearings: Vec<Vector2<f64>>,
 }
 
 impl PolicyScratch {
@@ -293,7 +296,7 @@ impl PolicyScratch {
         for f in &self.acting {
             self.infos
                 .push(policy::stereo_information(&f.position, info.baseline_m));
-            let at = visibility.at(&f.position);
+            let at = visibility.at_error(&f.position, &f.error);
             self.plain.push(at.0);
             self.visibility.push(at);
         }
@@ -331,12 +334,20 @@ impl PolicyScratch {
         onset: f64,
     ) -> Vector2<f64> {
         self.positions.clear();
+        self.bearings.clear();
         self.visibility.clear();
         for f in &self.acting {
             self.positions.push(f.position);
-            self.visibility.push(visibility.at(&f.position));
+            self.bearings.push(Vector2::from(f.error));
+            self.visibility
+                .push(visibility.at_error(&f.position, &f.error));
         }
-        match policy::coverage_objective(&self.positions, &self.visibility, coverage.epsilon_rad) {
+        match policy::coverage_objective(
+            &self.positions,
+            &self.bearings,
+            &self.visibility,
+            coverage.epsilon_rad,
+        ) {
             Some((_, gradient)) => Vector2::new(
                 coverage.weight * stiffness[0] * gradient.x * onset,
                 coverage.weight * stiffness[1] * gradient.y * onset,
@@ -649,6 +660,7 @@ impl Controller {
                 // The information policy weighs distance itself (module doc of `policy`).
                 self.scratch.acting.push(Acting {
                     position: *p,
+                    error,
                     gain: [0, 1].map(|a| beta[a] * gamma * onset),
                     term: terms.as_deref().map(Vec::len),
                 });
@@ -657,6 +669,7 @@ impl Controller {
             if matches!(cfg.policy, Policy::Coverage(_)) {
                 self.scratch.acting.push(Acting {
                     position: *p,
+                    error,
                     gain: [1.0; 2],
                     term: None,
                 });

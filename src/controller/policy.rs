@@ -155,10 +155,15 @@ impl Visibility {
 
     /// `v` at `p` (camera frame) and its gradient over camera rotations about x and y.
     pub fn at(&self, p: &Vector3<f64>) -> (f64, Vector2<f64>) {
+        self.at_error(p, &super::angular_error(p))
+    }
+
+    /// [`Visibility::at`] with `p`'s angular errors (eq. 3.10) already known: the controller
+    /// has them from the springs' pass.
+    pub fn at_error(&self, p: &Vector3<f64>, error: &[f64; 2]) -> (f64, Vector2<f64>) {
         if p.z <= 0.0 {
             return (0.0, Vector2::zeros());
         }
-        let error = super::angular_error(p);
         let r = [
             error[0] / self.half_angle_rad[0],
             error[1] / self.half_angle_rad[1],
@@ -246,9 +251,11 @@ pub fn information_objective(
 }
 
 /// `G = ½ log det(C + ε² I)` of the visibility-weighted bearings of the features at
-/// `positions` (camera frame) and `∂G/∂θ` (module doc); `None` without visible weight.
+/// `positions` (camera frame; `bearings` their angular errors, eq. 3.10) and `∂G/∂θ`
+/// (module doc); `None` without visible weight.
 pub fn coverage_objective(
     positions: &[Vector3<f64>],
+    bearings: &[Vector2<f64>],
     visibility: &[(f64, Vector2<f64>)],
     epsilon_rad: f64,
 ) -> Option<(f64, Vector2<f64>)> {
@@ -256,17 +263,16 @@ pub fn coverage_objective(
     if total <= 0.0 {
         return None;
     }
-    let bearing = |p: &Vector3<f64>| Vector2::from(super::angular_error(p));
-    let mean = positions
+    let mean = bearings
         .iter()
         .zip(visibility)
-        .fold(Vector2::zeros(), |acc, (p, (v, _))| acc + bearing(p) * *v)
+        .fold(Vector2::zeros(), |acc, (b, (v, _))| acc + b * *v)
         / total;
-    let c = positions
+    let c = bearings
         .iter()
         .zip(visibility)
-        .fold(Matrix2::zeros(), |acc, (p, (v, _))| {
-            let d = bearing(p) - mean;
+        .fold(Matrix2::zeros(), |acc, (b, (v, _))| {
+            let d = b - mean;
             acc + d * d.transpose() * *v
         })
         / total;
@@ -276,8 +282,8 @@ pub fn coverage_objective(
     // dG = ½ tr(A dC), dC = Σ_i [dv_i (d_i d_iᵀ − C) + v_i (dε_i d_iᵀ + d_i dε_iᵀ)] / V.
     let trace_ac = a.component_mul(&c).sum();
     let mut gradient = Vector2::zeros();
-    for (p, (v, dv)) in positions.iter().zip(visibility) {
-        let d = bearing(p) - mean;
+    for ((p, b), (v, dv)) in positions.iter().zip(bearings).zip(visibility) {
+        let d = b - mean;
         let spread = 0.5 * ((d.transpose() * a * d)[0] - trace_ac);
         gradient += dv * spread + (error_rotation_jacobian(p).transpose() * (a * d)) * *v;
     }
@@ -434,13 +440,20 @@ mod tests {
     #[test]
     fn coverage_gradient_matches_finite_differences() {
         let vis = Visibility::from_field_of_view(fov());
+        let bearings = |ps: &[Vector3<f64>]| -> Vec<_> {
+            ps.iter()
+                .map(|p| super::super::angular_error(p).into())
+                .collect()
+        };
         let value = |theta: [f64; 2]| {
             let turned: Vec<_> = points().iter().map(|p| turned(p, theta)).collect();
             let v: Vec<_> = turned.iter().map(|p| vis.at(p)).collect();
-            coverage_objective(&turned, &v, 0.05).unwrap().0
+            coverage_objective(&turned, &bearings(&turned), &v, 0.05)
+                .unwrap()
+                .0
         };
         let v: Vec<_> = points().iter().map(|p| vis.at(p)).collect();
-        let (_, grad) = coverage_objective(&points(), &v, 0.05).unwrap();
+        let (_, grad) = coverage_objective(&points(), &bearings(&points()), &v, 0.05).unwrap();
         let numeric = finite_difference(value);
         assert!((grad - numeric).norm() < 1e-5, "{grad} vs {numeric}");
     }
