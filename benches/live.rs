@@ -4,7 +4,7 @@
 //! every channel and reads everything (a WebSocket client over `tungstenite`, subprotocol
 //! `foxglove.sdk.v1`, on its own thread). Target: with the client the real-time factor is
 //! within 10 % of the run without it. The run goes at about 50× real time, so the live view
-//! thins each channel to at most `MAX_SPEEDUP` (2) × real time (`record::live`); what it
+//! thins each channel to at most `MAX_SPEEDUP` (2) × real time (`live_view`); what it
 //! sent, thinned and dropped is printed with the numbers. The runs alternate (without,
 //! with, …) five times each, and the medians are compared (single runs vary by ±10 % here). `scripts/bench-live.sh` runs the process on core 0 and the
 //! client's thread moves itself to core 1, as a viewer on another machine or core would be.
@@ -21,8 +21,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use gaze::experiment::session::{self, Recorded, RecordingSpec};
+use gaze::live_view::LiveServer;
 use gaze::record::header::Provenance;
-use gaze::record::live::LiveServer;
 use gaze::record::{Overflow, RecorderOptions};
 use tungstenite::Message;
 use tungstenite::client::IntoClientRequest;
@@ -115,7 +115,11 @@ fn run_once(
     let received = Arc::new(Received::default());
     let options = RecorderOptions {
         overflow: Overflow::Wait,
-        live: server.as_ref().map(LiveServer::view),
+        tap: server
+            .as_ref()
+            .map(|s| -> std::sync::Arc<dyn gaze::record::TapSource> {
+                std::sync::Arc::new(s.view())
+            }),
         ..RecorderOptions::default()
     };
     let spec = RecordingSpec {

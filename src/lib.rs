@@ -8,10 +8,11 @@
 //! [`geometry`] (screw theory, the pan-tilt chain), [`scene`] (feature sets), [`controller`]
 //! (the virtual model), [`record`] (MCAP recordings), [`recorded`] (a recording's
 //! configuration read back), [`plan`] (which runs, their files, atomic writes, pacing),
-//! [`perception`] (camera, tracker, IMU, rendering, VO, the ROS bridge), [`profile`] (the rig
-//! as validated data), [`rig`] (the `Rig` trait and its simulated and Dynamixel backends),
-//! [`study`] (the report's chapter-4 studies), [`experiment`] (the rail experiment and its
-//! loop), [`analysis`] (ground truth, trajectory metrics computed as evo computes them),
+//! [`perception`] (camera, tracker, IMU, rendering, VO), [`profile`] (the rig as validated
+//! data), [`rig`] (the `Rig` trait and its simulated and Dynamixel backends), [`study`] (the
+//! report's chapter-4 studies), [`experiment`] (the rail experiment and its loop),
+//! `ros` (the ROS 1 bridge and live perception through it; the `ros` feature), [`live_view`]
+//! (the Foxglove live view), [`analysis`] (ground truth, trajectory metrics computed as evo computes them),
 //! [`config`] (TOML files into the validated types), [`sweep`] (a sweep's tasks, the local
 //! pool, results, Slurm arrays) and [`commands`] (one file per subcommand).
 //! Nothing below `commands` reads the environment, and no loop, model or recording reads a
@@ -26,12 +27,15 @@ pub mod config;
 pub mod controller;
 pub mod experiment;
 pub mod geometry;
+pub mod live_view;
 pub mod perception;
 pub mod plan;
 pub mod profile;
 pub mod record;
 pub mod recorded;
 pub mod rig;
+#[cfg(feature = "ros")]
+pub mod ros;
 pub mod scene;
 pub mod study;
 pub mod sweep;

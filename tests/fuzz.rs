@@ -1288,9 +1288,9 @@ fn trajectory_readers_refuse_a_zero_quaternion() {
 #[cfg(feature = "ros")]
 mod cloud {
     use super::*;
-    use gaze::perception::ros::cloud::encode::{self, Packing, ROVIO_FIELDS, SlotValues};
-    use gaze::perception::ros::decode_rovio_cloud;
-    use gaze::perception::ros::messages::sensor_msgs::{PointCloud2, PointField};
+    use gaze::ros::cloud::encode::{self, Packing, ROVIO_FIELDS, SlotValues};
+    use gaze::ros::decode_rovio_cloud;
+    use gaze::ros::generated::sensor_msgs::{PointCloud2, PointField};
 
     fn field_name() -> impl Strategy<Value = String> {
         prop_oneof![

@@ -19,7 +19,8 @@ mod ros;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use gaze::perception::ros::{Incoming, RosBridge, RosConfig, RosError, TopicKind};
+use gaze::profile::ros::RosConfig;
+use gaze::ros::{Incoming, RosBridge, RosError, TopicKind};
 use nalgebra::Vector3;
 
 static RATE_LOCK: Mutex<()> = Mutex::new(());

@@ -19,9 +19,9 @@ use super::{Context, Outcome, UsageError};
 use crate::config::load_profile;
 #[cfg(feature = "ros")]
 use crate::perception::imu::GyroIntegrator;
-#[cfg(feature = "ros")]
-use crate::perception::ros::{Incoming, RosBridge};
 use crate::rig::check::{CheckOptions, MoveCheck, RotationSense, check_rig_with};
+#[cfg(feature = "ros")]
+use crate::ros::{Incoming, RosBridge};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -62,7 +62,7 @@ fn live_imu(args: &Args, profile: &crate::profile::RigProfile) -> anyhow::Result
     let mut config = super::ros_config(profile, args.ros_master.as_deref());
     config.images = false;
     let origin = Instant::now();
-    let clock: crate::perception::ros::Clock = Arc::new(move || origin.elapsed().as_nanos() as u64);
+    let clock: crate::ros::Clock = Arc::new(move || origin.elapsed().as_nanos() as u64);
     let bridge = RosBridge::connect(config, clock)
         .map_err(|e| UsageError(format!("{}: --ros: {e}", args.profile.display())))?;
     let topic = profile.ros.topics.imu.clone();

@@ -262,7 +262,7 @@ pub(crate) fn start_servos(
 pub(crate) fn ros_config(
     profile: &crate::profile::RigProfile,
     flag: Option<&str>,
-) -> crate::perception::ros::RosConfig {
+) -> crate::profile::ros::RosConfig {
     let mut config = profile.ros.clone();
     if let Some(uri) = flag {
         config.master_uri = uri.to_string();

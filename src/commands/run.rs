@@ -14,9 +14,9 @@ use serde_json::json;
 
 use super::{Context, Outcome, UsageError};
 use crate::controller::{JointRole, Timing};
+use crate::live_view::LiveServer;
 use crate::plan;
 use crate::record::header::{Backend, Provenance};
-use crate::record::live::LiveServer;
 use crate::record::{Overflow, PublishClock, RecordError, RecorderOptions};
 use crate::rig::Rig;
 use crate::study::recording::StudyRecorder;
@@ -86,7 +86,7 @@ pub struct Args {
         long,
         value_name = "ADDR:PORT",
         num_args = 0..=1,
-        default_missing_value = crate::record::live::DEFAULT_ADDR
+        default_missing_value = crate::live_view::DEFAULT_ADDR
     )]
     pub live: Option<String>,
 }
@@ -278,7 +278,9 @@ fn recorder_options(
         overflow,
         publish_clock,
         image_budget_bytes,
-        live: live.map(LiveServer::view),
+        tap: live.map(|server| -> std::sync::Arc<dyn crate::record::TapSource> {
+            std::sync::Arc::new(server.view())
+        }),
         ..RecorderOptions::default()
     }
 }
@@ -292,13 +294,13 @@ fn start_live(args: &Args) -> anyhow::Result<Option<LiveServer>> {
     let addr: std::net::SocketAddr = text.parse().map_err(|_| {
         UsageError(format!(
             "--live {text}: not an address ADDR:PORT such as {} (give --live after the experiment file, or with an address)",
-            crate::record::live::DEFAULT_ADDR
+            crate::live_view::DEFAULT_ADDR
         ))
     })?;
     let server = LiveServer::start(addr, "gaze").map_err(|e| UsageError(e.to_string()))?;
     let url = format!("ws://{}", server.addr());
     eprintln!("gaze: live view on {url} (Foxglove: Open connection → {url})");
-    if !crate::record::live::is_loopback(&server.addr()) {
+    if !crate::live_view::is_loopback(&server.addr()) {
         eprintln!(
             "gaze: warning: the live view on {} is open to every machine that can reach this one: \
              it serves the camera images, poses and servo states, unauthenticated and unencrypted",
@@ -309,7 +311,7 @@ fn start_live(args: &Args) -> anyhow::Result<Option<LiveServer>> {
 }
 
 /// Ends the live view after the last recording and says what it served.
-fn stop_live(server: Option<LiveServer>) -> Option<crate::record::live::LiveReport> {
+fn stop_live(server: Option<LiveServer>) -> Option<crate::live_view::LiveReport> {
     let report = server?.stop();
     eprintln!(
         "gaze: live view: {} clients, {} subscriptions; {} messages sent, {} dropped by the live queue, {} thinned (a run faster than {}× real time is)",
@@ -318,7 +320,7 @@ fn stop_live(server: Option<LiveServer>) -> Option<crate::record::live::LiveRepo
         report.sent,
         report.dropped,
         report.thinned,
-        crate::record::live::MAX_SPEEDUP
+        crate::live_view::MAX_SPEEDUP
     );
     Some(report)
 }
@@ -490,7 +492,7 @@ fn realtime(profile: &crate::profile::RigProfile) -> bool {
 
 /// Live perception (`--ros`), or in a build without the ROS bridge a type with no values.
 #[cfg(feature = "ros")]
-type LivePerceiver = crate::experiment::live::LivePerceiver;
+type LivePerceiver = crate::ros::live::LivePerceiver;
 #[cfg(not(feature = "ros"))]
 type LivePerceiver = super::NoRosBridge;
 
@@ -506,21 +508,22 @@ fn live_perception(
     let master = config.master_uri.clone();
     eprintln!("gaze: connecting to the ROS master at {master}");
     let origin = Instant::now();
-    let monotonic: crate::perception::ros::Clock =
+    let monotonic: crate::ros::Clock =
         std::sync::Arc::new(move || origin.elapsed().as_nanos() as u64);
     // The wall clock, ns since the Unix epoch: only for the latency against ROS stamps.
-    let unix: crate::perception::ros::Clock = std::sync::Arc::new(|| {
+    let unix: crate::ros::Clock = std::sync::Arc::new(|| {
         SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64)
     });
-    crate::experiment::live::LivePerceiver::connect(config, exp.profile.live, monotonic, unix)
-        .map_err(|e| {
+    crate::ros::live::LivePerceiver::connect(config, exp.profile.live, monotonic, unix).map_err(
+        |e| {
             anyhow::Error::new(UsageError(format!(
                 "{}: --ros: {e}",
                 exp.profile.path.display()
             )))
-        })
+        },
+    )
 }
 
 #[cfg(not(feature = "ros"))]

@@ -52,7 +52,7 @@ struct RawProfile {
     #[serde(default)]
     servo: Vec<RawServo>,
     /// The ROS 1 bridge of a live rig (topic names, master, queues; defaults: ROVIO's).
-    ros: Option<crate::perception::ros::RosConfig>,
+    ros: Option<crate::profile::ros::RosConfig>,
     /// How the loop uses live perception (watchdog, extrinsics).
     live: Option<RawLive>,
 }
@@ -310,12 +310,8 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
     let rail = rail_rig(&c, &raw, [fov[0].to_radians(), fov[1].to_radians()])?;
     let servo_bus = servo_bus(&c, &raw)?;
     let ros = raw.ros.clone().unwrap_or_default();
-    ros.validate().map_err(|e| match e {
-        crate::perception::ros::RosError::InvalidConfig { field, reason } => {
-            c.invalid(&format!("ros.{field}"), "", &reason)
-        }
-        other => c.invalid("ros", "", &other.to_string()),
-    })?;
+    ros.validate()
+        .map_err(|e| c.invalid(&format!("ros.{}", e.field), "", &e.reason))?;
     let live = live_settings(&c, raw.live.as_ref())?;
     Ok(RigProfile {
         path: path.to_path_buf(),

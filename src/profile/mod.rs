@@ -9,6 +9,7 @@
 //! Units: SI and radians; encoder ticks and register steps where a name says so.
 
 pub mod control_table;
+pub mod ros;
 
 use std::f64::consts::PI;
 use std::path::PathBuf;
@@ -20,7 +21,7 @@ pub use control_table::{Access, ControlTable, EEPROM_END, Register};
 
 use crate::controller::{CameraBody, PanTilt};
 use crate::perception::camera::StereoCamera;
-use crate::perception::ros::RosConfig;
+use ros::RosConfig;
 
 /// The stereo camera of a rail rig.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]

@@ -11,8 +11,8 @@
 //! - [`reader`] is the [`Recording`]: typed iteration by topic and time range through the
 //!   chunk index, and a linear scan of every complete chunk when the file has no summary
 //!   (crash, truncation). [`recover`](reader::recover) rewrites such a file with an index.
-//! - [`live`] serves what the recorder logs, as it logs it, over the Foxglove WebSocket
-//!   protocol (`gaze run --live`), never holding the loop or the file back.
+//!   A [`Tap`](writer::Tap) gets a copy of every message as it is logged (the live view,
+//!   `crate::live_view`, is one), never holding the loop or the file back.
 //!
 //! Invariants: log times are nanoseconds since the start of the run (the run's clock, never
 //! the wall clock); a file is created with `create_new`, so an earlier recording is never
@@ -20,7 +20,6 @@
 
 pub mod framing;
 pub mod header;
-pub mod live;
 pub mod messages;
 pub mod reader;
 pub mod stats;
@@ -33,7 +32,7 @@ use std::path::PathBuf;
 pub use reader::{ChannelInfo, Recording, RecordingInfo, TopicBatch, WriterInfo, recover};
 pub use writer::{
     Channel, ChunkCompression, Overflow, PublishClock, Recorder, RecorderBuilder, RecorderOptions,
-    RecorderReport, WriterThread,
+    RecorderReport, Tap, TapSource, WriterThread,
 };
 
 /// Which chunks a channel's messages go into. Readers of the state topics skip image chunks
@@ -133,8 +132,9 @@ pub enum RecordError {
     Encode { topic: String, reason: String },
     #[error("{path}: the writer thread stopped: {reason}")]
     WriterStopped { path: PathBuf, reason: String },
+    /// The tap (the live view) refused a channel.
     #[error(transparent)]
-    Live(#[from] live::LiveError),
+    Tap(Box<dyn std::error::Error + Send + Sync>),
 }
 
 impl RecordError {

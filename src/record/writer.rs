@@ -70,8 +70,28 @@ pub struct RecorderOptions {
     pub overflow: Overflow,
     /// Where `publish_time` comes from; `None`: it equals `log_time`.
     pub publish_clock: Option<PublishClock>,
-    /// The live view every message also goes to (`gaze run --live`, [`super::live`]).
-    pub live: Option<super::live::LiveView>,
+    /// Where every message also goes as it is logged: the live view (`gaze run --live`,
+    /// `crate::live_view`).
+    pub tap: Option<Arc<dyn TapSource>>,
+}
+
+/// A copy of every message the recorder logs, handed over as the loop logs it (the live
+/// view's). Channels are added in the recording's order, so `offer`'s `index` is the
+/// recording's channel index (from 0). `offer` never waits: the control loop is behind it.
+pub trait Tap: Send {
+    fn add(
+        &mut self,
+        topic: &str,
+        schema: &super::messages::SchemaDef,
+        message_encoding: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>>;
+    fn offer(&mut self, index: usize, log_time_ns: u64, data: &[u8]);
+}
+
+/// Makes each recording's [`Tap`] (a `--repeat` set records several, one after another).
+pub trait TapSource: Send + Sync + std::fmt::Debug {
+    fn tap(&self) -> Box<dyn Tap>;
 }
 
 /// How the recorder compresses its chunks.
@@ -141,7 +161,7 @@ impl Default for RecorderOptions {
             idle_flush: Duration::from_millis(250),
             overflow: Overflow::DropImages,
             publish_clock: None,
-            live: None,
+            tap: None,
         }
     }
 }
@@ -216,8 +236,8 @@ pub struct RecorderBuilder {
     topics: Vec<(String, Family)>,
     options: RecorderOptions,
     events: Channel<Event>,
-    /// The live view's copies of the channels, in the same order.
-    live: Option<super::live::LiveChannels>,
+    /// The tap's copies of the channels, in the same order.
+    tap: Option<Box<dyn Tap>>,
 }
 
 impl RecorderBuilder {
@@ -230,7 +250,7 @@ impl RecorderBuilder {
             grouper: ChunkGrouper::new(&options),
             schema_ids: Vec::new(),
             topics: Vec::new(),
-            live: options.live.as_ref().map(super::live::LiveView::channels),
+            tap: options.tap.as_ref().map(|source| source.tap()),
             options,
             events: Channel {
                 id: 0,
@@ -276,9 +296,10 @@ impl RecorderBuilder {
         let id = u16::try_from(self.topics.len() + 1)
             .map_err(|_| mcap_error(&self.path, mcap::McapError::TooManyChannels))?;
         let metadata = BTreeMap::from([(FAMILY_KEY.to_string(), family.as_str().to_string())]);
-        if let Some(live) = &mut self.live {
+        if let Some(tap) = &mut self.tap {
             let (schema, _) = &self.schema_ids[usize::from(schema_id) - 1];
-            live.add(topic, schema, T::ENCODING, metadata.clone())?;
+            tap.add(topic, schema, T::ENCODING, metadata.clone())
+                .map_err(RecordError::Tap)?;
         }
         self.grouper.define_channel(mcap::records::Channel {
             id,
@@ -351,7 +372,7 @@ impl RecorderBuilder {
             image_bytes,
             overflow: self.options.overflow,
             publish_clock: self.options.publish_clock.clone(),
-            live: self.live,
+            tap: self.tap,
             image_budget_bytes: self.options.image_budget_bytes,
             flush_interval_ns: self.options.flush_interval_ns,
             sequences: vec![0; self.topics.len()],
@@ -527,7 +548,7 @@ pub struct Recorder {
     image_bytes: Arc<Budget>,
     overflow: Overflow,
     publish_clock: Option<PublishClock>,
-    live: Option<super::live::LiveChannels>,
+    tap: Option<Box<dyn Tap>>,
     image_budget_bytes: usize,
     flush_interval_ns: u64,
     sequences: Vec<u32>,
@@ -631,9 +652,9 @@ impl Recorder {
         stamp_ns: u64,
         data: Vec<u8>,
     ) -> Result<bool, RecordError> {
-        // The live view sees what the loop logs, also an image the disk has no room for.
-        if let Some(live) = &mut self.live {
-            live.offer(index, stamp_ns, &data);
+        // The tap sees what the loop logs, also an image the disk has no room for.
+        if let Some(tap) = &mut self.tap {
+            tap.offer(index, stamp_ns, &data);
         }
         let sequence = self.sequences[index];
         self.sequences[index] = sequence.wrapping_add(1);

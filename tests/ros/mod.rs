@@ -78,7 +78,7 @@ pub fn free_port() -> u16 {
 
 /// Wall-clock ns since the epoch: the clock rospy stamps with, so that `received_ns −
 /// ros_stamp_ns` is the latency.
-pub fn wall_clock() -> gaze::perception::ros::Clock {
+pub fn wall_clock() -> gaze::ros::Clock {
     Arc::new(|| {
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)

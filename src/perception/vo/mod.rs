@@ -35,7 +35,7 @@
 //!
 //! Layout: this file is the estimator (configuration, the per-frame state machine, the
 //! landmark map and its fusion); `stereo` triangulates and projects, `ransac` finds the
-//! pose and its inliers from [`p3p()`] samples, `refine` polishes the pose by
+//! pose and its inliers from `p3p` samples, `refine` polishes the pose by
 //! Levenberg–Marquardt. Each file holds the unit tests of its code; `fixtures` the test
 //! scenes they share.
 
@@ -46,8 +46,6 @@ mod stereo;
 
 #[cfg(test)]
 mod fixtures;
-
-pub use p3p::p3p;
 
 // Ids are our own small integers: no hash-flooding to defend against, and FxHash is a
 // fraction of SipHash's cost (the VO looks landmarks up for every observation). Nothing

@@ -1,4 +1,5 @@
-//! The `[ros]` configuration of the bridge. Defaults are the names ROVIO and the ETH
+//! The `[ros]` settings of a rig profile: how the ROS 1 bridge (`crate::ros`) reaches the
+//! master and which topics it reads. Defaults are the names ROVIO and the ETH
 //! VI-sensor use (`/imu0`, `/cam0/image_raw`, `/cam1/image_raw`, `/rovio/odometry`,
 //! `/rovio/pcl`), a master on this machine, and timeouts sized for a loaded 2-core machine.
 //!
@@ -7,7 +8,13 @@
 
 use serde::Deserialize;
 
-use super::error::RosError;
+/// A `[ros]` setting out of range (the profile reader names the file: `ros.FIELD`).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("ros config: {field}: {reason}")]
+pub struct RosConfigError {
+    pub field: &'static str,
+    pub reason: String,
+}
 
 /// Topic names.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -105,9 +112,9 @@ impl Default for RosConfig {
 }
 
 impl RosConfig {
-    pub fn validate(&self) -> Result<(), RosError> {
+    pub fn validate(&self) -> Result<(), RosConfigError> {
         let invalid = |field, reason: &str| {
-            Err(RosError::InvalidConfig {
+            Err(RosConfigError {
                 field,
                 reason: reason.to_string(),
             })
@@ -216,7 +223,7 @@ mod tests {
         c.topics.imu = "imu0".into();
         assert!(matches!(
             c.validate(),
-            Err(RosError::InvalidConfig {
+            Err(RosConfigError {
                 field: "topics.imu",
                 ..
             })

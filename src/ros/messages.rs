@@ -1,7 +1,7 @@
 //! The plain structs gaze uses instead of the ROS message types, and their conversions.
 //!
-//! The message types themselves are roslibrust's code in [`generated`], re-exported here by
-//! package. Nothing outside `perception::ros` needs those types: the bridge converts each
+//! The message types themselves are roslibrust's code in [`super::generated`]. Nothing
+//! outside `ros` needs those types: the bridge converts each
 //! message into [`ImuMessage`], [`ImageMessage`] or [`OdometryMessage`] here (and the feature
 //! cloud into `cloud::FeatureCloud`, which builds on [`stamp_ns`]), checking what gaze relies
 //! on (finite values, a valid stamp, a unit quaternion, mono8 images). This file imports
@@ -15,7 +15,7 @@
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use super::error::MessageError;
-pub use super::generated::{self, geometry_msgs, nav_msgs, sensor_msgs, std_msgs};
+use super::generated::{geometry_msgs, nav_msgs, sensor_msgs};
 
 /// ROS time of a header stamp, ns since the epoch. ROS 1 time is `uint32 secs, uint32 nsecs`;
 /// the codegen types both as `i32`, so `secs` is read back as unsigned (valid past 2038) and
@@ -212,6 +212,7 @@ impl OdometryMessage {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ros::generated::std_msgs;
 
     #[test]
     fn stamps_round_trip_and_reject_bad_nsecs() {

@@ -21,7 +21,8 @@
 use nalgebra::{Matrix3, Unit, UnitVector3, Vector3};
 
 use super::error::MessageError;
-use super::messages::{sensor_msgs, stamp_ns};
+use super::generated::sensor_msgs;
+use super::messages::stamp_ns;
 
 /// sensor_msgs/PointField datatypes.
 const INT8: u8 = 1;

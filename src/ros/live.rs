@@ -1,5 +1,5 @@
 //! Live perception for the rail loop: features, VO poses, images and IMU from a running
-//! ROS 1 rig (the VI-sensor driver and ROVIO, through [`crate::perception::ros`]) in place of
+//! ROS 1 rig (the VI-sensor driver and ROVIO, through [`crate::ros`]) in place of
 //! the simulated camera, tracker, IMU and VO.
 //!
 //! What the loop gets, and how:
@@ -26,14 +26,16 @@
 
 use nalgebra::Isometry3;
 
-use super::perceiver::{PerceivedFrame, Perceiver, StreamChange};
-use super::run::ExperimentError;
-use super::sink::{CameraImage, RunSink};
-use super::summary::{LiveSummary, LiveTopic};
+use super::bridge::{BridgeStats, Clock, Incoming, RosBridge};
+use super::error::RosError;
 use crate::controller::FeatureInCamera;
-use crate::perception::ros::{BridgeStats, Clock, Incoming, RosBridge, RosConfig, RosError};
+use crate::experiment::perceiver::{PerceivedFrame, Perceiver, StreamChange};
+use crate::experiment::run::ExperimentError;
+use crate::experiment::sink::{CameraImage, RunSink};
+use crate::experiment::summary::{LiveSummary, LiveTopic};
 use crate::perception::tracker::TrackedFeature;
 use crate::perception::vo::VoEstimate;
+use crate::profile::ros::RosConfig;
 use crate::profile::{LiveSettings, OnStale};
 use crate::record::RecordError;
 use crate::record::messages::EventKind;

@@ -40,8 +40,8 @@ pub enum MessageError {
 /// Everything the bridge can report as an error.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RosError {
-    #[error("ros config: {field}: {reason}")]
-    InvalidConfig { field: &'static str, reason: String },
+    #[error(transparent)]
+    InvalidConfig(#[from] crate::profile::ros::RosConfigError),
     #[error("ros master {uri}: not a valid master uri ({reason})")]
     InvalidMasterUri { uri: String, reason: String },
     #[error("ros master {uri}: not reachable within {timeout_s} s ({reason})")]

@@ -31,10 +31,11 @@ use tokio::time::Instant;
 
 use super::backend::{Delivery, TopicBackend};
 use super::cloud::FeatureCloud;
-use super::config::RosConfig;
 use super::error::{MessageError, RosError};
+use super::generated::{nav_msgs, sensor_msgs};
 use super::master::{MasterAddress, ProbeError, master_pid};
-use super::messages::{ImageMessage, ImuMessage, OdometryMessage, nav_msgs, sensor_msgs};
+use super::messages::{ImageMessage, ImuMessage, OdometryMessage};
+use crate::profile::ros::RosConfig;
 
 /// The run's clock, ns. Called from the bridge thread for every message.
 pub type Clock = Arc<dyn Fn() -> u64 + Send + Sync>;
@@ -935,9 +936,9 @@ impl Drop for RosBridge {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::perception::ros::backend::ProviderBackend;
-    use crate::perception::ros::cloud::encode;
-    use crate::perception::ros::messages::ros_time;
+    use crate::ros::backend::ProviderBackend;
+    use crate::ros::cloud::encode;
+    use crate::ros::messages::ros_time;
     use roslibrust::mock::MockRos;
     use roslibrust::{Publish, TopicProvider};
     use std::sync::atomic::{AtomicU64, Ordering};

@@ -1,7 +1,8 @@
 //! The live view: a run's channels served over the Foxglove WebSocket protocol while it runs
 //! (`gaze run --live`), by the `foxglove` crate's server (subprotocol `foxglove.sdk.v1`).
 //!
-//! The recorder hands every message it logs to the [`LiveView`] as well: the same channel,
+//! The recorder hands every message it logs to the [`LiveView`] as well (it is the
+//! recording's [`Tap`](crate::record::Tap)): the same channel,
 //! schema, log time and payload bytes as in the file. For a channel that no client has
 //! subscribed to that costs one atomic load. Otherwise the payload is copied into a bounded
 //! queue ([`LIVE_QUEUE_MESSAGES`]) without waiting: when the queue is full the message is
@@ -31,7 +32,8 @@ use std::thread::JoinHandle;
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
-use super::messages::SchemaDef;
+use crate::record::messages::SchemaDef;
+use crate::record::{Tap, TapSource};
 
 /// The address `--live` without a value serves on.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
@@ -375,15 +377,21 @@ impl LiveView {
     }
 }
 
-impl LiveChannels {
+impl TapSource for LiveView {
+    fn tap(&self) -> Box<dyn Tap> {
+        Box::new(self.channels())
+    }
+}
+
+impl Tap for LiveChannels {
     /// Serves the recording's next channel (they are added in the recording's order).
-    pub fn add(
+    fn add(
         &mut self,
         topic: &str,
         schema: &SchemaDef,
         message_encoding: &str,
         metadata: std::collections::BTreeMap<String, String>,
-    ) -> Result<(), LiveError> {
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         let channel = ChannelBuilder::new(topic)
             .context(&self.view.context)
             .message_encoding(message_encoding)
@@ -394,9 +402,11 @@ impl LiveChannels {
             ))
             .metadata(metadata)
             .build_raw()
-            .map_err(|e| LiveError::Channel {
-                topic: topic.to_string(),
-                reason: e.to_string(),
+            .map_err(|e| {
+                Box::new(LiveError::Channel {
+                    topic: topic.to_string(),
+                    reason: e.to_string(),
+                })
             })?;
         self.channels.push(channel);
         self.paces.push(None);
@@ -404,7 +414,7 @@ impl LiveChannels {
     }
 
     /// Offers the message the recording's channel `index` logs; never waits.
-    pub fn offer(&mut self, index: usize, log_time_ns: u64, data: &[u8]) {
+    fn offer(&mut self, index: usize, log_time_ns: u64, data: &[u8]) {
         let Some(channel) = self.channels.get(index) else {
             return;
         };
