@@ -80,9 +80,60 @@ pub fn write_atomically(
     std::fs::rename(&partial, path)
 }
 
+/// Which side of a comparison a run is on: gaze control off (the baseline) or on (active).
+/// Files and reports name a side `baseline` or `active`; the experiment's switch and a
+/// recording's `gaze` metadata keep `off` and `on`, which serde also reads as a side (the
+/// sweep directories planned before there was a `Side` say `off`/`on`).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    #[serde(alias = "off")]
+    Baseline,
+    #[serde(alias = "on")]
+    Active,
+}
+
+impl Side {
+    pub fn from_gaze_on(gaze_on: bool) -> Side {
+        if gaze_on {
+            Side::Active
+        } else {
+            Side::Baseline
+        }
+    }
+
+    pub fn gaze_on(self) -> bool {
+        self == Side::Active
+    }
+
+    /// `baseline` or `active`: in file names and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Baseline => "baseline",
+            Side::Active => "active",
+        }
+    }
+
+    /// `off` or `on`: the experiment's `gaze` switch, as files and the command line give it.
+    pub fn switch(self) -> &'static str {
+        match self {
+            Side::Baseline => "off",
+            Side::Active => "on",
+        }
+    }
+}
+
+impl std::fmt::Display for Side {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// How a file name says which side a run is on.
-pub fn side_name(gaze_on: bool) -> &'static str {
-    if gaze_on { "active" } else { "baseline" }
+fn side_name(gaze_on: bool) -> &'static str {
+    Side::from_gaze_on(gaze_on).name()
 }
 
 /// One run of a rail set.

@@ -261,7 +261,7 @@ fn a_panicking_task_fails_alone_and_a_killed_sweep_resumes() {
         .collect();
     assert_eq!(failed, [3], "{table:?}");
     let result: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("runs/cell-000/seed-2-on.json")).unwrap(),
+        &std::fs::read_to_string(out.join("runs/cell-000/seed-2-active.json")).unwrap(),
     )
     .unwrap();
     let error = result["error"].as_str().unwrap();
@@ -776,7 +776,7 @@ fn a_slurm_task_killed_while_it_records_is_listed_and_its_rerun_line_completes_i
     let (array, collect) = (doc["array_job"].to_string(), doc["collect_job"].to_string());
     let element = format!("{array}_1");
     let cell = killed.join("runs/cell-001");
-    let partial = cell.join("seed-1-on.mcap.partial");
+    let partial = cell.join("seed-1-active.mcap.partial");
     // Killed (scancel: SIGTERM, which gaze does not catch, then SIGKILL) once its recording
     // is seen growing.
     let size = growing(&partial);
@@ -794,7 +794,7 @@ fn a_slurm_task_killed_while_it_records_is_listed_and_its_rerun_line_completes_i
     assert!(left >= size, "{left} < {size}");
     std::thread::sleep(Duration::from_secs(1));
     assert_eq!(std::fs::metadata(&partial).unwrap().len(), left);
-    assert!(!cell.join("seed-1-on.mcap").exists() && !cell.join("seed-1-on.json").exists());
+    assert!(!cell.join("seed-1-active.mcap").exists() && !cell.join("seed-1-active.json").exists());
     let messages = common::stamps(&partial, &[]).len();
     assert!(messages > 100, "{messages} messages in the cut recording");
 

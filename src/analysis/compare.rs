@@ -19,6 +19,7 @@ use super::metrics::{RunAnalysis, RunSummary};
 use super::plot::{Figure, Line, Panel};
 use super::report::{ACTIVE, BASELINE};
 use super::table::{Table, Values};
+use crate::plan::Side;
 
 /// The recordings a side names: a file, or every `*.mcap` in a directory (sorted).
 pub fn recordings(path: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
@@ -419,10 +420,10 @@ pub fn compare_metrics<T: Compared>(
 
 /// One row per run, one column per metric (plus side, path and seed).
 pub fn runs_table(baseline: &[RunSummary], active: &[RunSummary]) -> Table {
-    let runs: Vec<(&str, &RunSummary)> = baseline
+    let runs: Vec<(Side, &RunSummary)> = baseline
         .iter()
-        .map(|s| ("baseline", s))
-        .chain(active.iter().map(|s| ("active", s)))
+        .map(|s| (Side::Baseline, s))
+        .chain(active.iter().map(|s| (Side::Active, s)))
         .collect();
     let mut columns = vec![
         (
@@ -563,9 +564,10 @@ pub fn overlay_figures(
         .iter()
         .map(|&(stem, title, x, y, pick)| {
             let mut panel = Panel::new(title, x, y);
-            for (side, runs, color) in
-                [("baseline", baseline, BASELINE), ("active", active, ACTIVE)]
-            {
+            for (side, runs, color) in [
+                (Side::Baseline, baseline, BASELINE),
+                (Side::Active, active, ACTIVE),
+            ] {
                 let many = runs.len() > 1;
                 for (k, run) in runs.iter().enumerate() {
                     let points = run
@@ -577,15 +579,12 @@ pub fn overlay_figures(
                         })
                         .collect();
                     let label = if k == 0 && !many {
-                        format!(
-                            "{side} (gaze {})",
-                            if side == "active" { "on" } else { "off" }
-                        )
+                        format!("{side} (gaze {})", side.switch())
                     } else {
                         String::new()
                     };
                     let mut line = Line::new(&label, points, color);
-                    if many || side == "baseline" {
+                    if many || side == Side::Baseline {
                         line = line.faint();
                     }
                     panel.lines.push(line);
@@ -593,7 +592,7 @@ pub fn overlay_figures(
                 if many && let Some(mean) = mean_curve(runs, pick) {
                     let mut line =
                         Line::new(format!("{side} mean of {} runs", runs.len()), mean, color);
-                    if side == "baseline" {
+                    if side == Side::Baseline {
                         line = line.dashed();
                     }
                     panel.lines.push(line);

@@ -20,6 +20,7 @@ use crate::analysis::compare::{
 use crate::analysis::metrics::{AnalyzeOptions, RunAnalysis};
 use crate::analysis::plot::render_png;
 use crate::analysis::report::{create_dir, refuse_existing, write_text};
+use crate::plan::Side;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -93,8 +94,8 @@ fn side(
             "gaze: warning: {}: {wrong} of {} runs on the {} side have gaze {}",
             path.display(),
             runs.len(),
-            if gaze_on { "active" } else { "baseline" },
-            if gaze_on { "off" } else { "on" }
+            Side::from_gaze_on(gaze_on),
+            Side::from_gaze_on(!gaze_on).switch()
         );
     }
     Ok(runs)

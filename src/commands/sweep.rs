@@ -117,13 +117,16 @@ fn canonical(dir: &Path) -> anyhow::Result<PathBuf> {
 fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
     let file = args.sweep.as_deref().expect("clap requires the sweep file");
     let loaded = crate::config::load_sweep(file).context("cannot load the sweep")?;
-    let plan = plan(&loaded, env!("CARGO_PKG_VERSION")).map_err(usage)?;
+    let mut plan = plan(&loaded, env!("CARGO_PKG_VERSION")).map_err(usage)?;
     let dir = args
         .out
         .clone()
         .unwrap_or_else(|| Path::new("sweeps").join(&plan.info.name));
     if args.workers == Some(0) {
         return Err(UsageError("--workers 0: at least one worker".to_string()).into());
+    }
+    if args.resume {
+        crate::sweep::keep_planned_names(&dir, &mut plan);
     }
     write_plan(&dir, &plan, args.resume).map_err(usage)?;
     let dir = canonical(&dir)?;
@@ -151,7 +154,7 @@ fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
         plan.tasks.len(),
         plan.info.cells.len(),
         plan.info.seeds.len(),
-        plan.info.gaze.len(),
+        plan.info.sides.len(),
         dir.display(),
         pending.len(),
         if skipped > 0 {

@@ -6,11 +6,16 @@
 //! The sweep directory is the whole state; nothing else is needed to run a task or collect:
 //!
 //!     DIR/sweep.json            the sweep: name, keys, experiment file, cells, task count
-//!     DIR/manifest.jsonl        one task per line: index, cell, parameters, seed, gaze,
+//!     DIR/manifest.jsonl        one task per line: index, cell, parameters, seed, side,
 //!                               output (relative to DIR), config hash
 //!     DIR/cells/NNN.toml        each cell's experiment, its grid values set
-//!     DIR/runs/cell-NNN/seed-S-on.mcap   a task's recording (`.mcap.partial` while it runs)
-//!     DIR/runs/cell-NNN/seed-S-on.json   its result: status, error, wall time, analysis
+//!     DIR/runs/cell-NNN/seed-S-active.mcap   a task's recording (`.mcap.partial` while it runs)
+//!     DIR/runs/cell-NNN/seed-S-active.json   its result: status, error, wall time, analysis
+//!
+//! A side is `baseline` or `active` ([`Side`]). Directories planned before sides had a type
+//! say `gaze` and `off`/`on` in their manifest and name their files `seed-S-off`/`-on`; they
+//! read as they are (each task's output is the manifest's), and `--resume` keeps the names
+//! of the tasks they already planned ([`keep_planned_names`]).
 //!
 //! Invariants: a task's result file is written (atomically, by rename) only after its
 //! recording is whole and renamed into place, so a result that exists is whole, and a task
@@ -33,6 +38,7 @@ use sha2::Digest as _;
 
 use crate::config::{ConfigError, Sweep};
 use crate::experiment::RailExperiment;
+use crate::plan::Side;
 use crate::study::Study;
 
 /// The sweep directory's description of the sweep.
@@ -125,8 +131,9 @@ pub struct SweepInfo {
     /// The grid's keys, sorted (the table's columns; `config::sweep`).
     pub keys: Vec<String>,
     pub seeds: Vec<u64>,
-    /// `off`, `on` or both.
-    pub gaze: Vec<String>,
+    /// The sides, baseline first.
+    #[serde(alias = "gaze")]
+    pub sides: Vec<Side>,
     pub cells: Vec<CellInfo>,
     pub tasks: usize,
     /// The tool version that planned it (part of every config hash).
@@ -151,8 +158,8 @@ pub struct Task {
     pub cell: usize,
     pub parameters: BTreeMap<String, serde_json::Value>,
     pub seed: u64,
-    /// `off` or `on`.
-    pub gaze: String,
+    #[serde(alias = "gaze")]
+    pub side: Side,
     /// A study's base speed (`None` for the rail, and for a study with a static base).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub base_speed_m_s: Option<f64>,
@@ -163,7 +170,7 @@ pub struct Task {
 
 impl Task {
     pub fn gaze_on(&self) -> bool {
-        self.gaze == "on"
+        self.side.gaze_on()
     }
 
     /// The result file, relative to the sweep directory.
@@ -171,7 +178,7 @@ impl Task {
         self.output.with_extension("json")
     }
 
-    /// `cell 3 (key = value, …) seed 7 gaze on`, for progress lines and messages.
+    /// `cell 3 (key = value, …) seed 7 active`, for progress lines and messages.
     pub fn describe(&self) -> String {
         let values: Vec<String> = self
             .parameters
@@ -179,7 +186,7 @@ impl Task {
             .map(|(k, v)| format!("{k} = {v}"))
             .collect();
         format!(
-            "cell {}{}{} seed {} gaze {}",
+            "cell {}{}{} seed {} {}",
             self.cell,
             if values.is_empty() {
                 String::new()
@@ -189,7 +196,7 @@ impl Task {
             self.base_speed_m_s
                 .map_or(String::new(), |v| format!(" at {v} m/s")),
             self.seed,
-            self.gaze
+            self.side
         )
     }
 }
@@ -201,10 +208,6 @@ pub struct SweepPlan {
     /// Each cell's experiment text, by cell index.
     pub cell_texts: Vec<String>,
     pub tasks: Vec<Task>,
-}
-
-fn side_name(on: bool) -> &'static str {
-    if on { "on" } else { "off" }
 }
 
 fn json_value(value: &toml::Value) -> serde_json::Value {
@@ -328,7 +331,7 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> 
         let stem = format!(
             "runs/cell-{:03}/seed-{seed}-{}",
             cell.index,
-            side_name(gaze_on)
+            Side::from_gaze_on(gaze_on)
         );
         let runs: Vec<(Option<f64>, PathBuf, String)> = match &parsed[cell.index] {
             Parsed::Rail(exp) => {
@@ -359,7 +362,7 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> 
                 cell: cell.index,
                 parameters: parameters(cell),
                 seed,
-                gaze: side_name(gaze_on).to_string(),
+                side: Side::from_gaze_on(gaze_on),
                 base_speed_m_s: speed,
                 output,
                 config_hash,
@@ -385,11 +388,7 @@ pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> 
         images: sweep.images,
         keys: sweep.keys.clone(),
         seeds: sweep.seeds.clone(),
-        gaze: sweep
-            .gaze
-            .iter()
-            .map(|&g| side_name(g).to_string())
-            .collect(),
+        sides: sweep.gaze.iter().map(|&g| Side::from_gaze_on(g)).collect(),
         cells,
         tasks: tasks.len(),
         tool_version: tool_version.to_string(),
@@ -436,6 +435,24 @@ pub fn write_plan(dir: &Path, plan: &SweepPlan, resume: bool) -> Result<(), Swee
     write_file(&dir.join(SWEEP_FILE), info.as_bytes())
 }
 
+/// `--resume`: each task the directory's plan already holds with the same configuration
+/// (index, config hash, seed and side) keeps the file name it was planned with, so that its
+/// finished result is kept, not run again — a directory planned before sides had a type
+/// names its files `seed-S-off`/`-on`. A directory without a readable plan changes nothing.
+pub fn keep_planned_names(dir: &Path, plan: &mut SweepPlan) {
+    let Ok(planned) = read_plan(dir) else {
+        return;
+    };
+    for task in &mut plan.tasks {
+        if let Some(old) = planned.tasks.get(task.index)
+            && (old.config_hash.as_str(), old.seed, old.side)
+                == (task.config_hash.as_str(), task.seed, task.side)
+        {
+            task.output = old.output.clone();
+        }
+    }
+}
+
 /// Reads the plan a sweep directory holds.
 pub fn read_plan(dir: &Path) -> Result<SweepPlan, SweepError> {
     let not_a_sweep = |reason: String| SweepError::NotASweep {
@@ -477,9 +494,6 @@ pub fn read_plan(dir: &Path) -> Result<SweepPlan, SweepError> {
         };
         if task.parameters != cell.parameters {
             return Err(bad(format!("parameters that are not cell {}'s", task.cell)));
-        }
-        if !matches!(task.gaze.as_str(), "off" | "on") {
-            return Err(bad(format!("gaze {:?} (\"off\" or \"on\")", task.gaze)));
         }
         if task.output.is_absolute()
             || task
@@ -543,11 +557,11 @@ mod tests {
         assert_eq!(outputs.len(), 8);
         assert_eq!(
             plan.tasks[1].output,
-            PathBuf::from("runs/cell-000/seed-3-on.mcap")
+            PathBuf::from("runs/cell-000/seed-3-active.mcap")
         );
         assert_eq!(
             plan.tasks[2].describe(),
-            "cell 0 (rail.cruise_speed_m_s = 0.04) seed 1 gaze off"
+            "cell 0 (rail.cruise_speed_m_s = 0.04) seed 1 baseline"
         );
         write_plan(dir.path(), &plan, false).unwrap();
         assert_eq!(read_plan(dir.path()).unwrap(), plan);
@@ -558,6 +572,63 @@ mod tests {
             "{e}"
         );
         write_plan(dir.path(), &plan, true).unwrap();
+    }
+
+    /// A directory planned before sides had a type: `gaze` and `off`/`on` in sweep.json and
+    /// the manifest, files named `seed-S-off`/`-on`.
+    fn make_legacy(dir: &Path) {
+        let info = dir.join(SWEEP_FILE);
+        let text = std::fs::read_to_string(&info).unwrap();
+        let text = text
+            .replace("\"sides\"", "\"gaze\"")
+            .replace("\"baseline\"", "\"off\"")
+            .replace("\"active\"", "\"on\"");
+        std::fs::write(&info, text).unwrap();
+        let manifest = dir.join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        let text = text
+            .replace("\"side\":\"baseline\"", "\"gaze\":\"off\"")
+            .replace("\"side\":\"active\"", "\"gaze\":\"on\"")
+            .replace("-baseline.mcap", "-off.mcap")
+            .replace("-active.mcap", "-on.mcap");
+        std::fs::write(&manifest, text).unwrap();
+    }
+
+    #[test]
+    fn a_directory_planned_with_the_old_side_names_reads_and_resumes_under_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let fresh = plan(&small_sweep(), "0.1.0").unwrap();
+        write_plan(dir.path(), &fresh, false).unwrap();
+        make_legacy(dir.path());
+        assert!(
+            std::fs::read_to_string(dir.path().join(MANIFEST_FILE))
+                .unwrap()
+                .contains("\"gaze\":\"on\"")
+        );
+        let legacy = read_plan(dir.path()).unwrap();
+        assert_eq!(legacy.info.sides, [Side::Baseline, Side::Active]);
+        assert_eq!(legacy.tasks[1].side, Side::Active);
+        assert_eq!(
+            legacy.tasks[1].output,
+            PathBuf::from("runs/cell-000/seed-3-on.mcap")
+        );
+        // --resume: the same tasks keep the names they were planned with...
+        let mut resumed = fresh.clone();
+        keep_planned_names(dir.path(), &mut resumed);
+        assert_eq!(resumed.tasks, legacy.tasks);
+        // ...and a task whose configuration changed gets the new name.
+        let mut changed = fresh.clone();
+        changed.tasks[1].config_hash = "sha256:other".into();
+        keep_planned_names(dir.path(), &mut changed);
+        assert_eq!(
+            changed.tasks[1].output,
+            PathBuf::from("runs/cell-000/seed-3-active.mcap")
+        );
+        assert_eq!(changed.tasks[0].output, legacy.tasks[0].output);
+        // An old result file (its `gaze` field) reads too.
+        let result = r#"{"index":1,"cell":0,"seed":3,"gaze":"on","config_hash":"h","status":"ok","error":null,"wall_time_s":1.0,"recording":"runs/cell-000/seed-3-on.mcap","tool_version":"0.1.0","git_revision":null,"summary":null}"#;
+        let result: task::TaskResult = serde_json::from_str(result).unwrap();
+        assert_eq!(result.side, Side::Active);
     }
 
     #[test]

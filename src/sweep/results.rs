@@ -28,6 +28,7 @@ use crate::analysis::metrics::RunSummary;
 use crate::analysis::plot::{Figure, Line, Panel, render_png};
 use crate::analysis::report::{ACTIVE, BASELINE};
 use crate::analysis::table::{Table, Values};
+use crate::plan::Side;
 
 /// The metrics plotted against each swept parameter: a rail sweep's, a study sweep's.
 pub const PLOTTED: [&str; 4] = ["ape_rmse", "final_error", "lost_time", "tracked_mean"];
@@ -232,7 +233,12 @@ pub fn table(plan: &SweepPlan, collected: &Collected) -> Table {
         ),
         (
             "gaze".to_string(),
-            Values::Text(tasks.iter().map(|t| Some(t.gaze.clone())).collect()),
+            Values::Text(
+                tasks
+                    .iter()
+                    .map(|t| Some(t.side.switch().to_string()))
+                    .collect(),
+            ),
         ),
         (
             "config_hash".to_string(),
@@ -317,7 +323,8 @@ pub struct CellComparison {
     pub parameters: BTreeMap<String, serde_json::Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub base_speed_m_s: Option<f64>,
-    pub runs: BTreeMap<String, usize>,
+    /// Finished runs by side.
+    pub runs: BTreeMap<Side, usize>,
     pub comparison: Option<Comparison>,
 }
 
@@ -355,12 +362,12 @@ fn side_runs<'a>(
     plan: &'a SweepPlan,
     collected: &'a Collected,
     unit: Unit,
-    gaze: &str,
+    side: Side,
 ) -> Vec<(&'a Task, &'a TaskResult)> {
     let mut runs: Vec<(&Task, &TaskResult)> = plan
         .tasks
         .iter()
-        .filter(|t| Unit::of(t) == unit && t.gaze == gaze)
+        .filter(|t| Unit::of(t) == unit && t.side == side)
         .filter_map(|t| {
             let r = collected.results[t.index].as_ref()?;
             (r.status == Status::Ok).then_some((t, r))
@@ -380,12 +387,12 @@ pub fn comparisons(
         .into_iter()
         .map(|unit| {
             let (baseline, active) = (
-                side_runs(plan, collected, unit, "off"),
-                side_runs(plan, collected, unit, "on"),
+                side_runs(plan, collected, unit, Side::Baseline),
+                side_runs(plan, collected, unit, Side::Active),
             );
             let runs = BTreeMap::from([
-                ("off".to_string(), baseline.len()),
-                ("on".to_string(), active.len()),
+                (Side::Baseline, baseline.len()),
+                (Side::Active, active.len()),
             ]);
             let comparison =
                 (!baseline.is_empty() && !active.is_empty()).then(|| match plan.info.kind {
@@ -498,17 +505,17 @@ pub fn figures(
             let mut figure = Figure::new(format!("{}: {name} against {key}", plan.info.name));
             for (title, members) in &groups {
                 let mut panel = Panel::new(title.clone(), key.clone(), y_label.clone());
-                for (gaze, label, color) in [
-                    ("off", "baseline (gaze off)", BASELINE),
-                    ("on", "active (gaze on)", ACTIVE),
+                for (side, label, color) in [
+                    (Side::Baseline, "baseline (gaze off)", BASELINE),
+                    (Side::Active, "active (gaze on)", ACTIVE),
                 ] {
-                    if !plan.info.gaze.iter().any(|g| g == gaze) {
+                    if !plan.info.sides.contains(&side) {
                         continue;
                     }
                     let mut points = Vec::new();
                     let mut interval = Vec::new();
                     for &(x, unit) in members {
-                        let values: Vec<f64> = side_runs(plan, collected, unit, gaze)
+                        let values: Vec<f64> = side_runs(plan, collected, unit, side)
                             .into_iter()
                             .filter_map(|(t, r)| metric_value(plan.info.kind, t, r, name))
                             .filter(|v| v.is_finite())
@@ -547,11 +554,15 @@ pub fn markdown(
     let _ = writeln!(md, "# Sweep {}\n", info.name);
     let _ = writeln!(
         md,
-        "{} cells × {} seeds × gaze {}: {} runs; {} finished, {} failed, {} missing. \
+        "{} cells × {} seeds × {}: {} runs; {} finished, {} failed, {} missing. \
          Sweep file `{}` (experiment `{}`), images {}.\n",
         info.cells.len(),
         info.seeds.len(),
-        info.gaze.join(" and "),
+        info.sides
+            .iter()
+            .map(|s| s.name())
+            .collect::<Vec<_>>()
+            .join(" and "),
         plan.tasks.len(),
         collected.ok(),
         collected.failed().len(),
@@ -607,7 +618,8 @@ pub fn markdown(
                 let _ = writeln!(
                     md,
                     "No comparison: {} baseline and {} active runs finished.",
-                    cell.runs["off"], cell.runs["on"]
+                    cell.runs[&Side::Baseline],
+                    cell.runs[&Side::Active]
                 );
             }
         }

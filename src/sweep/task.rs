@@ -19,6 +19,30 @@ use crate::record::header::Provenance;
 use crate::record::{Overflow, RecorderOptions, WriterThread};
 use crate::text::error_text;
 
+/// Why a task's run failed: its text is the result's `error` (one line, causes included).
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    #[error("panicked: {0}")]
+    Panicked(String),
+    #[error("{}: cannot {action}: {source}", path.display())]
+    File {
+        path: PathBuf,
+        action: &'static str,
+        source: std::io::Error,
+    },
+    #[error("cannot build the simulated rig: {0}")]
+    Rig(String),
+    #[error("cannot start the recording: {0}")]
+    Start(String),
+    /// The run or its recording failed once started.
+    #[error("{0}")]
+    Run(String),
+    #[error("analysis: {0}")]
+    Analysis(String),
+    #[error("cannot keep the summary: {0}")]
+    Summary(String),
+}
+
 /// How a task ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -43,7 +67,8 @@ pub struct TaskResult {
     pub index: usize,
     pub cell: usize,
     pub seed: u64,
-    pub gaze: String,
+    #[serde(alias = "gaze")]
+    pub side: crate::plan::Side,
     pub config_hash: String,
     pub status: Status,
     pub error: Option<String>,
@@ -68,7 +93,7 @@ impl TaskResult {
             index: task.index,
             cell: task.cell,
             seed: task.seed,
-            gaze: task.gaze.clone(),
+            side: task.side,
             config_hash: task.config_hash.clone(),
             status: Status::Failed,
             error: Some(error),
@@ -158,7 +183,7 @@ pub fn run_task(
                     &mut quiet,
                 )
                 .map(|a| Outcome::Rail(Box::new(named(a.summary, task))))
-                .map_err(|e| format!("analysis: {}", error_text(&e)))
+                .map_err(|e| TaskError::Analysis(error_text(&e)))
             });
             (analysed, wall_time_s)
         }
@@ -188,7 +213,7 @@ pub fn run_task(
             study: Some(summary),
             ..failed(String::new())
         },
-        Err(error) => failed(error),
+        Err(error) => failed(error.to_string()),
     };
     write_result(dir, task, &result)?;
     Ok(result)
@@ -214,31 +239,41 @@ fn named(summary: RunSummary, task: &Task) -> RunSummary {
 
 /// `run()`, with a panic turned into an error (a result of its own, not the end of the
 /// process).
-fn catch<T>(run: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
+fn catch<T>(run: impl FnOnce() -> Result<T, TaskError>) -> Result<T, TaskError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(run))
-        .unwrap_or_else(|payload| Err(format!("panicked: {}", panic_text(payload.as_ref()))))
+        .unwrap_or_else(|payload| Err(TaskError::Panicked(panic_text(payload.as_ref()))))
+}
+
+fn file_error<'a>(
+    path: &'a Path,
+    action: &'static str,
+) -> impl Fn(std::io::Error) -> TaskError + 'a {
+    move |source| TaskError::File {
+        path: path.to_path_buf(),
+        action,
+        source,
+    }
 }
 
 /// The recording's `.partial` name, its directory made and what an earlier (killed or
 /// failed) attempt left removed.
-fn prepare(path: &Path) -> Result<PathBuf, String> {
+fn prepare(path: &Path) -> Result<PathBuf, TaskError> {
     let partial = partial(path);
     if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent)
-            .map_err(|e| format!("{}: cannot create: {e}", parent.display()))?;
+        std::fs::create_dir_all(parent).map_err(file_error(parent, "create"))?;
     }
     for stale in [&partial, &path.to_path_buf()] {
         match std::fs::remove_file(stale) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(format!("{}: cannot remove: {e}", stale.display())),
+            Err(e) => return Err(file_error(stale, "remove")(e)),
         }
     }
     Ok(partial)
 }
 
-fn rename(partial: &Path, path: &Path) -> Result<(), String> {
-    std::fs::rename(partial, path).map_err(|e| format!("{}: cannot rename: {e}", partial.display()))
+fn rename(partial: &Path, path: &Path) -> Result<(), TaskError> {
+    std::fs::rename(partial, path).map_err(file_error(partial, "rename"))
 }
 
 /// A study run into `path` (through its `.partial` name), as `gaze run STUDY` records one
@@ -248,7 +283,7 @@ fn record_study(
     speed_m_s: Option<f64>,
     path: &Path,
     info: &Provenance,
-) -> Result<serde_json::Value, String> {
+) -> Result<serde_json::Value, TaskError> {
     let partial = prepare(path)?;
     let options = RecorderOptions {
         overflow: Overflow::Wait,
@@ -257,13 +292,13 @@ fn record_study(
     };
     let recorder =
         crate::study::recording::StudyRecorder::create(&partial, options, study, speed_m_s, info)
-            .map_err(|e| format!("cannot start the recording: {}", error_text(&e)))?;
+            .map_err(|e| TaskError::Start(error_text(&e)))?;
     let scene = study.scene.generate(study.seed);
     let (summary, _) = recorder
         .record(study, &scene, speed_m_s, &mut |_| {})
-        .map_err(|e| error_text(&e))?;
+        .map_err(|e| TaskError::Run(error_text(&e)))?;
     rename(&partial, path)?;
-    serde_json::to_value(&summary).map_err(|e| format!("cannot keep the summary: {e}"))
+    serde_json::to_value(&summary).map_err(|e| TaskError::Summary(e.to_string()))
 }
 
 /// A sweep's task is one process on one core (a Slurm task gets one CPU): its recorder
@@ -279,7 +314,7 @@ fn record(
     images: bool,
     path: &Path,
     info: &Provenance,
-) -> Result<(), String> {
+) -> Result<(), TaskError> {
     use crate::experiment::session::{self, Quiet, RecordingSpec};
     let partial = prepare(path)?;
     // A sweep keeps no real time: the recording waits for the disk, and its file is the
@@ -298,13 +333,9 @@ fn record(
     };
     let rig = || session::simulated_rig(exp);
     session::record(exp, || Ok(None), rig, spec, &mut Quiet).map_err(|e| match e {
-        session::SessionError::Setup(e) => {
-            format!("cannot build the simulated rig: {}", error_text(&e))
-        }
-        session::SessionError::Create(e) => {
-            format!("cannot start the recording: {}", error_text(&e))
-        }
-        other => error_text(&other),
+        session::SessionError::Setup(e) => TaskError::Rig(error_text(&e)),
+        session::SessionError::Create(e) => TaskError::Start(error_text(&e)),
+        other => TaskError::Run(error_text(&other)),
     })?;
     rename(&partial, path)
 }
