@@ -23,11 +23,11 @@ use crate::record::Recording;
 use crate::record::header::{CONFIG_METADATA, CONFIG_VERSION};
 
 /// The `gaze.config` key of a rail run's configuration.
-pub const RAIL_KEY: &str = "experiment";
+pub(crate) const RAIL_KEY: &str = "experiment";
 /// The `gaze.config` key of a study's configuration.
-pub const STUDY_KEY: &str = "study";
+pub(crate) const STUDY_KEY: &str = "study";
 /// The `gaze.config` key of the layout's version.
-pub const VERSION_KEY: &str = "version";
+pub(crate) const VERSION_KEY: &str = "version";
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordedError {

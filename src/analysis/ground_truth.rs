@@ -119,7 +119,7 @@ pub fn base_positions(recording: &mut Recording) -> Result<Vec<BasePosition>, Gr
 
 /// The base position at each of `statuses` (the belt servo's, in log-time order), zero at
 /// the first.
-pub fn positions_from_statuses(
+pub(crate) fn positions_from_statuses(
     belt: &Belt,
     statuses: &[Stamped<ServoStatus>],
 ) -> Vec<BasePosition> {

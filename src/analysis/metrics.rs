@@ -242,7 +242,7 @@ fn servo_angle(series: &[Stamped<ServoStatus>], stamp_ns: u64) -> f64 {
     )
 }
 
-pub fn world_from_true_base(x_m: f64, height_m: f64) -> Isometry3<f64> {
+pub(crate) fn world_from_true_base(x_m: f64, height_m: f64) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(x_m, 0.0, height_m),
         UnitQuaternion::identity(),

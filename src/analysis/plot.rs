@@ -89,7 +89,7 @@ impl Rgb {
     pub const YELLOW: Rgb = Rgb(0xF0, 0xE4, 0x42);
     pub const BLACK: Rgb = Rgb(0x00, 0x00, 0x00);
     /// Neutral grey, the default band colour.
-    pub const GREY: Rgb = Rgb(0x80, 0x80, 0x80);
+    pub(crate) const GREY: Rgb = Rgb(0x80, 0x80, 0x80);
     /// The Okabe–Ito colours in the order to assign them to series.
     pub const PALETTE: [Rgb; 8] = [
         Rgb::BLUE,
@@ -146,12 +146,12 @@ impl Line {
         self
     }
 
-    pub fn faint(mut self) -> Line {
+    pub(crate) fn faint(mut self) -> Line {
         self.faint = true;
         self
     }
 
-    pub fn dashed(mut self) -> Line {
+    pub(crate) fn dashed(mut self) -> Line {
         self.dashed = true;
         self
     }
@@ -257,7 +257,7 @@ impl Figure {
     }
 
     /// Total image size in pixels, `None` if it overflows `u32`.
-    pub fn size_px(&self) -> Option<(u32, u32)> {
+    pub(crate) fn size_px(&self) -> Option<(u32, u32)> {
         let panels = u32::try_from(self.panels.len()).ok()?;
         let body = self.panel_height_px.checked_mul(panels)?;
         Some((self.width_px, body.checked_add(self.title_strip_px())?))

@@ -18,7 +18,7 @@ use super::table::frame_table;
 /// The files a run's report consists of, relative to its directory.
 pub const SUMMARY: &str = "summary.json";
 pub const REPORT: &str = "report.md";
-pub const FRAMES: &str = "frames";
+pub(crate) const FRAMES: &str = "frames";
 
 /// Which parts of the report to write.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -189,7 +189,7 @@ fn track_error_panel(f: &[FrameRow], s: &RunSummary) -> Option<Panel> {
 }
 
 /// The figures of a run's report, with their file stems.
-pub fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
+pub(crate) fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
     let f = &analysis.frames;
     let s = &analysis.summary;
     let title = run_title(s);

@@ -26,7 +26,7 @@ use crate::record::reader::Stamped;
 use crate::record::topics;
 
 /// The topics a rail run's analysis reads (and the only ones it loads).
-pub const TOPICS: [&str; 8] = [
+pub(crate) const TOPICS: [&str; 8] = [
     topics::SERVO_PAN.name,
     topics::SERVO_TILT.name,
     topics::SERVO_BELT.name,
@@ -246,7 +246,7 @@ impl RunSeries {
     }
 
     /// The servo series of chain joint `i` (0 = the base joint).
-    pub fn joint_series(&self, i: usize) -> &[Stamped<ServoStatus>] {
+    pub(crate) fn joint_series(&self, i: usize) -> &[Stamped<ServoStatus>] {
         match self.pan_tilt.roles[i] {
             JointRole::Pan => &self.pan,
             JointRole::Tilt => &self.tilt,

@@ -78,7 +78,7 @@ fn write_table(
 }
 
 /// The per-frame table of a run (one row per VO frame).
-pub fn frame_table(frames: &[FrameRow]) -> Table {
+pub(crate) fn frame_table(frames: &[FrameRow]) -> Table {
     let f = |g: &dyn Fn(&FrameRow) -> Option<f64>| Values::F64(frames.iter().map(g).collect());
     let n = |g: &dyn Fn(&FrameRow) -> Option<usize>| {
         Values::U64(frames.iter().map(|r| g(r).map(|v| v as u64)).collect())

@@ -144,7 +144,7 @@ impl Checker<'_> {
         }
     }
 
-    pub fn non_negative(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
+    pub(crate) fn non_negative(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
         } else {
@@ -173,7 +173,7 @@ impl Checker<'_> {
     }
 
     /// A positive number of at most `max`; `why` says where the bound comes from.
-    pub fn positive_at_most(
+    pub(crate) fn positive_at_most(
         &self,
         field: &str,
         v: f64,
@@ -189,7 +189,7 @@ impl Checker<'_> {
     }
 
     /// A count of at most `max`; `why` says where the bound comes from.
-    pub fn at_most(
+    pub(crate) fn at_most(
         &self,
         field: &str,
         v: usize,
@@ -203,7 +203,7 @@ impl Checker<'_> {
         }
     }
 
-    pub fn positive_each<const N: usize>(
+    pub(crate) fn positive_each<const N: usize>(
         &self,
         field: &str,
         v: [f64; N],
@@ -214,7 +214,7 @@ impl Checker<'_> {
         Ok(v)
     }
 
-    pub fn finite_each<const N: usize>(
+    pub(crate) fn finite_each<const N: usize>(
         &self,
         field: &str,
         v: [f64; N],

@@ -192,7 +192,7 @@ pub fn angular_error(p: &Vector3<f64>) -> [f64; 2] {
 /// A rectangular field of view (a pinhole camera's image rectangle), kept as the tangents
 /// of its half angles so that the test per feature needs no trigonometry.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct FieldOfView {
+pub(crate) struct FieldOfView {
     half_tan: [f64; 2],
 }
 

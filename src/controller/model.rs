@@ -165,7 +165,7 @@ impl Dynamics {
 
     /// One classical RK4 step of length `dt` with the torque held over the step, then the
     /// joint limits as inelastic stops. Returns the acceleration at the step's start.
-    pub fn rk4_step(
+    pub(crate) fn rk4_step(
         &self,
         s: &mut JointState,
         torque_in_camera: &Vector3<f64>,

@@ -58,7 +58,7 @@ pub enum Policy {
 impl Policy {
     /// For `skip_serializing_if`: a configuration with the report's policy is recorded as it
     /// was before policies existed.
-    pub fn is_report(&self) -> bool {
+    pub(crate) fn is_report(&self) -> bool {
         matches!(self, Policy::Report)
     }
 
@@ -136,31 +136,32 @@ impl Engage {
 /// The smooth visibility of module doc, per camera axis: `h[0]` the half angle of `ε_x`
 /// (about the camera x axis: the vertical half field of view), `h[1]` of `ε_y`.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Visibility {
+pub(crate) struct Visibility {
     half_angle_rad: [f64; 2],
 }
 
 impl Visibility {
     /// From the full (horizontal, vertical) field of view, radians.
-    pub fn from_field_of_view(full_rad: [f64; 2]) -> Visibility {
+    pub(crate) fn from_field_of_view(full_rad: [f64; 2]) -> Visibility {
         Visibility {
             half_angle_rad: [full_rad[1] / 2.0, full_rad[0] / 2.0],
         }
     }
 
     /// The half angle per camera axis (x, y).
-    pub fn half_angle_rad(&self) -> [f64; 2] {
+    pub(crate) fn half_angle_rad(&self) -> [f64; 2] {
         self.half_angle_rad
     }
 
     /// `v` at `p` (camera frame) and its gradient over camera rotations about x and y.
+    #[cfg(test)]
     pub fn at(&self, p: &Vector3<f64>) -> (f64, Vector2<f64>) {
         self.at_error(p, &super::angular_error(p))
     }
 
     /// [`Visibility::at`] with `p`'s angular errors (eq. 3.10) already known: the controller
     /// has them from the springs' pass.
-    pub fn at_error(&self, p: &Vector3<f64>, error: &[f64; 2]) -> (f64, Vector2<f64>) {
+    pub(crate) fn at_error(&self, p: &Vector3<f64>, error: &[f64; 2]) -> (f64, Vector2<f64>) {
         if p.z <= 0.0 {
             return (0.0, Vector2::zeros());
         }
@@ -186,7 +187,7 @@ impl Visibility {
 
 /// `∂ε/∂θ`: rows ε_x, ε_y; columns rotations about the camera x and y axes. A rotation about
 /// an axis lowers that axis's error by exactly its angle; the cross terms are second order.
-pub fn error_rotation_jacobian(p: &Vector3<f64>) -> Matrix2<f64> {
+pub(crate) fn error_rotation_jacobian(p: &Vector3<f64>) -> Matrix2<f64> {
     let xy = p.x * p.y;
     Matrix2::new(
         -1.0,
@@ -197,7 +198,7 @@ pub fn error_rotation_jacobian(p: &Vector3<f64>) -> Matrix2<f64> {
 }
 
 /// `Λ` of a stereo point at `p` (camera frame) on the camera pose (δt, δθ), module doc.
-pub fn stereo_information(p: &Vector3<f64>, baseline_m: f64) -> Matrix6<f64> {
+pub(crate) fn stereo_information(p: &Vector3<f64>, baseline_m: f64) -> Matrix6<f64> {
     let d2 = p.norm_squared();
     let u = p / d2.sqrt();
     let uu = u * u.transpose();
@@ -217,7 +218,7 @@ pub fn stereo_information(p: &Vector3<f64>, baseline_m: f64) -> Matrix6<f64> {
 
 /// `F` of the information policy and each feature's `w_i = ∂F/∂v_i`, into `weights`.
 /// `None` when `M` is not positive definite (a prior of 0 with too few features).
-pub fn information_objective(
+pub(crate) fn information_objective(
     infos: &[Matrix6<f64>],
     visibility: &[f64],
     prior: f64,
@@ -253,7 +254,7 @@ pub fn information_objective(
 /// `G = ½ log det(C + ε² I)` of the visibility-weighted bearings of the features at
 /// `positions` (camera frame; `bearings` their angular errors, eq. 3.10) and `∂G/∂θ`
 /// (module doc); `None` without visible weight.
-pub fn coverage_objective(
+pub(crate) fn coverage_objective(
     positions: &[Vector3<f64>],
     bearings: &[Vector2<f64>],
     visibility: &[(f64, Vector2<f64>)],

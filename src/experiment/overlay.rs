@@ -18,7 +18,7 @@ use crate::record::messages::{
 };
 
 /// A track this many frames old or more has the oldest colour (2 s at 20 Hz).
-pub const OLD_FRAMES: u32 = 40;
+pub(crate) const OLD_FRAMES: u32 = 40;
 /// The circle's diameter and outline thickness, px.
 const DIAMETER_PX: f64 = 11.0;
 const THICKNESS_PX: f64 = 2.0;
@@ -37,7 +37,7 @@ const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
 }
 
 /// The outline colour of a track `age_frames` old: from [`NEW`] to [`OLD`].
-pub fn age_colour(age_frames: u32) -> Color {
+pub(crate) fn age_colour(age_frames: u32) -> Color {
     let f = f64::from(age_frames.saturating_sub(1).min(OLD_FRAMES - 1)) / f64::from(OLD_FRAMES - 1);
     // Exact at both ends.
     let mix = |a: f64, b: f64| a * (1.0 - f) + b * f;
@@ -46,7 +46,7 @@ pub fn age_colour(age_frames: u32) -> Color {
 
 /// What the VO made of a feature in this frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Verdict {
+pub(crate) enum Verdict {
     Inlier,
     Outlier,
     NotJudged,
@@ -54,7 +54,7 @@ pub enum Verdict {
 
 /// The overlay of camera `camera` (0: left, 1: right) for one frame: `tracked` with the
 /// VO's `matches` (id, inlier) of that frame, stamped `stamp_ns` (the image's stamp).
-pub fn feature_annotations(
+pub(crate) fn feature_annotations(
     stamp_ns: u64,
     camera: u8,
     tracked: &[TrackedFeature],

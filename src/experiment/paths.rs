@@ -12,14 +12,14 @@ use nalgebra::Isometry3;
 use crate::record::messages::{Pose, PosesInFrame, Quaternion, Vector3, timestamp};
 
 /// Every 5th frame: 4 poses per second at 20 Hz.
-pub const KEEP_EVERY: u64 = 5;
+pub(crate) const KEEP_EVERY: u64 = 5;
 /// Every 20th frame: once per second at 20 Hz.
-pub const LOG_EVERY: u64 = 20;
-pub const MAX_POSES: usize = 512;
+pub(crate) const LOG_EVERY: u64 = 20;
+pub(crate) const MAX_POSES: usize = 512;
 
 /// One path being built.
 #[derive(Debug)]
-pub struct PathHistory {
+pub(crate) struct PathHistory {
     poses: Vec<Pose>,
     /// Keep one pose in `stride` kept-frame slots (doubled at each thinning).
     stride: u64,

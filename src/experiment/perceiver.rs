@@ -133,7 +133,7 @@ enum Features {
 }
 
 /// The simulated camera, tracker, IMU and VO (module doc).
-pub struct SimulatedPerceiver {
+pub(crate) struct SimulatedPerceiver {
     scene: Scene,
     camera: StereoCamera,
     features: Features,
@@ -349,7 +349,7 @@ impl Perceiver for SimulatedPerceiver {
 }
 
 /// The `/events` entry for a change of the VO's tracking state.
-pub fn tracking_event(estimate: &VoEstimate, tracked: usize) -> (EventKind, String) {
+pub(crate) fn tracking_event(estimate: &VoEstimate, tracked: usize) -> (EventKind, String) {
     let (kind, what) = match estimate.state {
         TrackingState::Lost => (EventKind::TrackingLost, "tracking lost"),
         TrackingState::Tracking => (EventKind::TrackingRegained, "tracking"),

@@ -36,7 +36,7 @@ use crate::record::messages::{
 use crate::record::topics::RigChannels;
 use crate::record::{RecordError, Recorder, RecorderBuilder, RecorderOptions, RecorderReport};
 
-pub struct RailRecorder {
+pub(crate) struct RailRecorder {
     recorder: Recorder,
     /// Whether the images are recorded.
     images: bool,

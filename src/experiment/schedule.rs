@@ -17,7 +17,7 @@
 use crate::controller::{Controller, FeatureInCamera, FeatureTerm, GazeState};
 
 /// The simulated IMU's period (200 Hz), ns.
-pub const IMU_PERIOD_NS: u64 = 5_000_000;
+pub(crate) const IMU_PERIOD_NS: u64 = 5_000_000;
 
 /// The loop's periods, ns.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -47,28 +47,28 @@ impl Schedule {
     }
 
     /// A camera frame and a control tick at the step that starts at `t_ns`.
-    pub fn frame_due(&self, t_ns: u64) -> bool {
+    pub(crate) fn frame_due(&self, t_ns: u64) -> bool {
         t_ns.is_multiple_of(self.frame_period_ns)
     }
 
     /// An IMU period ends with the step that ends at `next_ns`.
-    pub fn imu_due(&self, next_ns: u64) -> bool {
+    pub(crate) fn imu_due(&self, next_ns: u64) -> bool {
         next_ns.is_multiple_of(self.imu_period_ns)
     }
 
     /// A state is recorded after the step that ends at `next_ns`.
-    pub fn state_due(&self, next_ns: u64) -> bool {
+    pub(crate) fn state_due(&self, next_ns: u64) -> bool {
         next_ns.is_multiple_of(self.state_period_ns)
     }
 
     /// The camera's frame period, s.
-    pub fn frame_period_s(&self) -> f64 {
+    pub(crate) fn frame_period_s(&self) -> f64 {
         self.frame_period_ns as f64 * 1e-9
     }
 }
 
 /// The gaze controller with the features it follows.
-pub struct GazeStep {
+pub(crate) struct GazeStep {
     controller: Controller,
     features: Vec<FeatureInCamera>,
     terms: Vec<FeatureTerm>,
@@ -77,7 +77,7 @@ pub struct GazeStep {
 }
 
 /// What a step brings the gaze.
-pub enum FrameInput<'a> {
+pub(crate) enum FrameInput<'a> {
     /// No new features: between camera frames, or a frame whose features are not known
     /// (a replayed recording cut short), where the held ones stand in.
     None,
@@ -87,7 +87,7 @@ pub enum FrameInput<'a> {
 
 /// What one step of the gaze did.
 #[derive(Clone, Copy, Debug)]
-pub struct Stepped {
+pub(crate) struct Stepped {
     pub gaze: GazeState,
     /// The score S of the perception sample taken in the step, if one was due.
     pub score: Option<f64>,
@@ -108,10 +108,6 @@ impl GazeStep {
             terms: Vec::new(),
             keep_terms,
         }
-    }
-
-    pub fn controller(&self) -> &Controller {
-        &self.controller
     }
 
     /// The setpoints the virtual model holds now, in the profile's joint order, rad.

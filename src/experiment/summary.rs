@@ -73,7 +73,7 @@ pub struct LiveTopic {
 
 /// What the loop counts while it runs (module doc).
 #[derive(Default)]
-pub struct RunStats {
+pub(crate) struct RunStats {
     frames: u64,
     lost_frames: u64,
     lost_s: f64,

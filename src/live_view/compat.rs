@@ -21,9 +21,9 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// The subprotocol the open-source viewers offer.
-pub const LEGACY_SUBPROTOCOL: &str = "foxglove.websocket.v1";
+pub(crate) const LEGACY_SUBPROTOCOL: &str = "foxglove.websocket.v1";
 /// What the crate's server is asked for in its place.
-pub const SDK_SUBPROTOCOL: &str = "foxglove.sdk.v1";
+pub(crate) const SDK_SUBPROTOCOL: &str = "foxglove.sdk.v1";
 
 /// An HTTP head longer than this is not a WebSocket upgrade we serve.
 const MAX_HEAD_BYTES: usize = 16 << 10;
@@ -33,7 +33,7 @@ const HEAD_TIMEOUT: Duration = Duration::from_secs(10);
 const HEADER: &str = "sec-websocket-protocol";
 
 /// The request head to send on, and whether the subprotocol was renamed.
-pub fn rewrite_request(head: &str) -> (String, bool) {
+pub(crate) fn rewrite_request(head: &str) -> (String, bool) {
     let offered: Vec<String> = head
         .split("\r\n")
         .filter_map(header_value)
@@ -58,7 +58,7 @@ pub fn rewrite_request(head: &str) -> (String, bool) {
 }
 
 /// The response head to send back: with `renamed`, the subprotocol the client asked for.
-pub fn rewrite_response(head: &str, renamed: bool) -> String {
+pub(crate) fn rewrite_response(head: &str, renamed: bool) -> String {
     if !renamed {
         return head.to_string();
     }
@@ -111,7 +111,7 @@ fn read_head(stream: &mut impl Read) -> std::io::Result<(String, Vec<u8>)> {
 
 /// Connections relayed at once; more are answered 503 and closed (each takes two threads,
 /// and an address open to a network must not let anyone start threads without end).
-pub const MAX_CONNECTIONS: usize = 16;
+pub(crate) const MAX_CONNECTIONS: usize = 16;
 
 const BUSY: &[u8] =
     b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n";

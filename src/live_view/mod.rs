@@ -40,7 +40,7 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
 /// Messages our queue holds between the loop and the server before it drops (a few frames'
 /// worth of everything at the rates of docs/architecture.md §5).
-pub const LIVE_QUEUE_MESSAGES: usize = 512;
+pub(crate) const LIVE_QUEUE_MESSAGES: usize = 512;
 
 /// The live stream keeps up to this multiple of real time; a faster run (an unpaced
 /// simulation) sends each channel's messages at most this much faster than their log times
@@ -50,7 +50,7 @@ pub const MAX_SPEEDUP: u64 = 2;
 
 /// Each client's outbox in the server, messages: with images subscribed, about 90 MB at
 /// 752 × 480 — the memory a client that stopped reading can hold up.
-pub const CLIENT_BACKLOG_MESSAGES: usize = 256;
+pub(crate) const CLIENT_BACKLOG_MESSAGES: usize = 256;
 
 /// How long the end of a run waits for the server to close its connections.
 const SHUTDOWN_WAIT: std::time::Duration = std::time::Duration::from_secs(2);

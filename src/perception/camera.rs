@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector2
 use serde::Serialize;
 
 /// Points closer than this in front of the camera are not imaged (m).
-pub const MIN_DEPTH_M: f64 = 0.05;
+pub(crate) const MIN_DEPTH_M: f64 = 0.05;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Pinhole {
@@ -44,7 +44,7 @@ impl Pinhole {
 
     /// The same intrinsics without distortion: the camera the rectified (undistorted)
     /// image belongs to.
-    pub fn undistorted(&self) -> Pinhole {
+    pub(crate) fn undistorted(&self) -> Pinhole {
         Pinhole {
             k1: 0.0,
             k2: 0.0,
@@ -70,14 +70,14 @@ impl Pinhole {
     }
 
     /// Normalised (undistorted) coordinates to pixels.
-    pub fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
+    pub(crate) fn pixel_from_normalised(&self, n: &Vector2<f64>) -> Vector2<f64> {
         let d = self.distortion_factor(n.norm_squared());
         Vector2::new(self.fx * n.x * d + self.cx, self.fy * n.y * d + self.cy)
     }
 
     /// Pixels to normalised (undistorted) coordinates (fixed-point inversion of the
     /// distortion; exact for an ideal pinhole).
-    pub fn normalised_from_pixel(&self, px: &Vector2<f64>) -> Vector2<f64> {
+    pub(crate) fn normalised_from_pixel(&self, px: &Vector2<f64>) -> Vector2<f64> {
         let distorted = Vector2::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy);
         if self.k1 == 0.0 && self.k2 == 0.0 {
             return distorted;
@@ -140,7 +140,7 @@ impl StereoCamera {
     }
 
     /// `cam0_from_cam1`: the right camera's pose in the left camera's frame.
-    pub fn cam0_from_cam1(&self) -> Isometry3<f64> {
+    pub(crate) fn cam0_from_cam1(&self) -> Isometry3<f64> {
         Isometry3::from_parts(
             Translation3::new(self.baseline_m, 0.0, 0.0),
             UnitQuaternion::identity(),

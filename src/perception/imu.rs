@@ -18,10 +18,10 @@ use rand::{Rng, RngExt};
 use rand_distr::StandardNormal;
 
 /// Standard gravity as the project uses it, m/s².
-pub const GRAVITY_M_S2: f64 = 9.81;
+pub(crate) const GRAVITY_M_S2: f64 = 9.81;
 
 /// Gravity in the z-up world, m/s².
-pub fn gravity_in_world() -> Vector3<f64> {
+pub(crate) fn gravity_in_world() -> Vector3<f64> {
     Vector3::new(0.0, 0.0, -GRAVITY_M_S2)
 }
 
@@ -42,7 +42,7 @@ pub struct ImuNoise {
 
 impl ImuNoise {
     /// The ADIS16448 of the ETH VI-sensor, as in the EuRoC data set's `imu.yaml`.
-    pub fn adis16448() -> ImuNoise {
+    pub(crate) fn adis16448() -> ImuNoise {
         ImuNoise {
             gyroscope_noise_density: 1.6968e-4,
             gyroscope_random_walk: 1.9393e-5,
@@ -109,7 +109,7 @@ impl ImuTruth {
     }
 
     /// What a perfect accelerometer reads: `R_imuᵀ (a − g)`, m/s².
-    pub fn specific_force_in_imu(&self) -> Vector3<f64> {
+    pub(crate) fn specific_force_in_imu(&self) -> Vector3<f64> {
         self.world_from_imu
             .rotation
             .inverse_transform_vector(&(self.acceleration_in_world - gravity_in_world()))
@@ -145,7 +145,7 @@ impl ImuModel {
         ImuModel::with_biases(noise, Vector3::zeros(), Vector3::zeros())
     }
 
-    pub fn with_biases(
+    pub(crate) fn with_biases(
         noise: ImuNoise,
         gyroscope_bias_rad_s: Vector3<f64>,
         accelerometer_bias_m_s2: Vector3<f64>,
@@ -247,7 +247,7 @@ impl ImuIntegrator {
     }
 
     /// Starts a new relative rotation (for a gyro prior between two camera frames).
-    pub fn reset_relative_rotation(&mut self) {
+    pub(crate) fn reset_relative_rotation(&mut self) {
         self.relative_rotation = UnitQuaternion::identity();
     }
 

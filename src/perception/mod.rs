@@ -11,5 +11,5 @@ pub mod pixels;
 pub mod render;
 pub mod texture;
 pub mod tracker;
-pub mod undistort;
+pub(crate) mod undistort;
 pub mod vo;

@@ -77,7 +77,7 @@ impl ValueNoise {
     /// The texture at the grid `(x0 + i step, y0 + j step)` for i < `width`, j < `height`,
     /// row-major (j the row): the same values as [`ValueNoise::value`] there (to rounding),
     /// about ten times faster.
-    pub fn sample_grid(
+    pub(crate) fn sample_grid(
         &self,
         width: usize,
         height: usize,

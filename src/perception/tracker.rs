@@ -272,7 +272,7 @@ fn argmax<T>(items: &[T], key: impl Fn(&T) -> f64) -> usize {
 }
 
 /// A standard normal sample (Box–Muller; one of the pair is discarded for simplicity).
-pub fn gaussian(rng: &mut impl Rng) -> f64 {
+pub(crate) fn gaussian(rng: &mut impl Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
     let u2: f64 = rng.random_range(0.0..1.0);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()

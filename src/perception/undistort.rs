@@ -16,7 +16,7 @@ use super::camera::Pinhole;
 
 /// A precomputed undistortion map for one lens (module doc).
 #[derive(Clone, Debug)]
-pub struct Undistort {
+pub(crate) struct Undistort {
     width: usize,
     height: usize,
     /// Per output pixel: source index of the top-left tap, and the x and y weights of the

@@ -242,7 +242,7 @@ impl ControlTable {
     }
 
     /// All compiled-in tables.
-    pub fn builtins() -> &'static [ControlTable] {
+    pub(crate) fn builtins() -> &'static [ControlTable] {
         static TABLES: OnceLock<Vec<ControlTable>> = OnceLock::new();
         TABLES.get_or_init(|| {
             BUILTIN

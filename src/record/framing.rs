@@ -101,7 +101,7 @@ fn layout(opcode: u8) -> Option<&'static [Field]> {
 
 /// Whether every length prefix of the record `opcode` with `body` fits inside it; the
 /// reason when one does not.
-pub fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+pub(crate) fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
     let Some(fields) = layout(opcode) else {
         return Ok(());
     };

@@ -40,7 +40,7 @@ pub trait RecordMessage: Sized {
 }
 
 /// Our JSON messages: a schema name, serde and a derived JSON Schema.
-pub trait JsonMessage: Serialize + for<'de> Deserialize<'de> + JsonSchema {
+pub(crate) trait JsonMessage: Serialize + for<'de> Deserialize<'de> + JsonSchema {
     /// The schema name, `gaze.<Type>`.
     const SCHEMA_NAME: &'static str;
 }
@@ -67,7 +67,7 @@ impl<T: JsonMessage> RecordMessage for T {
 
 /// The JSON Schema of `T` as text: draft 7 with every sub-schema inlined (no `$ref`), in
 /// the subset Foxglove's and Lichtblick's `parseJsonSchema` accept ([`foxglove_subset`]).
-pub fn json_schema<T: JsonSchema>() -> String {
+pub(crate) fn json_schema<T: JsonSchema>() -> String {
     let settings = schemars::generate::SchemaSettings::draft07().with(|s| {
         s.inline_subschemas = true;
     });
@@ -289,7 +289,7 @@ pub struct Time {
 }
 
 impl Time {
-    pub fn from_ns(stamp_ns: u64) -> Self {
+    pub(crate) fn from_ns(stamp_ns: u64) -> Self {
         let t = timestamp(stamp_ns);
         Time {
             sec: t.sec(),

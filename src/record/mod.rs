@@ -72,7 +72,7 @@ impl Family {
 
 /// Channel metadata key that records a channel's [`Family`], so that `gaze recover` can
 /// rebuild the same chunk grouping.
-pub const FAMILY_KEY: &str = "gaze.family";
+pub(crate) const FAMILY_KEY: &str = "gaze.family";
 
 /// Name of the metadata record the recorder writes last, with the run's drop counts.
 pub const SUMMARY_METADATA: &str = "gaze.recording";

@@ -41,11 +41,11 @@ const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 /// it, a chunk of more than 1024× its compressed size is taken for a corrupt size field,
 /// which must not make a small file ask for gigabytes. Our writer's chunks are 1 MB (state)
 /// and 8 MB (images).
-pub const MAX_CHUNK_RATIO: u64 = 1024;
-pub const ANY_CHUNK_BYTES: u64 = 64 << 20;
+pub(crate) const MAX_CHUNK_RATIO: u64 = 1024;
+pub(crate) const ANY_CHUNK_BYTES: u64 = 64 << 20;
 
 /// The most uncompressed bytes a chunk of `compressed` bytes may claim.
-pub fn max_uncompressed(compressed: u64) -> u64 {
+pub(crate) fn max_uncompressed(compressed: u64) -> u64 {
     MAX_CHUNK_RATIO
         .saturating_mul(compressed)
         .max(ANY_CHUNK_BYTES)

@@ -48,11 +48,11 @@ impl<T> Topic<T> {
 
 pub const EVENTS: Topic<Event> = Topic::state("/events");
 pub const CAM0_IMAGE: Topic<RawImage> = Topic::image("/cam0/image_raw");
-pub const CAM1_IMAGE: Topic<RawImage> = Topic::image("/cam1/image_raw");
-pub const CAM0_INFO: Topic<CameraCalibration> = Topic::state("/cam0/camera_info");
+pub(crate) const CAM1_IMAGE: Topic<RawImage> = Topic::image("/cam1/image_raw");
+pub(crate) const CAM0_INFO: Topic<CameraCalibration> = Topic::state("/cam0/camera_info");
 /// The tracked features drawn over each camera's image (`experiment::overlay`).
-pub const CAM0_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam0/features");
-pub const CAM1_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam1/features");
+pub(crate) const CAM0_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam0/features");
+pub(crate) const CAM1_FEATURES: Topic<ImageAnnotations> = Topic::state("/cam1/features");
 pub const IMU: Topic<Imu> = Topic::state("/imu0");
 pub const SERVO_PAN: Topic<ServoStatus> = Topic::state("/servo/pan");
 pub const SERVO_TILT: Topic<ServoStatus> = Topic::state("/servo/tilt");
@@ -62,8 +62,8 @@ pub const GAZE_STATE: Topic<GazeState> = Topic::state("/gaze/state");
 pub const VO_POSE: Topic<PoseInFrame> = Topic::state("/vo/pose");
 pub const VO_STATUS: Topic<VoStatus> = Topic::state("/vo/status");
 /// The camera's path so far, by the VO and (simulation) in truth (`experiment::paths`).
-pub const VO_PATH: Topic<PosesInFrame> = Topic::state("/vo/path");
-pub const GROUND_TRUTH_PATH: Topic<PosesInFrame> = Topic::state("/ground_truth/path");
+pub(crate) const VO_PATH: Topic<PosesInFrame> = Topic::state("/vo/path");
+pub(crate) const GROUND_TRUTH_PATH: Topic<PosesInFrame> = Topic::state("/ground_truth/path");
 pub const RAIL_COMMAND: Topic<RailCommand> = Topic::state("/rail/command");
 pub const TF: Topic<FrameTransforms> = Topic::state("/tf");
 pub const GROUND_TRUTH_BASE: Topic<PoseInFrame> = Topic::state("/ground_truth/base");

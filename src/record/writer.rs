@@ -42,7 +42,7 @@ use mcap::records::{MessageHeader, Metadata};
 use super::messages::{Event, EventKind, RecordMessage};
 use super::{FAMILY_KEY, Family, RecordError, SUMMARY_METADATA};
 
-pub type McapWriter = mcap::Writer<BufWriter<File>>;
+pub(crate) type McapWriter = mcap::Writer<BufWriter<File>>;
 
 /// Tuning of the recorder. The defaults suit 752 × 480 stereo at 20 Hz.
 #[derive(Clone, Debug)]
@@ -332,7 +332,12 @@ impl RecorderBuilder {
     }
 
     /// Attaches a file verbatim.
-    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<(), RecordError> {
+    pub(crate) fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
         self.writer
             .attach(&mcap::Attachment {
                 log_time: 0,
@@ -886,7 +891,7 @@ enum Job {
 }
 
 /// An encoded message on its way to disk.
-pub struct Pending {
+pub(crate) struct Pending {
     pub channel_id: u16,
     pub sequence: u32,
     pub log_time: u64,
@@ -924,7 +929,7 @@ enum Definition {
 /// file. So every chunk has messages and their indexes; a reader of a file cut short finds
 /// each channel before its first message; and a file that never got a message holds no
 /// channel (there is nothing to show).
-pub struct ChunkGrouper {
+pub(crate) struct ChunkGrouper {
     groups: [Group; 2],
     targets: [usize; 2],
     interval_ns: u64,
@@ -944,7 +949,7 @@ impl ChunkGrouper {
     }
 
     /// A schema for the next chunk with messages (id as in the file, from 1).
-    pub fn define_schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) {
+    pub(crate) fn define_schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) {
         self.unwritten.push(Definition::Schema {
             id,
             name: name.to_string(),
@@ -954,7 +959,7 @@ impl ChunkGrouper {
     }
 
     /// A channel for the next chunk with messages.
-    pub fn define_channel(&mut self, channel: mcap::records::Channel) {
+    pub(crate) fn define_channel(&mut self, channel: mcap::records::Channel) {
         self.unwritten.push(Definition::Channel(channel));
     }
 
@@ -1031,7 +1036,7 @@ impl ChunkGrouper {
         Ok(released)
     }
 
-    pub fn flush_all(&mut self, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
+    pub(crate) fn flush_all(&mut self, writer: &mut McapWriter) -> Result<usize, mcap::McapError> {
         let mut released = 0;
         for f in Family::ALL {
             released += self.flush(f, writer)?;

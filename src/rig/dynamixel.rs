@@ -45,8 +45,8 @@ use dynamixel2::{Bus, WriteError};
 use crate::profile::{Access, ControlTable, Register};
 
 /// The status block read each cycle: Moving (122) through Present Temperature (146).
-pub const STATUS_BLOCK_ADDRESS: u16 = 122;
-pub const STATUS_BLOCK_LENGTH: u16 = 25;
+pub(crate) const STATUS_BLOCK_ADDRESS: u16 = 122;
+pub(crate) const STATUS_BLOCK_LENGTH: u16 = 25;
 
 /// What went wrong on the bus; every message names the servo or the port.
 #[derive(Debug, thiserror::Error)]
@@ -131,7 +131,7 @@ impl DynamixelError {
 }
 
 /// The e-manual's name for a status error number.
-pub fn status_error_meaning(error_number: u8) -> &'static str {
+pub(crate) fn status_error_meaning(error_number: u8) -> &'static str {
     match error_number {
         0x01 => "result fail",
         0x02 => "instruction error",
@@ -168,7 +168,7 @@ fn expect_len(id: u8, data: &[u8], expected: usize) -> Result<(), DynamixelError
 }
 
 /// One servo's share of a sync read: (alert bit, data), or why it has none.
-pub type SyncReadResult = Result<(bool, Vec<u8>), DynamixelError>;
+pub(crate) type SyncReadResult = Result<(bool, Vec<u8>), DynamixelError>;
 
 /// What a ping returns.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -575,7 +575,7 @@ impl DynamixelBus {
     }
 
     /// Reads `length` bytes from `address`.
-    pub fn read_raw(
+    pub(crate) fn read_raw(
         &mut self,
         id: u8,
         address: u16,
@@ -589,7 +589,12 @@ impl DynamixelBus {
     }
 
     /// Writes bytes at `address` and waits for the servo's acknowledgement.
-    pub fn write_raw(&mut self, id: u8, address: u16, data: &[u8]) -> Result<(), DynamixelError> {
+    pub(crate) fn write_raw(
+        &mut self,
+        id: u8,
+        address: u16,
+        data: &[u8],
+    ) -> Result<(), DynamixelError> {
         let mut params = address.to_le_bytes().to_vec();
         params.extend_from_slice(data);
         let (_, reply) = self.transfer(id, instruction_id::WRITE, &params, 0)?;
@@ -644,7 +649,7 @@ impl DynamixelBus {
     /// The sync write of [`DynamixelBus::sync_write_register`] as the bytes on the wire,
     /// for a writer that cannot go through the bus (the emergency stop of a second signal,
     /// while the bus may be busy waiting for a reply). `None` for no values.
-    pub fn sync_write_packet(
+    pub(crate) fn sync_write_packet(
         name: &str,
         values: &[(u8, &ControlTable, i64)],
     ) -> Result<Option<Vec<u8>>, DynamixelError> {
@@ -658,7 +663,7 @@ impl DynamixelBus {
     }
 
     /// A second descriptor of the port (dup), which writes to the same tty as the bus.
-    pub fn clone_port(&self) -> std::io::Result<std::fs::File> {
+    pub(crate) fn clone_port(&self) -> std::io::Result<std::fs::File> {
         use std::os::unix::io::{AsRawFd, FromRawFd};
         // SAFETY: dup of a descriptor the bus owns and keeps open; the new descriptor is
         // ours and the File closes it.
@@ -702,7 +707,7 @@ impl DynamixelBus {
     /// CRC, an error status, a malformed packet) goes to the first servo still unanswered,
     /// which is the one whose reply was due. Servos still unanswered when a read times
     /// out get [`DynamixelError::Timeout`].
-    pub fn sync_read_raw(
+    pub(crate) fn sync_read_raw(
         &mut self,
         ids: &[u8],
         address: u16,

@@ -52,8 +52,8 @@ use crate::record::messages::ServoStatus;
 use crate::rig::dynamixel::{DynamixelBus, DynamixelError, LoadReading, StatusBlock};
 
 /// Position mode and velocity mode (Operating Mode register).
-pub const POSITION_MODE: i64 = 3;
-pub const VELOCITY_MODE: i64 = 1;
+pub(crate) const POSITION_MODE: i64 = 3;
+pub(crate) const VELOCITY_MODE: i64 = 1;
 /// Extrapolating the measured pose by its measured velocity is trusted this long, ns.
 const EXTRAPOLATION_LIMIT_NS: u64 = 100_000_000;
 
@@ -237,12 +237,10 @@ impl Servo {
 }
 
 /// Owns the bus and stops the servos when dropped (belt Goal Velocity 0, torque off).
-pub struct SafetyGuard {
+pub(crate) struct SafetyGuard {
     bus: DynamixelBus,
     servos: Vec<(u8, &'static ControlTable)>,
     belt: (u8, &'static ControlTable),
-    /// How many safe stops were sent (for tests).
-    stops: u32,
     /// Whether any write of the last safe stop went out (true before the first).
     last_stop_reached: bool,
 }
@@ -257,7 +255,6 @@ impl SafetyGuard {
             bus,
             servos,
             belt,
-            stops: 0,
             last_stop_reached: true,
         }
     }
@@ -266,13 +263,9 @@ impl SafetyGuard {
         &mut self.bus
     }
 
-    pub fn stops(&self) -> u32 {
-        self.stops
-    }
-
     /// Whether any write of the last safe stop went out on the port (true before the
     /// first stop): false means the port had failed and the servos keep their last goals.
-    pub fn last_stop_reached(&self) -> bool {
+    pub(crate) fn last_stop_reached(&self) -> bool {
         self.last_stop_reached
     }
 
@@ -281,8 +274,7 @@ impl SafetyGuard {
     /// write was lost. Errors are not returned: a stop does what it can on every servo
     /// (a silent servo must not keep the others from theirs); whether anything went out at
     /// all is kept ([`SafetyGuard::last_stop_reached`]).
-    pub fn safe_stop(&mut self) -> bool {
-        self.stops += 1;
+    pub(crate) fn safe_stop(&mut self) -> bool {
         let (belt_id, belt_table) = self.belt;
         let mut sent = Vec::new();
         sent.push(
@@ -320,7 +312,7 @@ impl SafetyGuard {
     /// The safe stop's sync writes (belt Goal Velocity 0, Torque Enable 0 to all) as bytes
     /// on a second descriptor of the port: they need no reply, so another thread can send
     /// them while the loop's thread waits for one (a second Ctrl-C).
-    pub fn emergency_stop(&self) -> Result<EmergencyStop, HardwareError> {
+    pub(crate) fn emergency_stop(&self) -> Result<EmergencyStop, HardwareError> {
         let (belt_id, belt_table) = self.belt;
         let all: Vec<(u8, &ControlTable, i64)> =
             self.servos.iter().map(|&(id, t)| (id, t, 0)).collect();
@@ -382,7 +374,7 @@ pub struct LoopJitter {
 }
 
 /// The percentiles (nearest rank) of the periods between consecutive tick times.
-pub fn loop_jitter(tick_times_ns: &[u64], nominal_ns: u64) -> LoopJitter {
+pub(crate) fn loop_jitter(tick_times_ns: &[u64], nominal_ns: u64) -> LoopJitter {
     let mut periods: Vec<u64> = tick_times_ns.windows(2).map(|w| w[1] - w[0]).collect();
     periods.sort_unstable();
     let rank = |p: f64| -> u64 {

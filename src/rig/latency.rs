@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 /// The real sysfs root.
 pub const SYS_ROOT: &str = "/sys";
 /// A latency timer above this delays replies (ms).
-pub const MAX_LATENCY_MS: u32 = 1;
+pub(crate) const MAX_LATENCY_MS: u32 = 1;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LatencyError {
@@ -63,7 +63,7 @@ impl LatencyTimer {
 
 /// The device name `port` leads to after its symlinks (`/dev/serial/by-id/usb-FTDI…` →
 /// `ttyUSB0`).
-pub fn device_name(port: &Path) -> Result<String, LatencyError> {
+pub(crate) fn device_name(port: &Path) -> Result<String, LatencyError> {
     let resolved = std::fs::canonicalize(port).map_err(|source| LatencyError::Resolve {
         path: port.to_path_buf(),
         source,
@@ -75,7 +75,7 @@ pub fn device_name(port: &Path) -> Result<String, LatencyError> {
 }
 
 /// The sysfs file of `device`'s latency timer under `sys_root`.
-pub fn latency_timer_file(sys_root: &Path, device: &str) -> PathBuf {
+pub(crate) fn latency_timer_file(sys_root: &Path, device: &str) -> PathBuf {
     sys_root
         .join("bus/usb-serial/devices")
         .join(device)
@@ -83,7 +83,7 @@ pub fn latency_timer_file(sys_root: &Path, device: &str) -> PathBuf {
 }
 
 /// The file's text as ms (the kernel writes a decimal number and a newline).
-pub fn parse_latency_timer(file: &Path, text: &str) -> Result<u32, LatencyError> {
+pub(crate) fn parse_latency_timer(file: &Path, text: &str) -> Result<u32, LatencyError> {
     text.trim().parse().map_err(|_| LatencyError::Parse {
         path: file.to_path_buf(),
         text: text.chars().take(40).collect(),

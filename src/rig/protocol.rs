@@ -19,12 +19,12 @@
 /// The four header bytes that start every packet.
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];
 /// The broadcast ID: every servo executes, none replies (except to ping and sync read).
-pub const BROADCAST_ID: u8 = 0xFE;
+pub(crate) const BROADCAST_ID: u8 = 0xFE;
 /// Header, ID and the two length bytes.
 const PREFIX_LEN: usize = 7;
 /// The largest LEN we accept. The protocol allows 65535, but no servo buffer comes close;
 /// a bigger value is a false header in noise, and waiting for it would stall the stream.
-pub const MAX_LENGTH: usize = 1024;
+pub(crate) const MAX_LENGTH: usize = 1024;
 
 /// Instruction codes (e-manual, Protocol 2.0 §Instruction).
 pub mod instruction {
@@ -40,14 +40,14 @@ pub mod instruction {
 /// The error numbers of a status packet's error byte (bits 0–6; bit 7 is the alert).
 pub mod status_error {
     pub const RESULT_FAIL: u8 = 0x01;
-    pub const INSTRUCTION: u8 = 0x02;
+    pub(crate) const INSTRUCTION: u8 = 0x02;
     pub const CRC: u8 = 0x03;
-    pub const DATA_RANGE: u8 = 0x04;
-    pub const DATA_LENGTH: u8 = 0x05;
-    pub const DATA_LIMIT: u8 = 0x06;
-    pub const ACCESS: u8 = 0x07;
+    pub(crate) const DATA_RANGE: u8 = 0x04;
+    pub(crate) const DATA_LENGTH: u8 = 0x05;
+    pub(crate) const DATA_LIMIT: u8 = 0x06;
+    pub(crate) const ACCESS: u8 = 0x07;
     /// Bit 7: the servo has a hardware error (Hardware Error Status, address 70).
-    pub const ALERT: u8 = 0x80;
+    pub(crate) const ALERT: u8 = 0x80;
 }
 
 /// Why bytes are not a valid packet.
@@ -103,7 +103,7 @@ pub fn crc16(bytes: &[u8]) -> u16 {
 }
 
 /// Byte stuffing: an `FD` after every `FF FF FD` in `body` (instruction through parameters).
-pub fn stuff(body: &[u8]) -> Vec<u8> {
+pub(crate) fn stuff(body: &[u8]) -> Vec<u8> {
     let mut out = Vec::with_capacity(body.len() + body.len() / 3);
     for &b in body {
         out.push(b);
@@ -233,7 +233,7 @@ pub struct Status {
 
 impl Status {
     /// The error number (0: the instruction succeeded).
-    pub fn error_number(&self) -> u8 {
+    pub(crate) fn error_number(&self) -> u8 {
         self.error & !status_error::ALERT
     }
 

@@ -22,20 +22,20 @@ use std::f64::consts::{PI, TAU};
 use crate::record::messages::ServoStatus;
 
 /// Encoder ticks per revolution (Dynamixel X series).
-pub const TICKS_PER_REV: i64 = 4096;
+pub(crate) const TICKS_PER_REV: i64 = 4096;
 /// The tick that reads 0 rad.
-pub const CENTRE_TICK: i64 = 2048;
+pub(crate) const CENTRE_TICK: i64 = 2048;
 /// One encoder tick in radians.
-pub const RAD_PER_TICK: f64 = TAU / TICKS_PER_REV as f64;
+pub(crate) const RAD_PER_TICK: f64 = TAU / TICKS_PER_REV as f64;
 /// The Dynamixel velocity unit, 0.229 rpm, in rad/s.
-pub const VELOCITY_UNIT_RAD_S: f64 = 0.229 * TAU / 60.0;
+pub(crate) const VELOCITY_UNIT_RAD_S: f64 = 0.229 * TAU / 60.0;
 /// The report's servo: 59 rpm no-load (report §4.2 rounds it to 6.18 rad/s).
 pub const REPORT_NO_LOAD_SPEED_RAD_S: f64 = 59.0 * TAU / 60.0;
 /// Dynamixel's default Moving Threshold: 10 velocity units.
-pub const DEFAULT_MOVING_THRESHOLD_RAD_S: f64 = 10.0 * VELOCITY_UNIT_RAD_S;
+pub(crate) const DEFAULT_MOVING_THRESHOLD_RAD_S: f64 = 10.0 * VELOCITY_UNIT_RAD_S;
 
 /// The encoder reading of a joint angle (nearest tick; 0 rad is [`CENTRE_TICK`]).
-pub fn ticks_from_rad(angle_rad: f64) -> i64 {
+pub(crate) fn ticks_from_rad(angle_rad: f64) -> i64 {
     CENTRE_TICK + (angle_rad / RAD_PER_TICK).round() as i64
 }
 
@@ -47,12 +47,12 @@ pub fn inside_one_turn(min_rad: f64, max_rad: f64) -> bool {
 }
 
 /// The joint angle of an encoder reading.
-pub fn rad_from_ticks(ticks: i64) -> f64 {
+pub(crate) fn rad_from_ticks(ticks: i64) -> f64 {
     (ticks - CENTRE_TICK) as f64 * RAD_PER_TICK
 }
 
 /// A velocity as the servo reports it: the nearest multiple of 0.229 rpm.
-pub fn quantise_velocity_rad_s(velocity_rad_s: f64) -> f64 {
+pub(crate) fn quantise_velocity_rad_s(velocity_rad_s: f64) -> f64 {
     (velocity_rad_s / VELOCITY_UNIT_RAD_S).round() * VELOCITY_UNIT_RAD_S
 }
 
@@ -286,7 +286,7 @@ fn report(
 
 /// A position-mode servo (pan or tilt).
 #[derive(Clone, Debug, PartialEq)]
-pub struct PositionServoSpec {
+pub(crate) struct PositionServoSpec {
     pub common: ServoCommon,
     /// τ of the first-order response to the goal.
     pub time_constant_s: f64,
@@ -299,6 +299,7 @@ pub struct PositionServoSpec {
 
 impl PositionServoSpec {
     /// The report's 59 rpm servo at full speed, τ = 0.05 s, limits ±π/2.
+    #[cfg(test)]
     pub fn report(name: &str, motor_id: u8) -> PositionServoSpec {
         PositionServoSpec {
             common: ServoCommon::new(name, motor_id),
@@ -312,7 +313,7 @@ impl PositionServoSpec {
 
 /// A simulated position-mode servo.
 #[derive(Clone, Debug, PartialEq)]
-pub struct PositionServo {
+pub(crate) struct PositionServo {
     spec: PositionServoSpec,
     goal_ticks: i64,
     /// The true shaft angle (the encoder reads it to the nearest tick).
@@ -376,13 +377,9 @@ impl PositionServo {
         Ok(servo)
     }
 
-    pub fn spec(&self) -> &PositionServoSpec {
-        &self.spec
-    }
-
     /// Sets the goal, clamped into the joint limits and rounded to a tick (Goal Position
     /// is an integer register). Returns the goal the servo will follow.
-    pub fn set_goal_position_rad(&mut self, goal_rad: f64) -> f64 {
+    pub(crate) fn set_goal_position_rad(&mut self, goal_rad: f64) -> f64 {
         let (min_rad, max_rad) = self.spec.joint_limits_rad;
         // A NaN goal keeps the old one: the register would never hold it.
         if goal_rad.is_nan() {
@@ -419,11 +416,12 @@ impl PositionServo {
     }
 
     /// The true shaft angle (for ground truth; the servo reports it quantised).
-    pub fn position_rad(&self) -> f64 {
+    pub(crate) fn position_rad(&self) -> f64 {
         self.position_rad
     }
 
     /// The true mean velocity over the last step.
+    #[cfg(test)]
     pub fn velocity_rad_s(&self) -> f64 {
         self.velocity_rad_s
     }
@@ -432,11 +430,12 @@ impl PositionServo {
         ticks_from_rad(self.position_rad)
     }
 
+    #[cfg(test)]
     pub fn present_position_rad(&self) -> f64 {
         rad_from_ticks(self.present_position_ticks())
     }
 
-    pub fn present_velocity_rad_s(&self) -> f64 {
+    pub(crate) fn present_velocity_rad_s(&self) -> f64 {
         quantise_velocity_rad_s(self.velocity_rad_s)
     }
 
@@ -566,7 +565,7 @@ impl VelocityServo {
     }
 
     /// The true shaft angle turned since power-on.
-    pub fn turned_rad(&self) -> f64 {
+    pub(crate) fn turned_rad(&self) -> f64 {
         self.turned_rad
     }
 
@@ -586,7 +585,7 @@ impl VelocityServo {
         rad_from_ticks(self.present_position_ticks())
     }
 
-    pub fn present_velocity_rad_s(&self) -> f64 {
+    pub(crate) fn present_velocity_rad_s(&self) -> f64 {
         quantise_velocity_rad_s(self.velocity_rad_s)
     }
 

@@ -17,7 +17,7 @@ use crate::profile::RigProfile;
 use crate::record::messages::ServoStatus;
 
 /// The servos' integration step, s.
-pub const SIM_STEP_S: f64 = 1e-3;
+pub(crate) const SIM_STEP_S: f64 = 1e-3;
 
 pub struct SimRig {
     t_ns: u64,

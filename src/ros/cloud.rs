@@ -64,7 +64,7 @@ pub enum RovioStatus {
 }
 
 impl RovioStatus {
-    pub fn from_code(code: u32) -> RovioStatus {
+    pub(crate) fn from_code(code: u32) -> RovioStatus {
         match code {
             0 => RovioStatus::Unknown,
             1 => RovioStatus::NotInFrame,
@@ -138,7 +138,7 @@ pub struct FeatureCloud {
 }
 
 impl FeatureCloud {
-    pub fn from_ros(
+    pub(crate) fn from_ros(
         msg: &sensor_msgs::PointCloud2,
         received_ns: u64,
     ) -> Result<FeatureCloud, MessageError> {
@@ -433,7 +433,7 @@ pub mod encode {
     ];
 
     /// ROVIO's datatype of each field of [`ROVIO_FIELDS`].
-    pub fn rovio_datatype(name: &str) -> u8 {
+    pub(crate) fn rovio_datatype(name: &str) -> u8 {
         match name {
             "id" | "camId" => INT32,
             "rgb" | "status" => UINT32,

@@ -163,7 +163,7 @@ impl LivePerceiver {
     }
 
     /// Whether the VO's latest pose is recent (within the watchdog).
-    pub fn vo_fresh(&self, t_ns: u64) -> bool {
+    pub(crate) fn vo_fresh(&self, t_ns: u64) -> bool {
         self.odometry.is_some_and(|(at, _)| {
             t_ns.saturating_sub(at) as f64 * 1e-9 <= self.settings.watchdog_s
         })

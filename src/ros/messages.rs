@@ -64,7 +64,10 @@ pub struct ImuMessage {
 }
 
 impl ImuMessage {
-    pub fn from_ros(msg: &sensor_msgs::Imu, received_ns: u64) -> Result<ImuMessage, MessageError> {
+    pub(crate) fn from_ros(
+        msg: &sensor_msgs::Imu,
+        received_ns: u64,
+    ) -> Result<ImuMessage, MessageError> {
         Ok(ImuMessage {
             ros_stamp_ns: stamp_ns(&msg.header.stamp)?,
             received_ns,
@@ -96,7 +99,7 @@ pub struct ImageMessage {
 
 impl ImageMessage {
     /// Takes the message by value so that the pixels move instead of being copied.
-    pub fn from_ros(
+    pub(crate) fn from_ros(
         msg: sensor_msgs::Image,
         camera: u8,
         received_ns: u64,
@@ -171,7 +174,7 @@ pub struct OdometryMessage {
 const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 
 impl OdometryMessage {
-    pub fn from_ros(
+    pub(crate) fn from_ros(
         msg: nav_msgs::Odometry,
         received_ns: u64,
     ) -> Result<OdometryMessage, MessageError> {

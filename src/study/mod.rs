@@ -108,7 +108,7 @@ impl Motion {
     }
 
     /// Base position and distance travelled along the stroke at `t_s`.
-    pub fn base_at(&self, t_s: f64, speed: Option<f64>) -> (Vector3<f64>, f64) {
+    pub(crate) fn base_at(&self, t_s: f64, speed: Option<f64>) -> (Vector3<f64>, f64) {
         match (self, speed) {
             (Motion::Static { position_m, .. }, _) => (*position_m, 0.0),
             (

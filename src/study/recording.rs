@@ -31,7 +31,7 @@ use crate::record::{
 
 /// Feature samples are recorded at most this often (the perception rate of the discrete
 /// studies; continuous studies perceive every step).
-pub const FEATURES_RATE_HZ: f64 = 20.0;
+pub(crate) const FEATURES_RATE_HZ: f64 = 20.0;
 
 /// Writes one run of a study (one base speed).
 pub struct StudyRecorder {

@@ -42,7 +42,7 @@ use crate::plan::Side;
 use crate::study::Study;
 
 /// The sweep directory's description of the sweep.
-pub const SWEEP_FILE: &str = "sweep.json";
+pub(crate) const SWEEP_FILE: &str = "sweep.json";
 /// One task per line.
 pub const MANIFEST_FILE: &str = "manifest.jsonl";
 
@@ -174,7 +174,7 @@ impl Task {
     }
 
     /// The result file, relative to the sweep directory.
-    pub fn result_path(&self) -> PathBuf {
+    pub(crate) fn result_path(&self) -> PathBuf {
         self.output.with_extension("json")
     }
 
@@ -224,7 +224,11 @@ pub fn config_hash(exp: &RailExperiment, images: bool, tool_version: &str) -> St
 }
 
 /// A study run's config hash: the study as validated (seed and side set) and its speed.
-pub fn study_config_hash(study: &Study, speed_m_s: Option<f64>, tool_version: &str) -> String {
+pub(crate) fn study_config_hash(
+    study: &Study,
+    speed_m_s: Option<f64>,
+    tool_version: &str,
+) -> String {
     hash(&serde_json::json!({
         "study": study,
         "base_speed_m_s": speed_m_s,
@@ -239,7 +243,7 @@ fn hash(resolved: &serde_json::Value) -> String {
 }
 
 /// A cell's study with the task's seed and side.
-pub fn task_study(
+pub(crate) fn task_study(
     experiment: &Path,
     cell_text: &str,
     seed: u64,
@@ -264,7 +268,7 @@ fn rail_run(mut exp: RailExperiment, seed: u64, gaze_on: bool) -> RailExperiment
 }
 
 /// A cell's experiment with the task's seed and side: what the task runs.
-pub fn task_experiment(
+pub(crate) fn task_experiment(
     experiment: &Path,
     cell_text: &str,
     seed: u64,

@@ -31,8 +31,8 @@ use crate::analysis::table::{Table, Values};
 use crate::plan::Side;
 
 /// The metrics plotted against each swept parameter: a rail sweep's, a study sweep's.
-pub const PLOTTED: [&str; 4] = ["ape_rmse", "final_error", "lost_time", "tracked_mean"];
-pub const STUDY_PLOTTED: [&str; 4] = [
+pub(crate) const PLOTTED: [&str; 4] = ["ape_rmse", "final_error", "lost_time", "tracked_mean"];
+pub(crate) const STUDY_PLOTTED: [&str; 4] = [
     "score_mean",
     "score_stroke",
     "settling_pan",
@@ -41,10 +41,10 @@ pub const STUDY_PLOTTED: [&str; 4] = [
 
 /// The pseudo-key of a study's base speed (a column, and a plot axis when a study has more
 /// than one).
-pub const BASE_SPEED: &str = "base_speed_m_s";
+pub(crate) const BASE_SPEED: &str = "base_speed_m_s";
 
 /// A study run as compared: its seed, its recording and its summary (JSON).
-pub struct StudyRun {
+pub(crate) struct StudyRun {
     pub seed: u64,
     pub recording: String,
     pub summary: serde_json::Value,
@@ -67,7 +67,7 @@ fn at(run: &StudyRun, pointer: &str) -> Option<f64> {
 }
 
 /// A study run's metrics, from its summary (`gaze run STUDY --json`'s names in brackets).
-pub const STUDY_METRICS: &[Metric<StudyRun>] = &[
+pub(crate) const STUDY_METRICS: &[Metric<StudyRun>] = &[
     Metric {
         name: "score_final",
         unit: "S",

@@ -21,7 +21,7 @@ use crate::text::error_text;
 
 /// Why a task's run failed: its text is the result's `error` (one line, causes included).
 #[derive(Debug, thiserror::Error)]
-pub enum TaskError {
+pub(crate) enum TaskError {
     #[error("panicked: {0}")]
     Panicked(String),
     #[error("{}: cannot {action}: {source}", path.display())]

@@ -137,7 +137,7 @@ impl Trajectory {
     }
 
     /// Arc length of the position sequence (m), as evo's `core/geometry.py: arc_len`.
-    pub fn path_length_m(&self) -> f64 {
+    pub(crate) fn path_length_m(&self) -> f64 {
         self.poses
             .windows(2)
             .map(|w| (w[1].translation.vector - w[0].translation.vector).norm())

@@ -209,7 +209,7 @@ impl FrontEndFrame {
     /// normalised ray × the last stereo depth (`initial_depth_m` before any, as ROVIO
     /// initialises a feature), the cam1 pixel when matched this frame; never an outlier
     /// flag (there is no truth here to say so).
-    pub fn tracked_features(
+    pub(crate) fn tracked_features(
         &self,
         camera: &StereoCamera,
         initial_depth_m: f64,

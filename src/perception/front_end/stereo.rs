@@ -41,7 +41,7 @@ impl Default for StereoConfig {
 
 /// Why a cam0 point found no match in cam1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum StereoMiss {
+pub(crate) enum StereoMiss {
     /// The window does not fit cam0, or no disparity of the range fits cam1.
     OutOfImage,
     /// The cam0 window is flat: no correlation can be measured.

@@ -115,7 +115,7 @@ impl Exposure {
 
 /// What a pixel shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Hit {
+pub(crate) enum Hit {
     /// `scene.surfaces[index]`.
     Surface(usize),
     /// The blob of the feature with this id.
@@ -124,7 +124,7 @@ pub enum Hit {
 
 /// The nearest thing a pixel's ray meets.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SurfacePoint {
+pub(crate) struct SurfacePoint {
     pub point_in_world: Vector3<f64>,
     /// Along the camera's optical axis, m.
     pub depth_m: f64,
@@ -361,7 +361,7 @@ impl Renderer {
     /// What pixel `px` shows from `camera_from_world` (module doc; the pixel centre of
     /// (u, v) is (u + 0.5, v + 0.5)): the nearest surface or blob its ray meets, with the
     /// render's geometry and depth test, or `None` for the background.
-    pub fn surface_point(
+    pub(crate) fn surface_point(
         &self,
         camera_from_world: &Isometry3<f64>,
         px: &Vector2<f64>,

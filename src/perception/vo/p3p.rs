@@ -14,7 +14,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 /// camera and the three world points, the up-to-four `cam_from_world` poses that map each
 /// point onto its bearing. Degenerate configurations (collinear points, parallel bearings)
 /// give no or fewer solutions, never a panic.
-pub fn p3p(
+pub(crate) fn p3p(
     bearings: &[Vector3<f64>; 3],
     points_in_world: &[Vector3<f64>; 3],
 ) -> Vec<Isometry3<f64>> {

@@ -38,15 +38,15 @@ use super::protocol::{
 use crate::profile::{Access, ControlTable, EEPROM_END, Register, ServoBus};
 
 /// Events kept in the log (the oldest go first).
-pub const LOG_CAPACITY: usize = 100_000;
+pub(crate) const LOG_CAPACITY: usize = 100_000;
 /// Hardware Error Status bit 5: Overload Error (e-manual).
-pub const OVERLOAD_ERROR_BIT: u8 = 0x20;
+pub(crate) const OVERLOAD_ERROR_BIT: u8 = 0x20;
 /// The baud rates selected by Baud Rate register values 0 … 7 (X series, MX(2.0)).
-pub const BAUD_RATES: [u32; 8] = [
+pub(crate) const BAUD_RATES: [u32; 8] = [
     9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
 ];
 /// Where a servo's Present Position starts (the centre of the first turn).
-pub const DEFAULT_START_TICKS: f64 = 2048.0;
+pub(crate) const DEFAULT_START_TICKS: f64 = 2048.0;
 
 /// Why the emulator refused a request.
 #[derive(Debug, thiserror::Error)]
@@ -642,7 +642,7 @@ impl Emulator {
 
     /// Raises an alert: Hardware Error Status := `bits` and torque off, as a servo does on
     /// overload or overheating; every reply then has the alert bit set. A reboot clears it.
-    pub fn raise_hardware_error(&mut self, id: u8, bits: u8) -> Result<(), EmulatorError> {
+    pub(crate) fn raise_hardware_error(&mut self, id: u8, bits: u8) -> Result<(), EmulatorError> {
         let i = self.index(id)?;
         let now_ns = self.last_ns.unwrap_or(0);
         self.raise(now_ns, i, bits);
@@ -1064,7 +1064,7 @@ enum ReplyKind {
 /// A status packet with LEN `len` < 4 whose CRC is right as `dynamixel2` 0.9.1 reads it
 /// (over the bytes before the position LEN implies), so that the crate gets past its
 /// checksum check into the code that cannot handle it.
-pub fn short_status_packet(id: u8, len: u8) -> Vec<u8> {
+pub(crate) fn short_status_packet(id: u8, len: u8) -> Vec<u8> {
     let mut bytes = vec![0xFF, 0xFF, 0xFD, 0x00, id, len, 0x00];
     match len {
         2 => {}
