@@ -44,7 +44,7 @@ pub struct Args {
     /// The sweep file (TOML; `experiments/sweeps/`).
     #[arg(required = true)]
     pub sweep: Option<PathBuf>,
-    /// The sweep directory [default: sweeps/<name>].
+    /// The sweep directory [default: sweeps/NAME, the sweep's name].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Runs at once [default: the number of cores].

@@ -3,7 +3,7 @@
 //! that Foxglove's Image panel draws them over `/cam0/image_raw` and `/cam1/image_raw`.
 //!
 //! Per feature with a pixel in that camera: a circle at the pixel, its outline coloured by
-//! the track's age (blue when new, yellow from [`OLD_FRAMES`] frames on), and the feature
+//! the track's age (blue when new, yellow from `OLD_FRAMES` frames on), and the feature
 //! id as text beside it. The VO's verdict shows on top: an inlier of the frame's pose is
 //! filled, an outlier is drawn red and crossed out; a feature the VO did not judge
 //! (initialising, lost, a new landmark, an external VO) is an outline only. Pixels are

@@ -2,8 +2,8 @@
 //! `foxglove.PosesInFrame` in `world`, which the panel draws as a line (its "Line" type).
 //! Studio 1.48 keeps no history of a pose topic, so the path is recorded as a whole.
 //!
-//! A pose is kept every [`KEEP_EVERY`] frames and the path is logged every [`LOG_EVERY`]
-//! frames; when it holds [`MAX_POSES`], every other pose goes (the path keeps its whole
+//! A pose is kept every `KEEP_EVERY` frames and the path is logged every `LOG_EVERY`
+//! frames; when it holds `MAX_POSES`, every other pose goes (the path keeps its whole
 //! length at half the density). So a message stays below ~40 KB however long the run,
 //! and the recording grows linearly with it.
 

@@ -6,7 +6,7 @@
 //! The loop hands a perception the rig's camera pose at every camera frame and at every
 //! IMU period, and asks at every step whether live streams arrived; what a perception
 //! produces for the recording (images, IMU samples) it writes to the loop's [`RunSink`].
-//! A second implementation is live perception from a ROS rig ([`super::live`]).
+//! A second implementation is live perception from a ROS rig (`crate::ros::live`, the `ros` feature).
 //!
 //! Simulated perception, in detail: the features come from the experiment's front end
 //! (`[tracker] front_end`): `image`, corners tracked in the images rendered from the

@@ -3,7 +3,7 @@
 //! configuration (`gaze.config`), in the loop's order and at its times, and the setpoints
 //! that come out are compared with the recorded ones (`/gaze/state`), bit for bit.
 //!
-//! The replay steps the loop's own [`Schedule`] and [`GazeStep`]: at each step's time the
+//! The replay steps the loop's own [`Schedule`] and `GazeStep`: at each step's time the
 //! recorded features of that frame (if one was recorded) go in, and after the step the
 //! setpoints are compared with the state recorded then. While a live run held the gaze
 //! (between an `/events` "gaze held" entry and the next "gaze resumed"), the step holds.

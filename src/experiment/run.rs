@@ -1,7 +1,7 @@
 //! The control loop of the rail experiment, shared by every [`Rig`] and every
 //! [`Perceiver`].
 //!
-//! The loop follows its [`Schedule`]: per step (1 ms) the gaze steps ([`GazeStep`], the
+//! The loop follows its [`Schedule`]: per step (1 ms) the gaze steps (`GazeStep`, the
 //! same function a replay steps) and the rig advances. At the control rate (the camera's,
 //! 20 Hz) the servos are read and commanded — pan/tilt to the gaze setpoints (or the neutral
 //! pose with gaze off, or the last goals while live perception holds the gaze), the belt to

@@ -9,7 +9,7 @@
 //! `/gaze/state` when the time after the step is a multiple of the state period. The run
 //! lasts from 0 to `duration_ns` inclusive.
 //!
-//! [`GazeStep::step`] is the order the controller sees: at a camera frame the features are
+//! `GazeStep::step` is the order the controller sees: at a camera frame the features are
 //! replaced and the virtual model perceives if a sample is due; between frames (a perception
 //! rate other than the camera's) it perceives the held features when due — at most once a
 //! step, so the delay line moves one sample per period; then it integrates one step — or, while live perception holds the gaze, stays where it is.

@@ -1,5 +1,5 @@
 //! Where the rail loop's output goes: the [`RunSink`] interface that the recording
-//! ([`super::recording::RailRecorder`]) implements, and the records the loop hands it.
+//! (`super::recording::RailRecorder`) implements, and the records the loop hands it.
 //!
 //! Stamps are ns of the run's clock (the MCAP log time). A sample from a live sensor also
 //! carries the sensor's own stamp (`header_stamp_ns`), which goes into the message header;

@@ -1,5 +1,5 @@
 //! The rail run's summary ([`RailSummary`], printed by `gaze run` and in its `--json`) and
-//! the statistics the loop keeps to make it ([`RunStats`]).
+//! the statistics the loop keeps to make it (`RunStats`).
 //!
 //! Per camera frame: tracked features, whether the VO is lost, its camera position error
 //! against the rig's pose (m), the distance the camera travelled; per step: the gimbal's

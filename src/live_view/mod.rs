@@ -2,19 +2,19 @@
 //! (`gaze run --live`), by the `foxglove` crate's server (subprotocol `foxglove.sdk.v1`).
 //!
 //! The recorder hands every message it logs to the [`LiveView`] as well (it is the
-//! recording's [`Tap`](crate::record::Tap)): the same channel,
+//! recording's [`Tap`]): the same channel,
 //! schema, log time and payload bytes as in the file. For a channel that no client has
 //! subscribed to that costs one atomic load. Otherwise the payload is copied into a bounded
-//! queue ([`LIVE_QUEUE_MESSAGES`]) without waiting: when the queue is full the message is
+//! queue (`LIVE_QUEUE_MESSAGES`) without waiting: when the queue is full the message is
 //! dropped for the live view and counted. A thread (`gaze-live`) takes the queue and logs each
 //! message to the server, which fans it out to the subscribed clients, each through its own
-//! outbox of [`CLIENT_BACKLOG_MESSAGES`]: a client that reads slower than the run loses its
+//! outbox of `CLIENT_BACKLOG_MESSAGES`: a client that reads slower than the run loses its
 //! oldest messages there. (The foxglove crate drops those and does not report how many, so
 //! the count we keep is of our queue; what a client got, it can tell itself.) Neither the
 //! loop nor the recorder ever waits for the live view, and the file never loses anything
 //! because of it.
 //!
-//! The address given is the relay's ([`compat`]), which hands each connection to the
+//! The address given is the relay's (`compat`), which hands each connection to the
 //! server and lets the open-source viewers in (they offer the subprotocol under its older
 //! name, `foxglove.websocket.v1`, which the crate's server refuses).
 //!
@@ -45,7 +45,7 @@ pub(crate) const LIVE_QUEUE_MESSAGES: usize = 512;
 /// The live stream keeps up to this multiple of real time; a faster run (an unpaced
 /// simulation) sends each channel's messages at most this much faster than their log times
 /// say, and counts the rest as thinned. Runs paced at 2× or slower are not thinned (beyond
-/// a catch-up after a stall longer than [`BURST_NS`] / 2).
+/// a catch-up after a stall longer than `BURST_NS` / 2).
 pub const MAX_SPEEDUP: u64 = 2;
 
 /// Each client's outbox in the server, messages: with images subscribed, about 90 MB at

@@ -90,7 +90,7 @@ impl Pinhole {
     }
 
     /// Projects a point in the camera frame; `None` behind the camera (closer than
-    /// [`MIN_DEPTH_M`]) or outside the image.
+    /// `MIN_DEPTH_M`) or outside the image.
     pub fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
         if p.z < MIN_DEPTH_M {
             return None;

@@ -5,7 +5,7 @@
 //! Per stereo frame ([`PixelTracker::frame`]):
 //! 1. **Render** cam0 and cam1 through the profile's lens during the frame's exposure
 //!    ([`StereoRenderer`]; the same images go to the recording).
-//! 2. **Undistort** both when the lens has radial distortion ([`super::undistort`]): the
+//! 2. **Undistort** both when the lens has radial distortion (`super::undistort`): the
 //!    front end's stereo match runs along rows, which holds only for rectified pixels.
 //! 3. **Track** with the [`FrontEnd`] on the rectified pair.
 //! 4. **Hand over** each track as a [`TrackedFeature`]: its pixels taken back through the

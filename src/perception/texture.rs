@@ -10,7 +10,7 @@
 //! order), blended with the quintic fade 6t⁵ − 15t⁴ + 10t³ so that the texture and its
 //! gradient are continuous. Units: positions in pixels, values in grey levels (DN, 0–255);
 //! the renderer passes positions and scales in metres on a surface instead (any unit
-//! works, as long as positions and scales share it). [`ValueNoise::sample_grid`] fills a
+//! works, as long as positions and scales share it). `ValueNoise::sample_grid` fills a
 //! regular grid of samples at once (each lattice value hashed once, not four times per
 //! sample), which is how the renderer bakes its surface textures.
 

@@ -10,8 +10,8 @@
 //!   every half second of log time, so a crash loses at most the last second.
 //! - [`reader`] is the [`Recording`]: typed iteration by topic and time range through the
 //!   chunk index, and a linear scan of every complete chunk when the file has no summary
-//!   (crash, truncation). [`recover`](reader::recover) rewrites such a file with an index.
-//!   A [`Tap`](writer::Tap) gets a copy of every message as it is logged (the live view,
+//!   (crash, truncation). [`recover`] rewrites such a file with an index.
+//!   A [`Tap`] gets a copy of every message as it is logged (the live view,
 //!   `crate::live_view`, is one), never holding the loop or the file back.
 //!
 //! Invariants: log times are nanoseconds since the start of the run (the run's clock, never
@@ -49,7 +49,7 @@ pub enum Family {
 impl Family {
     pub const ALL: [Family; 2] = [Family::State, Family::Image];
 
-    /// The value of the channel metadata key [`FAMILY_KEY`].
+    /// The value of the channel metadata key `FAMILY_KEY`.
     pub fn as_str(self) -> &'static str {
         match self {
             Family::State => "state",

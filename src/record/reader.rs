@@ -10,9 +10,9 @@
 //!
 //! All I/O is through `std::fs::File` with seeks, so memory use depends on the chunk size,
 //! not on the file size. No length read from the file is trusted with memory: before the
-//! linear scan reads a record, [`framed_extent`] checks that the record fits in what the
+//! linear scan reads a record, `framed_extent` checks that the record fits in what the
 //! file still holds and that a chunk's uncompressed size is at most
-//! [`max_uncompressed`] of its compressed size; a summary whose indexes point outside the
+//! `max_uncompressed` of its compressed size; a summary whose indexes point outside the
 //! file or claim such sizes is not used (the file is scanned instead). So reading any file
 //! takes memory of the order of its size, never what a corrupt length field asks for.
 

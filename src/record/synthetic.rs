@@ -77,7 +77,7 @@ pub fn write(
     write_with_frames(path, duration_s, &frames, options)
 }
 
-/// As [`write`], with the images cycling through `frames` (none: no image topics' messages).
+/// As [`write()`], with the images cycling through `frames` (none: no image topics' messages).
 pub fn write_with_frames(
     path: &Path,
     duration_s: f64,

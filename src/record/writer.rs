@@ -4,7 +4,7 @@
 //! Set-up happens on the caller's thread ([`RecorderBuilder`]): the file is created (never
 //! over an existing one), metadata and attachments are written and flushed, so a file that
 //! exists has its header and set-up on disk; the channels go into the first chunk, ahead of
-//! its messages ([`ChunkGrouper`]: no chunk without messages). [`RecorderBuilder::start`] hands the
+//! its messages (`ChunkGrouper`: no chunk without messages). [`RecorderBuilder::start`] hands the
 //! MCAP writer to the writer thread; from then on [`Recorder::log`] encodes a message on
 //! the caller's thread and queues the bytes.
 //!

@@ -12,7 +12,7 @@
 //! - `Bus::sync_read` drops the per-servo errors it collects and returns the replies that
 //!   did arrive as success; `Bus::sync_read_cb` expects the replies strictly in order, so a
 //!   lost reply makes it blame (and throw away) the next servo's reply. We send the sync
-//!   read ourselves and match replies to servos by id ([`DynamixelBus::sync_read_raw`]).
+//!   read ourselves and match replies to servos by id (`DynamixelBus::sync_read_raw`).
 //! - A status packet with LEN < 2 underflows (`body_len - 2`, a panic in debug builds);
 //!   LEN 2 or 3 with a matching checksum slices `buffer[9..7]` (a panic in every build).
 //!   Every bus call here runs under `catch_unwind` and such a panic becomes
@@ -28,7 +28,7 @@
 //!   same servo is waiting, is taken as that instruction's answer. The crate discards
 //!   pending input before each instruction, which removes replies that came in between.
 //!   Its status reads mis-unstuff `FF FF FF FD FD` and time out a reply that is waiting at
-//!   the port: replies are read with our own decoder instead ([`read_reply`]).
+//!   the port: replies are read with our own decoder instead (`read_reply`).
 //!
 //! Units: positions in encoder ticks (4096 per turn, multi-turn, as the register holds
 //! them), velocities in rad/s (from 0.229 rpm steps), voltage V, temperature °C, current

@@ -1,6 +1,6 @@
 //! The Dynamixel rig: [`DynamixelRig`] implements [`Rig`] over a [`DynamixelBus`], so the
 //! shared loop of `experiment::run` drives real (or emulated) servos, and a
-//! [`SafetyGuard`] owning the bus stops them on every way out.
+//! `SafetyGuard` owning the bus stops them on every way out.
 //!
 //! Units: joint angle q = direction × (ticks − zero_offset) × 2π/4096 rad; the belt's
 //! pulley rate goes out as Goal Velocity in 0.229 rpm steps (times its direction); the base
@@ -335,7 +335,7 @@ impl SafetyGuard {
     }
 }
 
-/// The safe stop as ready bytes on its own descriptor of the port ([`SafetyGuard::emergency_stop`]).
+/// The safe stop as ready bytes on its own descriptor of the port (`SafetyGuard::emergency_stop`).
 /// Sent from another thread it may interleave with a packet the loop is writing at that
 /// moment; a servo then drops both for their CRC, which is why [`EmergencyStop::send`]
 /// sends everything twice.

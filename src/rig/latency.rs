@@ -44,7 +44,7 @@ pub struct LatencyTimer {
 }
 
 impl LatencyTimer {
-    /// The warning for a timer above [`MAX_LATENCY_MS`], with the command that sets it to 1
+    /// The warning for a timer above `MAX_LATENCY_MS`, with the command that sets it to 1
     /// (until the adapter is plugged in again).
     pub fn warning(&self, port: &Path) -> Option<String> {
         (self.ms > MAX_LATENCY_MS).then(|| {

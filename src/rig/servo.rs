@@ -1,4 +1,4 @@
-//! Simulated Dynamixel-like servos: [`PositionServo`] for the pan and tilt joints and
+//! Simulated Dynamixel-like servos: `PositionServo` for the pan and tilt joints and
 //! [`VelocityServo`] for the belt. Pure: the caller passes the time step and reads a
 //! [`ServoStatus`] (the fields of `dynamixel_msgs/JointState` plus hardware error status
 //! and input voltage) whose `stamp_ns` it supplies.

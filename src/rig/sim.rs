@@ -3,7 +3,7 @@
 //! interface as the Dynamixel rig.
 //!
 //! Its clock is the run's own: [`Rig::advance_to`] integrates the servos in steps of at most
-//! [`SIM_STEP_S`]. The pose it reports is the true one (the shafts' continuous angles and
+//! `SIM_STEP_S`. The pose it reports is the true one (the shafts' continuous angles and
 //! the belt's continuous travel), which is what the simulated camera looks through; the
 //! servo statuses report quantised encoder readings, as real servos do. Joint angles equal
 //! servo angles (direction +1, zero offset 0) and the base starts at 0 m.

@@ -5,7 +5,7 @@
 //! applied and sampled spring torque, S), `/study/base` (every step: base position, stroke,
 //! moving), `/tf` (every step: world → base → first joint → second joint → cam0, the
 //! joint frames named by role), `/gaze/features` (perception samples, at most
-//! [`FEATURES_RATE_HZ`]: every visible or acting feature with α β γ δ, age and torque), and
+//! `FEATURES_RATE_HZ`: every visible or acting feature with α β γ δ, age and torque), and
 //! `/events` (run started and finished). The run's clock is the study's time from zero.
 //!
 //! Metadata: `gaze` (tool version, git revision, seed, backend, start wall time, study,

@@ -5,12 +5,14 @@
 //!
 //! The sweep directory is the whole state; nothing else is needed to run a task or collect:
 //!
-//!     DIR/sweep.json            the sweep: name, keys, experiment file, cells, task count
-//!     DIR/manifest.jsonl        one task per line: index, cell, parameters, seed, side,
-//!                               output (relative to DIR), config hash
-//!     DIR/cells/NNN.toml        each cell's experiment, its grid values set
-//!     DIR/runs/cell-NNN/seed-S-active.mcap   a task's recording (`.mcap.partial` while it runs)
-//!     DIR/runs/cell-NNN/seed-S-active.json   its result: status, error, wall time, analysis
+//! ```text
+//! DIR/sweep.json            the sweep: name, keys, experiment file, cells, task count
+//! DIR/manifest.jsonl        one task per line: index, cell, parameters, seed, side,
+//!                           output (relative to DIR), config hash
+//! DIR/cells/NNN.toml        each cell's experiment, its grid values set
+//! DIR/runs/cell-NNN/seed-S-active.mcap   a task's recording (`.mcap.partial` while it runs)
+//! DIR/runs/cell-NNN/seed-S-active.json   its result: status, error, wall time, analysis
+//! ```
 //!
 //! A side is `baseline` or `active` ([`Side`]). Directories planned before sides had a type
 //! say `gaze` and `off`/`on` in their manifest and name their files `seed-S-off`/`-on`; they

@@ -11,7 +11,7 @@
 //! file name) with the default bootstrap, so the numbers are those of `gaze compare
 //! DIR/runs/cell-NNN DIR/runs/cell-NNN`. A band is the 95 % percentile-bootstrap interval of
 //! the side's mean over seeds. A study sweep's rows carry the study's summary metrics
-//! ([`STUDY_METRICS`]: S, settling, overshoot, joint speeds, final angles) and its base speed,
+//! (`STUDY_METRICS`: S, settling, overshoot, joint speeds, final angles) and its base speed,
 //! and it is compared per cell and speed, with the speed a plot axis of its own.
 
 use std::collections::BTreeMap;

@@ -3,7 +3,7 @@
 //!
 //! * **Surfaces** (the wall patches) are opaque rectangles. A textured one shows the seeded
 //!   multi-scale value noise of [`crate::perception::texture`] on its own (u, v) metres —
-//!   fixed to the wall, lattice scales 1–30 cm — baked once into a mip chain ([`mip`]) and
+//!   fixed to the wall, lattice scales 1–30 cm — baked once into a mip chain (`mip`) and
 //!   sampled trilinearly at the pixel's footprint, so a far or oblique wall blurs instead of
 //!   aliasing. A plain one is matt paint: one grey level. A surface seen from behind shows
 //!   its unpainted back (plain).
@@ -18,7 +18,7 @@
 //!   anti-aliased over a pixel.
 //! * **Background** (nothing hit): a smooth sky-to-floor gradient of the ray's elevation
 //!   in the world (under 0.1 DN/px: no corners), fixed to the world like the rest.
-//! * **Lens**: each pixel's undistorted ray is precomputed once ([`Pinhole::normalised_from_pixel`]);
+//! * **Lens**: each pixel's undistorted ray is precomputed once (`Pinhole::normalised_from_pixel`);
 //!   rendering through it gives the distorted image a real lens gives, so a point is drawn
 //!   where [`Pinhole::project`] puts it.
 //! * **Motion blur**: the mean of sub-renders at poses interpolated between the exposure's

@@ -25,7 +25,7 @@
 //!
 //! Every instruction a servo receives is logged with its time ([`Emulator::log`],
 //! [`Emulator::register_writes`]) so tests can assert what the host did (e.g. that it wrote
-//! Torque Enable = 0). The log keeps the latest [`LOG_CAPACITY`] events.
+//! Torque Enable = 0). The log keeps the latest `LOG_CAPACITY` events.
 
 pub mod pty;
 
