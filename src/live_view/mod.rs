@@ -2,9 +2,8 @@
 //! (`gaze run --live`), by the `foxglove` crate's server (subprotocol `foxglove.sdk.v1`).
 //!
 //! The recorder hands every message it logs to the [`LiveView`] as well (it is the
-//! recording's [`Tap`]): the same channel,
-//! schema, log time and payload bytes as in the file. For a channel that no client has
-//! subscribed to that costs one atomic load. Otherwise the payload is copied into a bounded
+//! recording's [`Tap`]): the same channel, schema, log time and payload bytes as in the
+//! file. For a channel that no client has subscribed to that costs one atomic load. Otherwise the payload is copied into a bounded
 //! queue (`LIVE_QUEUE_MESSAGES`) without waiting: when the queue is full the message is
 //! dropped for the live view and counted. A thread (`gaze-live`) takes the queue and logs each
 //! message to the server, which fans it out to the subscribed clients, each through its own
