@@ -28,7 +28,7 @@ use crate::sweep::pool::{Event, run_pool};
 use crate::sweep::results::{Collected, collect, write_outputs};
 use crate::sweep::slurm::{SlurmOptions, array_list, array_script, collect_script, parse_job_id};
 use crate::sweep::task::{Status, TaskResult, run_task, write_result};
-use crate::sweep::{SweepError, SweepPlan, plan, read_plan, write_plan};
+use crate::sweep::{SweepError, SweepPlan, plan_sweep, read_plan, write_plan};
 
 /// Test hooks: `gaze sweep run-task` panics (or waits ten minutes, to be killed), before its
 /// run, for the task of this index. How the tests make a task panic, or die mid-way under
@@ -117,7 +117,7 @@ fn canonical(dir: &Path) -> anyhow::Result<PathBuf> {
 fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
     let file = args.sweep.as_deref().expect("clap requires the sweep file");
     let loaded = crate::config::load_sweep(file).context("cannot load the sweep")?;
-    let mut plan = plan(&loaded, env!("CARGO_PKG_VERSION")).map_err(usage)?;
+    let mut plan = plan_sweep(&loaded, env!("CARGO_PKG_VERSION")).map_err(usage)?;
     let dir = args
         .out
         .clone()

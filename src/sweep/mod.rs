@@ -282,7 +282,7 @@ pub(crate) fn task_experiment(
 
 /// Plans every task of a sweep (cells outermost, then seeds, then sides, as
 /// [`Sweep::runs`]; a study's speeds innermost).
-pub fn plan(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> {
+pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> {
     let kind = if sweep
         .cells
         .first()
@@ -557,7 +557,7 @@ mod tests {
     #[test]
     fn a_plan_names_every_task_once_and_reads_back() {
         let dir = tempfile::tempdir().unwrap();
-        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        let plan = plan_sweep(&small_sweep(), "0.1.0").unwrap();
         assert_eq!(plan.tasks.len(), 8);
         let outputs: std::collections::BTreeSet<_> = plan.tasks.iter().map(|t| &t.output).collect();
         assert_eq!(outputs.len(), 8);
@@ -603,7 +603,7 @@ mod tests {
     #[test]
     fn a_directory_planned_with_the_old_side_names_reads_and_resumes_under_them() {
         let dir = tempfile::tempdir().unwrap();
-        let fresh = plan(&small_sweep(), "0.1.0").unwrap();
+        let fresh = plan_sweep(&small_sweep(), "0.1.0").unwrap();
         write_plan(dir.path(), &fresh, false).unwrap();
         make_legacy(dir.path());
         assert!(
@@ -639,7 +639,7 @@ mod tests {
 
     #[test]
     fn the_hash_changes_with_anything_that_changes_the_run() {
-        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        let plan = plan_sweep(&small_sweep(), "0.1.0").unwrap();
         let hashes: std::collections::BTreeSet<_> =
             plan.tasks.iter().map(|t| &t.config_hash).collect();
         assert_eq!(hashes.len(), 8, "seed, side and cell each change the hash");
@@ -662,7 +662,7 @@ mod tests {
     fn damaged_sweep_directories_never_panic() {
         use rand::{RngExt as _, SeedableRng};
         let dir = tempfile::tempdir().unwrap();
-        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        let plan = plan_sweep(&small_sweep(), "0.1.0").unwrap();
         write_plan(dir.path(), &plan, false).unwrap();
         let info = crate::record::header::Provenance::default();
         let result = task::TaskResult::failed(&plan.tasks[1], "made up".into(), 0.5, &info);
@@ -720,7 +720,7 @@ mod tests {
     #[test]
     fn a_damaged_manifest_is_an_error_naming_the_line() {
         let dir = tempfile::tempdir().unwrap();
-        let plan = plan(&small_sweep(), "0.1.0").unwrap();
+        let plan = plan_sweep(&small_sweep(), "0.1.0").unwrap();
         write_plan(dir.path(), &plan, false).unwrap();
         let manifest = dir.path().join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&manifest).unwrap();
