@@ -131,11 +131,6 @@ impl std::fmt::Display for Side {
     }
 }
 
-/// How a file name says which side a run is on.
-fn side_name(gaze_on: bool) -> &'static str {
-    Side::from_gaze_on(gaze_on).name()
-}
-
 /// One run of a rail set.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RailRun {
@@ -173,7 +168,7 @@ pub fn rail_runs(
             None => PathBuf::from("runs").join(format!("{name}-{stamp}")),
         };
         runs.iter()
-            .map(|(g, seed)| dir.join(format!("{name}-{}-seed{seed}.mcap", side_name(*g))))
+            .map(|(g, seed)| dir.join(format!("{name}-{}-seed{seed}.mcap", Side::from_gaze_on(*g))))
             .collect()
     };
     Ok(runs
@@ -199,7 +194,7 @@ pub fn study_paths(
     speeds: &[Option<f64>],
     stamp: &str,
 ) -> Vec<PathBuf> {
-    let gaze = side_name(gaze_on);
+    let gaze = Side::from_gaze_on(gaze_on).name();
     let suffix = |speed: &Option<f64>| match (speed, speeds.len()) {
         (Some(v), n) if n > 1 => format!("-v{v}"),
         _ => String::new(),
