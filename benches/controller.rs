@@ -3,14 +3,15 @@
 //! whole 30 s study at 1 kHz (the patched wall with δ, 100 features, every penalty on).
 //! Targets on the project machine: ≤ 2 µs per update at 25 features, ≤ 50 µs at 1000,
 //! ≤ 50 ms for the 30 s study. The policies (`controller.policy`, issue 25): one update
-//! with the information and coverage policies at 25 features (target ≤ 20 µs) and at 300
-//! (measured 4.2 and 34 µs, 3.0 and 28 µs; the report's springs 1.6 µs at 25).
+//! with the information, coverage and hand-over policies at 25 features (target ≤ 20 µs)
+//! and at 300 (measured 4.2 and 34 µs, 3.0 and 28 µs; the report's springs 1.6 µs at 25;
+//! the hand-over values 7 × 7 views a sample).
 
 use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use gaze::controller::policy::{Coverage, Information, Objective, Policy};
+use gaze::controller::policy::{Coverage, Handover, Information, Objective, Policy};
 use gaze::controller::{Controller, FeatureInCamera};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
@@ -72,7 +73,24 @@ fn policy_update(c: &mut Criterion) {
         weight: 0.2,
         epsilon_rad: 0.05,
     });
-    for (name, policy) in [("information", information), ("coverage", coverage)] {
+    // The hand-over searches 7 × 7 views a sample (the default grid).
+    let handover = Policy::Handover(Handover {
+        information: Information {
+            objective: Objective::Pose,
+            baseline_m: 0.11,
+            prior: 1e-3,
+        },
+        margin: 1.0,
+        min_tracks: 15,
+        search_rad: 0.6,
+        search_steps: 7,
+        max_rate_rad_s: 0.3,
+    });
+    for (name, policy) in [
+        ("information", information),
+        ("coverage", coverage),
+        ("handover", handover),
+    ] {
         for n in [25usize, 300] {
             let features = features(n);
             let mut cfg = s.controller.clone();

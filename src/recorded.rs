@@ -1,7 +1,8 @@
 //! What a recording says about the configuration of the run that made it: the `gaze.config`
 //! metadata record read back into types, for every reader that rebuilds part of a run from
-//! its recording (the analysis: the pan-tilt chain, the base height, the VO's minimum
-//! inliers, the front end; the replay: the controller, its schedule's rates and the motion).
+//! its recording (the analysis: the pan-tilt chain, the base height, the stereo baseline,
+//! the VO's minimum inliers, the front end; the replay: the controller, its schedule's
+//! rates and the motion).
 //!
 //! The record's layout is a contract between builds: `gaze.config` holds the resolved
 //! configuration as JSON under one key — `experiment` for a rail run (the serialised
@@ -81,6 +82,14 @@ pub struct RigConfig {
 pub struct StereoConfig {
     /// Camera frames per second, Hz: the loop's control and camera rate.
     pub rate_hz: f64,
+    pub camera: StereoCameraConfig,
+}
+
+/// The stereo pair as recorded (`rig.stereo.camera`): what the analysis's view measures need.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+pub struct StereoCameraConfig {
+    /// The stereo baseline, m.
+    pub baseline_m: f64,
 }
 
 /// The belt's requested motion as recorded (`motion`, the experiment's `[rail]` section):

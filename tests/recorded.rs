@@ -4,8 +4,9 @@
 //! said of them. This build analyses, replays and compares the same files, in a scratch
 //! directory holding copies under the same names, and must print the same documents.
 //!
-//! What may differ is only what names this build, not the runs: nothing, today — a field
-//! that must be left out would be named here.
+//! What may differ is only what a later build added: the metrics named in [`ADDED`], which
+//! the older documents lack and this build's must have. Every number the older build gave
+//! is given again, the same.
 
 use std::path::{Path, PathBuf};
 
@@ -35,6 +36,68 @@ fn recording(dir: &Path, side: &str) -> String {
         .collect();
     assert_eq!(names.len(), 1, "{}: {names:?}", dir.display());
     names[0].clone()
+}
+
+/// What this build adds to the older builds' documents: a summary key of `gaze analyze`
+/// and metrics of `gaze compare` (the view measures of issue 25).
+const ADDED: Added = Added {
+    summary_keys: &["view"],
+    metrics: &[
+        "occlusion_tracks",
+        "coverage_mean",
+        "pose_information_mean",
+        "position_information_mean",
+    ],
+};
+
+struct Added {
+    summary_keys: &'static [&'static str],
+    metrics: &'static [&'static str],
+}
+
+impl Added {
+    /// `gaze analyze`'s document `now` without the keys this build added, after checking
+    /// that `now` has them all and `then` none.
+    fn removed_from_summary(
+        &self,
+        mut now: serde_json::Value,
+        then: &serde_json::Value,
+    ) -> serde_json::Value {
+        let object = now.as_object_mut().expect("a JSON object");
+        for key in self.summary_keys {
+            assert!(then.get(key).is_none(), "the older document has {key}");
+            assert!(object.remove(*key).is_some(), "this build lacks {key}");
+        }
+        now
+    }
+
+    /// `gaze compare`'s document `now` without the metrics this build added, likewise.
+    fn removed_from_comparison(
+        &self,
+        mut now: serde_json::Value,
+        then: &serde_json::Value,
+    ) -> serde_json::Value {
+        let name = |m: &serde_json::Value| m["metric"].as_str().unwrap_or("").to_string();
+        let older: Vec<String> = then["metrics"]
+            .as_array()
+            .expect("metrics")
+            .iter()
+            .map(name)
+            .collect();
+        let metrics = now["metrics"].as_array_mut().expect("metrics");
+        for added in self.metrics {
+            assert!(
+                !older.iter().any(|n| n == added),
+                "the older document has {added}"
+            );
+            assert!(
+                metrics.iter().any(|m| name(m) == *added),
+                "this build lacks {added}"
+            );
+        }
+        metrics.retain(|m| !self.metrics.contains(&name(m).as_str()));
+        now
+    }
 }
 
 fn document(dir: &Path, name: &str) -> serde_json::Value {
@@ -82,6 +145,7 @@ fn recordings_of_an_older_build_are_analysed_replayed_and_compared_with_its_numb
                 ],
             );
             let then = document(&data, &format!("analyze-{side}.json"));
+            let now = ADDED.removed_from_summary(now, &then);
             assert!(
                 now == then,
                 "{context}: gaze analyze {name} differs:\nnow  {now}\nthen {then}"
@@ -107,6 +171,7 @@ fn recordings_of_an_older_build_are_analysed_replayed_and_compared_with_its_numb
             ],
         );
         let then = document(&data, "compare.json");
+        let now = ADDED.removed_from_comparison(now, &then);
         assert!(
             now == then,
             "{context}: gaze compare differs:\nnow  {now}\nthen {then}"

@@ -11,7 +11,7 @@ use common::{gaze, root, stderr};
 use gaze::analysis::metrics::{AnalyzeOptions, analyze};
 use gaze::analysis::series::RunSeries;
 use gaze::record::Recording;
-use gaze::record::messages::FrameTransforms;
+use gaze::record::messages::{Features, FrameTransforms};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 fn rail() -> String {
@@ -55,7 +55,14 @@ fn a_rail_run_is_analysed_into_a_report_that_agrees_with_the_run() {
     for file in ["summary.json", "report.md", "frames.parquet", "frames.csv"] {
         assert!(out.join(file).is_file(), "{file} missing");
     }
-    for plot in ["trajectory", "error", "features", "gimbal", "base_velocity"] {
+    for plot in [
+        "trajectory",
+        "error",
+        "features",
+        "view",
+        "gimbal",
+        "base_velocity",
+    ] {
         let png = out.join("plots").join(format!("{plot}.png"));
         assert!(is_png(&png), "{} is not a drawn PNG", png.display());
         let md = std::fs::read_to_string(out.join("report.md")).unwrap();
@@ -89,6 +96,28 @@ fn a_rail_run_is_analysed_into_a_report_that_agrees_with_the_run() {
         "{s} {run}"
     );
     assert_eq!(s["features"]["min"], run["tracked_features_min"]);
+    // The view: the share of occlusion tracks over every track of every frame, counted
+    // again from the recording's /gaze/features. The measures lie well above their floors:
+    // one point's coverage (C = 0, G = ln ε²) and the prior's information alone.
+    let view = &s["view"];
+    let features = Recording::open(&path)
+        .unwrap()
+        .read::<Features>("/gaze/features", 0..u64::MAX)
+        .unwrap();
+    let errors: Vec<f64> = features
+        .iter()
+        .flat_map(|m| m.message.features.iter().filter_map(|f| f.track_error_px))
+        .collect();
+    assert!(!errors.is_empty());
+    let beyond = errors.iter().filter(|e| **e > 3.0).count() as f64 / errors.len() as f64;
+    assert!(close(&view["occlusion_share"], &beyond.into()), "{view}");
+    use gaze::controller::policy::{DEFAULT_EPSILON_RAD, DEFAULT_PRIOR};
+    let coverage = view["coverage_mean"].as_f64().unwrap();
+    assert!(coverage > DEFAULT_EPSILON_RAD.powi(2).ln() + 1.0, "{view}");
+    let pose = view["pose_information_mean"].as_f64().unwrap();
+    assert!(pose > 6.0 * DEFAULT_PRIOR.ln() + 10.0, "{view}");
+    let position = view["position_information_mean"].as_f64().unwrap();
+    assert!(position > 3.0 * DEFAULT_PRIOR.ln() + 5.0, "{view}");
     // The stroke: 2 m out and back.
     let travelled = s["trajectory"]["distance_travelled_m"].as_f64().unwrap();
     assert!((travelled - 4.0).abs() < 0.02, "{travelled}");
@@ -113,6 +142,14 @@ fn a_rail_run_is_analysed_into_a_report_that_agrees_with_the_run() {
         "{header}"
     );
     assert!(header.contains("vo_error_m") && header.contains("pan_goal_rad"));
+    for column in [
+        "occlusion_share",
+        "coverage",
+        "pose_information",
+        "position_information",
+    ] {
+        assert!(header.split(',').any(|c| c == column), "{column}: {header}");
+    }
     assert_eq!(lines.count() as u64, frames);
 
     // A second analysis into the same directory is refused; --force replaces it.

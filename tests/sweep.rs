@@ -621,6 +621,9 @@ fn submit(cluster: &Cluster, file: &Path, out: &Path, stall: Option<usize>) -> (
     let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let script = std::fs::read_to_string(out.join("sweep.sbatch")).unwrap();
     assert!(script.contains("#SBATCH --array=0-7%2"), "{script}");
+    // The short rail run tracks rendered images, the two cameras on two threads: a task
+    // asks for both CPUs of this node, so the tasks run one at a time.
+    assert!(script.contains("#SBATCH --cpus-per-task=2\n"), "{script}");
     // The jobs run in the sweep's directory, not in the submitter's.
     let chdir = format!(
         "#SBATCH --chdir={}\n",
@@ -664,15 +667,29 @@ fn a_sweep_on_slurm_gives_the_local_table_and_a_killed_task_reruns_alone() {
     );
 
     // Task 5 is killed while it runs: the collect job is cancelled with it, collect by hand
-    // lists it, and its index alone, rerun, completes the table.
+    // lists it, and its index alone, rerun, completes the table. (Tasks 6 and 7 may wait
+    // for task 5's CPUs: it is cancelled once the tasks before it are done.)
     let killed = dir.path().join("killed");
     let (array, collect) = submit(&cluster, &file, &killed, Some(5));
     let element = format!("{array}_5");
     let start = Instant::now();
-    while results(&killed).len() < 7 || cluster.state_of(&element) != "RUNNING" {
+    // The result files of tasks 0 to 4, from the manifest.
+    let manifest = std::fs::read_to_string(killed.join("manifest.jsonl")).unwrap();
+    let before_5: Vec<PathBuf> = manifest
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|t| t["index"].as_u64().unwrap() < 5)
+        .map(|t| {
+            killed
+                .join(t["output"].as_str().unwrap())
+                .with_extension("json")
+        })
+        .collect();
+    assert_eq!(before_5.len(), 5);
+    while !before_5.iter().all(|p| p.exists()) || cluster.state_of(&element) != "RUNNING" {
         assert!(
             start.elapsed() < Duration::from_secs(300),
-            "the other tasks never finished"
+            "the tasks before task 5 never finished"
         );
         std::thread::sleep(Duration::from_millis(250));
     }
@@ -734,7 +751,7 @@ fn growing(path: &Path) -> u64 {
 
 #[test]
 fn a_slurm_task_killed_while_it_records_is_listed_and_its_rerun_line_completes_it() {
-    // A sweep on two workers, then two array tasks at once: the cores are this test's.
+    // A sweep on two workers, then the array's tasks (two CPUs each): the cores are this test's.
     let _cores = common::cores();
     let dir = tempfile::tempdir().unwrap();
     // Task 0 at 0.08 m/s (7 s simulated), task 1 at 0.02 m/s (22 s simulated, some 10 to

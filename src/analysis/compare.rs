@@ -159,6 +159,34 @@ pub const METRICS: &[Metric] = &[
         },
     },
     Metric {
+        name: "occlusion_tracks",
+        unit: "%",
+        lower_is_better: true,
+        value: |s| {
+            s.view
+                .and_then(|v| v.occlusion_share)
+                .map(|share| 100.0 * share)
+        },
+    },
+    Metric {
+        name: "coverage_mean",
+        unit: "ln rad²",
+        lower_is_better: false,
+        value: |s| s.view.and_then(|v| v.coverage_mean),
+    },
+    Metric {
+        name: "pose_information_mean",
+        unit: "ln σ⁻²",
+        lower_is_better: false,
+        value: |s| s.view.and_then(|v| v.pose_information_mean),
+    },
+    Metric {
+        name: "position_information_mean",
+        unit: "ln σ⁻²",
+        lower_is_better: false,
+        value: |s| s.view.and_then(|v| v.position_information_mean),
+    },
+    Metric {
         name: "score_mean",
         unit: "S",
         lower_is_better: false,

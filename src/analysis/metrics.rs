@@ -1,6 +1,7 @@
 //! The metrics of one rail run: trajectory error of the VO base pose against the belt's
 //! ground truth (as `evo` computes it: association, alignment, APE, RPE, final drift), and
-//! the perception metrics (tracking loss, tracked features, S, gimbal travel, base velocity).
+//! the perception metrics (tracking loss, tracked features, the views' coverage and
+//! information and the share of occlusion tracks, S, gimbal travel, base velocity).
 //!
 //! The VO base pose is the VO camera pose carried back to the base through the forward
 //! kinematics at the *measured* joint angles (report eq. 3.25–3.26: `H_b^w = H_c^w H_b^c(q)`),
@@ -68,6 +69,14 @@ pub struct FrameRow {
     /// Median and largest truth error of this frame's tracks, px (simulation only).
     pub track_error_p50_px: Option<f64>,
     pub track_error_max_px: Option<f64>,
+    /// Share of this frame's tracks whose truth error exceeds [`OCCLUSION_ERROR_PX`], 0–1
+    /// (simulation only).
+    pub occlusion_share: Option<f64>,
+    /// The view measures of this frame's features (`controller::policy::ViewMeasures`): the
+    /// coverage `G`, ln rad², and the pose and position information `F`, ln σ_b² units.
+    pub coverage: Option<f64>,
+    pub pose_information: Option<f64>,
+    pub position_information: Option<f64>,
     /// S (eq. 4.1) of the latest gaze state at or before the frame.
     pub score: Option<f64>,
     pub pan_goal_rad: Option<f64>,
@@ -141,6 +150,28 @@ pub struct FrontEndMetrics {
     pub tracks_lost_per_s: f64,
 }
 
+/// A track further than this from the true reprojection of its surface point has left it:
+/// it follows an occluding edge or another surface (a KLT drift of a few tenths of a pixel
+/// is not one), px.
+pub const OCCLUSION_ERROR_PX: f64 = 3.0;
+
+/// How the views served the VO over the run (issue 25, item 2): the means over the frames
+/// with features of each frame's view measures (`FrameRow`), and the share of occlusion
+/// tracks.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ViewMetrics {
+    /// Mean coverage `G`, ln rad² (higher: features spread wider over the image).
+    pub coverage_mean: Option<f64>,
+    /// Mean pose information `F`, ln of σ_b² units (higher: a better constrained pose).
+    pub pose_information_mean: Option<f64>,
+    /// Mean position information (the translation's Schur complement), ln σ_b² units.
+    pub position_information_mean: Option<f64>,
+    /// Share of all tracks of all frames with a truth error above
+    /// `occlusion_threshold_px`, 0–1 (simulation only).
+    pub occlusion_share: Option<f64>,
+    pub occlusion_threshold_px: f64,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScoreMetrics {
     pub mean: f64,
@@ -179,6 +210,9 @@ pub struct RunSummary {
     /// The front end's tracks: truth errors and losses (absent in older summaries).
     #[serde(default)]
     pub front_end: Option<FrontEndMetrics>,
+    /// The views' coverage, information and occlusion tracks (absent in older summaries).
+    #[serde(default)]
+    pub view: Option<ViewMetrics>,
     pub score: Option<ScoreMetrics>,
     pub pan: JointMetrics,
     pub tilt: JointMetrics,
@@ -358,11 +392,13 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
         .map(|(i, (t, _))| {
             let t = *t;
             let status = at(&series.vo_status, t, tolerance_ns);
-            let errors = series
+            let frame_tracks = series
                 .tracks
                 .binary_search_by_key(&t, |f| f.stamp_ns)
                 .ok()
-                .and_then(|k| Percentiles::of(series.tracks[k].errors_px.iter().copied()));
+                .map(|k| &series.tracks[k]);
+            let errors = frame_tracks.and_then(|f| Percentiles::of(f.errors_px.iter().copied()));
+            let view = frame_tracks.map(|f| series.view.of(&f.positions_in_camera_m));
             let p = aligned_of_frame[i].translation.vector;
             FrameRow {
                 t_s: seconds(t),
@@ -376,6 +412,10 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
                 reprojection_rms_px: status.and_then(|s| s.reprojection_rms_px),
                 track_error_p50_px: errors.map(|e| e.p50),
                 track_error_max_px: errors.map(|e| e.max),
+                occlusion_share: frame_tracks.and_then(|f| occlusion_share(&f.errors_px)),
+                coverage: view.and_then(|v| v.coverage),
+                pose_information: view.and_then(|v| v.pose_information),
+                position_information: view.and_then(|v| v.position_information),
                 score: latest(&series.gaze, t).map(|g| g.score),
                 pan_goal_rad: at(&series.pan, t, tolerance_ns).and_then(|s| s.goal_position_rad),
                 pan_rad: servo_angle(&series.pan, t),
@@ -414,6 +454,7 @@ pub fn analyze(series: &RunSeries, options: &AnalyzeOptions) -> Result<RunAnalys
         tracking: tracking(&series.vo_status, period_ns),
         features: features(series, options),
         front_end: front_end(series),
+        view: view(series, &frames),
         score: score(series),
         pan: joint(&series.pan),
         tilt: joint(&series.tilt),
@@ -522,6 +563,46 @@ fn front_end(series: &RunSeries) -> Option<FrontEndMetrics> {
         } else {
             0.0
         },
+    })
+}
+
+/// The share of `errors_px` above [`OCCLUSION_ERROR_PX`]; `None` without truth.
+fn occlusion_share(errors_px: &[f64]) -> Option<f64> {
+    (!errors_px.is_empty()).then(|| {
+        errors_px
+            .iter()
+            .filter(|e| **e > OCCLUSION_ERROR_PX)
+            .count() as f64
+            / errors_px.len() as f64
+    })
+}
+
+/// The run's view metrics: the frames' measures averaged, the occlusion share over every
+/// track of every frame (not a mean of the frames' shares, which would weigh a frame of
+/// three tracks as one of thirty). `None` for a run without `/gaze/features`.
+fn view(series: &RunSeries, frames: &[FrameRow]) -> Option<ViewMetrics> {
+    if series.tracks.is_empty() {
+        return None;
+    }
+    let mean = |value: fn(&FrameRow) -> Option<f64>| {
+        let values: Vec<f64> = frames
+            .iter()
+            .filter_map(value)
+            .filter(|v| v.is_finite())
+            .collect();
+        (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+    };
+    let errors: Vec<f64> = series
+        .tracks
+        .iter()
+        .flat_map(|f| f.errors_px.iter().copied())
+        .collect();
+    Some(ViewMetrics {
+        coverage_mean: mean(|r| r.coverage),
+        pose_information_mean: mean(|r| r.pose_information),
+        position_information_mean: mean(|r| r.position_information),
+        occlusion_share: occlusion_share(&errors),
+        occlusion_threshold_px: OCCLUSION_ERROR_PX,
     })
 }
 
@@ -649,6 +730,13 @@ mod tests {
         assert_eq!(spans, vec![(0.05, 0.15), (0.2, 0.25), (0.3, 0.4)]);
         // Five lost frames of 50 ms each.
         assert!((m.lost_s - 0.25).abs() < 1e-12, "{}", m.lost_s);
+    }
+
+    #[test]
+    fn occlusion_tracks_are_those_beyond_the_threshold() {
+        assert_eq!(occlusion_share(&[]), None);
+        assert_eq!(occlusion_share(&[0.1, 3.0, 3.01, 10.0]), Some(0.5));
+        assert_eq!(occlusion_share(&[0.2; 7]), Some(0.0));
     }
 
     #[test]

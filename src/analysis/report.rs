@@ -3,8 +3,8 @@
 //! `frames.csv`.
 //!
 //! The plots: the base trajectory (truth vs VO); the VO error over time with tracking loss
-//! shaded; tracked features and S; pan/tilt goals vs measured angles; base velocity vs the
-//! command. Every output is written whole or not at all (tables through a temporary name,
+//! shaded; tracked features and S; the view's coverage, information and occlusion tracks;
+//! pan/tilt goals vs measured angles; base velocity vs the command. Every output is written whole or not at all (tables through a temporary name,
 //! plots and text the same way).
 
 use std::fmt::Write as _;
@@ -188,6 +188,55 @@ fn track_error_panel(f: &[FrameRow], s: &RunSummary) -> Option<Panel> {
     Some(panel)
 }
 
+/// How each frame's view served the VO (`controller::policy::ViewMeasures`): coverage,
+/// pose and position information, and the share of occlusion tracks where the truth is
+/// known; `None` for a run without `/gaze/features`.
+fn view_figure(f: &[FrameRow], s: &RunSummary, title: &str) -> Option<Figure> {
+    s.view?;
+    let lost = &s.tracking.intervals;
+    let mut figure = Figure::new(format!("The view: coverage and information ({title})"));
+    let mut coverage = Panel::new(
+        "Coverage G = ½ log det(C + ε²I) of the features' bearings",
+        "time [s]",
+        "G [ln rad²]",
+    );
+    coverage
+        .lines
+        .push(Line::new("coverage", series(f, |r| r.coverage), ACTIVE));
+    figure.panels.push(with_bands(coverage, lost));
+    let mut information = Panel::new(
+        "Information F = log det(Λ₀ + Σ v_i Λ_i) of the features on the camera pose",
+        "time [s]",
+        "F [ln σ⁻²]",
+    );
+    information
+        .lines
+        .push(Line::new("pose", series(f, |r| r.pose_information), ACTIVE));
+    information.lines.push(Line::new(
+        "position (Schur complement)",
+        series(f, |r| r.position_information),
+        SECOND,
+    ));
+    figure.panels.push(with_bands(information, lost));
+    if f.iter().any(|r| r.occlusion_share.is_some()) {
+        let mut occlusion = Panel::new(
+            format!(
+                "Occlusion tracks: share with a truth error above {} px",
+                super::metrics::OCCLUSION_ERROR_PX
+            ),
+            "time [s]",
+            "share [%]",
+        );
+        occlusion.lines.push(Line::new(
+            "occlusion tracks",
+            series(f, |r| r.occlusion_share.map(|s| 100.0 * s)),
+            TRUTH,
+        ));
+        figure.panels.push(with_bands(occlusion, lost));
+    }
+    Some(figure)
+}
+
 /// The figures of a run's report, with their file stems.
 pub(crate) fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)> {
     let f = &analysis.frames;
@@ -269,6 +318,8 @@ pub(crate) fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)>
         features.panels.push(with_bands(panel, lost));
     }
 
+    let view = view_figure(f, s, &title);
+
     let mut gimbal = Figure::new(format!("Pan and tilt: goal vs measured ({title})"));
     for (name, goal, measured) in [
         (
@@ -311,9 +362,11 @@ pub(crate) fn run_figures(analysis: &RunAnalysis) -> Vec<(&'static str, Figure)>
         ("trajectory", trajectory),
         ("error", error),
         ("features", features),
-        ("gimbal", gimbal),
-        ("base_velocity", velocity),
     ];
+    if let Some(view) = view {
+        figures.push(("view", view));
+    }
+    figures.extend([("gimbal", gimbal), ("base_velocity", velocity)]);
     // One time axis for every panel: the run's, not each series' finite span (S has no
     // value before the first gaze state, for instance).
     if let (Some(first), Some(last)) = (f.first(), f.last())
@@ -414,6 +467,21 @@ fn markdown(s: &RunSummary, plots: &[(&str, String)], tables: bool) -> String {
             m.kind.as_deref().unwrap_or("not recorded"),
             m.tracks_lost,
             m.tracks_lost_per_s
+        );
+    }
+    if let Some(v) = &s.view {
+        let _ = writeln!(
+            md,
+            "| view (means over frames) | coverage {} ln rad², pose information {}, position information {} ln σ⁻²; occlusion tracks (> {} px) {} |",
+            opt(v.coverage_mean, 3),
+            opt(v.pose_information_mean, 2),
+            opt(v.position_information_mean, 2),
+            v.occlusion_threshold_px,
+            v.occlusion_share
+                .map_or("no truth recorded".to_string(), |s| format!(
+                    "{:.2} %",
+                    100.0 * s
+                ))
         );
     }
     if let Some(m) = &s.score {

@@ -5,22 +5,24 @@
 //! Read: `/servo/pan`, `/servo/tilt`, `/servo/belt` (20 Hz; the belt's multi-turn ticks are
 //! the ground truth), `/vo/pose` and `/vo/status` (per camera frame), `/gaze/state` (S and
 //! the virtual model), `/rail/command` (the commanded base velocity), `/gaze/features` (the
-//! track ids and, in simulation, each track's truth error), and the metadata: the
-//! belt geometry (`gaze.pulley_diameter_m`, `gaze.ticks_per_rev`) and the resolved
-//! configuration (`gaze.config`: the pan-tilt chain, the base height, the VO's minimum
-//! inliers, the front end). `/ground_truth/base` (simulation only) is read too when present, for checks.
+//! track ids, their positions in the camera frame and, in simulation, each track's truth
+//! error), and the metadata: the belt geometry (`gaze.pulley_diameter_m`,
+//! `gaze.ticks_per_rev`) and the resolved configuration (`gaze.config`: the pan-tilt chain,
+//! the base height, the VO's minimum inliers, the front end, the field of view and the stereo
+//! baseline). `/ground_truth/base` (simulation only) is read too when present, for checks.
 //!
 //! Invariants: every series is in log-time order; stamps are the run's clock (ns).
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector3};
 
 use super::AnalysisError;
 use super::ground_truth::{self, BasePosition, Belt};
 use crate::controller::JointRole;
+use crate::controller::policy::ViewMeasure;
 use crate::geometry::TwoAxisChain;
 use crate::record::Recording;
 use crate::record::messages::{
-    EventKind, GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose,
+    EventKind, FeatureRecord, GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose,
 };
 use crate::record::reader::Stamped;
 use crate::record::topics;
@@ -67,6 +69,8 @@ pub struct RunSeries {
     pub base_height_m: f64,
     /// The VO's minimum inliers (frames with fewer tracked features cannot be estimated).
     pub vo_min_inliers: usize,
+    /// The camera's field of view and stereo baseline, for the view measures.
+    pub view: ViewMeasure,
     pub pan: Vec<Stamped<ServoStatus>>,
     pub tilt: Vec<Stamped<ServoStatus>>,
     pub belt_status: Vec<Stamped<ServoStatus>>,
@@ -88,8 +92,24 @@ pub struct RunSeries {
 pub struct FrameTracks {
     pub stamp_ns: u64,
     pub ids: Vec<u64>,
+    /// Each track's position in the camera frame as the controller saw it, m.
+    pub positions_in_camera_m: Vec<Vector3<f64>>,
     /// Simulation truth, px: one per track that has it.
     pub errors_px: Vec<f64>,
+}
+
+impl FrameTracks {
+    fn of(stamp_ns: u64, features: &[FeatureRecord]) -> FrameTracks {
+        FrameTracks {
+            stamp_ns,
+            ids: features.iter().map(|f| f.id).collect(),
+            positions_in_camera_m: features
+                .iter()
+                .map(|f| Vector3::from(f.position_in_camera_m))
+                .collect(),
+            errors_px: features.iter().filter_map(|f| f.track_error_px).collect(),
+        }
+    }
 }
 
 /// The VO's minimum inliers when the recording does not say (`VoConfig`'s default).
@@ -128,6 +148,7 @@ impl RunSeries {
             }
         }
         let config = crate::recorded::rail(recording)?;
+        let view = view_measure(&config, &path)?;
         let info = run_info(recording)?;
         let belt = Belt::from_recording(recording)?;
         // One pass over the file for every topic (each chunk decompressed once).
@@ -152,16 +173,7 @@ impl RunSeries {
         let tracks: Vec<FrameTracks> = batch
             .decode(topics::GAZE_FEATURES)?
             .into_iter()
-            .map(|m| FrameTracks {
-                stamp_ns: m.log_time_ns,
-                ids: m.message.features.iter().map(|f| f.id).collect(),
-                errors_px: m
-                    .message
-                    .features
-                    .iter()
-                    .filter_map(|f| f.track_error_px)
-                    .collect(),
-            })
+            .map(|m| FrameTracks::of(m.log_time_ns, &m.message.features))
             .collect();
         // A run's messages are logged on its clock, which ends where the run says it
         // finished: a later log time (an edited or corrupt file) is not the run's.
@@ -232,6 +244,7 @@ impl RunSeries {
             },
             base_height_m: config.rig.base_height_m,
             vo_min_inliers: config.vo.map_or(DEFAULT_MIN_INLIERS, |v| v.min_inliers),
+            view,
             front_end: config.front_end,
             tracks,
             pan,
@@ -252,6 +265,32 @@ impl RunSeries {
             JointRole::Tilt => &self.tilt,
         }
     }
+}
+
+/// The view measures' camera from the recorded configuration: a field of view inside
+/// (0, π) per axis and a positive baseline, else the metadata is refused by name.
+fn view_measure(
+    config: &crate::recorded::RailConfig,
+    path: &str,
+) -> Result<ViewMeasure, AnalysisError> {
+    let invalid = |reason: String| AnalysisError::Metadata {
+        path: path.to_string(),
+        key: crate::record::header::CONFIG_METADATA,
+        reason,
+    };
+    let fov = config.controller.field_of_view_rad;
+    if !fov.iter().all(|a| *a > 0.0 && *a < std::f64::consts::PI) {
+        return Err(invalid(format!(
+            "controller.field_of_view_rad = {fov:?}: each angle must lie between 0 and π"
+        )));
+    }
+    let baseline_m = config.rig.stereo.camera.baseline_m;
+    if !(baseline_m > 0.0 && baseline_m.is_finite()) {
+        return Err(invalid(format!(
+            "rig.stereo.camera.baseline_m = {baseline_m}: must be positive"
+        )));
+    }
+    Ok(ViewMeasure::new(fov, baseline_m))
 }
 
 /// The log time of the run's last "run finished" event, if it has one (a killed run has

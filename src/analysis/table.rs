@@ -101,6 +101,13 @@ pub(crate) fn frame_table(frames: &[FrameRow]) -> Table {
             ("reprojection_rms_px".into(), f(&|r| r.reprojection_rms_px)),
             ("track_error_p50_px".into(), f(&|r| r.track_error_p50_px)),
             ("track_error_max_px".into(), f(&|r| r.track_error_max_px)),
+            ("occlusion_share".into(), f(&|r| r.occlusion_share)),
+            ("coverage".into(), f(&|r| r.coverage)),
+            ("pose_information".into(), f(&|r| r.pose_information)),
+            (
+                "position_information".into(),
+                f(&|r| r.position_information),
+            ),
             ("score".into(), f(&|r| r.score)),
             ("pan_goal_rad".into(), f(&|r| r.pan_goal_rad)),
             ("pan_rad".into(), f(&|r| Some(r.pan_rad))),

@@ -226,6 +226,19 @@ fn analyze_recording(path: &Path, alignment: Alignment, args: &Args) -> anyhow::
                 f.threshold
             );
         }
+        if let Some(v) = &s.view {
+            let number = |v: Option<f64>, digits: usize| {
+                v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
+            };
+            println!(
+                "view            coverage {} ln rad², information {} (position {}) ln σ⁻²; occlusion tracks {}",
+                number(v.coverage_mean, 2),
+                number(v.pose_information_mean, 1),
+                number(v.position_information_mean, 1),
+                v.occlusion_share
+                    .map_or("not known".to_string(), |s| format!("{:.1} %", 100.0 * s))
+            );
+        }
         println!("report          {}", out.join("report.md").display());
     }
     Ok(Outcome::Success)

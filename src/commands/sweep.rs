@@ -497,7 +497,14 @@ fn slurm(args: &Args, dir: &Path, plan: &SweepPlan) -> anyhow::Result<Outcome> {
     for (path, text) in [
         (
             &array,
-            array_script(&exe, dir, name, plan.tasks.len(), &options),
+            array_script(
+                &exe,
+                dir,
+                name,
+                plan.tasks.len(),
+                plan.info.cpus_per_task,
+                &options,
+            ),
         ),
         (&collect_job, collect_script(&exe, dir, name, &options)),
     ] {

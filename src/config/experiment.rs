@@ -15,7 +15,10 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
-use crate::controller::policy::{Coverage, Engage, Information, Objective, Policy};
+use crate::controller::policy::{
+    Coverage, DEFAULT_EPSILON_RAD, DEFAULT_PRIOR, Engage, Handover, Information, MAX_SEARCH_STEPS,
+    Objective, Policy,
+};
 use crate::controller::{
     Alpha, Beta, ControllerConfig, Delta, Gamma, JointRole, Penalties, Timing, Tuning,
 };
@@ -77,7 +80,21 @@ pub(super) struct RawController {
     policy: Option<String>,
     information: Option<RawInformation>,
     coverage: Option<RawCoverage>,
+    handover: Option<RawHandover>,
     engage: Option<RawEngage>,
+}
+
+/// `[controller.handover]`: the hand-over policy's parameters (`controller::policy`); it
+/// values a view with `[controller.information]`'s objective, prior and baseline.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHandover {
+    margin: Option<f64>,
+    min_tracks: Option<usize>,
+    search_rad: Option<f64>,
+    search_steps: Option<usize>,
+    klt_px: Option<f64>,
+    max_rate_rad_s: Option<f64>,
 }
 
 /// `[controller.engage]`: steer only as the view runs out of features (`policy::Engage`).
@@ -376,12 +393,12 @@ fn policy(c: &Checker, raw: &RawController, profile: &RigProfile) -> Result<Poli
         };
         let prior = c.positive(
             "controller.information.prior",
-            table.and_then(|t| t.prior).unwrap_or(1e-3),
+            table.and_then(|t| t.prior).unwrap_or(DEFAULT_PRIOR),
         )?;
         let stereo = profile.rail.as_ref().map(|r| r.stereo.camera.baseline_m);
         let baseline_m = match table.and_then(|t| t.baseline_m).or(stereo) {
             Some(b) => c.positive("controller.information.baseline_m", b)?,
-            None if raw.policy.as_deref() == Some("information") => {
+            None if matches!(raw.policy.as_deref(), Some("information" | "handover")) => {
                 return Err(c.missing(
                     "controller.information.baseline_m",
                     "the profile has no stereo camera to take the baseline from",
@@ -404,20 +421,82 @@ fn policy(c: &Checker, raw: &RawController, profile: &RigProfile) -> Result<Poli
             )?,
             epsilon_rad: c.positive(
                 "controller.coverage.epsilon_rad",
-                table.and_then(|t| t.epsilon_rad).unwrap_or(0.05),
+                table
+                    .and_then(|t| t.epsilon_rad)
+                    .unwrap_or(DEFAULT_EPSILON_RAD),
             )?,
         }
     };
+    let handover = handover(c, raw, profile, information)?;
     match raw.policy.as_deref().unwrap_or("report") {
         "report" => Ok(Policy::Report),
         "information" => Ok(Policy::Information(information)),
         "coverage" => Ok(Policy::Coverage(coverage)),
+        "handover" => Ok(Policy::Handover(handover)),
         other => Err(c.invalid(
             "controller.policy",
             format!("{other:?}"),
-            "must be \"report\", \"information\" or \"coverage\"",
+            "must be \"report\", \"information\", \"coverage\" or \"handover\"",
         )),
     }
+}
+
+/// `[controller.handover]`. The rate cap is `max_rate_rad_s` when the table gives it, else
+/// `klt_px` (default 8 px, a third of the tracker's window) per camera frame at the image's
+/// edge: `klt_px · rate / (f (1 + tan² h))` with the profile's focal length, frame rate and
+/// the wider half angle `h` (a profile without a stereo camera must give the rate).
+fn handover(
+    c: &Checker,
+    raw: &RawController,
+    profile: &RigProfile,
+    information: Information,
+) -> Result<Handover, ConfigError> {
+    let table = raw.handover.as_ref();
+    let margin = c.non_negative(
+        "controller.handover.margin",
+        table.and_then(|t| t.margin).unwrap_or(1.0),
+    )?;
+    let search_rad = c.positive_at_most(
+        "controller.handover.search_rad",
+        table.and_then(|t| t.search_rad).unwrap_or(0.6),
+        std::f64::consts::FRAC_PI_2,
+        "rad; a quarter turn each way",
+    )?;
+    let search_steps = table.and_then(|t| t.search_steps).unwrap_or(7);
+    if search_steps == 0 || search_steps > MAX_SEARCH_STEPS {
+        return Err(c.invalid(
+            "controller.handover.search_steps",
+            search_steps,
+            "must be between 1 and 31 (views per axis)",
+        ));
+    }
+    let klt_px = c.positive(
+        "controller.handover.klt_px",
+        table.and_then(|t| t.klt_px).unwrap_or(8.0),
+    )?;
+    let max_rate_rad_s = match (table.and_then(|t| t.max_rate_rad_s), &profile.rail) {
+        (Some(rate), _) => c.positive("controller.handover.max_rate_rad_s", rate)?,
+        (None, Some(rail)) => {
+            let half = profile.fov_rad[0].max(profile.fov_rad[1]) / 2.0;
+            let px_per_rad = rail.stereo.camera.left.fx / half.cos().powi(2);
+            klt_px * rail.stereo.rate_hz / px_per_rad
+        }
+        (None, None) if raw.policy.as_deref() == Some("handover") => {
+            return Err(c.missing(
+                "controller.handover.max_rate_rad_s",
+                "the profile has no stereo camera to derive it from",
+            ));
+        }
+        (None, None) => 1.0,
+    };
+    Ok(Handover {
+        information,
+        margin,
+        min_tracks: table.and_then(|t| t.min_tracks).unwrap_or(15),
+        search_rad,
+        search_steps,
+        max_rate_rad_s,
+    })
 }
 
 /// When the controller sees the features: continuously, or sampled at the perception rate

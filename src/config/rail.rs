@@ -383,6 +383,25 @@ mod tests {
         assert!(matches!(e.controller.policy, Policy::Coverage(c) if c.weight == 0.05));
         let e = with("policy = \"coverage\"\ncoverage = { weight = 0.3 }").unwrap();
         assert!(matches!(e.controller.policy, Policy::Coverage(c) if c.weight == 0.3));
+        // The hand-over's rate cap from the profile: 8 px a frame at 20 Hz over the image
+        // motion at the edge of the 98° lens, f (1 + tan² 49°) px per rad.
+        let e = with("policy = \"handover\"").unwrap();
+        let Policy::Handover(h) = e.controller.policy else {
+            panic!("{:?}", e.controller.policy)
+        };
+        let f = e.rig.stereo.camera.left.fx;
+        let expected = 8.0 * 20.0 / (f * (1.0 + 49f64.to_radians().tan().powi(2)));
+        assert!(
+            (h.max_rate_rad_s - expected).abs() < 1e-3 * expected,
+            "{h:?} {expected}"
+        );
+        assert_eq!((h.margin, h.min_tracks, h.search_steps), (1.0, 15, 7));
+        assert_eq!(h.information.baseline_m, 0.11);
+        let e = with("policy = \"handover\"\nhandover = { max_rate_rad_s = 0.5, min_tracks = 20 }")
+            .unwrap();
+        assert!(
+            matches!(e.controller.policy, Policy::Handover(h) if h.max_rate_rad_s == 0.5 && h.min_tracks == 20)
+        );
         for (extra, expected) in [
             (
                 "policy = \"springs\"",
@@ -404,6 +423,23 @@ mod tests {
                 "coverage = { epsilon_rad = nan }",
                 "controller.coverage.epsilon_rad = NaN",
             ),
+            (
+                "handover = { search_steps = 0 }",
+                "controller.handover.search_steps = 0",
+            ),
+            (
+                "handover = { search_rad = 2.0 }",
+                "controller.handover.search_rad = 2",
+            ),
+            (
+                "handover = { klt_px = -1.0 }",
+                "controller.handover.klt_px = -1",
+            ),
+            (
+                "handover = { margin = inf }",
+                "controller.handover.margin = inf",
+            ),
+            ("handover = { speed = 1.0 }", "unknown field `speed`"),
         ] {
             let err = with(extra).unwrap_err().to_string();
             assert!(err.contains(expected), "{extra}: {err}");

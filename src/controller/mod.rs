@@ -254,6 +254,70 @@ pub struct Controller {
     last_sample: Sample,
     visibility: Visibility,
     scratch: PolicyScratch,
+    handover: HandoverState,
+}
+
+/// The hand-over policy's memory: the view it holds and the reference that moves toward it,
+/// both as gaze angles per camera axis (`sign · q` of the joint that turns the camera about
+/// that axis: a camera turn by θ adds θ), rad. `None` before the first sample.
+#[derive(Default)]
+struct HandoverState {
+    target: Option<Vector2<f64>>,
+    reference: Vector2<f64>,
+    scratch: policy::HandoverScratch,
+}
+
+impl HandoverState {
+    /// The torque of one sample (module doc of [`policy`]): a new view chosen if one beats
+    /// the held one, the reference moved toward it by at most `max_rate · period`, and the
+    /// springs' full stiffness pulling the camera toward the reference.
+    #[allow(clippy::too_many_arguments)]
+    fn torque(
+        &mut self,
+        handover: &policy::Handover,
+        scratch: &mut PolicyScratch,
+        visibility: &Visibility,
+        gaze: Vector2<f64>,
+        stiffness: [f64; 2],
+        onset: f64,
+        period_s: f64,
+    ) -> Vector2<f64> {
+        scratch.positions.clear();
+        scratch.infos.clear();
+        for f in &scratch.acting {
+            scratch.positions.push(f.position);
+            scratch.infos.push(policy::stereo_information(
+                &f.position,
+                handover.information.baseline_m,
+            ));
+        }
+        let target = *self.target.get_or_insert_with(|| {
+            self.reference = gaze;
+            gaze
+        });
+        if let Some(offset) = policy::handover_choice(
+            handover,
+            &scratch.positions,
+            &scratch.infos,
+            visibility,
+            &(target - gaze),
+            &mut self.scratch,
+        ) {
+            self.target = Some(gaze + offset);
+        }
+        let to_target = self.target.unwrap_or(gaze) - self.reference;
+        let reach = handover.max_rate_rad_s * period_s;
+        self.reference += if to_target.norm() > reach {
+            to_target * (reach / to_target.norm())
+        } else {
+            to_target
+        };
+        let error = self.reference - gaze;
+        Vector2::new(
+            stiffness[0] * error.x * onset,
+            stiffness[1] * error.y * onset,
+        )
+    }
 }
 
 /// A feature that acts under a policy other than the report's: where it is and what the
@@ -412,7 +476,34 @@ fn check_policy(policy: &Policy) -> Result<(), ControllerError> {
             ("policy.weight", c.weight, false),
             ("policy.epsilon_rad", c.epsilon_rad, true),
         ],
+        Policy::Handover(h) => &[
+            (
+                "policy.information.baseline_m",
+                h.information.baseline_m,
+                true,
+            ),
+            ("policy.information.prior", h.information.prior, true),
+            ("policy.margin", h.margin, false),
+            ("policy.search_rad", h.search_rad, true),
+            ("policy.max_rate_rad_s", h.max_rate_rad_s, true),
+        ],
     };
+    if let Policy::Handover(h) = policy {
+        if !(h.search_rad <= std::f64::consts::FRAC_PI_2) {
+            return Err(ControllerError::Parameter {
+                field: "policy.search_rad",
+                value: h.search_rad,
+                reason: "must be at most π/2",
+            });
+        }
+        if !(1..=policy::MAX_SEARCH_STEPS).contains(&h.search_steps) {
+            return Err(ControllerError::Parameter {
+                field: "policy.search_steps",
+                value: h.search_steps as f64,
+                reason: "must be between 1 and 31",
+            });
+        }
+    }
     for &(field, value, positive) in numbers {
         let ok = value.is_finite() && (value > 0.0 || (!positive && value == 0.0));
         if !ok {
@@ -552,6 +643,7 @@ impl Controller {
             field_of_view: FieldOfView::new(config.field_of_view_rad),
             visibility: Visibility::from_field_of_view(config.field_of_view_rad),
             scratch: PolicyScratch::default(),
+            handover: HandoverState::default(),
             config,
         })
     }
@@ -701,25 +793,11 @@ impl Controller {
                 });
             }
         }
-        match &cfg.policy {
-            Policy::Report => {}
-            Policy::Information(info) => {
-                torque = self
-                    .scratch
-                    .information_torque(info, &self.visibility, k, terms);
-            }
-            Policy::Coverage(coverage) => {
-                torque += self.scratch.coverage_torque(
-                    coverage,
-                    &self.visibility,
-                    cfg.tuning.stiffness_n_m_rad,
-                    onset,
-                );
-            }
-        }
+        let gaze = joint_of_axis.map(|(q, sign)| sign * q);
+        torque = self.policy_torque(torque, k, Vector2::from(gaze), onset, terms);
         // A feature's age resets when it leaves the field of view.
         self.first_seen.retain(|_, (_, last)| *last == tick);
-        if let Some(engage) = &cfg.engage {
+        if let Some(engage) = &self.config.engage {
             torque *= engage.gate(visible_count);
         }
         self.delay_line.push_back(torque);
@@ -731,6 +809,46 @@ impl Controller {
             visible: visible_count,
         };
         self.last_sample
+    }
+
+    /// The torque of the policy from the springs' pass (`springs`, the report's torque;
+    /// the acting features in the scratch). `gaze`: the gaze angle per camera axis.
+    fn policy_torque(
+        &mut self,
+        springs: Vector2<f64>,
+        stiffness_per_feature: [f64; 2],
+        gaze: Vector2<f64>,
+        onset: f64,
+        terms: Option<&mut Vec<FeatureTerm>>,
+    ) -> Vector2<f64> {
+        let cfg = &self.config;
+        match &cfg.policy {
+            Policy::Report => springs,
+            Policy::Information(info) => self.scratch.information_torque(
+                info,
+                &self.visibility,
+                stiffness_per_feature,
+                terms,
+            ),
+            Policy::Coverage(coverage) => {
+                springs
+                    + self.scratch.coverage_torque(
+                        coverage,
+                        &self.visibility,
+                        cfg.tuning.stiffness_n_m_rad,
+                        onset,
+                    )
+            }
+            Policy::Handover(handover) => self.handover.torque(
+                handover,
+                &mut self.scratch,
+                &self.visibility,
+                gaze,
+                cfg.tuning.stiffness_n_m_rad,
+                onset,
+                self.steps_per_sample as f64 * cfg.step_s,
+            ),
+        }
     }
 
     /// Advances the virtual model by one integration step.
@@ -880,6 +998,89 @@ mod tests {
             nearer_spread(turned[1]),
             "information: {turned:?} (report {report:?})"
         );
+    }
+
+    fn handover(margin: f64, min_tracks: usize) -> policy::Handover {
+        policy::Handover {
+            information: policy::Information {
+                objective: policy::Objective::Pose,
+                baseline_m: 0.11,
+                prior: 1e-3,
+            },
+            margin,
+            min_tracks,
+            search_rad: 0.6,
+            search_steps: 7,
+            max_rate_rad_s: 0.3,
+        }
+    }
+
+    /// The hand-over holds a view that nothing beats by its margin — exactly still, as the
+    /// baseline — and turns toward a patch the view holds at its edge, no faster than its
+    /// rate cap; a turn on which fewer than `min_tracks` stay in view is not taken.
+    #[test]
+    fn handover_holds_a_good_view_and_turns_under_its_rate_cap() {
+        let centred = patch(0.0, 3.0, 1.0, 5);
+        let held = settle(Policy::Handover(handover(1.0, 15)), &centred, 4.0);
+        assert_eq!(held, [0.0, 0.0], "{held:?}");
+
+        // A lone patch at 38° of the 49° half angle. (Points in a second direction, even
+        // far ones, would hold the view: they constrain the rotation the patch leaves
+        // open, worth more than centring it.)
+        let world = patch(38.0, 3.0, 0.6, 5);
+        let mut cfg = config(Timing::SampleAndHold {
+            rate_hz: 20.0,
+            delay_periods: 1,
+        });
+        cfg.max_features = 25;
+        cfg.use_field_of_view = true;
+        cfg.policy = Policy::Handover(handover(1.0, 15));
+        let mut c = controller(cfg);
+        let fov = FieldOfView::new(c.config().field_of_view_rad);
+        let mut fastest: f64 = 0.0;
+        let mut fewest = usize::MAX;
+        for _ in 0..6000 {
+            if c.sample_due() {
+                let camera = c.pan_tilt().chain.base_from_camera(&c.setpoints());
+                let seen: Vec<_> = (0..world.len() as u64)
+                    .map(|id| FeatureInCamera {
+                        id,
+                        position: camera
+                            .inverse_transform_point(&world[id as usize].into())
+                            .coords,
+                    })
+                    .filter(|f| fov.contains(&f.position))
+                    .collect();
+                fewest = fewest.min(seen.len());
+                c.perceive(&seen, None);
+            }
+            let state = c.step();
+            fastest = fastest.max(state.joints.qd[0].hypot(state.joints.qd[1]));
+        }
+        let pan = c.setpoints()[1].to_degrees();
+        eprintln!("hand-over: pan {pan:.1}°, fastest {fastest:.3} rad/s, fewest {fewest} in view");
+        assert!(pan > 10.0, "the hand-over turned toward the patch: {pan}°");
+        // The reference moves at 0.3 rad/s; the model follows it with a lag, not faster
+        // by more than its overshoot.
+        assert!(fastest < 0.3 * 1.25, "{fastest} rad/s");
+        assert!(fewest >= 15, "{fewest} features in view at the fewest");
+
+        // A patch at the very edge and one point at the other: centring the patch loses
+        // the point on the way. With all 26 asked to stay the view is kept; with 25 the
+        // gaze turns.
+        let mut edge: Vec<_> = (0..25)
+            .map(|k| {
+                let (i, j) = ((k % 5) as f64, (k / 5) as f64);
+                let (yaw, pitch) = ((43.0 + i).to_radians(), (-10.0 + 5.0 * j).to_radians());
+                Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
+            })
+            .collect();
+        let lone = (-46f64).to_radians();
+        edge.push(Vector3::new(lone.sin(), 0.0, lone.cos()) * 10.0);
+        let kept = settle(Policy::Handover(handover(1.0, 26)), &edge, 4.0);
+        assert_eq!(kept, [0.0, 0.0], "{kept:?}");
+        let turned = settle(Policy::Handover(handover(1.0, 25)), &edge, 4.0);
+        assert!(turned[1] > 10.0, "{turned:?}");
     }
 
     /// Coverage turns from the cluster the springs hold toward the middle of two clusters.

@@ -34,6 +34,20 @@
 //!   a rotation shifts bearings without stretching them (`∂ε/∂θ ≈ −I`), so only the
 //!   visibilities and the spread move `G`. The term adds stiffness without damping: too
 //!   large a weight sets the gaze swinging ([`Coverage::weight`]).
+//! - **hand-over** ([`Handover`]): the gaze holds a view, as the baseline does, until
+//!   another beats it. At each sample the views on a grid of offsets about the current one
+//!   (±`search_rad`, `search_steps` a side) are valued by the information policy's `F` of the
+//!   features, the same `Λ_i` serving every offset (a rotation turns `M` and leaves its
+//!   determinant); the best becomes the held view only when it beats the held one by
+//!   `margin` and at least `min_tracks` features (the VO's minimum inliers and a margin)
+//!   stay inside the image at each quarter of the way. A reference moves toward the held
+//!   view at most at `max_rate_rad_s`, so that KLT keeps up: `f (1 + x²) |ω| Δt ≤ d_KLT` at
+//!   the image's edge `x`. The springs' full stiffness pulls the camera toward the
+//!   reference, on the same dynamics. Sampling with one spring, not a gradient: a gradient
+//!   never stands still, and standing still is what keeps tracks young (the engage note
+//!   below); hysteresis needs a value to compare, which sampling has. It sees only the
+//!   features it is given (the tracks): it can keep a receding patch in view, not find one
+//!   it has never seen.
 //! - **engage** (with any policy, [`Engage`]): the torque gated by the number of features
 //!   in view, so that the gaze steers only as the view runs out of texture.
 //!
@@ -53,6 +67,7 @@ pub enum Policy {
     Report,
     Information(Information),
     Coverage(Coverage),
+    Handover(Handover),
 }
 
 impl Policy {
@@ -68,6 +83,7 @@ impl Policy {
             Policy::Report => "report",
             Policy::Information(_) => "information",
             Policy::Coverage(_) => "coverage",
+            Policy::Handover(_) => "handover",
         }
     }
 }
@@ -105,6 +121,132 @@ pub struct Coverage {
     pub weight: f64,
     /// ε: the spread of bearings below which the features count as one point, rad.
     pub epsilon_rad: f64,
+}
+
+/// The hand-over policy's parameters (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Handover {
+    /// How a view is valued: the information policy's `F`.
+    pub information: Information,
+    /// A view must beat the held one's `F` by this much before the gaze turns to it, ln
+    /// units (1: the determinant e times larger).
+    pub margin: f64,
+    /// n_min: features that must stay inside the image at every quarter of the way.
+    pub min_tracks: usize,
+    /// The views searched: offsets on a square grid of `search_steps` points per camera
+    /// axis over ±`search_rad` about the current view.
+    pub search_rad: f64,
+    pub search_steps: usize,
+    /// The fastest the held view moves, rad/s: KLT's reach per frame `d_KLT` over the image
+    /// motion of a rotation at the image's edge, `f (1 + x²)` px per rad, times the frame
+    /// rate (the experiment file gives `d_KLT`; the profile f, x and the rate).
+    pub max_rate_rad_s: f64,
+}
+
+/// The most grid points per axis a hand-over searches (31² views a sample at most).
+pub const MAX_SEARCH_STEPS: usize = 31;
+
+/// Work space of [`handover_choice`], kept so that an update allocates nothing.
+#[derive(Default)]
+pub(crate) struct HandoverScratch {
+    turned: Vec<Vector3<f64>>,
+    plain: Vec<f64>,
+}
+
+/// The points at `positions` (camera frame) seen from the camera turned by `offset` (about
+/// its x and y axes, rad).
+fn turned_by(positions: &[Vector3<f64>], offset: &Vector2<f64>, out: &mut Vec<Vector3<f64>>) {
+    let r = nalgebra::Rotation3::new(Vector3::new(offset.x, offset.y, 0.0));
+    out.clear();
+    out.extend(positions.iter().map(|p| r.inverse_transform_vector(p)));
+}
+
+/// `F` of the view turned by `offset`, and how many of the points lie inside it. Each
+/// `Λ_i` turns with the camera (`Λ₀ = prior · I` is isotropic), and a rotation leaves the
+/// determinant, and the Schur complement's, as it is: only the visibilities change, so the
+/// `infos` of the current view serve every offset.
+fn view_value(
+    information: &Information,
+    positions: &[Vector3<f64>],
+    infos: &[Matrix6<f64>],
+    visibility: &Visibility,
+    offset: &Vector2<f64>,
+    scratch: &mut HandoverScratch,
+) -> (Option<f64>, usize) {
+    turned_by(positions, offset, &mut scratch.turned);
+    scratch.plain.clear();
+    scratch.plain.extend(
+        scratch
+            .turned
+            .iter()
+            .map(|p| visibility.at_error(p, &super::angular_error(p)).0),
+    );
+    let inside = scratch.plain.iter().filter(|v| **v > 0.0).count();
+    let value = information_value(
+        infos,
+        &scratch.plain,
+        information.prior,
+        information.objective,
+    );
+    (value, inside)
+}
+
+/// The hand-over's choice at one sample: among the grid's offsets (camera axes, rad, from
+/// the current view) the one whose view holds the most information, when it beats the held
+/// view's (at `held`, likewise an offset) by the margin and at least `min_tracks` of the
+/// features (or all in view now, if fewer) stay in view at a quarter, half, three quarters
+/// and the whole of the way there; `None` to keep the held view.
+pub(crate) fn handover_choice(
+    handover: &Handover,
+    positions: &[Vector3<f64>],
+    infos: &[Matrix6<f64>],
+    visibility: &Visibility,
+    held: &Vector2<f64>,
+    scratch: &mut HandoverScratch,
+) -> Option<Vector2<f64>> {
+    let info = &handover.information;
+    let (held_value, _) = view_value(info, positions, infos, visibility, held, scratch);
+    let held_value = held_value.unwrap_or(f64::NEG_INFINITY);
+    let n = handover.search_steps.max(1);
+    let step = if n > 1 {
+        2.0 * handover.search_rad / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mut best: Option<(f64, Vector2<f64>)> = None;
+    for i in 0..n {
+        for j in 0..n {
+            let offset = Vector2::new(
+                -handover.search_rad + step * i as f64,
+                -handover.search_rad + step * j as f64,
+            );
+            if let (Some(value), _) =
+                view_value(info, positions, infos, visibility, &offset, scratch)
+                && best.is_none_or(|(b, _)| value > b)
+            {
+                best = Some((value, offset));
+            }
+        }
+    }
+    let (value, offset) = best?;
+    if !(value > held_value + handover.margin) {
+        return None;
+    }
+    // A view already short of `min_tracks` may turn, but not lose one on the way.
+    let (_, now) = view_value(
+        info,
+        positions,
+        infos,
+        visibility,
+        &Vector2::zeros(),
+        scratch,
+    );
+    let required = handover.min_tracks.min(now);
+    let kept = [0.25, 0.5, 0.75, 1.0].iter().all(|s| {
+        let (_, inside) = view_value(info, positions, infos, visibility, &(offset * *s), scratch);
+        inside >= required
+    });
+    kept.then_some(offset)
 }
 
 /// Steering on need (any policy): the torque is scaled by a gate of the number `n` of
@@ -216,6 +358,38 @@ pub(crate) fn stereo_information(p: &Vector3<f64>, baseline_m: f64) -> Matrix6<f
     info
 }
 
+/// `M = Λ₀ + Σ_i v_i Λ_i`, `Λ₀ = prior · I`.
+fn information_matrix(infos: &[Matrix6<f64>], visibility: &[f64], prior: f64) -> Matrix6<f64> {
+    let mut m = Matrix6::identity() * prior;
+    for (info, v) in infos.iter().zip(visibility) {
+        m += info * *v;
+    }
+    m
+}
+
+/// `log det` from a Cholesky factor's diagonal.
+fn log_det<const N: usize>(l: &nalgebra::SMatrix<f64, N, N>) -> f64 {
+    2.0 * (0..N).map(|i| l[(i, i)].ln()).sum::<f64>()
+}
+
+/// `F` alone (no weights: what the hand-over compares); `None` as below.
+fn information_value(
+    infos: &[Matrix6<f64>],
+    visibility: &[f64],
+    prior: f64,
+    objective: Objective,
+) -> Option<f64> {
+    let m = information_matrix(infos, visibility, prior);
+    let value = log_det(&m.cholesky()?.l());
+    match objective {
+        Objective::Pose => Some(value),
+        Objective::Position => {
+            let rot = m.fixed_view::<3, 3>(3, 3).into_owned().cholesky()?;
+            Some(value - log_det(&rot.l()))
+        }
+    }
+}
+
 /// `F` of the information policy and each feature's `w_i = ∂F/∂v_i`, into `weights`.
 /// `None` when `M` is not positive definite (a prior of 0 with too few features).
 pub(crate) fn information_objective(
@@ -225,13 +399,9 @@ pub(crate) fn information_objective(
     objective: Objective,
     weights: &mut Vec<f64>,
 ) -> Option<f64> {
-    let mut m = Matrix6::identity() * prior;
-    for (info, v) in infos.iter().zip(visibility) {
-        m += info * *v;
-    }
+    let m = information_matrix(infos, visibility, prior);
     let full = m.cholesky()?;
     let m_inv = full.inverse();
-    let log_det = |l: &Matrix6<f64>| 2.0 * (0..6).map(|i| l[(i, i)].ln()).sum::<f64>();
     let mut value = log_det(&full.l());
     weights.clear();
     let trace_product = |a: &Matrix6<f64>, b: &Matrix6<f64>| a.component_mul(b).sum();
@@ -240,8 +410,7 @@ pub(crate) fn information_objective(
         Objective::Position => {
             let rot = m.fixed_view::<3, 3>(3, 3).into_owned().cholesky()?;
             let rot_inv = rot.inverse();
-            let l = rot.l();
-            value -= 2.0 * (0..3).map(|i| l[(i, i)].ln()).sum::<f64>();
+            value -= log_det(&rot.l());
             weights.extend(infos.iter().map(|info| {
                 let info_rot = info.fixed_view::<3, 3>(3, 3);
                 trace_product(&m_inv, info) - rot_inv.component_mul(&info_rot).sum()
@@ -289,6 +458,68 @@ pub(crate) fn coverage_objective(
         gradient += dv * spread + (error_rotation_jacobian(p).transpose() * (a * d)) * *v;
     }
     Some((value, gradient / total))
+}
+
+/// The information policy's default prior (`[controller.information] prior`), which the
+/// view measures use too.
+pub const DEFAULT_PRIOR: f64 = 1e-3;
+/// The coverage term's default ε (`[controller.coverage] epsilon_rad`), which the view
+/// measures use too, rad.
+pub const DEFAULT_EPSILON_RAD: f64 = 0.05;
+
+/// How one camera frame's features serve the VO, by the policies' own definitions (module
+/// doc): the coverage term's `G` and the information policy's `F`, pose and position, each
+/// through the same smooth visibility. The analysis measures every run so, whatever its
+/// policy, with the default ε and prior, so that runs compare (issue 25, item 2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewMeasures {
+    /// `G = ½ log det(C + ε² I)` of the bearings, ln rad²; `None` without a visible feature.
+    pub coverage: Option<f64>,
+    /// `F = log det(Λ₀ + Σ v_i Λ_i)` of the pose information, ln of σ_b² units.
+    pub pose_information: Option<f64>,
+    /// `F` of the translation's marginal information (the Schur complement).
+    pub position_information: Option<f64>,
+}
+
+/// The camera a view is measured with: its field of view (the visibility) and its stereo
+/// baseline (the information).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewMeasure {
+    visibility: Visibility,
+    baseline_m: f64,
+}
+
+impl ViewMeasure {
+    /// From the full (horizontal, vertical) field of view, rad, and the stereo baseline, m.
+    pub fn new(field_of_view_rad: [f64; 2], baseline_m: f64) -> ViewMeasure {
+        ViewMeasure {
+            visibility: Visibility::from_field_of_view(field_of_view_rad),
+            baseline_m,
+        }
+    }
+
+    /// The measures of the features at `positions` (camera frame, m).
+    pub fn of(&self, positions: &[Vector3<f64>]) -> ViewMeasures {
+        let errors: Vec<[f64; 2]> = positions.iter().map(super::angular_error).collect();
+        let visibility: Vec<(f64, Vector2<f64>)> = positions
+            .iter()
+            .zip(&errors)
+            .map(|(p, e)| self.visibility.at_error(p, e))
+            .collect();
+        let bearings: Vec<Vector2<f64>> = errors.iter().map(|e| Vector2::from(*e)).collect();
+        let infos: Vec<Matrix6<f64>> = positions
+            .iter()
+            .map(|p| stereo_information(p, self.baseline_m))
+            .collect();
+        let plain: Vec<f64> = visibility.iter().map(|v| v.0).collect();
+        let information = |objective| information_value(&infos, &plain, DEFAULT_PRIOR, objective);
+        ViewMeasures {
+            coverage: coverage_objective(positions, &bearings, &visibility, DEFAULT_EPSILON_RAD)
+                .map(|(g, _)| g),
+            pose_information: information(Objective::Pose),
+            position_information: information(Objective::Position),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -459,18 +690,19 @@ mod tests {
         assert!((grad - numeric).norm() < 1e-5, "{grad} vs {numeric}");
     }
 
-    /// The issue's layouts: 25 stereo points in a 0.5 m cluster 3 m away against 25 spread
-    /// over ±45° at 2–8 m. A trace would prefer the cluster; log det prefers the spread, and
-    /// within the cluster each feature's marginal information is a fraction of a spread one's.
-    #[test]
-    fn log_det_prefers_spread_points_to_a_dense_cluster() {
-        let cluster: Vec<_> = (0..25)
+    /// 25 points in a 0.5 m square cluster 3 m ahead.
+    fn cluster() -> Vec<Vector3<f64>> {
+        (0..25)
             .map(|k| {
                 let (i, j) = ((k % 5) as f64, (k / 5) as f64);
                 Vector3::new(-0.25 + 0.125 * i, -0.25 + 0.125 * j, 3.0)
             })
-            .collect();
-        let spread: Vec<_> = (0..25)
+            .collect()
+    }
+
+    /// 25 points spread over ±45° of yaw and ±30° of pitch at 2–8 m.
+    fn spread() -> Vec<Vector3<f64>> {
+        (0..25)
             .map(|k| {
                 let (i, j) = ((k % 5) as f64, (k / 5) as f64);
                 let (yaw, pitch) = (
@@ -484,7 +716,207 @@ mod tests {
                     yaw.cos() * pitch.cos(),
                 ) * d
             })
+            .collect()
+    }
+
+    /// The view measures computed a second way: the coverage from its definition written out
+    /// (bearings by atan2, the visibility's product, the weighted covariance), the position
+    /// information as `−log det` of the translation block of `M⁻¹` (the measures take the
+    /// Schur complement as `log det M − log det M_θθ`). A feature outside the image adds
+    /// nothing; a view without features has the prior's information and no coverage.
+    #[test]
+    fn view_measures_are_the_objectives_computed_a_second_way() {
+        let fov = fov();
+        let measure = ViewMeasure::new(fov, 0.12);
+        let h = [fov[1] / 2.0, fov[0] / 2.0];
+        for points in [points(), cluster(), spread()] {
+            let m = measure.of(&points);
+            let bearing = |p: &Vector3<f64>| [(-p.y).atan2(p.z), p.x.atan2(p.z)];
+            let v: Vec<f64> = points
+                .iter()
+                .map(|p| {
+                    let r = bearing(p).map(f64::abs);
+                    if p.z > 0.0 && r[0] < h[0] && r[1] < h[1] {
+                        (1.0 - (r[0] / h[0]).powi(2)) * (1.0 - (r[1] / h[1]).powi(2))
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let total: f64 = v.iter().sum();
+            let mean = points.iter().zip(&v).fold([0.0; 2], |a, (p, w)| {
+                let e = bearing(p);
+                [a[0] + w * e[0] / total, a[1] + w * e[1] / total]
+            });
+            let mut c = [[0.0; 2]; 2];
+            for (p, w) in points.iter().zip(&v) {
+                let e = bearing(p);
+                let d = [e[0] - mean[0], e[1] - mean[1]];
+                for (i, row) in c.iter_mut().enumerate() {
+                    for (j, cell) in row.iter_mut().enumerate() {
+                        *cell += w * d[i] * d[j] / total;
+                    }
+                }
+            }
+            let eps2 = DEFAULT_EPSILON_RAD * DEFAULT_EPSILON_RAD;
+            let coverage = 0.5 * ((c[0][0] + eps2) * (c[1][1] + eps2) - c[0][1] * c[1][0]).ln();
+            assert!((m.coverage.unwrap() - coverage).abs() < 1e-9);
+            let mut info = Matrix6::identity() * DEFAULT_PRIOR;
+            for (p, w) in points.iter().zip(&v) {
+                info += stereo_information(p, 0.12) * *w;
+            }
+            let pose = info.determinant().ln();
+            let position = -info
+                .try_inverse()
+                .unwrap()
+                .fixed_view::<3, 3>(0, 0)
+                .determinant()
+                .ln();
+            assert!((m.pose_information.unwrap() - pose).abs() < 1e-6 * pose.abs());
+            assert!((m.position_information.unwrap() - position).abs() < 1e-6 * position.abs());
+            // Behind the camera, and just outside the image's right edge.
+            let mut more = points.clone();
+            more.push(Vector3::new(0.2, 0.1, -2.0));
+            more.push(Vector3::new((h[1] + 0.01).tan() * 3.0, 0.0, 3.0));
+            assert_eq!(measure.of(&more), m);
+        }
+        let empty = measure.of(&[]);
+        assert_eq!(empty.coverage, None);
+        assert!((empty.pose_information.unwrap() - 6.0 * DEFAULT_PRIOR.ln()).abs() < 1e-9);
+        assert!((empty.position_information.unwrap() - 3.0 * DEFAULT_PRIOR.ln()).abs() < 1e-9);
+        // The issue's layouts through the image: spread beats the cluster on every measure.
+        let (c, s) = (measure.of(&cluster()), measure.of(&spread()));
+        assert!(
+            s.coverage.unwrap() > c.coverage.unwrap() + 1.0,
+            "{s:?} {c:?}"
+        );
+        assert!(s.pose_information.unwrap() > c.pose_information.unwrap() + 1.0);
+        assert!(s.position_information.unwrap() > c.position_information.unwrap() + 1.0);
+    }
+
+    /// A turned view's `F` needs only the turned points' visibilities: the same as `F` with
+    /// each point's information computed again in the turned camera.
+    #[test]
+    fn a_turned_views_information_needs_only_the_visibilities() {
+        let visibility = Visibility::from_field_of_view(fov());
+        let mut scratch = HandoverScratch::default();
+        for objective in [Objective::Pose, Objective::Position] {
+            let info = Information {
+                objective,
+                baseline_m: 0.12,
+                prior: 1e-3,
+            };
+            for points in [points(), spread()] {
+                let infos: Vec<_> = points.iter().map(|p| stereo_information(p, 0.12)).collect();
+                for offset in [[0.0, 0.0], [0.3, -0.2], [-0.5, 0.4], [0.1, 0.6]] {
+                    let (value, inside) = view_value(
+                        &info,
+                        &points,
+                        &infos,
+                        &visibility,
+                        &Vector2::from(offset),
+                        &mut scratch,
+                    );
+                    let seen: Vec<_> = points.iter().map(|p| turned(p, offset)).collect();
+                    let v: Vec<f64> = seen.iter().map(|p| visibility.at(p).0).collect();
+                    let again: Vec<_> = seen.iter().map(|p| stereo_information(p, 0.12)).collect();
+                    let mut w = Vec::new();
+                    let second =
+                        information_objective(&again, &v, 1e-3, objective, &mut w).unwrap();
+                    let value = value.unwrap();
+                    assert!(
+                        (value - second).abs() < 1e-9 * second.abs().max(1.0),
+                        "{objective:?} {offset:?}: {value} vs {second}"
+                    );
+                    assert_eq!(inside, v.iter().filter(|v| **v > 0.0).count());
+                }
+            }
+        }
+    }
+
+    /// The hand-over's choice: the best view when it beats the held one by the margin and
+    /// enough features stay in view on the way; else none.
+    #[test]
+    fn a_handover_needs_its_margin_and_the_tracks_on_the_way() {
+        let visibility = Visibility::from_field_of_view(fov());
+        // A patch at the right edge of the view (yaw 40° of 49°), 3 m away.
+        let patch: Vec<_> = (0..16)
+            .map(|k| {
+                let (i, j) = ((k % 4) as f64, (k / 4) as f64);
+                let (yaw, pitch) = ((36.0 + 2.5 * i).to_radians(), (-4.0 + 2.5 * j).to_radians());
+                Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
+            })
             .collect();
+        let infos: Vec<_> = patch.iter().map(|p| stereo_information(p, 0.12)).collect();
+        let handover = |margin, min_tracks| Handover {
+            information: Information {
+                objective: Objective::Pose,
+                baseline_m: 0.12,
+                prior: 1e-3,
+            },
+            margin,
+            min_tracks,
+            search_rad: 0.6,
+            search_steps: 7,
+            max_rate_rad_s: 0.3,
+        };
+        let mut scratch = HandoverScratch::default();
+        let here = Vector2::zeros();
+        let mut choose = |h: &Handover, held: &Vector2<f64>| {
+            handover_choice(h, &patch, &infos, &visibility, held, &mut scratch)
+        };
+        // Toward the patch: a turn about the camera's y axis by a positive angle.
+        let chosen = choose(&handover(1.0, 16), &here).expect("a better view");
+        assert!(chosen.y > 0.3 && chosen.x.abs() < 0.25, "{chosen:?}");
+        // Held there already: nothing beats it.
+        assert_eq!(choose(&handover(1.0, 16), &chosen), None);
+        // A margin no view reaches.
+        assert_eq!(choose(&handover(1e3, 16), &here), None);
+        // A view already short of min_tracks may turn if it loses none on the way.
+        assert_eq!(choose(&handover(1.0, 20), &here), Some(chosen));
+
+        // A patch at the very edge (yaw 43° to 47°) and one point at the other (−46°,
+        // 10 m): centring the patch is worth more (F +3.5) than the point it loses on the
+        // way. With 25 tracks asked for the turn is taken; with all 26, refused.
+        let mut both: Vec<_> = (0..25)
+            .map(|k| {
+                let (i, j) = ((k % 5) as f64, (k / 5) as f64);
+                let (yaw, pitch) = ((43.0 + i).to_radians(), (-10.0 + 5.0 * j).to_radians());
+                Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
+            })
+            .collect();
+        let lone = (-46f64).to_radians();
+        both.push(Vector3::new(lone.sin(), 0.0, lone.cos()) * 10.0);
+        let infos: Vec<_> = both.iter().map(|p| stereo_information(p, 0.12)).collect();
+        let turn = handover_choice(
+            &handover(1.0, 25),
+            &both,
+            &infos,
+            &visibility,
+            &here,
+            &mut scratch,
+        )
+        .expect("a better view");
+        assert!(turn.y > 0.3, "{turn:?}");
+        assert_eq!(
+            handover_choice(
+                &handover(1.0, 26),
+                &both,
+                &infos,
+                &visibility,
+                &here,
+                &mut scratch
+            ),
+            None
+        );
+    }
+
+    /// The issue's layouts: 25 stereo points in a 0.5 m cluster 3 m away against 25 spread
+    /// over ±45° at 2–8 m. A trace would prefer the cluster; log det prefers the spread, and
+    /// within the cluster each feature's marginal information is a fraction of a spread one's.
+    #[test]
+    fn log_det_prefers_spread_points_to_a_dense_cluster() {
+        let (cluster, spread) = (cluster(), spread());
         let score = |pts: &[Vector3<f64>], objective| {
             let infos: Vec<_> = pts.iter().map(|p| stereo_information(p, 0.12)).collect();
             let mut w = Vec::new();

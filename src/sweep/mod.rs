@@ -39,7 +39,7 @@ use std::path::{Path, PathBuf};
 use sha2::Digest as _;
 
 use crate::config::{ConfigError, Sweep};
-use crate::experiment::RailExperiment;
+use crate::experiment::{FrontEndKind, RailExperiment};
 use crate::plan::Side;
 use crate::study::Study;
 
@@ -138,8 +138,18 @@ pub struct SweepInfo {
     pub sides: Vec<Side>,
     pub cells: Vec<CellInfo>,
     pub tasks: usize,
+    /// The CPUs one task keeps busy (Slurm's `--cpus-per-task`): 2 when a cell's runs render
+    /// images — the image front end, or images recorded — since the two cameras render on
+    /// two threads (`perception::pixels`); else 1, the simulation's thread (the recorder's
+    /// writer mostly waits). 1 in plans written before the field.
+    #[serde(default = "one_cpu")]
+    pub cpus_per_task: usize,
     /// The tool version that planned it (part of every config hash).
     pub tool_version: String,
+}
+
+fn one_cpu() -> usize {
+    1
 }
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -397,6 +407,14 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
         sides: sweep.gaze.iter().map(|&g| Side::from_gaze_on(g)).collect(),
         cells,
         tasks: tasks.len(),
+        cpus_per_task: if parsed.iter().any(|p| match p {
+            Parsed::Rail(exp) => sweep.images || exp.front_end == FrontEndKind::Image,
+            Parsed::Study(_) => false,
+        }) {
+            2
+        } else {
+            1
+        },
         tool_version: tool_version.to_string(),
     };
     Ok(SweepPlan {
@@ -578,6 +596,34 @@ mod tests {
             "{e}"
         );
         write_plan(dir.path(), &plan, true).unwrap();
+    }
+
+    /// A task asks for two CPUs when its run renders (the image front end, or images
+    /// recorded), one otherwise.
+    #[test]
+    fn a_task_asks_for_the_cpus_its_run_keeps_busy() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let sweep = |front_ends: &str, images: bool| {
+            let body = format!(
+                "[sweep]\nname = \"cpus\"\nexperiment = \"../rail.toml\"\nseeds = [1]\n\
+                 images = {images}\n[sweep.grid]\n\"tracker.front_end\" = {front_ends}\n"
+            );
+            let sweep =
+                crate::config::parse_sweep(&root.join("experiments/sweeps/cpus.toml"), &body)
+                    .unwrap();
+            plan_sweep(&sweep, "0.1.0").unwrap().info.cpus_per_task
+        };
+        assert_eq!(sweep(r#"["model"]"#, false), 1);
+        assert_eq!(sweep(r#"["model"]"#, true), 2);
+        assert_eq!(sweep(r#"["image"]"#, false), 2);
+        assert_eq!(sweep(r#"["model", "image"]"#, false), 2);
+        assert_eq!(
+            plan_sweep(&small_sweep(), "0.1.0")
+                .unwrap()
+                .info
+                .cpus_per_task,
+            2
+        );
     }
 
     /// A directory planned before sides had a type: `gaze` and `off`/`on` in sweep.json and

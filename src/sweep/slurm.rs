@@ -6,8 +6,8 @@
 //! Invariants: the array is `0-(N-1)` with at most `array_limit` tasks at once (`%K`); every
 //! path in the script is absolute (a job runs wherever Slurm starts it); each job runs in the
 //! sweep's directory (`--chdir=DIR`), not in the directory `sbatch` was called from; each
-//! array task asks for one CPU, since a run is one thread of simulation plus the recorder's
-//! writer; the logs go to `DIR/slurm/`. Slurm's own limit (`MaxArraySize`, 1001 by default)
+//! array task asks for the CPUs its run keeps busy (one thread of simulation, and a second
+//! when it renders images: the plan's `cpus_per_task`); the logs go to `DIR/slurm/`. Slurm's own limit (`MaxArraySize`, 1001 by default)
 //! is the cluster's: a larger sweep is refused by `sbatch`, which says so.
 
 use std::path::Path;
@@ -78,12 +78,14 @@ fn script(
     lines.join("\n") + "\n"
 }
 
-/// The job array's batch script (`DIR/sweep.sbatch`) for `tasks` tasks.
+/// The job array's batch script (`DIR/sweep.sbatch`) for `tasks` tasks of `cpus_per_task`
+/// CPUs each (`SweepInfo::cpus_per_task`).
 pub fn array_script(
     gaze: &Path,
     dir: &Path,
     name: &str,
     tasks: usize,
+    cpus_per_task: usize,
     options: &SlurmOptions,
 ) -> String {
     let limit = options
@@ -103,7 +105,7 @@ pub fn array_script(
             format!("--job-name={}", quoted(&format!("gaze-{name}"))),
             format!("--array=0-{}{limit}", tasks.saturating_sub(1)),
             "--ntasks=1".to_string(),
-            "--cpus-per-task=1".to_string(),
+            format!("--cpus-per-task={cpus_per_task}"),
         ],
         "task-%A_%a.out",
         options,
@@ -175,6 +177,7 @@ mod tests {
             Path::new("/data/my sweep"),
             "rail-speed",
             400,
+            1,
             &options,
         );
         assert!(s.starts_with("#!/bin/bash\n"), "{s}");
@@ -194,9 +197,14 @@ mod tests {
             Path::new("/d"),
             "x",
             1,
+            2,
             &SlurmOptions::default(),
         );
         assert!(plain.lines().any(|l| l == "#SBATCH --array=0-0"), "{plain}");
+        assert!(
+            plain.lines().any(|l| l == "#SBATCH --cpus-per-task=2"),
+            "{plain}"
+        );
         assert!(!plain.contains("--partition"), "{plain}");
         let c = collect_script(Path::new("/g"), Path::new("/d"), "x", &options);
         assert!(c.lines().any(|l| l == "exec /g sweep collect /d"), "{c}");
