@@ -50,6 +50,7 @@ pub fn recordings(path: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
 /// One metric of a run, by name (of a rail run's summary unless `T` says otherwise).
 pub struct Metric<T = RunSummary> {
     pub name: &'static str,
+    /// `ln …` for a logarithm (no relative difference is given for one).
     pub unit: &'static str,
     /// Whether smaller is better (for the wording of the table only).
     pub lower_is_better: bool,
@@ -248,7 +249,8 @@ pub struct MetricComparison {
     pub difference: Option<f64>,
     /// 95 % percentile-bootstrap interval of `difference`.
     pub ci95: Option<[f64; 2]>,
-    /// `difference` relative to the baseline mean, %.
+    /// `difference` relative to the baseline mean, %; none for a logarithm (unit `ln …`),
+    /// whose difference is already relative: `e^difference` is the ratio.
     pub relative_percent: Option<f64>,
 }
 
@@ -431,7 +433,7 @@ pub fn compare_metrics<T: Compared>(
                 ci95: bootstrap(&b, &a, pairing == Pairing::Seed, options),
                 relative_percent: difference
                     .zip(sb)
-                    .filter(|(_, sb)| sb.mean != 0.0)
+                    .filter(|(_, sb)| sb.mean != 0.0 && !m.unit.starts_with("ln "))
                     .map(|(d, sb)| 100.0 * d / sb.mean.abs()),
             }
         })
@@ -690,6 +692,46 @@ mod tests {
         let active = [0.5, 0.3, 0.4, 0.2, 0.6, 0.35, 0.45, 0.25, 0.55, 0.4];
         let [lo, hi] = bootstrap(&baseline, &active, false, BootstrapOptions::default()).unwrap();
         assert!(lo < 0.0 && hi > 0.0, "[{lo}, {hi}]");
+    }
+
+    /// A difference of logarithms is already relative: no percentage is given for one.
+    #[test]
+    fn a_logarithm_has_no_relative_difference() {
+        struct Run(u64, f64);
+        impl Compared for Run {
+            fn seed(&self) -> Option<u64> {
+                Some(self.0)
+            }
+            fn name(&self) -> String {
+                format!("run {}", self.0)
+            }
+        }
+        static LINEAR_AND_LOG: [Metric<Run>; 2] = [
+            Metric {
+                name: "linear",
+                unit: "m",
+                lower_is_better: true,
+                value: |r| Some(r.1),
+            },
+            Metric {
+                name: "log",
+                unit: "ln rad²",
+                lower_is_better: false,
+                value: |r| Some(r.1),
+            },
+        ];
+        let baseline = [Run(1, -2.0), Run(2, -2.2)];
+        let active = [Run(1, -1.0), Run(2, -1.1)];
+        let c = compare_metrics(
+            &baseline,
+            &active,
+            &LINEAR_AND_LOG,
+            BootstrapOptions::default(),
+        );
+        let relative = |i: usize| c.metrics[i].relative_percent;
+        assert!((relative(0).unwrap() - 100.0 * 1.05 / 2.1).abs() < 1e-9);
+        assert_eq!(relative(1), None);
+        assert!((c.metrics[1].difference.unwrap() - 1.05).abs() < 1e-12);
     }
 
     #[test]

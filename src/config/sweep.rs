@@ -489,7 +489,7 @@ mod tests {
     fn the_policies_sweep_sets_a_key_the_experiment_leaves_at_its_default() {
         for scene in ["policies-receding.toml", "policies-sparse.toml"] {
             let other = load_sweep(&root().join("experiments/sweeps").join(scene)).unwrap();
-            assert_eq!((other.cells.len(), other.run_count()), (18, 720), "{scene}");
+            assert_eq!((other.cells.len(), other.run_count()), (24, 960), "{scene}");
             // Sorted, not in the file's order (module doc).
             assert_eq!(
                 other.keys,
@@ -497,7 +497,7 @@ mod tests {
             );
         }
         let s = load_sweep(&root().join("experiments/sweeps/policies.toml")).unwrap();
-        assert_eq!((s.cells.len(), s.run_count()), (18, 720));
+        assert_eq!((s.cells.len(), s.run_count()), (24, 960));
         let policies: Vec<_> = s
             .cells
             .iter()
@@ -508,7 +508,8 @@ mod tests {
             .collect();
         assert_eq!(&policies[..6], ["report"; 6]);
         assert_eq!(&policies[6..12], ["information"; 6]);
-        assert_eq!(&policies[12..], ["coverage"; 6]);
+        assert_eq!(&policies[12..18], ["coverage"; 6]);
+        assert_eq!(&policies[18..], ["handover"; 6]);
     }
 
     #[test]

@@ -927,6 +927,20 @@ mod tests {
         world: &[Vector3<f64>],
         seconds: f64,
     ) -> [f64; 2] {
+        closed_loop(policy, engage, world, seconds, |_, _| {})
+            .setpoints()
+            .map(f64::to_degrees)
+    }
+
+    /// The closed loop of [`settle`]; `watch` sees every step's state and, after each
+    /// sample, how many features were in view.
+    fn closed_loop(
+        policy: Policy,
+        engage: Option<policy::Engage>,
+        world: &[Vector3<f64>],
+        seconds: f64,
+        mut watch: impl FnMut(&GazeState, Option<usize>),
+    ) -> Controller {
         let mut cfg = config(Timing::SampleAndHold {
             rate_hz: 20.0,
             delay_periods: 1,
@@ -938,6 +952,7 @@ mod tests {
         let mut c = controller(cfg);
         let fov = FieldOfView::new(c.config().field_of_view_rad);
         for _ in 0..(seconds * 1e3) as usize {
+            let mut in_view = None;
             if c.sample_due() {
                 let camera = c.pan_tilt().chain.base_from_camera(&c.setpoints());
                 let seen: Vec<_> = (0..world.len() as u64)
@@ -949,11 +964,13 @@ mod tests {
                     })
                     .filter(|f| fov.contains(&f.position))
                     .collect();
+                in_view = Some(seen.len());
                 c.perceive(&seen, None);
             }
-            c.step();
+            let state = c.step();
+            watch(&state, in_view);
         }
-        c.setpoints().map(f64::to_degrees)
+        c
     }
 
     /// Points on a square grid of `side` points, `size_m` wide, centred at `yaw_deg` (pan
@@ -1000,20 +1017,7 @@ mod tests {
         );
     }
 
-    fn handover(margin: f64, min_tracks: usize) -> policy::Handover {
-        policy::Handover {
-            information: policy::Information {
-                objective: policy::Objective::Pose,
-                baseline_m: 0.11,
-                prior: 1e-3,
-            },
-            margin,
-            min_tracks,
-            search_rad: 0.6,
-            search_steps: 7,
-            max_rate_rad_s: 0.3,
-        }
-    }
+    use policy::test_handover as handover;
 
     /// The hand-over holds a view that nothing beats by its margin — exactly still, as the
     /// baseline — and turns toward a patch the view holds at its edge, no faster than its
@@ -1028,35 +1032,18 @@ mod tests {
         // far ones, would hold the view: they constrain the rotation the patch leaves
         // open, worth more than centring it.)
         let world = patch(38.0, 3.0, 0.6, 5);
-        let mut cfg = config(Timing::SampleAndHold {
-            rate_hz: 20.0,
-            delay_periods: 1,
-        });
-        cfg.max_features = 25;
-        cfg.use_field_of_view = true;
-        cfg.policy = Policy::Handover(handover(1.0, 15));
-        let mut c = controller(cfg);
-        let fov = FieldOfView::new(c.config().field_of_view_rad);
         let mut fastest: f64 = 0.0;
         let mut fewest = usize::MAX;
-        for _ in 0..6000 {
-            if c.sample_due() {
-                let camera = c.pan_tilt().chain.base_from_camera(&c.setpoints());
-                let seen: Vec<_> = (0..world.len() as u64)
-                    .map(|id| FeatureInCamera {
-                        id,
-                        position: camera
-                            .inverse_transform_point(&world[id as usize].into())
-                            .coords,
-                    })
-                    .filter(|f| fov.contains(&f.position))
-                    .collect();
-                fewest = fewest.min(seen.len());
-                c.perceive(&seen, None);
-            }
-            let state = c.step();
-            fastest = fastest.max(state.joints.qd[0].hypot(state.joints.qd[1]));
-        }
+        let c = closed_loop(
+            Policy::Handover(handover(1.0, 15)),
+            None,
+            &world,
+            6.0,
+            |state, in_view| {
+                fastest = fastest.max(state.joints.qd[0].hypot(state.joints.qd[1]));
+                fewest = fewest.min(in_view.unwrap_or(usize::MAX));
+            },
+        );
         let pan = c.setpoints()[1].to_degrees();
         eprintln!("hand-over: pan {pan:.1}°, fastest {fastest:.3} rad/s, fewest {fewest} in view");
         assert!(pan > 10.0, "the hand-over turned toward the patch: {pan}°");
@@ -1068,15 +1055,7 @@ mod tests {
         // A patch at the very edge and one point at the other: centring the patch loses
         // the point on the way. With all 26 asked to stay the view is kept; with 25 the
         // gaze turns.
-        let mut edge: Vec<_> = (0..25)
-            .map(|k| {
-                let (i, j) = ((k % 5) as f64, (k / 5) as f64);
-                let (yaw, pitch) = ((43.0 + i).to_radians(), (-10.0 + 5.0 * j).to_radians());
-                Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
-            })
-            .collect();
-        let lone = (-46f64).to_radians();
-        edge.push(Vector3::new(lone.sin(), 0.0, lone.cos()) * 10.0);
+        let edge = policy::edge_and_lone_point();
         let kept = settle(Policy::Handover(handover(1.0, 26)), &edge, 4.0);
         assert_eq!(kept, [0.0, 0.0], "{kept:?}");
         let turned = settle(Policy::Handover(handover(1.0, 25)), &edge, 4.0);

@@ -522,6 +522,39 @@ impl ViewMeasure {
     }
 }
 
+/// A hand-over for tests: the default grid, the pose objective, a 0.3 rad/s cap.
+#[cfg(test)]
+pub(crate) fn test_handover(margin: f64, min_tracks: usize) -> Handover {
+    Handover {
+        information: Information {
+            objective: Objective::Pose,
+            baseline_m: 0.11,
+            prior: 1e-3,
+        },
+        margin,
+        min_tracks,
+        search_rad: 0.6,
+        search_steps: 7,
+        max_rate_rad_s: 0.3,
+    }
+}
+
+/// A test layout (camera frame, m): 25 points of a patch at the very right edge of a 98°
+/// view (yaw 43° to 47°, pitch ±10°, 3 m) and one point at the left edge (−46°, 10 m).
+#[cfg(test)]
+pub(crate) fn edge_and_lone_point() -> Vec<Vector3<f64>> {
+    let mut points: Vec<_> = (0..25)
+        .map(|k| {
+            let (i, j) = ((k % 5) as f64, (k / 5) as f64);
+            let (yaw, pitch) = ((43.0 + i).to_radians(), (-10.0 + 5.0 * j).to_radians());
+            Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
+        })
+        .collect();
+    let lone = (-46f64).to_radians();
+    points.push(Vector3::new(lone.sin(), 0.0, lone.cos()) * 10.0);
+    points
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -848,18 +881,7 @@ mod tests {
             })
             .collect();
         let infos: Vec<_> = patch.iter().map(|p| stereo_information(p, 0.12)).collect();
-        let handover = |margin, min_tracks| Handover {
-            information: Information {
-                objective: Objective::Pose,
-                baseline_m: 0.12,
-                prior: 1e-3,
-            },
-            margin,
-            min_tracks,
-            search_rad: 0.6,
-            search_steps: 7,
-            max_rate_rad_s: 0.3,
-        };
+        let handover = test_handover;
         let mut scratch = HandoverScratch::default();
         let here = Vector2::zeros();
         let mut choose = |h: &Handover, held: &Vector2<f64>| {
@@ -878,15 +900,7 @@ mod tests {
         // A patch at the very edge (yaw 43° to 47°) and one point at the other (−46°,
         // 10 m): centring the patch is worth more (F +3.5) than the point it loses on the
         // way. With 25 tracks asked for the turn is taken; with all 26, refused.
-        let mut both: Vec<_> = (0..25)
-            .map(|k| {
-                let (i, j) = ((k % 5) as f64, (k / 5) as f64);
-                let (yaw, pitch) = ((43.0 + i).to_radians(), (-10.0 + 5.0 * j).to_radians());
-                Vector3::new(yaw.sin(), pitch.sin(), yaw.cos()) * 3.0
-            })
-            .collect();
-        let lone = (-46f64).to_radians();
-        both.push(Vector3::new(lone.sin(), 0.0, lone.cos()) * 10.0);
+        let both = edge_and_lone_point();
         let infos: Vec<_> = both.iter().map(|p| stereo_information(p, 0.12)).collect();
         let turn = handover_choice(
             &handover(1.0, 25),
