@@ -5,7 +5,7 @@
 //! ≤ 50 ms for the 30 s study. The policies (`controller.policy`, issue 25): one update
 //! with the information, coverage and hand-over policies at 25 features (target ≤ 20 µs)
 //! and at 300. Measured (2026-12-25, idle): information 3.9 and 33.5 µs, coverage 2.0 and
-//! 17.3 µs, hand-over 59.5 and 561 µs — over the target: it values 7 × 7 views and the way
+//! 17.3 µs, hand-over 59.5–61.7 and 561–655 µs (two runs) — over the target: it values 7 × 7 views and the way
 //! to the best a sample, two atan2 per feature and view; the report's springs 1.6 µs at 25.
 
 use std::hint::black_box;

@@ -161,6 +161,25 @@ fn turned_by(positions: &[Vector3<f64>], offset: &Vector2<f64>, out: &mut Vec<Ve
     out.extend(positions.iter().map(|p| r.inverse_transform_vector(p)));
 }
 
+/// The visibilities of the points at `positions` from the camera turned by `offset`, into
+/// `scratch.plain`; how many lie inside that view.
+fn turned_visibilities(
+    positions: &[Vector3<f64>],
+    visibility: &Visibility,
+    offset: &Vector2<f64>,
+    scratch: &mut HandoverScratch,
+) -> usize {
+    turned_by(positions, offset, &mut scratch.turned);
+    scratch.plain.clear();
+    scratch.plain.extend(
+        scratch
+            .turned
+            .iter()
+            .map(|p| visibility.at_error(p, &super::angular_error(p)).0),
+    );
+    scratch.plain.iter().filter(|v| **v > 0.0).count()
+}
+
 /// `F` of the view turned by `offset`, and how many of the points lie inside it. Each
 /// `Λ_i` turns with the camera (`Λ₀ = prior · I` is isotropic), and a rotation leaves the
 /// determinant, and the Schur complement's, as it is: only the visibilities change, so the
@@ -173,15 +192,7 @@ fn view_value(
     offset: &Vector2<f64>,
     scratch: &mut HandoverScratch,
 ) -> (Option<f64>, usize) {
-    turned_by(positions, offset, &mut scratch.turned);
-    scratch.plain.clear();
-    scratch.plain.extend(
-        scratch
-            .turned
-            .iter()
-            .map(|p| visibility.at_error(p, &super::angular_error(p)).0),
-    );
-    let inside = scratch.plain.iter().filter(|v| **v > 0.0).count();
+    let inside = turned_visibilities(positions, visibility, offset, scratch);
     let value = information_value(
         infos,
         &scratch.plain,
@@ -213,39 +224,39 @@ pub(crate) fn handover_choice(
     } else {
         0.0
     };
-    let mut best: Option<(f64, Vector2<f64>)> = None;
+    // The best view, and how many points lie inside it; the current view's count (offset
+    // 0, on the grid when `search_steps` is odd).
+    let mut best: Option<(f64, Vector2<f64>, usize)> = None;
+    let mut now = None;
     for i in 0..n {
         for j in 0..n {
-            let offset = Vector2::new(
-                -handover.search_rad + step * i as f64,
-                -handover.search_rad + step * j as f64,
-            );
-            if let (Some(value), _) =
-                view_value(info, positions, infos, visibility, &offset, scratch)
-                && best.is_none_or(|(b, _)| value > b)
+            // About the centre, so that an odd grid holds the current view exactly.
+            let half = (n - 1) as f64 / 2.0;
+            let offset = Vector2::new(step * (i as f64 - half), step * (j as f64 - half));
+            let (value, inside) = view_value(info, positions, infos, visibility, &offset, scratch);
+            if offset == Vector2::zeros() {
+                now = Some(inside);
+            }
+            if let Some(value) = value
+                && best.is_none_or(|(b, _, _)| value > b)
             {
-                best = Some((value, offset));
+                best = Some((value, offset, inside));
             }
         }
     }
-    let (value, offset) = best?;
+    let (value, offset, at_best) = best?;
     if !(value > held_value + handover.margin) {
         return None;
     }
-    // A view already short of `min_tracks` may turn, but not lose one on the way.
-    let (_, now) = view_value(
-        info,
-        positions,
-        infos,
-        visibility,
-        &Vector2::zeros(),
-        scratch,
-    );
+    // A view already short of `min_tracks` may turn, but not lose one on the way. The way
+    // needs only the counts, not the information.
+    let now = now
+        .unwrap_or_else(|| turned_visibilities(positions, visibility, &Vector2::zeros(), scratch));
     let required = handover.min_tracks.min(now);
-    let kept = [0.25, 0.5, 0.75, 1.0].iter().all(|s| {
-        let (_, inside) = view_value(info, positions, infos, visibility, &(offset * *s), scratch);
-        inside >= required
-    });
+    let kept = at_best >= required
+        && [0.25, 0.5, 0.75].iter().all(|s| {
+            turned_visibilities(positions, visibility, &(offset * *s), scratch) >= required
+        });
     kept.then_some(offset)
 }
 
