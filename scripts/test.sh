@@ -34,9 +34,11 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/gaze/target}"
 # The Python checkers run from tests/: no bytecode caches written beside them.
 export PYTHONDONTWRITEBYTECODE=1
 venv="$(mktemp -d -t gaze-venv.XXXXXX)"
-trap 'rm -rf "$venv"' EXIT
-GAZE_PYTHON="$(scripts/python-venv.sh "$venv")"
-export GAZE_PYTHON
+# The virtualenv is made beside formatting and clippy (pip mostly waits on the disk and the
+# index; half a minute), and waited for before the tests.
+scripts/python-venv.sh "$venv" >"$venv/python-path" &
+venv_pid=$!
+trap 'kill "$venv_pid" 2>/dev/null || true; rm -rf "$venv"' EXIT
 # The ROS tests append their names here when GAZE_SKIP_ROS=1 makes them skip.
 export GAZE_SKIP_LOG="$venv/skipped-ros-tests.txt"
 
@@ -63,6 +65,12 @@ status=0
 # The house's style first (seconds): formatting, and clippy with warnings as errors.
 cargo fmt --check || status=$?
 cargo clippy --locked --all-targets -- -D warnings || status=$?
+if ! wait "$venv_pid"; then
+    echo "FAILED: the tests' Python virtualenv could not be made (scripts/python-venv.sh)" >&2
+    exit 1
+fi
+GAZE_PYTHON="$(cat "$venv/python-path")"
+export GAZE_PYTHON
 # Every test binary runs even when one fails: a CI log then names all the failures at once.
 cargo test --locked --all-targets --no-fail-fast "$@" || status=$?
 # docs/ros.md's promise for a build without the ROS bridge: it builds, and its command-line
