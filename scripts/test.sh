@@ -62,7 +62,8 @@ checkout_state >"$checkout_before"
 touch "$marker"
 
 status=0
-# The house's style first (seconds): formatting, and clippy with warnings as errors.
+# The house's style first (seconds on a warm target): formatting, and clippy with warnings
+# as errors.
 cargo fmt --check || status=$?
 cargo clippy --locked --all-targets -- -D warnings || status=$?
 if ! wait "$venv_pid"; then

@@ -352,6 +352,11 @@ pub fn decode_rovio_cloud(cloud: &sensor_msgs::PointCloud2) -> Result<DecodedClo
         empty_slots: 0,
         invalid_slots: 0,
     };
+    if slots == 0 {
+        // A cloud of zero width and 2³² − 1 rows has no slot: nothing to walk (the loop
+        // below would count through every empty row).
+        return Ok(out);
+    }
     let big_endian = cloud.is_bigendian;
     for row in 0..cloud.height as usize {
         for column in 0..cloud.width as usize {
@@ -605,6 +610,16 @@ mod tests {
         assert_eq!(c, c.transpose());
         assert!((c[(1, 2)] - 0.003).abs() < 1e-9);
         assert!((f.distance_variance_m2.expect("c_d") - 0.04).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_cloud_without_slots_is_empty_however_many_rows_it_claims() {
+        for (width, height) in [(0, u32::MAX), (0, 0)] {
+            let mut c = cloud(&rovio_like(), &Packing::rovio());
+            (c.width, c.height) = (width, height);
+            let decoded = decode_rovio_cloud(&c).expect("no slot, no data needed");
+            assert_eq!((decoded.slots, decoded.features.len()), (0, 0));
+        }
     }
 
     #[test]
