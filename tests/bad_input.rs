@@ -298,6 +298,40 @@ fn a_missing_profile_names_the_experiment_and_its_field() {
     );
 }
 
+#[test]
+fn a_front_end_setting_out_of_range_names_the_file_the_key_and_the_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let profile = root().join("profiles/vi-sensor-rail.toml");
+    let text = std::fs::read_to_string(root().join("experiments/rail.toml"))
+        .unwrap()
+        .replace("../profiles/vi-sensor-rail.toml", profile.to_str().unwrap());
+    let out = dir.path().join("never.mcap");
+    for (table, edit, needles) in [
+        (
+            "[tracker.stereo]",
+            "min_zncc = 1.5",
+            [
+                "mine.toml: tracker.stereo.min_zncc = 1.5",
+                "must be in [-1, 1]",
+            ],
+        ),
+        (
+            "[tracker.anchor]",
+            "half_window_px = 0",
+            [
+                "mine.toml: tracker.anchor.half_window_px = 0",
+                "must be in 1..=31",
+            ],
+        ),
+    ] {
+        let exp = dir.path().join("mine.toml");
+        std::fs::write(&exp, format!("{text}\n{table}\n{edit}\n")).unwrap();
+        let o = gaze(&["run", exp.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        refused(&o, &needles);
+        assert!(!out.exists(), "{edit}: a recording was started");
+    }
+}
+
 /// `gaze` with its data segment (heap, including mmap'd allocations) limited to `mb`: a
 /// request for terabytes fails at once instead of being granted lazily.
 fn gaze_limited(mb: u64, args: &[&str]) -> Output {

@@ -15,6 +15,9 @@ use super::experiment::{MAX_RUN_S, RawController, RawScene, controller, scene, s
 use super::{Checker, ConfigError, load_named_profile, parse_toml, read};
 use crate::experiment::motion::{MotionError, MotionPlan, Trapezoid};
 use crate::experiment::{FrontEndKind, RailExperiment, RecordingSettings, VoSettings};
+use crate::perception::front_end::anchor::AnchorConfig;
+use crate::perception::front_end::stereo::StereoConfig;
+use crate::perception::front_end::{FrontEndConfig, FrontEndError};
 use crate::perception::tracker::TrackerConfig;
 use crate::profile::RigProfile;
 
@@ -77,6 +80,45 @@ struct RawTracker {
     outlier_fraction: Option<f64>,
     outlier_offset_px: Option<f64>,
     initial_depth_m: Option<f64>,
+    // The image front end's settings, named as `FrontEndConfig`'s fields.
+    grid_cols: Option<u32>,
+    grid_rows: Option<u32>,
+    min_distance_px: Option<u32>,
+    quality_level: Option<f64>,
+    min_corner_score: Option<f64>,
+    window_px: Option<usize>,
+    pyramid_levels: Option<usize>,
+    max_iterations: Option<usize>,
+    fb_threshold_px: Option<f64>,
+    max_photometric_error_dn: Option<f64>,
+    fill_anywhere: Option<bool>,
+    #[serde(default)]
+    anchor: RawAnchor,
+    #[serde(default)]
+    stereo: RawStereo,
+}
+
+/// `[tracker.anchor]`: `AnchorConfig`'s fields, and `enabled` (false: frame-to-frame
+/// tracking only).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAnchor {
+    enabled: Option<bool>,
+    half_window_px: Option<usize>,
+    max_iterations: Option<usize>,
+    max_shift_px: Option<f64>,
+    max_residual_dn: Option<f64>,
+}
+
+/// `[tracker.stereo]`: `StereoConfig`'s fields.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStereo {
+    min_disparity_px: Option<f64>,
+    max_disparity_px: Option<f64>,
+    half_window_px: Option<usize>,
+    min_zncc: Option<f64>,
+    max_iterations: Option<usize>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -212,6 +254,7 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
             t.initial_depth_m.unwrap_or(defaults.initial_depth_m),
         )?,
     };
+    let image_front_end = image_front_end(&c, t, tracker.max_features)?;
     let vo = VoSettings {
         min_inliers: raw.vo.min_inliers.unwrap_or(10).max(3),
     };
@@ -238,11 +281,69 @@ pub fn parse_rail_experiment(path: &Path, text: &str) -> Result<RailExperiment, 
         motion,
         front_end,
         tracker,
+        image_front_end,
         vo,
         recording,
         sources: sources(path, text, &profile),
         profile,
     })
+}
+
+/// The image front end's settings from `[tracker]`: each unsaid one its default
+/// (`FrontEndConfig::default()`, the settings every earlier run used), `max_features` the
+/// tracker's, and the whole checked by [`FrontEndConfig::validate`], whose field names are
+/// the file's under `tracker.`. Checked whichever front end the file names, since a sweep
+/// or `--front-end` may switch to the image front end.
+fn image_front_end(
+    c: &Checker,
+    t: &RawTracker,
+    max_features: usize,
+) -> Result<FrontEndConfig, ConfigError> {
+    let d = FrontEndConfig::default();
+    let (a, da) = (&t.anchor, AnchorConfig::default());
+    let (s, ds) = (&t.stereo, d.stereo);
+    // f32 settings: a finite f64 beyond f32's range becomes infinite (a check turned off),
+    // as writing `inf` would; NaN stays NaN and is refused.
+    let single = |v: Option<f64>, default: f32| v.map_or(default, |v| v as f32);
+    let config = FrontEndConfig {
+        max_features,
+        grid_cols: t.grid_cols.unwrap_or(d.grid_cols),
+        grid_rows: t.grid_rows.unwrap_or(d.grid_rows),
+        min_distance_px: t.min_distance_px.unwrap_or(d.min_distance_px),
+        quality_level: single(t.quality_level, d.quality_level),
+        min_corner_score: single(t.min_corner_score, d.min_corner_score),
+        window_px: t.window_px.unwrap_or(d.window_px),
+        pyramid_levels: t.pyramid_levels.unwrap_or(d.pyramid_levels),
+        max_iterations: t.max_iterations.unwrap_or(d.max_iterations),
+        fb_threshold_px: single(t.fb_threshold_px, d.fb_threshold_px),
+        max_photometric_error_dn: single(t.max_photometric_error_dn, d.max_photometric_error_dn),
+        fill_anywhere: t.fill_anywhere.unwrap_or(d.fill_anywhere),
+        anchor: a
+            .enabled
+            .unwrap_or(d.anchor.is_some())
+            .then(|| AnchorConfig {
+                half_window_px: a.half_window_px.unwrap_or(da.half_window_px),
+                max_iterations: a.max_iterations.unwrap_or(da.max_iterations),
+                max_shift_px: a.max_shift_px.unwrap_or(da.max_shift_px),
+                max_residual_dn: a.max_residual_dn.unwrap_or(da.max_residual_dn),
+            }),
+        stereo: StereoConfig {
+            min_disparity_px: s.min_disparity_px.unwrap_or(ds.min_disparity_px),
+            max_disparity_px: s.max_disparity_px.unwrap_or(ds.max_disparity_px),
+            half_window_px: s.half_window_px.unwrap_or(ds.half_window_px),
+            min_zncc: s.min_zncc.unwrap_or(ds.min_zncc),
+            max_iterations: s.max_iterations.unwrap_or(ds.max_iterations),
+        },
+    };
+    match config.validate() {
+        Ok(()) => Ok(config),
+        Err(FrontEndError::InvalidConfig {
+            field,
+            value,
+            reason,
+        }) => Err(c.invalid(&format!("tracker.{field}"), value, reason)),
+        Err(other) => Err(c.invalid("tracker", "", &other.to_string())),
+    }
 }
 
 /// A motion the belt cannot run, named by its `[rail]` field.
@@ -524,6 +625,108 @@ mod tests {
             assert!(err.contains(expected), "{to}: {err}");
             assert!(err.contains("rail.toml"), "{err}");
         }
+    }
+
+    #[test]
+    fn the_image_front_end_reads_every_setting_and_keeps_its_defaults_unsaid() {
+        let (path, text) = shipped();
+        // The shipped file says none: the settings every earlier run used.
+        let e = parse_rail_experiment(&path, &text).unwrap();
+        assert_eq!(e.image_front_end, FrontEndConfig::default());
+        let set = text.replace(
+            "[tracker]\n",
+            "[tracker]\ngrid_cols = 8\ngrid_rows = 6\nmin_distance_px = 12\n\
+             quality_level = 0.02\nmin_corner_score = 4.5\nwindow_px = 15\n\
+             pyramid_levels = 3\nmax_iterations = 20\nfb_threshold_px = inf\n\
+             max_photometric_error_dn = 30\nfill_anywhere = false\n",
+        ) + "\n[tracker.anchor]\nhalf_window_px = 5\nmax_iterations = 9\n\
+             max_shift_px = 1.5\nmax_residual_dn = 10\n\
+             \n[tracker.stereo]\nmin_disparity_px = 2\nmax_disparity_px = 96\n\
+             half_window_px = 4\nmin_zncc = 0.7\nmax_iterations = 6\n";
+        let e = parse_rail_experiment(&path, &set).unwrap();
+        let expected = FrontEndConfig {
+            max_features: 25,
+            grid_cols: 8,
+            grid_rows: 6,
+            min_distance_px: 12,
+            quality_level: 0.02,
+            min_corner_score: 4.5,
+            window_px: 15,
+            pyramid_levels: 3,
+            max_iterations: 20,
+            fb_threshold_px: f32::INFINITY,
+            max_photometric_error_dn: 30.0,
+            fill_anywhere: false,
+            anchor: Some(AnchorConfig {
+                half_window_px: 5,
+                max_iterations: 9,
+                max_shift_px: 1.5,
+                max_residual_dn: 10.0,
+            }),
+            stereo: StereoConfig {
+                min_disparity_px: 2.0,
+                max_disparity_px: 96.0,
+                half_window_px: 4,
+                min_zncc: 0.7,
+                max_iterations: 6,
+            },
+        };
+        assert_eq!(e.image_front_end, expected);
+        // The recorded configuration holds them.
+        let json = serde_json::to_value(&e).unwrap();
+        assert_eq!(json["image_front_end"]["stereo"]["min_zncc"], 0.7);
+        assert_eq!(json["image_front_end"]["fill_anywhere"], false);
+        let off = text.clone() + "\n[tracker.anchor]\nenabled = false\n";
+        let e = parse_rail_experiment(&path, &off).unwrap();
+        assert_eq!(e.image_front_end.anchor, None);
+    }
+
+    #[test]
+    fn a_bad_front_end_setting_names_the_file_field_and_value() {
+        let (path, text) = shipped();
+        for (edit, named) in [
+            ("window_px = 20", "tracker.window_px = 20: must be odd"),
+            (
+                "quality_level = 2.0",
+                "tracker.quality_level = 2: must be in (0, 1]",
+            ),
+            ("grid_rows = 0", "tracker.grid_rows = 0: must be in 1..=64"),
+            (
+                "fb_threshold_px = nan",
+                "tracker.fb_threshold_px = NaN: must be positive",
+            ),
+        ] {
+            let bad = text.replace("[tracker]\n", &format!("[tracker]\n{edit}\n"));
+            let err = parse_rail_experiment(&path, &bad).unwrap_err().to_string();
+            assert!(
+                err.contains("rail.toml") && err.contains(named),
+                "{edit}: {err}"
+            );
+        }
+        for (table, edit, named) in [
+            (
+                "anchor",
+                "max_shift_px = 0",
+                "tracker.anchor.max_shift_px = 0",
+            ),
+            ("stereo", "min_zncc = -2", "tracker.stereo.min_zncc = -2"),
+            (
+                "stereo",
+                "max_disparity_px = 5000",
+                "tracker.stereo.max_disparity_px = 5000",
+            ),
+        ] {
+            let bad = format!("{text}\n[tracker.{table}]\n{edit}\n");
+            let err = parse_rail_experiment(&path, &bad).unwrap_err().to_string();
+            assert!(
+                err.contains("rail.toml") && err.contains(named),
+                "{edit}: {err}"
+            );
+        }
+        // An unknown key is refused, as everywhere in the file.
+        let bad = format!("{text}\n[tracker.stereo]\nmin_ncc = 0.5\n");
+        let err = parse_rail_experiment(&path, &bad).unwrap_err().to_string();
+        assert!(err.contains("min_ncc"), "{err}");
     }
 
     #[test]

@@ -162,10 +162,12 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
         let Some(values) = values.as_array().filter(|v| !v.is_empty()) else {
             return Err(c.invalid(&field, values, "must be a non-empty list of values"));
         };
-        // A key the experiment leaves at its default (`controller.policy`) may be set when its
-        // table is there; the cell's validation refuses a name no table has.
+        // A key the experiment leaves at its default (`controller.policy`,
+        // `tracker.stereo.min_zncc`) may be set when its table is there, or that table's
+        // parent (the missing table is made); the cell's validation refuses a name the
+        // experiment does not have.
         let current = lookup(&base, key);
-        if current.is_none() && parent_table(&base, key).is_none() {
+        if current.is_none() && !settable(&base, key) {
             let reason = format!("the experiment {} has no such key", experiment.display());
             return Err(c.invalid("sweep.grid", format!("{key:?}"), &reason));
         }
@@ -315,7 +317,34 @@ fn parent_table<'a, 'k, T: ParentTable<'a>>(table: T, key: &'k str) -> Option<(T
     Some((t, last))
 }
 
-/// A shared or a mutable TOML table, for [`parent_table`].
+/// Whether `key` may be set in `table` where it is missing: its first part names a table
+/// there and each deeper part a table or nothing (a table [`parent_table`] makes).
+fn settable(table: &toml::Table, key: &str) -> bool {
+    let Some((path, _)) = key.rsplit_once('.') else {
+        return true;
+    };
+    let mut parts = path.split('.').filter(|p| !p.is_empty());
+    let Some(mut t) = parts
+        .next()
+        .and_then(|first| table.get(first))
+        .and_then(toml::Value::as_table)
+    else {
+        return false;
+    };
+    for part in parts {
+        match t.get(part) {
+            None => return true,
+            Some(value) => match value.as_table() {
+                Some(child) => t = child,
+                None => return false,
+            },
+        }
+    }
+    true
+}
+
+/// A shared or a mutable TOML table, for [`parent_table`]; the mutable one makes a missing
+/// table (checked by [`settable`] first).
 trait ParentTable<'a>: Sized {
     fn child(self, name: &str) -> Option<Self>;
 }
@@ -328,7 +357,9 @@ impl<'a> ParentTable<'a> for &'a toml::Table {
 
 impl<'a> ParentTable<'a> for &'a mut toml::Table {
     fn child(self, name: &str) -> Option<Self> {
-        self.get_mut(name)?.as_table_mut()
+        self.entry(name)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
     }
 }
 
@@ -437,6 +468,23 @@ mod tests {
     }
 
     #[test]
+    fn a_front_end_setting_the_experiment_leaves_unsaid_is_swept_in_a_table_made_for_it() {
+        let body = "[sweep]\nname = \"x\"\nexperiment = \"../rail.toml\"\nseeds = [1]\n\
+             [sweep.grid]\n\"tracker.stereo.min_zncc\" = [0.7, 0.9]\n";
+        let s = sweep(body).unwrap();
+        assert_eq!(s.cells.len(), 2);
+        for (cell, zncc) in s.cells.iter().zip([0.7, 0.9]) {
+            let table: toml::Table = cell.text.parse().unwrap();
+            assert_eq!(
+                table["tracker"]["stereo"]["min_zncc"].as_float(),
+                Some(zncc)
+            );
+            // The rest of [tracker] is the experiment's.
+            assert_eq!(table["tracker"]["front_end"].as_str(), Some("image"));
+        }
+    }
+
+    #[test]
     fn bad_sweeps_are_errors_naming_the_field() {
         let cases = [
             (
@@ -444,6 +492,15 @@ mod tests {
                 "unknown field `cruise_speeed_m_s`",
             ),
             (r#""rail_motion.cruise_speed_m_s" = [0.02]"#, "no such key"),
+            (r#""rail.cruise_speed_m_s.x" = [0.02]"#, "no such key"),
+            (
+                r#""tracker.stereo.min_ncc" = [0.5]"#,
+                "unknown field `min_ncc`",
+            ),
+            (
+                r#""tracker.stereo.min_zncc" = [2.0]"#,
+                "tracker.stereo.min_zncc = 2",
+            ),
             (r#""rail.cruise_speed_m_s" = []"#, "non-empty list"),
             (
                 r#""rail.cruise_speed_m_s" = ["fast"]"#,

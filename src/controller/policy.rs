@@ -171,12 +171,9 @@ fn turned_visibilities(
 ) -> usize {
     turned_by(positions, offset, &mut scratch.turned);
     scratch.plain.clear();
-    scratch.plain.extend(
-        scratch
-            .turned
-            .iter()
-            .map(|p| visibility.at_error(p, &super::angular_error(p)).0),
-    );
+    scratch
+        .plain
+        .extend(scratch.turned.iter().map(|p| visibility.value(p)));
     scratch.plain.iter().filter(|v| **v > 0.0).count()
 }
 
@@ -291,14 +288,40 @@ impl Engage {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Visibility {
     half_angle_rad: [f64; 2],
+    /// Per axis, a tangent a little beyond the half angle's: a point whose image-plane
+    /// coordinate exceeds it is outside for certain, with no arctangent (the hand-over
+    /// values 49 views a sample). The margin (1e-9, relative) is far above the arctangent's
+    /// rounding, so a point it passes gets the same visibility, bit for bit, as before.
+    outside_tan: [f64; 2],
 }
 
 impl Visibility {
     /// From the full (horizontal, vertical) field of view, radians.
     pub(crate) fn from_field_of_view(full_rad: [f64; 2]) -> Visibility {
+        let half_angle_rad = [full_rad[1] / 2.0, full_rad[0] / 2.0];
+        let outside = |h: f64| {
+            if h < std::f64::consts::FRAC_PI_2 {
+                h.tan() * (1.0 + 1e-9)
+            } else {
+                f64::INFINITY
+            }
+        };
         Visibility {
-            half_angle_rad: [full_rad[1] / 2.0, full_rad[0] / 2.0],
+            half_angle_rad,
+            outside_tan: half_angle_rad.map(outside),
         }
+    }
+
+    /// `v` at `p` (camera frame), without its gradient: 0 at once for a point outside by
+    /// the tangents, else [`Visibility::at_error`]'s value.
+    pub(crate) fn value(&self, p: &Vector3<f64>) -> f64 {
+        if p.z <= 0.0
+            || p.y.abs() > self.outside_tan[0] * p.z
+            || p.x.abs() > self.outside_tan[1] * p.z
+        {
+            return 0.0;
+        }
+        self.at_error(p, &super::angular_error(p)).0
     }
 
     /// The half angle per camera axis (x, y).
@@ -372,7 +395,8 @@ pub(crate) fn stereo_information(p: &Vector3<f64>, baseline_m: f64) -> Matrix6<f
 /// `M = Λ₀ + Σ_i v_i Λ_i`, `Λ₀ = prior · I`.
 fn information_matrix(infos: &[Matrix6<f64>], visibility: &[f64], prior: f64) -> Matrix6<f64> {
     let mut m = Matrix6::identity() * prior;
-    for (info, v) in infos.iter().zip(visibility) {
+    // A point out of view adds zeros: skipped, the sum is the same bit for bit.
+    for (info, v) in infos.iter().zip(visibility).filter(|(_, v)| **v != 0.0) {
         m += info * *v;
     }
     m
@@ -630,6 +654,37 @@ mod tests {
         }
         assert_eq!(vis.at(&Vector3::new(0.0, 0.0, -1.0)).0, 0.0);
         assert_eq!(vis.at(&Vector3::new(10.0, 0.0, 1.0)).0, 0.0);
+    }
+
+    #[test]
+    fn the_tangent_shortcut_gives_the_same_visibility_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // The rail lens, a narrow one and a wide one (180° across: no tangent bound).
+        for full in [fov(), [0.05, 0.04], [std::f64::consts::PI, 2.0]] {
+            let vis = Visibility::from_field_of_view(full);
+            let h = vis.half_angle_rad();
+            let mut outside = 0;
+            for _ in 0..20_000 {
+                // Angles about each edge (within ±1e-6 rad of it for a quarter of them).
+                let edge = |rng: &mut rand_chacha::ChaCha8Rng, h: f64| {
+                    let a = if rng.random_bool(0.25) {
+                        h + rng.random_range(-1e-6..1e-6)
+                    } else {
+                        rng.random_range(0.0..1.5 * h)
+                    };
+                    if rng.random_bool(0.5) { a } else { -a }
+                };
+                let (ex, ey) = (edge(&mut rng, h[0]), edge(&mut rng, h[1]));
+                let z = rng.random_range(-0.2..5.0);
+                let p = Vector3::new(ey.tan() * z, -ex.tan() * z, z);
+                let slow = vis.at_error(&p, &super::super::angular_error(&p)).0;
+                assert_eq!(vis.value(&p).to_bits(), slow.to_bits(), "{p:?}");
+                outside += usize::from(slow == 0.0);
+            }
+            // Both kinds were tried.
+            assert!((2_000..18_000).contains(&outside), "{outside}");
+        }
     }
 
     /// The information computed a second way: finite differences of the measurement the

@@ -25,6 +25,7 @@ pub mod summary;
 use serde::Serialize;
 
 use crate::controller::{ControllerConfig, PanTilt};
+use crate::perception::front_end::FrontEndConfig;
 use crate::perception::tracker::TrackerConfig;
 use crate::profile::{RailRig, RigProfile};
 use crate::record::header::SourceFile;
@@ -88,6 +89,8 @@ pub struct RailExperiment {
     pub motion: MotionPlan,
     pub front_end: FrontEndKind,
     pub tracker: TrackerConfig,
+    /// The image front end's settings (`[tracker]`; used when `front_end` is `Image`).
+    pub image_front_end: FrontEndConfig,
     pub vo: VoSettings,
     pub recording: RecordingSettings,
     /// The experiment file and the profile it names (attached to recordings).

@@ -32,7 +32,6 @@ use super::sink::{CameraImage, RunSink};
 use super::summary::LiveSummary;
 use super::{FrontEndKind, RailExperiment};
 use crate::perception::camera::StereoCamera;
-use crate::perception::front_end::FrontEndConfig;
 use crate::perception::imu::{ImuIntegrator, ImuModel, ImuNoise, ImuSample, ImuTruth};
 use crate::perception::pixels::{PixelTracker, StereoRenderer, exposure_about};
 use crate::perception::tracker::{TrackedFeature, Tracker};
@@ -190,10 +189,7 @@ impl SimulatedPerceiver {
                 &scene,
                 render_seed,
                 exposure_s,
-                FrontEndConfig {
-                    max_features: exp.tracker.max_features,
-                    ..FrontEndConfig::default()
-                },
+                exp.image_front_end,
                 exp.tracker.initial_depth_m,
             )?)),
         };

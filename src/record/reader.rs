@@ -139,6 +139,11 @@ fn read_writer(file: &mut File) -> std::io::Result<Option<WriterInfo>> {
     if read_up_to(file, &mut data)? < data.len() {
         return Ok(None);
     }
+    // Its two strings (profile, library) must fit in the record: the mcap crate allocates
+    // what a string's length claims before it reads (a claim of 4 GB aborted `gaze info`).
+    if !strings_fit(&data, 2) {
+        return Ok(None);
+    }
     Ok(match mcap::parse_record(OP_HEADER, &data) {
         Ok(Record::Header(h)) => Some(WriterInfo {
             library: h.library,
@@ -146,6 +151,24 @@ fn read_writer(file: &mut File) -> std::io::Result<Option<WriterInfo>> {
         }),
         _ => None,
     })
+}
+
+/// Whether `data` begins with `count` MCAP strings (a u32 length, then that many bytes)
+/// that lie inside it.
+fn strings_fit(data: &[u8], count: usize) -> bool {
+    let mut at = 0usize;
+    for _ in 0..count {
+        let Some(length) = data.get(at..at + 4) else {
+            return false;
+        };
+        let length = u32::from_le_bytes(length.try_into().expect("4 bytes")) as usize;
+        at += 4;
+        if length > data.len() - at {
+            return false;
+        }
+        at += length;
+    }
+    true
 }
 
 /// What the last [`Recording::for_each`] had to load from disk.
@@ -1304,6 +1327,34 @@ mod tests {
         let _ = rec.info();
         let _ = recover(&path, &dir.join(format!("{name}.recovered")));
         true
+    }
+
+    #[test]
+    fn a_header_string_longer_than_its_record_leaves_the_writer_unknown() {
+        let dir = tempfile::tempdir().unwrap();
+        let (bytes, records) = recording(dir.path());
+        let (header_at, op) = records[0];
+        assert_eq!(op, 0x01);
+        // The profile string's length, right after the record's opcode and length.
+        let profile_at = header_at as usize + 9;
+        let open = |claim: u32| {
+            let mut bad = bytes.clone();
+            bad[profile_at..profile_at + 4].copy_from_slice(&claim.to_le_bytes());
+            let path = dir.path().join("claim.mcap");
+            std::fs::write(&path, &bad).unwrap();
+            Recording::open(&path).map(|r| r.writer().cloned())
+        };
+        for claim in [u32::MAX, 0xfc00_0006, 1 << 20] {
+            assert!(matches!(open(claim), Ok(None) | Err(_)), "{claim}");
+        }
+        // The good file's header names gaze.
+        let good = open(u32::from_le_bytes(
+            bytes[profile_at..profile_at + 4].try_into().unwrap(),
+        ));
+        assert!(good.unwrap().unwrap().is_gaze());
+        assert!(!strings_fit(&[1, 0, 0, 0], 1));
+        assert!(strings_fit(&[1, 0, 0, 0, b'x', 0, 0, 0, 0], 2));
+        assert!(!strings_fit(&[1, 0, 0, 0, b'x', 0, 0, 0], 2));
     }
 
     #[test]

@@ -49,7 +49,9 @@ use stereo::{Plane, StereoConfig, StereoMiss, match_along_row};
 /// (u + 0.5, v + 0.5).
 const CRATE_TO_CAMERA_PX: f64 = 0.5;
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The image front end's settings: a rail experiment's `[tracker]` (with its `anchor` and
+/// `stereo` tables) under the same names, validated by [`FrontEndConfig::validate`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrontEndConfig {
     /// Tracks kept at most (ROVIO: 25).
     pub max_features: usize,
@@ -73,6 +75,9 @@ pub struct FrontEndConfig {
     pub fb_threshold_px: f32,
     /// Largest mean absolute window residual that keeps a track, DN.
     pub max_photometric_error_dn: f32,
+    /// When the grid leaves slots free (texture in a few cells only), the strongest
+    /// corners anywhere fill them; `false` keeps to the grid's share per cell.
+    pub fill_anywhere: bool,
     /// Align each track to the patch it was anchored on after the frame-to-frame step
     /// ([`anchor`]); `None` tracks from frame to frame only (and drifts).
     pub anchor: Option<AnchorConfig>,
@@ -95,6 +100,7 @@ impl Default for FrontEndConfig {
             max_iterations: 30,
             fb_threshold_px: 1.0,
             max_photometric_error_dn: 20.0,
+            fill_anywhere: true,
             anchor: Some(AnchorConfig::default()),
             stereo: StereoConfig::default(),
         }
@@ -267,7 +273,7 @@ impl FrontEnd {
     /// A front end for `camera`'s images (both cameras the same size; fx of cam0 and the
     /// baseline give depth from disparity).
     pub fn new(camera: &StereoCamera, config: FrontEndConfig) -> Result<FrontEnd, FrontEndError> {
-        validate(&config)?;
+        config.validate()?;
         let (left, right) = (&camera.left, &camera.right);
         if (left.width, left.height) != (right.width, right.height) {
             return Err(FrontEndError::CameraMismatch {
@@ -452,7 +458,7 @@ impl FrontEnd {
         // cluster of features in empty space), the strongest corners anywhere fill the
         // rest, still `min_distance_px` apart.
         let mut added = self.add_corners(self.config.max_features.div_ceil(cells), free);
-        if added < free as u32 {
+        if self.config.fill_anywhere && added < free as u32 {
             added += self.add_corners(free, free - added as usize);
         }
         added
@@ -558,75 +564,146 @@ impl FrontEnd {
     }
 }
 
-fn validate(config: &FrontEndConfig) -> Result<(), FrontEndError> {
-    let invalid = |field, value: f64, reason| {
-        Err(FrontEndError::InvalidConfig {
-            field,
-            value,
-            reason,
-        })
-    };
-    if config.max_features == 0 || config.max_features > 100_000 {
-        return invalid(
+impl FrontEndConfig {
+    /// Refuses a setting the front end cannot run with, naming it as a rail experiment's
+    /// `[tracker]` does (`window_px`, `anchor.max_shift_px`, `stereo.min_zncc`, …). The
+    /// bounds are what the algorithms need (an odd window, a quality level that is a
+    /// fraction) and, for sizes, far beyond any use, so that memory stays bounded.
+    /// Infinite thresholds are allowed: they turn a check off.
+    pub fn validate(&self) -> Result<(), FrontEndError> {
+        let invalid = |field, value: f64, reason| {
+            Err(FrontEndError::InvalidConfig {
+                field,
+                value,
+                reason,
+            })
+        };
+        let count = |field, value: usize, range: std::ops::RangeInclusive<usize>, reason| {
+            if range.contains(&value) {
+                Ok(())
+            } else {
+                invalid(field, value as f64, reason)
+            }
+        };
+        let positive = |field, value: f64| {
+            if value.is_nan() || value <= 0.0 {
+                invalid(field, value, "must be positive")
+            } else {
+                Ok(())
+            }
+        };
+        count(
             "max_features",
-            config.max_features as f64,
+            self.max_features,
+            1..=100_000,
             "must be in 1..=100000",
-        );
-    }
-    if config.grid_cols == 0
-        || config.grid_rows == 0
-        || config.grid_cols > 64
-        || config.grid_rows > 64
-    {
-        let value = f64::from(config.grid_cols.min(config.grid_rows));
-        return invalid("grid_cols × grid_rows", value, "each must be in 1..=64");
-    }
-    if config.window_px.is_multiple_of(2) || !(3..=63).contains(&config.window_px) {
-        return invalid("window_px", config.window_px as f64, "must be odd, 3..=63");
-    }
-    if !(1..=8).contains(&config.pyramid_levels) {
-        return invalid(
-            "pyramid_levels",
-            config.pyramid_levels as f64,
-            "must be in 1..=8",
-        );
-    }
-    if config.max_iterations == 0 {
-        return invalid("max_iterations", 0.0, "must be at least 1");
-    }
-    let positive = [
-        ("fb_threshold_px", f64::from(config.fb_threshold_px)),
-        (
-            "max_photometric_error_dn",
-            f64::from(config.max_photometric_error_dn),
-        ),
-        ("quality_level", f64::from(config.quality_level)),
-    ];
-    for (field, value) in positive {
-        // Infinity is allowed: it turns the check off.
-        if value.is_nan() || value <= 0.0 {
-            return invalid(field, value, "must be positive");
+        )?;
+        count(
+            "grid_cols",
+            self.grid_cols as usize,
+            1..=64,
+            "must be in 1..=64",
+        )?;
+        count(
+            "grid_rows",
+            self.grid_rows as usize,
+            1..=64,
+            "must be in 1..=64",
+        )?;
+        count(
+            "min_distance_px",
+            self.min_distance_px as usize,
+            0..=1000,
+            "must be in 0..=1000 (0: no spacing)",
+        )?;
+        let quality = f64::from(self.quality_level);
+        if !(quality > 0.0 && quality <= 1.0) {
+            return invalid(
+                "quality_level",
+                quality,
+                "must be in (0, 1]: a fraction of the strongest corner's score",
+            );
         }
-    }
-    let s = &config.stereo;
-    if !(s.min_disparity_px >= 0.0
-        && s.max_disparity_px >= s.min_disparity_px
-        && s.max_disparity_px.is_finite())
-    {
-        return invalid(
-            "stereo.max_disparity_px",
-            s.max_disparity_px,
-            "must be finite and ≥ min_disparity_px ≥ 0",
-        );
-    }
-    if s.half_window_px == 0 || s.half_window_px > 31 {
-        return invalid(
+        let score = f64::from(self.min_corner_score);
+        if !(score >= 0.0 && score.is_finite()) {
+            return invalid(
+                "min_corner_score",
+                score,
+                "must be zero or positive and finite, (DN/px)²",
+            );
+        }
+        if self.window_px.is_multiple_of(2) || !(3..=63).contains(&self.window_px) {
+            return invalid("window_px", self.window_px as f64, "must be odd, 3..=63");
+        }
+        count(
+            "pyramid_levels",
+            self.pyramid_levels,
+            1..=8,
+            "must be in 1..=8",
+        )?;
+        count(
+            "max_iterations",
+            self.max_iterations,
+            1..=1000,
+            "must be in 1..=1000",
+        )?;
+        positive("fb_threshold_px", f64::from(self.fb_threshold_px))?;
+        positive(
+            "max_photometric_error_dn",
+            f64::from(self.max_photometric_error_dn),
+        )?;
+        if let Some(a) = &self.anchor {
+            count(
+                "anchor.half_window_px",
+                a.half_window_px,
+                1..=31,
+                "must be in 1..=31",
+            )?;
+            count(
+                "anchor.max_iterations",
+                a.max_iterations,
+                1..=1000,
+                "must be in 1..=1000",
+            )?;
+            positive("anchor.max_shift_px", a.max_shift_px)?;
+            positive("anchor.max_residual_dn", a.max_residual_dn)?;
+        }
+        let s = &self.stereo;
+        if !(s.min_disparity_px >= 0.0 && s.min_disparity_px.is_finite()) {
+            return invalid(
+                "stereo.min_disparity_px",
+                s.min_disparity_px,
+                "must be zero or positive and finite",
+            );
+        }
+        if !(s.max_disparity_px >= s.min_disparity_px && s.max_disparity_px <= 4096.0) {
+            return invalid(
+                "stereo.max_disparity_px",
+                s.max_disparity_px,
+                "must be at least stereo.min_disparity_px and at most 4096",
+            );
+        }
+        count(
             "stereo.half_window_px",
-            s.half_window_px as f64,
+            s.half_window_px,
+            1..=31,
             "must be in 1..=31",
-        );
+        )?;
+        if !(s.min_zncc >= -1.0 && s.min_zncc <= 1.0) {
+            return invalid(
+                "stereo.min_zncc",
+                s.min_zncc,
+                "must be in [-1, 1] (a correlation)",
+            );
+        }
+        count(
+            "stereo.max_iterations",
+            s.max_iterations,
+            1..=1000,
+            "must be in 1..=1000",
+        )?;
+        Ok(())
     }
-    Ok(())
 }
 
 #[cfg(test)]

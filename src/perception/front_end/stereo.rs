@@ -11,8 +11,8 @@
 //! front end converts to the camera model's convention (centre at (u + 0.5, v + 0.5)).
 //! Units: pixels; correlation unitless in [−1, 1].
 
-/// How a cam1 match is searched and accepted.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// How a cam1 match is searched and accepted (`[tracker.stereo]` of a rail experiment).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StereoConfig {
     /// Disparity search range, px; the minimum ≥ 0 (a point at infinity has d = 0).
     pub min_disparity_px: f64,

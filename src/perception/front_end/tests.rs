@@ -411,3 +411,98 @@ fn bad_config_and_images_are_named() {
         }
     );
 }
+
+#[test]
+fn every_setting_out_of_range_is_refused_by_its_name() {
+    assert_eq!(FrontEndConfig::default().validate(), Ok(()));
+    type Edit = fn(&mut FrontEndConfig);
+    let cases: [(&str, Edit); 22] = [
+        ("max_features", |c| c.max_features = 0),
+        ("grid_cols", |c| c.grid_cols = 0),
+        ("grid_rows", |c| c.grid_rows = 65),
+        ("min_distance_px", |c| c.min_distance_px = 1001),
+        ("quality_level", |c| c.quality_level = 0.0),
+        ("quality_level", |c| c.quality_level = 1.5),
+        ("min_corner_score", |c| c.min_corner_score = -1.0),
+        ("min_corner_score", |c| c.min_corner_score = f32::NAN),
+        ("window_px", |c| c.window_px = 21 + 1),
+        ("pyramid_levels", |c| c.pyramid_levels = 9),
+        ("max_iterations", |c| c.max_iterations = 0),
+        ("fb_threshold_px", |c| c.fb_threshold_px = 0.0),
+        ("max_photometric_error_dn", |c| {
+            c.max_photometric_error_dn = f32::NAN
+        }),
+        ("anchor.half_window_px", |c| {
+            c.anchor.as_mut().unwrap().half_window_px = 0
+        }),
+        ("anchor.max_iterations", |c| {
+            c.anchor.as_mut().unwrap().max_iterations = 1001
+        }),
+        ("anchor.max_shift_px", |c| {
+            c.anchor.as_mut().unwrap().max_shift_px = -2.0
+        }),
+        ("anchor.max_residual_dn", |c| {
+            c.anchor.as_mut().unwrap().max_residual_dn = 0.0
+        }),
+        ("stereo.min_disparity_px", |c| {
+            c.stereo.min_disparity_px = -1.0
+        }),
+        ("stereo.max_disparity_px", |c| {
+            c.stereo.max_disparity_px = f64::INFINITY
+        }),
+        ("stereo.half_window_px", |c| c.stereo.half_window_px = 32),
+        ("stereo.min_zncc", |c| c.stereo.min_zncc = 1.1),
+        ("stereo.max_iterations", |c| c.stereo.max_iterations = 0),
+    ];
+    for (field, edit) in cases {
+        let mut config = FrontEndConfig::default();
+        edit(&mut config);
+        match config.validate() {
+            Err(FrontEndError::InvalidConfig { field: named, .. }) => {
+                assert_eq!(named, field, "{config:?}")
+            }
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    // The bounds themselves pass, and infinite thresholds (a check turned off).
+    let mut edge = FrontEndConfig {
+        grid_cols: 64,
+        min_distance_px: 0,
+        quality_level: 1.0,
+        min_corner_score: 0.0,
+        window_px: 3,
+        fb_threshold_px: f32::INFINITY,
+        anchor: None,
+        ..FrontEndConfig::default()
+    };
+    edge.stereo.min_zncc = -1.0;
+    edge.stereo.max_disparity_px = 0.0;
+    assert_eq!(edge.validate(), Ok(()));
+}
+
+#[test]
+fn without_fill_anywhere_a_lone_textured_cell_gives_its_share_only() {
+    // Texture inside one grid cell (the 6 × 5 grid's cells are 125.3 × 96 px; the patch
+    // keeps 15 px from the cell's borders, since its own edges are corners), grey elsewhere.
+    let textured = render(&ValueNoise::textured(7), 1.5, 7, |p| p);
+    let mut image = vec![128u8; W * H];
+    add_sensor_noise(&mut image, 1.5, &mut ChaCha8Rng::seed_from_u64(8));
+    for v in 111..177 {
+        for u in 141..236 {
+            image[v * W + u] = textured[v * W + u];
+        }
+    }
+    let detected = |fill_anywhere| {
+        let config = FrontEndConfig {
+            fill_anywhere,
+            ..FrontEndConfig::default()
+        };
+        let mut front_end = FrontEnd::new(&camera(), config).unwrap();
+        front_end.process(&image, &image).unwrap().detected
+    };
+    let (filled, shared) = (detected(true), detected(false));
+    eprintln!("one textured cell: {filled} corners filling anywhere, {shared} on the grid alone");
+    // ⌈25 / 30⌉ = 1 corner per cell on the grid alone; the fill takes many more from it.
+    assert_eq!(shared, 1);
+    assert!(filled >= 5, "{filled}");
+}
