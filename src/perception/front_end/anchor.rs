@@ -28,7 +28,7 @@ use nalgebra::{Matrix2, Matrix3, Matrix6, Vector6};
 use super::stereo::Plane;
 
 /// How tracks are aligned to their anchor patch (`[tracker.anchor]` of a rail experiment).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct AnchorConfig {
     /// Half the side of the square patch, px (7 → 15 × 15).
     pub half_window_px: usize,

@@ -51,7 +51,7 @@ const CRATE_TO_CAMERA_PX: f64 = 0.5;
 
 /// The image front end's settings: a rail experiment's `[tracker]` (with its `anchor` and
 /// `stereo` tables) under the same names, validated by [`FrontEndConfig::validate`].
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct FrontEndConfig {
     /// Tracks kept at most (ROVIO: 25).
     pub max_features: usize,

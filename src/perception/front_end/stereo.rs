@@ -12,7 +12,7 @@
 //! Units: pixels; correlation unitless in [−1, 1].
 
 /// How a cam1 match is searched and accepted (`[tracker.stereo]` of a rail experiment).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct StereoConfig {
     /// Disparity search range, px; the minimum ≥ 0 (a point at infinity has d = 0).
     pub min_disparity_px: f64,
