@@ -43,7 +43,7 @@ HOUSE = {
     "rig": ("the Rig trait; the simulated and Dynamixel rigs, Protocol 2.0, the emulator, check-rig", ["controller", "profile", "record"]),
     "study": ("the chapter-4 studies and their recording", ["controller", "geometry", "record", "scene"]),
     "experiment": ("the rail experiment: motion plan, schedule, loop, perceivers, recording, replay, the run's session", ["controller", "geometry", "perception", "profile", "record", "recorded", "rig", "scene"]),
-    "ros": ("the ROS 1 bridge (TCPROS, ROVIO's cloud) and live perception through it", ["controller", "experiment", "perception", "profile", "record"]),
+    "ros": ("the ROS 1 bridge (TCPROS, ROVIO's cloud) and live perception through it: ROVIO's, or gaze's own on the cameras' images", ["controller", "experiment", "perception", "profile", "record"]),
     "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "plan", "profile", "record", "recorded"]),
     "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "rig", "scene", "study"]),
     "reprocess": ("a recording's perception again: its configuration rebuilt with new settings, its images tracked open loop", ["config", "controller", "experiment", "perception", "record", "recorded"]),

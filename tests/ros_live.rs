@@ -93,6 +93,17 @@ fn recorded_seqs(rec: &mut Recording, topic: &str) -> Vec<u64> {
 }
 
 fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
+    run_live_with(master_uri, link, out, master, "")
+}
+
+/// [`run_live`] with `profile_tail` appended to the profile (a `[live]` section).
+fn run_live_with(
+    master_uri: &str,
+    link: &Path,
+    out: &Path,
+    master: Option<&ros::Master>,
+    profile_tail: &str,
+) -> Output {
     // These tests are about the live stream, not the servos' reply timing: on a machine
     // busy with other builds the emulator (a process like any other) can answer late, so
     // the servos may miss 10 replies of 200 ms in a row here instead of the shipped 3 of
@@ -102,7 +113,7 @@ fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Mast
         p.replace(
             "missed_replies = 3",
             "missed_replies = 10\nreply_timeout_ms = 200",
-        )
+        ) + profile_tail
     });
     let mut command = Command::new(common::binary());
     command
@@ -331,6 +342,253 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
 
     // The emulator saw the goals, and the servos were stopped at the end.
     assert_stopped_safely(&report);
+}
+
+/// The mean horizontal image coordinate (x / z, camera frame) of a frame's features, if
+/// it has any.
+fn mean_x(features: &Features) -> Option<f64> {
+    let n = features.features.len();
+    (n > 0).then(|| {
+        features
+            .features
+            .iter()
+            .map(|r| r.position_in_camera_m[0] / r.position_in_camera_m[2])
+            .sum::<f64>()
+            / n as f64
+    })
+}
+
+/// Writes `recording`'s stereo images and IMU samples in tests/ros/camera_stream.py's input
+/// format into `dir`: the frames file and the IMU file.
+fn stream_files(recording: &Path, dir: &Path) -> (PathBuf, PathBuf) {
+    let mut rec = Recording::open(recording).unwrap();
+    let left = rec
+        .read::<RawImage>("/cam0/image_raw", 0..u64::MAX)
+        .unwrap();
+    let right = rec
+        .read::<RawImage>("/cam1/image_raw", 0..u64::MAX)
+        .unwrap();
+    assert!(
+        left.len() > 40 && left.len() == right.len(),
+        "{} {}",
+        left.len(),
+        right.len()
+    );
+    let (width, height) = (left[0].message.width, left[0].message.height);
+    let mut frames = Vec::new();
+    for v in [left.len() as u32, width, height] {
+        frames.extend_from_slice(&v.to_le_bytes());
+    }
+    for (l, r) in left.iter().zip(&right) {
+        assert_eq!(l.log_time_ns, r.log_time_ns, "a recorded pair");
+        frames.extend_from_slice(&l.message.data);
+        frames.extend_from_slice(&r.message.data);
+    }
+    let mut imu = Vec::new();
+    for m in rec.read::<Imu>("/imu0", 0..u64::MAX).unwrap() {
+        let (w, a) = (&m.message.angular_velocity, &m.message.linear_acceleration);
+        for v in [w.x, w.y, w.z, a.x, a.y, a.z] {
+            imu.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let (frames_path, imu_path) = (dir.join("frames.bin"), dir.join("imu.bin"));
+    std::fs::write(&frames_path, frames).unwrap();
+    std::fs::write(&imu_path, imu).unwrap();
+    (frames_path, imu_path)
+}
+
+/// A live run with `[live] perception = "images"` against the emulated servos, while
+/// tests/ros/camera_stream.py plays a simulated run's stereo images and IMU with
+/// `stream_args` (faults): gaze's exit status and JSON document, the emulator's report, the
+/// recording's path.
+fn live_images_run(
+    master: &ros::Master,
+    dir: &Path,
+    stream_args: &[&str],
+) -> (Output, Value, Value, PathBuf) {
+    // The images: the short hardware experiment on the simulated rig, recorded with them.
+    let sim_dir = dir.join("sim");
+    std::fs::create_dir(&sim_dir).unwrap();
+    let experiment = common::short_experiment_with_profile(&sim_dir, |p| p.to_string() + "\n");
+    let text = std::fs::read_to_string(&experiment).unwrap();
+    std::fs::write(&experiment, text.replace("images = false", "images = true")).unwrap();
+    let sim = sim_dir.join("sim.mcap");
+    let o = common::output(
+        Command::new(common::binary())
+            .args([
+                "run",
+                experiment.to_str().unwrap(),
+                "--out",
+                sim.to_str().unwrap(),
+            ])
+            .current_dir(&sim_dir),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (frames, imu) = stream_files(&sim, dir);
+    let (frames, imu) = (frames.to_str().unwrap(), imu.to_str().unwrap());
+    let mut args = vec!["--frames", frames, "--imu", imu, "--wait-subscribers", "1"];
+    args.extend_from_slice(stream_args);
+    let _stream = master.stream("camera_stream.py", "cameras", &args, false);
+    let (emulator, link) = emulate(dir);
+    let path = dir.join("live.mcap");
+    let tail = "\n[live]\nperception = \"images\"\n";
+    let o = run_live_with(&master.uri, &link, &path, Some(master), tail);
+    let report = stop(emulator);
+    let doc = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
+    (o, doc, report, path)
+}
+
+/// `[live] perception = "images"`: gaze's own front end and VO on a rig's cameras. rospy
+/// publishes a simulated run's stereo images and IMU as the VI-sensor driver does (one stamp
+/// per pair, mono8, 20 Hz; IMU 200 Hz), with frame 30's right image missing and a burst of
+/// 8 frames back to back at frame 50. gaze, against the emulated servos, tracks the images,
+/// its VO keeps track, it turns the pan toward the tracked features (the torque's sign
+/// agrees with their side, as with ROVIO's), counts the missing image and the skipped
+/// frames without failing, and records the run. The latency from an image's stamp to the
+/// first goal write after the controller perceived it is printed
+/// (`live_images_latency` below, scripts/bench-live-images.sh, measures it without faults).
+#[test]
+fn gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features() {
+    let name = "gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features";
+    if !ros::require(name) {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    let faults = ["--duration", "60", "--drop-right", "30", "--burst", "50:8"];
+    let (o, doc, report, path) = live_images_run(&master, dir.path(), &faults);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let summary = &doc["summary"];
+    let live = &summary["live"];
+    eprintln!("{}", serde_json::to_string_pretty(live).unwrap());
+    for line in stderr(&o).lines().filter(|l| l.contains("live perception")) {
+        eprintln!("{line}");
+    }
+    assert_eq!(live["lost"], 0, "{live:#}");
+    assert_eq!(summary["front_end"], "image", "{summary:#}");
+    let seconds = |key: &str| summary[key].as_f64().unwrap();
+    eprintln!(
+        "VO lost {} s of {} s",
+        seconds("tracking_lost_s"),
+        seconds("duration_s")
+    );
+    assert!(
+        seconds("tracking_lost_s") <= 0.1 * seconds("duration_s"),
+        "the VO kept track: {summary:#}"
+    );
+    let images = &live["images"];
+    let count = |key: &str| {
+        images[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{key} in {images:#}"))
+    };
+    // Frame 30's left image never found its partner; nothing else went unpaired.
+    assert_eq!(
+        (count("unpaired_cam0"), count("unpaired_cam1")),
+        (1, 0),
+        "{images:#}"
+    );
+    assert_eq!(count("wrong_size"), 0);
+    // The burst: the front end took the newest pair, the others were skipped, not queued.
+    assert!(count("skipped") >= 1, "{images:#}");
+    assert!(count("tracked") > 40, "{images:#}");
+    assert!(
+        count("pairs") >= count("tracked") + count("skipped")
+            && count("pairs") <= count("tracked") + count("skipped") + 1,
+        "every pair tracked or skipped: {images:#}"
+    );
+    assert!(live["latency_samples"].as_u64().unwrap() > 20, "{live:#}");
+
+    let mut rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.metadata()["gaze"]["perception"], "ros");
+    let features = rec.read::<Features>("/gaze/features", 0..u64::MAX).unwrap();
+    let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
+    let tracked: Vec<usize> = features.iter().map(|f| f.message.features.len()).collect();
+    assert!(
+        tracked.iter().filter(|n| **n >= 10).count() > 30,
+        "{tracked:?}"
+    );
+    // The torque turns toward the features' side (this profile's pan turns the optical
+    // axis left for a positive angle, as in the ROVIO test).
+    let (mut agree, mut disagree) = (0, 0);
+    for f in &features {
+        let Some(x) = mean_x(&f.message).filter(|x| x.abs() > 0.05) else {
+            continue;
+        };
+        let Some(s) = states
+            .iter()
+            .find(|s| s.log_time_ns >= f.log_time_ns + 60_000_000)
+        else {
+            continue;
+        };
+        let torque = s.message.sampled_torque_n_m[1];
+        if torque != 0.0 {
+            if (torque > 0.0) == (x > 0.0) {
+                agree += 1;
+            } else {
+                disagree += 1;
+            }
+        }
+    }
+    eprintln!("torque agrees with the features' side {agree}×, not {disagree}×");
+    assert!(
+        agree > 10 && agree > 4 * disagree,
+        "agree {agree}, disagree {disagree}"
+    );
+    let pan: Vec<f64> = states.iter().map(|s| s.message.setpoint_rad.pan).collect();
+    let span =
+        pan.iter().cloned().fold(f64::MIN, f64::max) - pan.iter().cloned().fold(f64::MAX, f64::min);
+    eprintln!("pan goal span {span:.3} rad");
+    assert!(span > 0.02, "the pan goal moved: {span} rad");
+    // The events say what was left out.
+    let events = rec.read::<Event>("/events", 0..u64::MAX).unwrap();
+    let said = |text: &str| {
+        events
+            .iter()
+            .any(|e| e.message.kind == EventKind::MessagesLost && e.message.message.contains(text))
+    };
+    assert!(said("without their partner (cam0 1, cam1 0)"), "{events:?}");
+    assert!(said("skipped for a newer one"), "{events:?}");
+    assert_stopped_safely(&report);
+    // The replay steps the frames as they arrived and reproduces every setpoint.
+    assert_eq!(rec.metadata()["gaze"]["frames"], "on arrival");
+    let o = common::output(
+        Command::new(common::binary())
+            .args(["run", "--replay", path.to_str().unwrap(), "--json"])
+            .current_dir(dir.path()),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["reproduced"], true, "{doc:#}");
+    assert_eq!(doc["replay"]["identical"], doc["replay"]["states"], "{doc:#}");
+}
+
+/// The benchmark of scripts/bench-live-images.sh, not a test (ignored): the live run of
+/// [`gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features`] without faults,
+/// images at 20 Hz; prints the latency from an image's stamp to the first goal write
+/// after the controller perceived it (p50, p99) and what was skipped.
+#[test]
+#[ignore = "a benchmark: scripts/bench-live-images.sh"]
+fn live_images_latency() {
+    if !ros::require("live_images_latency") {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let master = ros::Master::start();
+    let (o, doc, _, _) = live_images_run(&master, dir.path(), &["--duration", "60"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let live = &doc["summary"]["live"];
+    println!(
+        "live images at 20 Hz: {} pairs, {} tracked, {} skipped; image stamp → goal write latency p50 {:.1} ms, p99 {:.1} ms over {} frames",
+        live["images"]["pairs"],
+        live["images"]["tracked"],
+        live["images"]["skipped"],
+        live["latency_ms_p50"].as_f64().unwrap(),
+        live["latency_ms_p99"].as_f64().unwrap(),
+        live["latency_samples"]
+    );
 }
 
 #[test]

@@ -411,14 +411,7 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
             faults += 1;
         }
         if let Some(live) = &summary.live {
-            eprintln!(
-                "gaze: live perception: {} feature clouds; cloud → goal write latency p50 {} ms, p99 {} ms",
-                live.clouds,
-                live.latency_ms_p50
-                    .map_or("–".to_string(), |v| format!("{v:.1}")),
-                live.latency_ms_p99
-                    .map_or("–".to_string(), |v| format!("{v:.1}")),
-            );
+            print_live(live);
             if live.lost > 0 {
                 eprintln!(
                     "gaze: {} live messages were lost on the way (see /events)",
@@ -485,6 +478,28 @@ fn run_rail(ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Success)
 }
 
+/// What live perception delivered, on stderr.
+fn print_live(live: &crate::experiment::summary::LiveSummary) {
+    let ms = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1}"));
+    let (p50, p99) = (ms(live.latency_ms_p50), ms(live.latency_ms_p99));
+    match &live.images {
+        None => eprintln!(
+            "gaze: live perception: {} feature clouds; cloud → goal write latency p50 {p50} ms, p99 {p99} ms",
+            live.clouds
+        ),
+        Some(i) => eprintln!(
+            "gaze: live perception on the images: {} pairs, {} tracked, {} skipped for a newer one, {} unpaired (cam0 {}, cam1 {}), {} not of the profile's size; image stamp → goal write latency p50 {p50} ms, p99 {p99} ms",
+            i.pairs,
+            i.tracked,
+            i.skipped,
+            i.unpaired_cam0 + i.unpaired_cam1,
+            i.unpaired_cam0,
+            i.unpaired_cam1,
+            i.wrong_size
+        ),
+    }
+}
+
 /// Whether the profile asks for real-time mode (`[bus] realtime`).
 fn realtime(profile: &crate::profile::RigProfile) -> bool {
     profile.servo_bus.as_ref().is_some_and(|b| b.realtime)
@@ -516,14 +531,25 @@ fn live_perception(
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64)
     });
-    crate::ros::live::LivePerceiver::connect(config, exp.profile.live, monotonic, unix).map_err(
-        |e| {
+    // gaze's own front end and VO on the images, in place of ROVIO's, when the profile
+    // says so.
+    let own = match exp.profile.live.perception {
+        crate::profile::LivePerception::Images => Some(
+            crate::experiment::own_perception::OwnPerception::new(
+                exp,
+                &exp.profile.live.imu_from_cam0,
+            )
+            .context("cannot set up the image front end on the live cameras")?,
+        ),
+        crate::profile::LivePerception::Rovio => None,
+    };
+    crate::ros::live::LivePerceiver::connect(config, exp.profile.live, own, monotonic, unix)
+        .map_err(|e| {
             anyhow::Error::new(UsageError(format!(
                 "{}: --ros: {e}",
                 exp.profile.path.display()
             )))
-        },
-    )
+        })
 }
 
 #[cfg(not(feature = "ros"))]

@@ -28,8 +28,8 @@ use crate::controller::{CameraBody, JointRole, JointSpec, PanTilt};
 use crate::geometry::{Joint, TwoAxisChain};
 use crate::perception::camera::{Pinhole, StereoCamera};
 use crate::profile::{
-    BeltSpec, ControlTable, DYNAMIXEL_BAUD_RATES, ImuSpec, LiveSettings, OnStale, RailRig,
-    RigProfile, ServoBus, ServoRole, ServoSpec, StereoSpec, isometry,
+    BeltSpec, ControlTable, DYNAMIXEL_BAUD_RATES, ImuSpec, LivePerception, LiveSettings, OnStale,
+    RailRig, RigProfile, ServoBus, ServoRole, ServoSpec, StereoSpec, isometry,
 };
 
 #[derive(Debug, Deserialize)]
@@ -60,6 +60,8 @@ struct RawProfile {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawLive {
+    /// "rovio" (default) or "images" (gaze's own front end and VO on the cameras).
+    perception: Option<String>,
     /// A feature stream silent this long holds the gaze (or stops the run), s.
     watchdog_s: Option<f64>,
     /// "hold" (default) or "stop".
@@ -311,10 +313,18 @@ pub fn parse_profile(path: &Path, text: &str) -> Result<RigProfile, ConfigError>
     let body = camera_body(&c, &raw)?;
     let rail = rail_rig(&c, &raw, [fov[0].to_radians(), fov[1].to_radians()])?;
     let servo_bus = servo_bus(&c, &raw)?;
-    let ros = raw.ros.clone().unwrap_or_default();
+    let mut ros = raw.ros.clone().unwrap_or_default();
     ros.validate()
         .map_err(|e| c.invalid(&format!("ros.{}", e.field), "", &e.reason))?;
     let live = live_settings(&c, raw.live.as_ref())?;
+    ros.rovio = live.perception.is_rovio();
+    if live.perception == LivePerception::Images && !ros.images {
+        return Err(c.invalid(
+            "live.perception",
+            "\"images\"",
+            "tracks the cameras' images, so ros.images must be true",
+        ));
+    }
     Ok(RigProfile {
         path: path.to_path_buf(),
         text: text.to_string(),
@@ -584,6 +594,17 @@ fn live_settings(c: &Checker<'_>, raw: Option<&RawLive>) -> Result<LiveSettings,
     let Some(raw) = raw else {
         return Ok(live);
     };
+    live.perception = match raw.perception.as_deref() {
+        None | Some("rovio") => LivePerception::Rovio,
+        Some("images") => LivePerception::Images,
+        Some(other) => {
+            return Err(c.invalid(
+                "live.perception",
+                format!("{other:?}"),
+                "must be \"rovio\" or \"images\"",
+            ));
+        }
+    };
     if let Some(w) = raw.watchdog_s {
         live.watchdog_s = c.positive("live.watchdog_s", w)?;
     }
@@ -782,6 +803,28 @@ max_speed_rad_s = 6.18
                 .unwrap()
                 .servo_bus
                 .is_none()
+        );
+    }
+
+    #[test]
+    fn live_perception_is_rovio_by_default_or_the_images_which_it_subscribes_to() {
+        let parse = |extra: &str| parse_profile(Path::new("p.toml"), &format!("{PROFILE}{extra}"));
+        let rovio = parse("").unwrap();
+        assert_eq!(rovio.live.perception, LivePerception::Rovio);
+        assert!(rovio.ros.rovio);
+        let own = parse("\n[live]\nperception = \"images\"\n").unwrap();
+        assert_eq!(own.live.perception, LivePerception::Images);
+        assert!(!own.ros.rovio && own.ros.images);
+        let err = |extra: &str| parse(extra).unwrap_err().to_string();
+        assert_eq!(
+            err("\n[live]\nperception = \"orb\"\n"),
+            "p.toml: live.perception = \"orb\": must be \"rovio\" or \"images\""
+        );
+        let without_images = err("\n[ros]\nimages = false\n[live]\nperception = \"images\"\n");
+        assert!(
+            without_images
+                .starts_with("p.toml: live.perception = \"images\": tracks the cameras' images"),
+            "{without_images}"
         );
     }
 

@@ -5,13 +5,15 @@
 //! This room holds the experiment's validated configuration and the control loop ([`run`])
 //! that every [`Rig`](crate::rig::Rig) shares: its [`schedule`] and
 //! gaze step (which [`replay`] steps too), the [`Perceiver`](perceiver::Perceiver) it
-//! perceives through (simulated in [`perceiver`], live from ROS in `crate::ros::live`), the
+//! perceives through (simulated in [`perceiver`], live from ROS in `crate::ros::live`, with
+//! gaze's own front end and VO on a real camera's images in [`own_perception`]), the
 //! [`RunSink`](sink::RunSink) its output goes to (the recording, [`recording`]) and its
 //! [`summary`]; the belt's [`motion`] plan; and the [`session`] that records one run, from
 //! set-up to tear-down in the rig's safety order, for every caller.
 
 pub mod motion;
 pub mod overlay;
+pub mod own_perception;
 pub mod paths;
 pub mod perceiver;
 pub mod recording;

@@ -72,6 +72,12 @@ pub trait Perceiver {
         Ok(None)
     }
 
+    /// `None` when frames follow the schedule (every camera period); `Some(ready)` when
+    /// they come as the camera's images do, `ready` that one is there to perceive now.
+    fn frame_arrived(&self) -> Option<bool> {
+        None
+    }
+
     /// Where the tracked features come from, for the summary: `image`, `model` or `ros`.
     fn front_end(&self) -> &'static str;
 
@@ -169,15 +175,33 @@ impl PredictedVo {
         schedule: &Schedule,
         start_pose: Isometry3<f64>,
     ) -> Result<PredictedVo, crate::perception::vo::VoError> {
+        PredictedVo::on(
+            camera,
+            exp.vo,
+            exp.seed,
+            schedule.frame_period_s(),
+            start_pose,
+        )
+    }
+
+    /// [`PredictedVo::new`] for frames `frame_period_s` apart (a live camera's nominal
+    /// period: its frames say their own with [`PredictedVo::frame_after`]).
+    pub fn on(
+        camera: StereoCamera,
+        settings: super::VoSettings,
+        seed: u64,
+        frame_period_s: f64,
+        start_pose: Isometry3<f64>,
+    ) -> Result<PredictedVo, crate::perception::vo::VoError> {
         let config = VoConfig {
-            min_inliers: exp.vo.min_inliers,
+            min_inliers: settings.min_inliers,
             ..VoConfig::default()
         };
         Ok(PredictedVo {
             vo: StereoVo::new(camera, config, start_pose)?,
             integrator: ImuIntegrator::new(start_pose, Vector3::zeros()),
-            rng: ChaCha8Rng::seed_from_u64(exp.seed ^ 0x766f_7630),
-            frame_period_s: schedule.frame_period_s(),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x766f_7630),
+            frame_period_s,
             last_imu: None,
             velocity: Vector3::zeros(),
             last_pose: start_pose,
@@ -186,15 +210,30 @@ impl PredictedVo {
 
     /// An IMU sample, one IMU period after the previous one.
     pub fn imu(&mut self, sample: ImuSample) {
-        let dt = super::schedule::IMU_PERIOD_NS as f64 * 1e-9;
+        self.imu_after(sample, super::schedule::IMU_PERIOD_NS as f64 * 1e-9);
+    }
+
+    /// An IMU sample `dt_s` after the previous one (a live IMU's stamps).
+    pub fn imu_after(&mut self, sample: ImuSample, dt_s: f64) {
         if let Some(previous) = &self.last_imu {
-            self.integrator.integrate(previous, &sample, dt);
+            self.integrator.integrate(previous, &sample, dt_s);
         }
         self.last_imu = Some(sample);
     }
 
     /// Camera frame `index`'s tracks: the VO's estimate, and its verdict per match.
     pub fn frame(&mut self, index: u64, tracked: Vec<TrackedFeature>) -> PerceivedFrame {
+        let period_s = (index > 0).then_some(self.frame_period_s);
+        self.frame_after(period_s, tracked)
+    }
+
+    /// A frame `period_s` after the previous one (`None` for the first): its tracks, the
+    /// VO's estimate and its verdict per match.
+    pub fn frame_after(
+        &mut self,
+        period_s: Option<f64>,
+        tracked: Vec<TrackedFeature>,
+    ) -> PerceivedFrame {
         let observations: Vec<StereoObservation> = tracked
             .iter()
             .map(|f| StereoObservation {
@@ -203,17 +242,19 @@ impl PredictedVo {
                 right_px: f.right_px,
             })
             .collect();
-        let prediction = (index > 0).then(|| Prediction {
+        let prediction = period_s.map(|_| Prediction {
             cam0_prev_from_cam0: self.last_pose.inverse() * self.integrator.world_from_imu(),
             rotation_only: false,
         });
         let estimate = self
             .vo
             .process(&observations, prediction.as_ref(), &mut self.rng);
-        if estimate.state == TrackingState::Tracking && index > 0 {
+        if let Some(period_s) = period_s
+            && estimate.state == TrackingState::Tracking
+        {
             self.velocity = (estimate.world_from_cam0.translation.vector
                 - self.last_pose.translation.vector)
-                / self.frame_period_s;
+                / period_s;
         }
         self.last_pose = estimate.world_from_cam0;
         self.integrator.reset(self.last_pose, self.velocity);

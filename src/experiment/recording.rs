@@ -67,6 +67,12 @@ struct Reused {
     vo_pose: PoseInFrame,
 }
 
+/// The `gaze` metadata key saying how a run's frames were clocked, present only for a live
+/// run on gaze's own perception, whose frames came as the images arrived (its replay
+/// steps them so); absent, they followed the schedule.
+pub const FRAMES_KEY: &str = "frames";
+pub const FRAMES_ON_ARRIVAL: &str = "on arrival";
+
 /// The belt servo's direction (+1 or −1) for the ground truth.
 fn belt_direction(profile: &crate::profile::RigProfile) -> i8 {
     profile
@@ -91,13 +97,13 @@ impl RailRecorder {
         let rig = exp.profile.rail.expect("a rail experiment has a rail rig");
         let mut b = RecorderBuilder::create(path, options)?;
         // On hardware the base pose is only what the loop measured (module doc).
-        let base_topic = if info.backend == Backend::Dynamixel {
+        let base_topic = if info.backend != Backend::Sim {
             crate::record::topics::MEASURED_BASE
         } else {
             crate::record::topics::GROUND_TRUTH_BASE
         };
         let channels = RigChannels::add(&mut b, base_topic)?;
-        let run = BTreeMap::from([
+        let mut run = BTreeMap::from([
             ("seed".to_string(), exp.seed.to_string()),
             ("experiment_name".to_string(), exp.name.clone()),
             (
@@ -124,6 +130,9 @@ impl RailRecorder {
                 belt_direction(&exp.profile).to_string(),
             ),
         ]);
+        if live && exp.profile.live.perception == crate::profile::LivePerception::Images {
+            run.insert(FRAMES_KEY.to_string(), FRAMES_ON_ARRIVAL.to_string());
+        }
         write_run_header(&mut b, info, run, ("experiment", exp), &exp.sources)?;
         let recorder = b.start()?;
         let camera = rig.stereo.camera.left;
@@ -152,7 +161,7 @@ impl RailRecorder {
         Ok(RailRecorder {
             reused,
             recorder,
-            truth: info.backend != Backend::Dynamixel,
+            truth: info.backend == Backend::Sim,
             paths: [
                 crate::experiment::paths::PathHistory::new(),
                 crate::experiment::paths::PathHistory::new(),

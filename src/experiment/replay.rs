@@ -5,7 +5,9 @@
 //!
 //! The replay steps the loop's own [`Schedule`] and `GazeStep`: at each step's time the
 //! recorded features of that frame (if one was recorded) go in, and after the step the
-//! setpoints are compared with the state recorded then. While a live run held the gaze
+//! setpoints are compared with the state recorded then (a live run whose frames came as its
+//! images arrived, gaze's own perception on a rig's cameras, is stepped as its loop was: a
+//! frame where one was recorded, sampled there). While a live run held the gaze
 //! (between an `/events` "gaze held" entry and the next "gaze resumed"), the step holds.
 //!
 //! Units: ns of the run's clock, rad. Features travel as JSON, which keeps every f64
@@ -155,6 +157,13 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         };
         return Err(ReplayError::Empty { path, topic });
     }
+    // A live run on gaze's own perception took its frames as they arrived and sampled each
+    // there (`Perceiver::frame_arrived`); every other run on the schedule's clock.
+    let on_arrival = recording
+        .metadata()
+        .get(crate::record::header::RUN_METADATA)
+        .and_then(|m| m.get(super::recording::FRAMES_KEY))
+        .is_some_and(|v| v == super::recording::FRAMES_ON_ARRIVAL);
     let events = recording.read_topic(topics::EVENTS, 0..u64::MAX)?;
     let held = held_intervals(events.iter().map(|e| &e.message));
 
@@ -224,12 +233,19 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
     while t_ns < last_ns {
         let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
         let mut recorded_features = frames.get(&t_ns).map(|f| f.iter().copied());
-        // A frame the cut recording lacks perceives the held features, as the loop did.
-        let frame = match (schedule.frame_due(t_ns), recorded_features.as_mut()) {
-            (true, Some(features)) => FrameInput::New(features),
-            _ => FrameInput::None,
+        let stepped = if on_arrival {
+            match recorded_features.as_mut() {
+                Some(features) => gaze.step_sampling(FrameInput::New(features), holding, true),
+                None => gaze.step_sampling(FrameInput::None, holding, false),
+            }
+        } else {
+            // A frame the cut recording lacks perceives the held features, as the loop did.
+            let frame = match (schedule.frame_due(t_ns), recorded_features.as_mut()) {
+                (true, Some(features)) => FrameInput::New(features),
+                _ => FrameInput::None,
+            };
+            gaze.step(frame, holding)
         };
-        let stepped = gaze.step(frame, holding);
         if holding {
             report.held_steps += 1;
         }

@@ -9,6 +9,11 @@
 //! pose that the rig's joint angles and base position give (report eq. 3.25–3.26), the VO
 //! estimates, the controller perceives the tracked features and the frame is recorded. At
 //! every IMU period the perception is given the camera pose (the simulated IMU samples it).
+//! A perception whose frames come when a live camera's images do
+//! ([`Perceiver::frame_arrived`]: gaze's own front end on a rig's cameras) sets the frame
+//! clock instead: a frame is taken in the step its pair arrived in, the virtual model
+//! samples it there, and the goals that sample gives are written in the same tick; without
+//! frames, the servos are still read and commanded every two camera periods.
 //!
 //! An error from the rig ends the run as a fault: an `/events` fault entry naming the cause,
 //! then `RunFinished` ("stopped: …"), and the summary carries it (`fault`); the caller
@@ -27,14 +32,14 @@ use super::RailExperiment;
 use super::perceiver::{
     PerceivedFrame, Perceiver, SimulatedPerceiver, StreamChange, tracking_event,
 };
-use super::schedule::{FrameInput, GazeStep, Schedule};
+use super::schedule::{FrameInput, GazeStep, Schedule, Stepped};
 use super::sink::{BeltCommand, FrameRecord, RunSink};
 use super::summary::{RailSummary, RunStats};
 use crate::controller::{Controller, ControllerError, FeatureInCamera};
 use crate::perception::vo::TrackingState;
 use crate::profile::OnStale;
 use crate::record::RecordError;
-use crate::record::messages::EventKind;
+use crate::record::messages::{EventKind, ServoStatus};
 use crate::rig::{Rig, RigError};
 
 #[derive(Debug, thiserror::Error)]
@@ -152,6 +157,8 @@ struct RailLoop<'a> {
     frame_index: u64,
     last_frame_pose: Isometry3<f64>,
     last_q: [f64; 2],
+    /// When the servos were last commanded (frames on arrival: the fallback's clock).
+    last_control_ns: Option<u64>,
     stats: RunStats,
 }
 
@@ -174,6 +181,7 @@ impl<'a> RailLoop<'a> {
             frame_index: 0,
             last_frame_pose: camera_pose(exp, rig),
             last_q: rig.pose().q_rad,
+            last_control_ns: None,
             stats: RunStats::default(),
         })
     }
@@ -191,27 +199,14 @@ impl<'a> RailLoop<'a> {
             self.stream_changed(t_ns, change, perception.on_stale(), sink)?;
         }
         let holding = perception.holding();
-        let stepped = if self.schedule.frame_due(t_ns) {
-            progress(t_ns as f64 / 1e9);
-            self.control_tick(t_ns, holding, rig, perception, sink)?;
-            let world_from_cam0 = camera_pose(self.exp, rig);
-            let seen = perception.frame(t_ns, self.frame_index, &world_from_cam0, sink)?;
-            self.vo_events(t_ns, &seen, sink)?;
-            let mut features = seen.tracked.iter().map(|f| FeatureInCamera {
-                id: f.id,
-                position: f.position_in_cam0_m,
-            });
-            let stepped = self.gaze.step(FrameInput::New(&mut features), holding);
-            self.record_frame(t_ns, world_from_cam0, &seen, sink)?;
-            stepped
-        } else {
-            self.gaze.step(FrameInput::None, holding)
+        let stepped = match perception.frame_arrived() {
+            None => self.scheduled_step(t_ns, holding, rig, perception, sink, progress)?,
+            Some(arrived) => {
+                self.arrival_step(t_ns, arrived, holding, rig, perception, sink, progress)?
+            }
         };
         if let Some(score) = stepped.score {
             self.stats.sample(score);
-        }
-        if stepped.perceived() {
-            perception.perceived();
         }
         let next_ns = t_ns + self.schedule.step_ns;
         rig.advance_to(next_ns)?;
@@ -235,6 +230,88 @@ impl<'a> RailLoop<'a> {
             sink.state(next_ns, &stepped.gaze, &p.q_rad, &base)?;
         }
         Ok(next_ns)
+    }
+
+    /// A step on the schedule's clock: at a camera frame the servos are read and commanded,
+    /// then the frame is perceived and the gaze steps with its features.
+    fn scheduled_step(
+        &mut self,
+        t_ns: u64,
+        holding: bool,
+        rig: &mut dyn Rig,
+        perception: &mut dyn Perceiver,
+        sink: &mut dyn RunSink,
+        progress: &mut dyn FnMut(f64),
+    ) -> Result<Stepped, ExperimentError> {
+        let stepped = if self.schedule.frame_due(t_ns) {
+            progress(t_ns as f64 / 1e9);
+            let status = self.read_status(rig, sink)?;
+            self.command(t_ns, holding, &status, rig, perception, sink)?;
+            let world_from_cam0 = camera_pose(self.exp, rig);
+            let seen = perception.frame(t_ns, self.frame_index, &world_from_cam0, sink)?;
+            self.vo_events(t_ns, &seen, sink)?;
+            let stepped = self
+                .gaze
+                .step(FrameInput::New(&mut features_of(&seen)), holding);
+            self.record_frame(t_ns, world_from_cam0, &seen, sink)?;
+            stepped
+        } else {
+            self.gaze.step(FrameInput::None, holding)
+        };
+        if stepped.perceived() {
+            perception.perceived();
+        }
+        Ok(stepped)
+    }
+
+    /// A step of a perception whose frames come when its camera's do
+    /// ([`Perceiver::frame_arrived`]): at a frame the servos are read, the frame perceived,
+    /// the gaze steps sampling its features, and the servos are commanded with the setpoints
+    /// that sample gives — a frame's goals go out in the step it arrived in. Without frames
+    /// the servos are still read and commanded every two camera periods, so the belt
+    /// follows its plan while the camera is silent (the watchdog says so).
+    #[allow(clippy::too_many_arguments)]
+    fn arrival_step(
+        &mut self,
+        t_ns: u64,
+        arrived: bool,
+        holding: bool,
+        rig: &mut dyn Rig,
+        perception: &mut dyn Perceiver,
+        sink: &mut dyn RunSink,
+        progress: &mut dyn FnMut(f64),
+    ) -> Result<Stepped, ExperimentError> {
+        let fallback = self
+            .last_control_ns
+            .is_none_or(|last| t_ns >= last + 2 * self.schedule.frame_period_ns);
+        if !(arrived || fallback) {
+            return Ok(self.gaze.step_sampling(FrameInput::None, holding, false));
+        }
+        progress(t_ns as f64 / 1e9);
+        let status = self.read_status(rig, sink)?;
+        let frame = if arrived {
+            let world_from_cam0 = camera_pose(self.exp, rig);
+            let seen = perception.frame(t_ns, self.frame_index, &world_from_cam0, sink)?;
+            self.vo_events(t_ns, &seen, sink)?;
+            Some((world_from_cam0, seen))
+        } else {
+            None
+        };
+        let stepped = match &frame {
+            Some((_, seen)) => {
+                self.gaze
+                    .step_sampling(FrameInput::New(&mut features_of(seen)), holding, true)
+            }
+            None => self.gaze.step_sampling(FrameInput::None, holding, false),
+        };
+        if stepped.perceived() {
+            perception.perceived();
+        }
+        self.command(t_ns, holding, &status, rig, perception, sink)?;
+        if let Some((world_from_cam0, seen)) = frame {
+            self.record_frame(t_ns, world_from_cam0, &seen, sink)?;
+        }
+        Ok(stepped)
     }
 
     /// A live stream went stale or came back: an `/events` entry; stale with
@@ -266,21 +343,32 @@ impl<'a> RailLoop<'a> {
         Ok(())
     }
 
-    /// Read the servos, then command them; the phase and the control record.
-    fn control_tick(
+    /// Reads the servos; what the rig survived (a servo's missed reply) is said, not
+    /// repeated silently.
+    fn read_status(
+        &mut self,
+        rig: &mut dyn Rig,
+        sink: &mut dyn RunSink,
+    ) -> Result<[ServoStatus; 3], ExperimentError> {
+        let status = rig.status()?;
+        for note in rig.take_notes() {
+            sink.event(note.stamp_ns, EventKind::Fault, note.message)?;
+        }
+        Ok(status)
+    }
+
+    /// Commands the servos (the gaze's goals, the belt's rate); the phase and the control
+    /// record with `status`, read at this tick.
+    fn command(
         &mut self,
         t_ns: u64,
         holding: bool,
+        status: &[ServoStatus; 3],
         rig: &mut dyn Rig,
         perception: &mut dyn Perceiver,
         sink: &mut dyn RunSink,
     ) -> Result<(), ExperimentError> {
         let t_s = t_ns as f64 / 1e9;
-        let status = rig.status()?;
-        // What the rig survived (a servo's missed reply) is said, not repeated silently.
-        for note in rig.take_notes() {
-            sink.event(note.stamp_ns, EventKind::Fault, note.message)?;
-        }
         let goals = if !self.exp.controller.gaze_on {
             self.neutral
         } else if holding {
@@ -291,6 +379,7 @@ impl<'a> RailLoop<'a> {
         self.held_goals = goals;
         let pulley_rate_rad_s = self.exp.motion.pulley_rate_rad_s(t_s);
         rig.command(&goals, pulley_rate_rad_s)?;
+        self.last_control_ns = Some(t_ns);
         perception.goals_written();
         let phase = self.exp.motion.phase(t_s).as_str();
         if phase != self.last_phase {
@@ -303,7 +392,7 @@ impl<'a> RailLoop<'a> {
             pulley_rate_rad_s,
             phase,
         };
-        sink.control(t_ns, &status, &belt)?;
+        sink.control(t_ns, status, &belt)?;
         Ok(())
     }
 
@@ -360,10 +449,158 @@ impl<'a> RailLoop<'a> {
     }
 }
 
+/// A frame's tracked features as the controller takes them.
+fn features_of(seen: &PerceivedFrame) -> impl Iterator<Item = FeatureInCamera> + '_ {
+    seen.tracked.iter().map(|f| FeatureInCamera {
+        id: f.id,
+        position: f.position_in_cam0_m,
+    })
+}
+
 /// The cart's base frame: `base_m` along the rail (world x), `height_m` up, not rotated.
 pub fn world_from_base(base_m: f64, height_m: f64) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(base_m, 0.0, height_m),
         UnitQuaternion::identity(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::controller::GazeState;
+    use crate::experiment::sink::CameraImage;
+    use crate::perception::tracker::TrackedFeature;
+    use crate::perception::vo::VoEstimate;
+
+    /// When the loop commanded the servos and recorded frames.
+    #[derive(Default)]
+    struct Ticks {
+        controls_ns: Vec<u64>,
+        frames_ns: Vec<u64>,
+    }
+
+    impl RunSink for Ticks {
+        fn frame(&mut self, frame: &FrameRecord<'_>) -> Result<(), RecordError> {
+            self.frames_ns.push(frame.stamp_ns);
+            Ok(())
+        }
+        fn image(&mut self, _: u64, _: &CameraImage<'_>) -> Result<(), RecordError> {
+            Ok(())
+        }
+        fn imu(
+            &mut self,
+            _: u64,
+            _: u64,
+            _: &Vector3<f64>,
+            _: &Vector3<f64>,
+        ) -> Result<(), RecordError> {
+            Ok(())
+        }
+        fn control(
+            &mut self,
+            t_ns: u64,
+            _: &[ServoStatus; 3],
+            _: &BeltCommand,
+        ) -> Result<(), RecordError> {
+            self.controls_ns.push(t_ns);
+            Ok(())
+        }
+        fn state(
+            &mut self,
+            _: u64,
+            _: &GazeState,
+            _: &[f64; 2],
+            _: &Vector3<f64>,
+        ) -> Result<(), RecordError> {
+            Ok(())
+        }
+        fn event(&mut self, _: u64, _: EventKind, _: String) -> Result<(), RecordError> {
+            Ok(())
+        }
+    }
+
+    /// A perception whose frames arrive at `arrivals_ns` (a live camera's pairs), with one
+    /// feature right of the optical axis; it notes when it was perceived and commanded.
+    struct Arrivals {
+        arrivals_ns: Vec<u64>,
+        now_ns: u64,
+        perceived_ns: Vec<u64>,
+        goals_ns: Vec<u64>,
+    }
+
+    impl Perceiver for Arrivals {
+        fn poll(
+            &mut self,
+            t_ns: u64,
+            _: &mut dyn RunSink,
+        ) -> Result<Option<StreamChange>, RecordError> {
+            self.now_ns = t_ns;
+            Ok(None)
+        }
+        fn frame_arrived(&self) -> Option<bool> {
+            Some(self.arrivals_ns.contains(&self.now_ns))
+        }
+        fn front_end(&self) -> &'static str {
+            "image"
+        }
+        fn frame(
+            &mut self,
+            _: u64,
+            _: u64,
+            world_from_cam0: &Isometry3<f64>,
+            _: &mut dyn RunSink,
+        ) -> Result<PerceivedFrame, ExperimentError> {
+            Ok(PerceivedFrame {
+                tracked: vec![TrackedFeature::from_position(
+                    1,
+                    Vector3::new(0.5, 0.0, 2.0),
+                )],
+                estimate: VoEstimate::initialising(*world_from_cam0),
+                vo_matches: Vec::new(),
+            })
+        }
+        fn perceived(&mut self) {
+            self.perceived_ns.push(self.now_ns);
+        }
+        fn goals_written(&mut self) {
+            self.goals_ns.push(self.now_ns);
+        }
+    }
+
+    #[test]
+    fn frames_on_arrival_are_sampled_and_commanded_in_their_step_and_the_belt_without_them() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("experiments/rail-hardware-short.toml");
+        let exp = crate::config::load_rail_experiment(&path).unwrap();
+        let mut rig = exp.simulated_rig().unwrap();
+        let ms = 1_000_000;
+        let arrivals_ns = vec![37 * ms, 90 * ms, 141 * ms];
+        let mut perception = Arrivals {
+            arrivals_ns: arrivals_ns.clone(),
+            now_ns: 0,
+            perceived_ns: Vec::new(),
+            goals_ns: Vec::new(),
+        };
+        let mut ticks = Ticks::default();
+        run(&exp, &mut rig, &mut perception, &mut ticks, &mut |_| {}).unwrap();
+        // Each frame is recorded and sampled once, in the step it arrived in, and its
+        // goals written there too.
+        assert_eq!(ticks.frames_ns, arrivals_ns);
+        assert_eq!(perception.perceived_ns, arrivals_ns);
+        assert_eq!(perception.goals_ns, ticks.controls_ns);
+        // Without frames the servos are commanded every two camera periods (100 ms).
+        let expected: Vec<u64> = [0, 37, 90, 141]
+            .into_iter()
+            .map(|t| t * ms)
+            .chain((241..).step_by(100).map(|t| t * ms))
+            .take_while(|t| *t <= schedule(&exp).duration_ns)
+            .collect();
+        assert_eq!(ticks.controls_ns, expected);
+        // The one feature right of the axis turned the gaze (this profile's pan turns the
+        // optical axis left for a positive angle).
+        assert!(rig.pose().q_rad[0] < -0.001, "{:?}", rig.pose().q_rad);
+    }
 }

@@ -135,12 +135,21 @@ impl GazeStep {
     /// docs/architecture.md §3 (the loop did that at frames until the fix that came with
     /// this note).
     pub fn step(&mut self, frame: FrameInput<'_>, holding: bool) -> Stepped {
+        let sample = self.controller.sample_due();
+        self.step_sampling(frame, holding, sample)
+    }
+
+    /// [`GazeStep::step`] with the sample taken when `sample` says, not on the model's own
+    /// clock: frames that come when a live camera's images do (`Perceiver::frame_arrived`)
+    /// are sampled as they come, so that the model perceives each frame once, without
+    /// waiting out a clock of its own.
+    pub fn step_sampling(&mut self, frame: FrameInput<'_>, holding: bool, sample: bool) -> Stepped {
         if let FrameInput::New(features) = frame {
             self.features.clear();
             self.features.extend(features);
         }
         let mut score = None;
-        if self.controller.sample_due() && !holding {
+        if sample && !holding {
             let terms = self.keep_terms.then_some(&mut self.terms);
             score = Some(self.controller.perceive(&self.features, terms).score);
         }

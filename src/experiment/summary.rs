@@ -59,6 +59,26 @@ pub struct LiveSummary {
     pub topics: Vec<LiveTopic>,
     /// Messages lagged or rejected over all topics.
     pub lost: u64,
+    /// gaze's own perception on the live images (`[live] perception = "images"`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub images: Option<LiveImages>,
+}
+
+/// What gaze's own perception made of a stereo camera's image streams
+/// (`crate::experiment::own_perception`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct LiveImages {
+    /// Left and right images of one stamp.
+    pub pairs: u64,
+    /// Pairs the front end and the VO took.
+    pub tracked: u64,
+    /// Pairs dropped for a newer one before the front end took them (it was busy).
+    pub skipped: u64,
+    /// Images dropped without their partner, per camera.
+    pub unpaired_cam0: u64,
+    pub unpaired_cam1: u64,
+    /// Images not of the profile's size, dropped.
+    pub wrong_size: u64,
 }
 
 /// One live topic's counts.

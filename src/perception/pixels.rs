@@ -113,7 +113,7 @@ pub struct PixelTracker {
 
 /// The image front end on a stereo camera's images, whoever took them: steps 2–5 of the
 /// module doc, the truth only where a renderer knows the scene.
-struct PairTracker {
+pub(crate) struct PairTracker {
     camera: StereoCamera,
     /// The same pair without distortion: the front end's pixels.
     rectified: StereoCamera,
@@ -136,22 +136,9 @@ impl PixelTracker {
         config: FrontEndConfig,
         initial_depth_m: f64,
     ) -> Result<PixelTracker, FrontEndError> {
-        let rectified = StereoCamera::new(
-            camera.left.undistorted(),
-            camera.right.undistorted(),
-            camera.baseline_m,
-        );
         Ok(PixelTracker {
             renderer: StereoRenderer::new(&camera, scene, seed, exposure_s),
-            tracks: PairTracker {
-                camera,
-                rectified,
-                undistort: Remap::undistort(&camera.left),
-                rectified_images: [Vec::new(), Vec::new()],
-                front_end: FrontEnd::new(&rectified, config)?,
-                initial_depth_m,
-                starts: FxHashMap::default(),
-            },
+            tracks: PairTracker::new(camera, config, initial_depth_m)?,
         })
     }
 
@@ -191,6 +178,38 @@ impl PixelTracker {
 }
 
 impl PairTracker {
+    /// The front end on `camera`'s images (undistorted first when its lens has radial
+    /// distortion); `initial_depth_m` for a track before its first stereo depth.
+    pub(crate) fn new(
+        camera: StereoCamera,
+        config: FrontEndConfig,
+        initial_depth_m: f64,
+    ) -> Result<PairTracker, FrontEndError> {
+        let rectified = StereoCamera::new(
+            camera.left.undistorted(),
+            camera.right.undistorted(),
+            camera.baseline_m,
+        );
+        Ok(PairTracker {
+            camera,
+            rectified,
+            undistort: Remap::undistort(&camera.left),
+            rectified_images: [Vec::new(), Vec::new()],
+            front_end: FrontEnd::new(&rectified, config)?,
+            initial_depth_m,
+            starts: FxHashMap::default(),
+        })
+    }
+
+    /// Tracks one stereo pair whose scene nobody knows (a live camera's): no truth errors.
+    pub(crate) fn track(
+        &mut self,
+        left: &[u8],
+        right: &[u8],
+    ) -> Result<Vec<TrackedFeature>, FrontEndError> {
+        self.process(left, right, None)
+    }
+
     /// Tracks one stereo pair (distorted, as the camera took it); `truth`, the camera's
     /// pose at the stamp and a renderer of the scene, measures each track's error.
     fn process(

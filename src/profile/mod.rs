@@ -197,6 +197,9 @@ impl RigProfile {
 /// The profile's `[live]` settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct LiveSettings {
+    /// Where a live run's features and VO come from.
+    #[serde(skip_serializing_if = "LivePerception::is_rovio")]
+    pub perception: LivePerception,
     pub watchdog_s: f64,
     pub on_stale: OnStale,
     /// The camera in the IMU frame (ROVIO's odometry is the IMU's).
@@ -207,10 +210,28 @@ pub struct LiveSettings {
 impl Default for LiveSettings {
     fn default() -> Self {
         LiveSettings {
+            perception: LivePerception::Rovio,
             watchdog_s: 0.5,
             on_stale: OnStale::Hold,
             imu_from_cam0: Isometry3::identity(),
         }
+    }
+}
+
+/// Where a live run's features and VO come from (`[live] perception`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LivePerception {
+    /// ROVIO's feature cloud and odometry.
+    Rovio,
+    /// gaze's image front end and stereo VO on the cameras' images
+    /// (`crate::experiment::own_perception`).
+    Images,
+}
+
+impl LivePerception {
+    pub fn is_rovio(&self) -> bool {
+        *self == LivePerception::Rovio
     }
 }
 

@@ -83,6 +83,10 @@ pub struct RosConfig {
     pub topics: RosTopics,
     /// Subscribe to cam0 and cam1 (off when the cameras are read elsewhere).
     pub images: bool,
+    /// Subscribe to ROVIO's odometry and feature cloud (not a file's key: off when the
+    /// profile's `[live] perception` is gaze's own, on the images).
+    #[serde(skip, default = "subscribe_rovio")]
+    pub rovio: bool,
     /// Budget for reaching the master, creating the node and subscribing, s.
     pub connect_timeout_s: f64,
     /// A topic silent this long is dropped and subscribed again (0: never), s. ROS 1
@@ -102,6 +106,7 @@ impl Default for RosConfig {
             node_name: "/gaze".into(),
             topics: RosTopics::default(),
             images: true,
+            rovio: subscribe_rovio(),
             connect_timeout_s: 3.0,
             resubscribe_after_s: 2.0,
             master_poll_interval_s: 1.0,
@@ -109,6 +114,10 @@ impl Default for RosConfig {
             queues: RosQueues::default(),
         }
     }
+}
+
+fn subscribe_rovio() -> bool {
+    true
 }
 
 impl RosConfig {

@@ -271,18 +271,20 @@ fn plan(config: &RosConfig) -> Vec<TopicPlan> {
             });
         }
     }
-    plans.push(TopicPlan {
-        kind: TopicKind::Odometry,
-        topic: t.odometry.clone(),
-        subscriber_queue: q.odometry_subscriber,
-        outbox: q.odometry_outbox,
-    });
-    plans.push(TopicPlan {
-        kind: TopicKind::Cloud,
-        topic: t.cloud.clone(),
-        subscriber_queue: q.cloud_subscriber,
-        outbox: q.cloud_outbox,
-    });
+    if config.rovio {
+        plans.push(TopicPlan {
+            kind: TopicKind::Odometry,
+            topic: t.odometry.clone(),
+            subscriber_queue: q.odometry_subscriber,
+            outbox: q.odometry_outbox,
+        });
+        plans.push(TopicPlan {
+            kind: TopicKind::Cloud,
+            topic: t.cloud.clone(),
+            subscriber_queue: q.cloud_subscriber,
+            outbox: q.cloud_outbox,
+        });
+    }
     plans
 }
 

@@ -2,6 +2,11 @@
 //! ROS 1 rig (the VI-sensor driver and ROVIO, through [`crate::ros`]) in place of
 //! the simulated camera, tracker, IMU and VO.
 //!
+//! With `[live] perception = "images"` ROVIO is not asked: gaze's own front end and VO run
+//! on the driver's images ([`own_perception`]), a frame is taken when its pair arrives
+//! (`Perceiver::frame_arrived`), and the watchdog, the latency and the counts below are
+//! the pairs' instead of the clouds'. The rest of this doc is ROVIO's.
+//!
 //! What the loop gets, and how:
 //! - Features: ROVIO's latest feature cloud, each feature at `d · b` in the camera frame
 //!   (`cam0`, optical) with ROVIO's id, so the controller's ages γ work. ROVIO gives each
@@ -29,6 +34,7 @@ use nalgebra::Isometry3;
 use super::bridge::{BridgeStats, Clock, Incoming, RosBridge};
 use super::error::RosError;
 use crate::controller::FeatureInCamera;
+use crate::experiment::own_perception::{self, OwnPerception};
 use crate::experiment::perceiver::{PerceivedFrame, Perceiver, StreamChange};
 use crate::experiment::run::ExperimentError;
 use crate::experiment::sink::{CameraImage, RunSink};
@@ -44,11 +50,15 @@ use crate::record::messages::EventKind;
 pub struct LivePerceiver {
     bridge: RosBridge,
     settings: LiveSettings,
-    cloud_topic: String,
+    /// The stream the watchdog watches: ROVIO's cloud, or cam0's images.
+    watched_topic: String,
     /// Run ns = bridge ns − offset (set at the first poll).
     offset_ns: Option<i128>,
+    /// gaze's own perception on the images, in place of ROVIO's.
+    own: Option<Box<OwnPerception>>,
     features: Vec<FeatureInCamera>,
-    last_cloud_run_ns: Option<u64>,
+    /// When the watched stream last delivered (a cloud, a complete pair), run ns.
+    last_watched_run_ns: Option<u64>,
     clouds: u64,
     /// ROVIO's latest `world_from_cam0` in its own world, and when it arrived (run ns).
     odometry: Option<(u64, Isometry3<f64>)>,
@@ -59,32 +69,40 @@ pub struct LivePerceiver {
     monotonic: Clock,
     /// The wall clock, ns since the Unix epoch: only for the latency against ROS stamps.
     unix: Clock,
-    /// The ROS stamp of the latest cloud (wall-clock ns of its publisher).
-    cloud_ros_stamp_ns: Option<u64>,
-    /// End-to-end latency: a perceived cloud's ROS stamp until the first goals after it.
+    /// The ROS stamp of the latest cloud or tracked pair (wall-clock ns of its publisher).
+    latest_ros_stamp_ns: Option<u64>,
+    /// End-to-end latency: a perceived cloud's (pair's) ROS stamp until the first goals
+    /// after it.
     latency_pending: Option<u64>,
     latencies_ns: Vec<i64>,
 }
 
 impl LivePerceiver {
     /// Connects to the master and subscribes (fails within `connect_timeout_s` when the
-    /// master cannot be reached: nothing has moved yet). `monotonic` stamps arrivals;
-    /// `unix` (ns since the Unix epoch) is compared with the publishers' ROS stamps.
+    /// master cannot be reached: nothing has moved yet). `own` is gaze's own perception on
+    /// the images (`[live] perception = "images"`), `None` for ROVIO's. `monotonic` stamps
+    /// arrivals; `unix` (ns since the Unix epoch) is compared with the publishers' ROS
+    /// stamps.
     pub fn connect(
         config: RosConfig,
         settings: LiveSettings,
+        own: Option<OwnPerception>,
         monotonic: Clock,
         unix: Clock,
     ) -> Result<LivePerceiver, RosError> {
-        let cloud_topic = config.topics.cloud.clone();
+        let watched_topic = match own {
+            Some(_) => config.topics.cam0.clone(),
+            None => config.topics.cloud.clone(),
+        };
         let bridge = RosBridge::connect(config, monotonic.clone())?;
         Ok(LivePerceiver {
             bridge,
             settings,
-            cloud_topic,
+            watched_topic,
             offset_ns: None,
+            own: own.map(Box::new),
             features: Vec::new(),
-            last_cloud_run_ns: None,
+            last_watched_run_ns: None,
             clouds: 0,
             odometry: None,
             rail_world_from_rovio_world: None,
@@ -92,7 +110,7 @@ impl LivePerceiver {
             pending: Vec::new(),
             monotonic,
             unix,
-            cloud_ros_stamp_ns: None,
+            latest_ros_stamp_ns: None,
             latency_pending: None,
             latencies_ns: Vec::new(),
         })
@@ -110,24 +128,41 @@ impl LivePerceiver {
         for message in pending.drain(..) {
             let run_ns = to_run(message.received_ns());
             match message {
-                Incoming::Imu(m) => sink.imu(
-                    run_ns,
-                    m.ros_stamp_ns,
-                    &m.angular_velocity_rad_s,
-                    &m.linear_acceleration_m_s2,
-                )?,
-                Incoming::Image(m) => sink.image(
-                    run_ns,
-                    &CameraImage {
-                        camera: m.camera,
-                        header_stamp_ns: m.ros_stamp_ns,
-                        width: m.width,
-                        height: m.height,
-                        encoding: &m.encoding,
-                        step: m.step,
-                        data: &m.data,
-                    },
-                )?,
+                Incoming::Imu(m) => {
+                    sink.imu(
+                        run_ns,
+                        m.ros_stamp_ns,
+                        &m.angular_velocity_rad_s,
+                        &m.linear_acceleration_m_s2,
+                    )?;
+                    if let Some(own) = &mut self.own {
+                        own.imu(
+                            m.ros_stamp_ns,
+                            &m.angular_velocity_rad_s,
+                            &m.linear_acceleration_m_s2,
+                        );
+                    }
+                }
+                Incoming::Image(m) => {
+                    sink.image(
+                        run_ns,
+                        &CameraImage {
+                            camera: m.camera,
+                            header_stamp_ns: m.ros_stamp_ns,
+                            width: m.width,
+                            height: m.height,
+                            encoding: &m.encoding,
+                            step: m.step,
+                            data: &m.data,
+                        },
+                    )?;
+                    if let Some(own) = &mut self.own {
+                        let size = (m.width, m.height, m.step);
+                        if own.image(m.camera, m.ros_stamp_ns, run_ns, size, &m.data) {
+                            self.last_watched_run_ns = Some(run_ns);
+                        }
+                    }
+                }
                 Incoming::Odometry(m) => {
                     let world_from_cam0 = m.world_from_imu * self.settings.imu_from_cam0;
                     self.odometry = Some((run_ns, world_from_cam0));
@@ -141,9 +176,9 @@ impl LivePerceiver {
                                 position: f.feature_in_camera_m,
                             }
                         }));
-                    self.last_cloud_run_ns = Some(run_ns);
+                    self.last_watched_run_ns = Some(run_ns);
                     self.clouds += 1;
-                    self.cloud_ros_stamp_ns = Some(cloud.ros_stamp_ns);
+                    self.latest_ros_stamp_ns = Some(cloud.ros_stamp_ns);
                 }
             }
         }
@@ -169,19 +204,19 @@ impl LivePerceiver {
         })
     }
 
-    /// The watchdog on the feature stream: a change when it goes stale or comes back.
-    /// It starts with the first cloud: a ROS connection takes a second or so to set up,
-    /// and until features arrive the gaze has nothing to follow anyway (the summary counts
-    /// the clouds; a run that got none says so).
+    /// The watchdog on the feature stream (the clouds, or the pairs): a change when it
+    /// goes stale or comes back. It starts with the first cloud: a ROS connection takes a
+    /// second or so to set up, and until features arrive the gaze has nothing to follow
+    /// anyway (the summary counts the clouds; a run that got none says so).
     fn watchdog(&mut self, t_ns: u64) -> Option<StreamChange> {
-        let since = self.last_cloud_run_ns?;
+        let since = self.last_watched_run_ns?;
         let silent_s = t_ns.saturating_sub(since) as f64 * 1e-9;
         let stale = silent_s > self.settings.watchdog_s;
         if stale == self.stale {
             return None;
         }
         self.stale = stale;
-        let topic = self.cloud_topic.clone();
+        let topic = self.watched_topic.clone();
         Some(if stale {
             StreamChange::Stale { topic, silent_s }
         } else {
@@ -224,13 +259,21 @@ impl LivePerceiver {
             latency_samples: ms.len(),
             lost: topics.iter().map(|t| t.lagged + t.rejected).sum(),
             topics,
+            images: self.own.as_ref().map(|own| own.counts()),
         }
     }
 }
 
 impl Perceiver for LivePerceiver {
     fn front_end(&self) -> &'static str {
-        "ros"
+        match self.own {
+            Some(_) => "image",
+            None => "ros",
+        }
+    }
+
+    fn frame_arrived(&self) -> Option<bool> {
+        self.own.as_ref().map(|own| own.ready())
     }
 
     fn poll(
@@ -251,7 +294,8 @@ impl Perceiver for LivePerceiver {
     }
 
     /// ROVIO's latest features and pose (module doc); before its first odometry the VO is
-    /// initialising at the rig's measured pose.
+    /// initialising at the rig's measured pose. With gaze's own perception: the newest
+    /// pair, tracked.
     fn frame(
         &mut self,
         t_ns: u64,
@@ -259,6 +303,11 @@ impl Perceiver for LivePerceiver {
         world_from_cam0: &Isometry3<f64>,
         _sink: &mut dyn RunSink,
     ) -> Result<PerceivedFrame, ExperimentError> {
+        if let Some(own) = &mut self.own {
+            let (stamp_ns, seen) = own.frame(world_from_cam0)?;
+            self.latest_ros_stamp_ns = stamp_ns.or(self.latest_ros_stamp_ns);
+            return Ok(seen);
+        }
         let tracked: Vec<TrackedFeature> = self
             .features
             .iter()
@@ -277,7 +326,8 @@ impl Perceiver for LivePerceiver {
     }
 
     fn perceived(&mut self) {
-        self.latency_pending = self.latency_pending.or(self.cloud_ros_stamp_ns);
+        // Each cloud (pair) once: the first perception after it arrived.
+        self.latency_pending = self.latency_pending.or(self.latest_ros_stamp_ns.take());
     }
 
     fn goals_written(&mut self) {
@@ -293,9 +343,13 @@ impl Perceiver for LivePerceiver {
         sink: &mut dyn RunSink,
     ) -> Result<Option<LiveSummary>, RecordError> {
         let summary = self.summary();
-        if summary.clouds == 0 {
-            let message = "perception: no feature cloud arrived during the run".to_string();
-            sink.event(t_ns, EventKind::PerceptionStale, message)?;
+        match &summary.images {
+            None if summary.clouds == 0 => {
+                let message = "perception: no feature cloud arrived during the run".to_string();
+                sink.event(t_ns, EventKind::PerceptionStale, message)?;
+            }
+            None => {}
+            Some(images) => own_perception::report(images, t_ns, sink)?,
         }
         for topic in summary.topics.iter().filter(|t| t.lagged + t.rejected > 0) {
             let message = format!(

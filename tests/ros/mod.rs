@@ -245,13 +245,21 @@ impl Master {
     /// Starts tests/ros/rovio_stream.py with `args`; waits for its ready file when
     /// `wait_ready` (give it `--wait-subscribers` to start streaming only once connected).
     pub fn rovio_stream(&self, tag: &str, args: &[&str], wait_ready: bool) -> Process {
+        self.stream("rovio_stream.py", tag, args, wait_ready)
+    }
+
+    /// Starts the publisher `script` of tests/ros/ (rovio_stream.py, camera_stream.py)
+    /// as [`Master::rovio_stream`] does.
+    pub fn stream(&self, script: &str, tag: &str, args: &[&str], wait_ready: bool) -> Process {
         let ready = self.home.path().join(format!("{tag}.ready"));
         let _ = std::fs::remove_file(&ready);
         let mut command = Command::new(PYTHON);
-        command
-            .arg(Master::fixture("rovio_stream.py"))
-            .args(args)
-            .args(["--ready-file", &ready.to_string_lossy(), "--name", tag]);
+        command.arg(Master::fixture(script)).args(args).args([
+            "--ready-file",
+            &ready.to_string_lossy(),
+            "--name",
+            tag,
+        ]);
         self.env(&mut command);
         let mut process = Process::spawn(tag, command, self.home.path());
         if wait_ready {

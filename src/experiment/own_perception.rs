@@ -1,0 +1,485 @@
+//! gaze's own perception on a real stereo camera's images: two image streams paired by
+//! stamp, rectified, tracked by the image front end and estimated by the stereo VO — what
+//! the simulated rig's image front end does with rendered images, on real ones. A live rig
+//! runs it in place of ROVIO's features and odometry (`[live] perception = "images"`,
+//! `crate::ros::live`); `gaze reprocess` runs it on a ROS recording's images
+//! (`crate::reprocess`). Nothing here knows where the images come from.
+//!
+//! - **Pairing** ([`Pairing`], pure): a left and a right image make a pair when their ROS
+//!   stamps are equal (the VI-sensor triggers both cameras at once and stamps them alike).
+//!   Each stream arrives in stamp order, so an image whose partner's stream has already
+//!   delivered a later stamp will never be paired: it is counted (`unpaired`, per camera)
+//!   and dropped. Streams may lag one another by a few frames (two TCP connections); at most
+//!   [`Pairing::WAITING`] images wait per camera. A pair not yet taken when a newer one
+//!   completes is dropped and counted (`skipped`): the front end takes the newest, and no
+//!   queue grows when it cannot keep up.
+//! - **Rectification**: with the profile's `[stereo.calibration]` each image is resampled
+//!   into the rectified pair that `[stereo]` holds ([`RectifyMaps`]); without one, `[stereo]`
+//!   is the camera the images come from, undistorted as the simulated rig's are
+//!   ([`PairTracker`]). The front end and the VO work in the rectified cam0 (`rect0`), turned
+//!   from the physical cam0 by `rect0_from_cam0` (identity without a calibration); the
+//!   features and poses handed to the loop are the physical cam0's.
+//! - **VO**: [`PredictedVo`] (the simulated rig's estimator) started at the rig's measured
+//!   camera pose at the first frame, its motion predicted from the IMU samples stamped up
+//!   to each frame's stamp, turned into `rect0` by the calibration's `T_cam_imu` (else
+//!   `[live] imu_from_cam0`; the lever arm is left out: a few cm at a rail cart's rates).
+//!
+//! Units: ns of the ROS stamps (the publisher's clock) and of the run's clock, SI.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use crate::experiment::RailExperiment;
+use crate::experiment::VoSettings;
+use crate::experiment::perceiver::{PerceivedFrame, PredictedVo};
+use crate::experiment::run::ExperimentError;
+use crate::experiment::sink::RunSink;
+use crate::experiment::summary::LiveImages;
+use crate::perception::calibration::RectifyMaps;
+use crate::perception::camera::StereoCamera;
+use crate::perception::front_end::FrontEndError;
+use crate::perception::imu::ImuSample;
+use crate::perception::pixels::PairTracker;
+use crate::perception::vo::VoEstimate;
+use crate::record::RecordError;
+use crate::record::messages::EventKind;
+
+/// One camera's image waiting for its partner.
+#[derive(Debug)]
+struct Half {
+    stamp_ns: u64,
+    data: Vec<u8>,
+}
+
+/// A left and a right image of one stamp.
+#[derive(Debug)]
+pub struct Pair {
+    pub stamp_ns: u64,
+    /// When the later of the two arrived (run ns).
+    pub arrived_ns: u64,
+    pub images: [Vec<u8>; 2],
+}
+
+/// The pairing of two image streams by stamp (module doc).
+#[derive(Debug, Default)]
+pub struct Pairing {
+    waiting: [VecDeque<Half>; 2],
+    /// Each camera's newest stamp.
+    newest: [Option<u64>; 2],
+    ready: Option<Pair>,
+    /// Pairs made.
+    pub pairs: u64,
+    /// Pairs dropped for a newer one before they were taken.
+    pub skipped: u64,
+    /// Per camera, images dropped without their partner.
+    pub unpaired: [u64; 2],
+}
+
+impl Pairing {
+    /// Images that wait per camera for a partner.
+    pub const WAITING: usize = 8;
+
+    /// An image of `camera` (0 left, 1 right) with ROS stamp `stamp_ns`, arrived at run
+    /// time `arrived_ns`. Returns whether it completed a pair.
+    pub fn push(&mut self, camera: usize, stamp_ns: u64, arrived_ns: u64, data: Vec<u8>) -> bool {
+        let (own, other) = (camera.min(1), 1 - camera.min(1));
+        // A stamp not after this camera's newest: out of its stream's order.
+        if self.newest[own].is_some_and(|newest| newest >= stamp_ns) {
+            self.unpaired[own] += 1;
+            return false;
+        }
+        // The other camera's images older than this one will never find their partner:
+        // this stream is past their stamp.
+        while self.waiting[other]
+            .front()
+            .is_some_and(|h| h.stamp_ns < stamp_ns)
+        {
+            self.waiting[other].pop_front();
+            self.unpaired[other] += 1;
+        }
+        let newest_other = self.newest[other];
+        self.newest[own] = Some(stamp_ns);
+        let partner = self.waiting[other]
+            .front()
+            .is_some_and(|h| h.stamp_ns == stamp_ns);
+        if !partner && newest_other.is_some_and(|newest| newest > stamp_ns) {
+            // The other stream is past this stamp already: its image of it is not coming.
+            self.unpaired[own] += 1;
+            return false;
+        }
+        if !partner {
+            if self.waiting[own].len() == Self::WAITING {
+                self.waiting[own].pop_front();
+                self.unpaired[own] += 1;
+            }
+            self.waiting[own].push_back(Half { stamp_ns, data });
+            return false;
+        }
+        let partner = self.waiting[other].pop_front().expect("checked").data;
+        // This camera's older images: their partners would have come before this one's.
+        while self.waiting[own]
+            .front()
+            .is_some_and(|h| h.stamp_ns < stamp_ns)
+        {
+            self.waiting[own].pop_front();
+            self.unpaired[own] += 1;
+        }
+        let images = if own == 0 {
+            [data, partner]
+        } else {
+            [partner, data]
+        };
+        self.pairs += 1;
+        let pair = Pair {
+            stamp_ns,
+            arrived_ns,
+            images,
+        };
+        if self.ready.replace(pair).is_some() {
+            self.skipped += 1;
+        }
+        true
+    }
+
+    /// Whether a pair waits to be taken.
+    pub fn ready(&self) -> bool {
+        self.ready.is_some()
+    }
+
+    /// The newest pair, once.
+    pub fn take(&mut self) -> Option<Pair> {
+        self.ready.take()
+    }
+}
+
+/// gaze's front end and VO on a live rig's images (module doc).
+pub struct OwnPerception {
+    pairing: Pairing,
+    tracker: PairTracker,
+    /// The cameras' own images into `[stereo]`'s rectified pair, with a calibration.
+    rectify: Option<RectifyMaps>,
+    rectified: [Vec<u8>; 2],
+    rect0_from_cam0: UnitQuaternion<f64>,
+    rect0_from_imu: UnitQuaternion<f64>,
+    /// The camera the front end and the VO see (`rect0`'s pair).
+    camera: StereoCamera,
+    width: u32,
+    height: u32,
+    vo_settings: VoSettings,
+    seed: u64,
+    frame_period_s: f64,
+    vo: Option<PredictedVo>,
+    /// IMU samples (ROS stamp, in `rect0`) not yet integrated: those after the last frame.
+    imu: VecDeque<(u64, ImuSample)>,
+    last_imu_stamp_ns: Option<u64>,
+    last_frame_stamp_ns: Option<u64>,
+    last_estimate: Option<VoEstimate>,
+    tracked: u64,
+    wrong_size: u64,
+}
+
+impl OwnPerception {
+    /// IMU samples kept for the next frame.
+    const IMU_WAITING: usize = 400;
+
+    /// The front end and VO of `exp` on its profile's cameras; `imu_from_cam0` from
+    /// `[live]`, for a profile whose `[stereo.calibration]` has no `T_cam_imu`.
+    pub fn new(
+        exp: &RailExperiment,
+        imu_from_cam0: &Isometry3<f64>,
+    ) -> Result<OwnPerception, FrontEndError> {
+        let stereo = &exp.rig.stereo;
+        let (rectify, rect0_from_cam0) = match &stereo.calibration {
+            Some(calibration) => {
+                // The profile reader checked that this rectification is `[stereo]`'s pair.
+                let rectification =
+                    crate::perception::calibration::Rectification::new(&calibration.stereo)
+                        .expect("checked when the profile was read");
+                let rotation = UnitQuaternion::from_rotation_matrix(&rectification.rect0_from_cam0);
+                (Some(rectification.maps()), rotation)
+            }
+            None => (None, UnitQuaternion::identity()),
+        };
+        let camera = stereo.camera;
+        let lens = match &stereo.calibration {
+            Some(calibration) => (
+                calibration.stereo.cam0.width,
+                calibration.stereo.cam0.height,
+            ),
+            None => (camera.left.width, camera.left.height),
+        };
+        // The IMU in cam0: Kalibr's T_cam_imu where the calibration has it, else `[live]`.
+        let cam0_from_imu = stereo
+            .calibration
+            .and_then(|c| c.cam0_from_imu)
+            .map_or(imu_from_cam0.rotation.inverse(), |t| t.rotation);
+        Ok(OwnPerception {
+            pairing: Pairing::default(),
+            tracker: PairTracker::new(camera, exp.image_front_end, exp.tracker.initial_depth_m)?,
+            rectify,
+            rectified: [Vec::new(), Vec::new()],
+            rect0_from_cam0,
+            rect0_from_imu: rect0_from_cam0 * cam0_from_imu,
+            camera,
+            width: lens.0,
+            height: lens.1,
+            vo_settings: exp.vo,
+            seed: exp.seed,
+            frame_period_s: 1.0 / stereo.rate_hz,
+            vo: None,
+            imu: VecDeque::new(),
+            last_imu_stamp_ns: None,
+            last_frame_stamp_ns: None,
+            last_estimate: None,
+            tracked: 0,
+            wrong_size: 0,
+        })
+    }
+
+    /// A camera's image (mono8, `step` bytes a row): paired, or counted when it is not the
+    /// profile's size. Returns whether it completed a pair.
+    pub fn image(
+        &mut self,
+        camera: u8,
+        stamp_ns: u64,
+        arrived_ns: u64,
+        (width, height, step): (u32, u32, u32),
+        data: &[u8],
+    ) -> bool {
+        let (w, h, step) = (width as usize, height as usize, step as usize);
+        if width != self.width || height != self.height || step < w || data.len() < step * h {
+            self.wrong_size += 1;
+            return false;
+        }
+        let pixels = if step == w {
+            data[..w * h].to_vec()
+        } else {
+            data.chunks(step)
+                .take(h)
+                .flat_map(|row| &row[..w])
+                .copied()
+                .collect()
+        };
+        self.pairing
+            .push(usize::from(camera), stamp_ns, arrived_ns, pixels)
+    }
+
+    /// An IMU sample (the IMU's frame) with its ROS stamp, kept until the frame it
+    /// precedes.
+    pub fn imu(
+        &mut self,
+        stamp_ns: u64,
+        angular_velocity_rad_s: &Vector3<f64>,
+        linear_acceleration_m_s2: &Vector3<f64>,
+    ) {
+        let sample = ImuSample {
+            angular_velocity_rad_s: self.rect0_from_imu * angular_velocity_rad_s,
+            linear_acceleration_m_s2: self.rect0_from_imu * linear_acceleration_m_s2,
+        };
+        // Two seconds at 200 Hz wait at most: a camera that stopped leaves no backlog.
+        if self.imu.len() == Self::IMU_WAITING {
+            self.imu.pop_front();
+        }
+        self.imu.push_back((stamp_ns, sample));
+    }
+
+    /// Whether a pair waits for the front end.
+    pub fn ready(&self) -> bool {
+        self.pairing.ready()
+    }
+
+    /// The newest pair tracked and estimated, the rig's camera at `world_from_cam0` (the
+    /// VO's start at the first frame), with the pair's ROS stamp. When no pair waits (the
+    /// loop asks only when one does): no tracks, the last estimate, no stamp.
+    pub fn frame(
+        &mut self,
+        world_from_cam0: &Isometry3<f64>,
+    ) -> Result<(Option<u64>, PerceivedFrame), ExperimentError> {
+        let Some(pair) = self.pairing.take() else {
+            let estimate = self
+                .last_estimate
+                .unwrap_or_else(|| VoEstimate::initialising(*world_from_cam0));
+            let seen = PerceivedFrame {
+                tracked: Vec::new(),
+                estimate,
+                vo_matches: Vec::new(),
+            };
+            return Ok((None, seen));
+        };
+        let [left, right] = &pair.images;
+        let tracked = match &self.rectify {
+            Some(maps) => {
+                let [l, r] = &mut self.rectified;
+                maps.rectify(0, left, l);
+                maps.rectify(1, right, r);
+                self.tracker.track(l, r)?
+            }
+            None => self.tracker.track(left, right)?,
+        };
+        let rect0_from_cam0 = Isometry3::from_parts(Translation3::identity(), self.rect0_from_cam0);
+        if self.vo.is_none() {
+            let world_from_rect0 = world_from_cam0 * rect0_from_cam0.inverse();
+            self.vo = Some(PredictedVo::on(
+                self.camera,
+                self.vo_settings,
+                self.seed,
+                self.frame_period_s,
+                world_from_rect0,
+            )?);
+        }
+        let vo = self.vo.as_mut().expect("made above");
+        // The IMU up to the frame's stamp predicts its motion; later samples wait.
+        while let Some(&(stamp_ns, sample)) = self.imu.front()
+            && stamp_ns <= pair.stamp_ns
+        {
+            self.imu.pop_front();
+            let dt_s = self
+                .last_imu_stamp_ns
+                .filter(|last| *last < stamp_ns)
+                .map_or(0.0, |last| (stamp_ns - last) as f64 * 1e-9);
+            if dt_s > 0.0 || self.last_imu_stamp_ns.is_none() {
+                vo.imu_after(sample, dt_s);
+                self.last_imu_stamp_ns = Some(stamp_ns);
+            }
+        }
+        let period_s = self
+            .last_frame_stamp_ns
+            .map(|last| pair.stamp_ns.saturating_sub(last).max(1) as f64 * 1e-9);
+        self.last_frame_stamp_ns = Some(pair.stamp_ns);
+        let mut seen = vo.frame_after(period_s, tracked);
+        // Back into the physical cam0: the loop's and the controller's frame.
+        seen.estimate.world_from_cam0 *= rect0_from_cam0;
+        for feature in &mut seen.tracked {
+            feature.position_in_cam0_m =
+                self.rect0_from_cam0.inverse() * feature.position_in_cam0_m;
+        }
+        self.tracked += 1;
+        self.last_estimate = Some(seen.estimate);
+        Ok((Some(pair.stamp_ns), seen))
+    }
+
+    /// What the pairing and the front end counted.
+    pub fn counts(&self) -> LiveImages {
+        LiveImages {
+            pairs: self.pairing.pairs,
+            tracked: self.tracked,
+            skipped: self.pairing.skipped,
+            unpaired_cam0: self.pairing.unpaired[0],
+            unpaired_cam1: self.pairing.unpaired[1],
+            wrong_size: self.wrong_size,
+        }
+    }
+}
+
+/// The end of a run's `/events` entries for what the pairing and the front end left out
+/// (none when nothing was): a run without a pair is said as a stream that never came.
+pub(crate) fn report(
+    images: &LiveImages,
+    t_ns: u64,
+    sink: &mut dyn RunSink,
+) -> Result<(), RecordError> {
+    if images.pairs == 0 {
+        let message = "perception: no stereo pair arrived during the run".to_string();
+        sink.event(t_ns, EventKind::PerceptionStale, message)?;
+    }
+    let unpaired = images.unpaired_cam0 + images.unpaired_cam1;
+    let left_out = [
+        (
+            unpaired,
+            format!(
+                "perception: {unpaired} images without their partner (cam0 {}, cam1 {}), not tracked",
+                images.unpaired_cam0, images.unpaired_cam1
+            ),
+        ),
+        (
+            images.skipped,
+            format!(
+                "perception: {} pairs skipped for a newer one (the front end took the newest)",
+                images.skipped
+            ),
+        ),
+        (
+            images.wrong_size,
+            format!(
+                "perception: {} images not of the profile's size, not tracked",
+                images.wrong_size
+            ),
+        ),
+    ];
+    for (_, message) in left_out.into_iter().filter(|(count, _)| *count > 0) {
+        sink.event(t_ns, EventKind::MessagesLost, message)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(tag: u8) -> Vec<u8> {
+        vec![tag; 4]
+    }
+
+    #[test]
+    fn images_of_one_stamp_pair_in_either_order() {
+        let mut p = Pairing::default();
+        assert!(!p.push(0, 100, 1, image(1)));
+        assert!(p.push(1, 100, 2, image(2)));
+        let pair = p.take().unwrap();
+        assert_eq!((pair.stamp_ns, pair.arrived_ns), (100, 2));
+        assert_eq!(pair.images, [image(1), image(2)]);
+        assert!(!p.push(1, 200, 3, image(4)));
+        assert!(p.push(0, 200, 4, image(3)));
+        assert_eq!(p.take().unwrap().images, [image(3), image(4)]);
+        assert!(p.take().is_none());
+        assert_eq!((p.pairs, p.skipped, p.unpaired), (2, 0, [0, 0]));
+    }
+
+    #[test]
+    fn an_image_whose_partner_never_comes_is_counted_when_its_partners_stream_moves_past() {
+        let mut p = Pairing::default();
+        // Right 200 is missing: left 200 waits until right 300 shows that stream is past it.
+        p.push(0, 100, 0, image(0));
+        p.push(1, 100, 0, image(0));
+        p.take();
+        p.push(0, 200, 0, image(1));
+        assert_eq!(p.unpaired, [0, 0]);
+        p.push(0, 300, 0, image(2));
+        assert_eq!(p.unpaired, [0, 0], "the right stream may lag by frames");
+        assert!(p.push(1, 300, 0, image(3)));
+        assert_eq!(p.unpaired, [1, 0]);
+        assert_eq!(p.take().unwrap().images, [image(2), image(3)]);
+        // A right image of a stamp the left stream is past is unpaired at once.
+        p.push(0, 500, 0, image(4));
+        p.push(1, 400, 0, image(5));
+        assert_eq!(p.unpaired, [1, 1]);
+        assert!(p.push(1, 500, 0, image(6)));
+        assert_eq!(p.unpaired, [1, 1]);
+        assert_eq!(p.pairs, 3);
+    }
+
+    #[test]
+    fn a_pair_not_taken_before_the_next_is_skipped_and_the_newest_wins() {
+        let mut p = Pairing::default();
+        for k in 0..5u64 {
+            p.push(0, k, k, image(k as u8));
+            p.push(1, k, k, image(k as u8));
+        }
+        assert_eq!((p.pairs, p.skipped), (5, 4));
+        assert_eq!(p.take().unwrap().stamp_ns, 4);
+        assert!(!p.ready());
+    }
+
+    #[test]
+    fn waiting_is_bounded_and_out_of_order_stamps_are_dropped() {
+        let mut p = Pairing::default();
+        for k in 0..(Pairing::WAITING as u64 + 3) {
+            p.push(0, 10 + k, 0, image(0));
+        }
+        assert_eq!(p.unpaired, [3, 0]);
+        p.push(0, 5, 0, image(0));
+        assert_eq!(p.unpaired, [4, 0]);
+        assert!(p.push(1, 13, 0, image(1)));
+    }
+}
