@@ -1,11 +1,15 @@
 //! `gaze reprocess` as a user runs it: a rail run recorded with images (the image front
 //! end chosen on the command line, which the attached file does not say), reprocessed with
 //! its own settings and with a changed one, the new recordings analysed and compared with
-//! the run, and the requests it must refuse (exit 2, the file or key named, no output left).
+//! the run, and the requests it must refuse (exit 2, the file or key named, no output left);
+//! and a recording gaze did not write, the run's images and IMU as an MCAP converted from a
+//! ROS 1 bag holds them.
 
 mod common;
+mod ros;
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 use common::{gaze, root, stderr};
 
@@ -189,4 +193,109 @@ fn requests_reprocessing_cannot_honour_are_refused_naming_what() {
         &["reprocess", &s(&study), "--out", &s(&out)],
         "no rail experiment in it (a study?)",
     );
+}
+
+/// A recording gaze did not write: the run's stereo images and IMU samples as an MCAP file
+/// converted from a ROS 1 bag holds them (tests/ros1_mcap.py: mcap-ros1-support's writer,
+/// Debian's genpy messages, ROS wall-clock stamps), frame 20's right image missing and a
+/// topic gaze does not read. Without --experiment it is refused (exit 2, saying why); with
+/// the run's experiment it is tracked and estimated by gaze's own perception (as a live rig
+/// runs it), the missing image and the other topic reported, and the VO's camera
+/// trajectory (`gaze export`, the only one without a rig) is the run's own VO's, which ran
+/// the same front end and VO on the same images, to within millimetres (the IMU samples
+/// are integrated in stamp order rather than the run's, and one frame is missing).
+#[test]
+fn a_ros1_recording_is_reprocessed_with_an_experiment_into_the_runs_vo() {
+    if !ros::require("a_ros1_recording_is_reprocessed_with_an_experiment_into_the_runs_vo") {
+        return;
+    }
+    let _cores = common::cores();
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let run = record(dir.path(), "run.mcap", &["--front-end", "image"]);
+    let bag = dir.path().join("bag.mcap");
+    let o = common::output(
+        Command::new(common::python())
+            .arg(root().join("tests/ros1_mcap.py"))
+            .args([s(&run), s(&bag), "--drop-right".into(), "20".into()])
+            .current_dir(dir.path()),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let written: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let frames = written["frames"].as_u64().unwrap();
+    assert!(frames > 100, "{written}");
+
+    let out = dir.path().join("bag-reprocessed.mcap");
+    let o = gaze(&["reprocess", &s(&bag), "--out", &s(&out)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(
+            "not a recording of gaze's (no gaze.config metadata): give --experiment FILE"
+        ),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+
+    let experiment = experiment(dir.path());
+    let o = gaze(&[
+        "reprocess",
+        &s(&bag),
+        "--experiment",
+        &s(&experiment),
+        "--out",
+        &s(&out),
+        "--json",
+    ]);
+    let report = json(&o);
+    eprintln!("{report:#}");
+    assert_eq!(report["foreign"], true);
+    assert_eq!(report["input_complete"], true);
+    assert_eq!(
+        report["frames"],
+        frames - 1,
+        "every pair but the broken one tracked"
+    );
+    assert_eq!(report["frames_without_images"], 1);
+    assert_eq!(report["tracking_lost"], 0);
+    assert_eq!(report["topics_left_out"], serde_json::json!(["/notes"]));
+    assert!(
+        stderr(&o).contains("1 images lack their partner of the same stamp: not tracked"),
+        "{}",
+        stderr(&o)
+    );
+    // The output is a recording other tools read (the independent validator), and says
+    // what it came from.
+    let validated = common::validate(&out, false);
+    assert_eq!(
+        validated["per_topic"]["/vo/pose"],
+        frames - 1,
+        "{validated}"
+    );
+    assert_eq!(validated["per_topic"]["/cam1/image_raw"], frames - 1);
+    let rec = gaze::record::Recording::open(&out).unwrap();
+    assert_eq!(rec.metadata()["gaze"]["backend"], "recording");
+    assert_eq!(rec.metadata()["gaze.reprocess"]["source"], s(&bag));
+
+    // Its VO against the run's own: the TUM files gaze export writes, compared as evo would.
+    let (tum_run, tum_bag) = (dir.path().join("tum-run"), dir.path().join("tum-bag"));
+    for (recording, tum) in [(&run, &tum_run), (&out, &tum_bag)] {
+        let o = gaze(&["export", "--tum", &s(tum), &s(recording)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert!(
+        !tum_bag.join("truth.tum").exists(),
+        "no ground truth without a rig"
+    );
+    let o = gaze(&[
+        "analyze",
+        "--reference",
+        &s(&tum_run.join("vo_camera.tum")),
+        "--estimate",
+        &s(&tum_bag.join("vo_camera.tum")),
+        "--json",
+    ]);
+    let ape = json(&o)["ape"]["rmse"].as_f64().unwrap();
+    eprintln!("the bag's VO against the run's: APE RMSE {ape:.6} m");
+    assert!(ape < 0.005, "{ape} m");
 }

@@ -324,9 +324,14 @@ pub fn base_trajectories(series: &RunSeries) -> Result<(Trajectory, Trajectory),
 
 /// The VO camera (cam0) trajectory as estimated, stamps in seconds.
 pub fn camera_trajectory(series: &RunSeries) -> Trajectory {
+    stamped_trajectory(&series.vo_pose)
+}
+
+/// Poses stamped in ns of the run's clock, as a trajectory stamped in s.
+pub fn stamped_trajectory(poses: &[(u64, Isometry3<f64>)]) -> Trajectory {
     Trajectory {
-        stamps_s: series.vo_pose.iter().map(|(t, _)| seconds(*t)).collect(),
-        poses: series.vo_pose.iter().map(|(_, p)| *p).collect(),
+        stamps_s: poses.iter().map(|(t, _)| seconds(*t)).collect(),
+        poses: poses.iter().map(|(_, p)| *p).collect(),
     }
 }
 

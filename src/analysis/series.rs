@@ -22,7 +22,8 @@ use crate::controller::policy::ViewMeasure;
 use crate::geometry::TwoAxisChain;
 use crate::record::Recording;
 use crate::record::messages::{
-    EventKind, FeatureRecord, GazeState, RailCommand, ServoStatus, VoStatus, isometry_from_pose,
+    EventKind, FeatureRecord, GazeState, PoseInFrame, RailCommand, ServoStatus, VoStatus,
+    isometry_from_pose,
 };
 use crate::record::reader::Stamped;
 use crate::record::topics;
@@ -115,6 +116,39 @@ impl FrameTracks {
 /// The VO's minimum inliers when the recording does not say (`VoConfig`'s default).
 const DEFAULT_MIN_INLIERS: usize = 10;
 
+/// The VO's cam0 poses of a recording, by log time: all there is of a trajectory in a
+/// recording without a rig (a ROS recording reprocessed, `gaze export`).
+pub fn vo_poses(recording: &mut Recording) -> Result<Vec<(u64, Isometry3<f64>)>, AnalysisError> {
+    let path = recording.path().display().to_string();
+    if recording.channel(topics::VO_POSE.name).is_none() {
+        return Err(AnalysisError::MissingTopic {
+            path,
+            topic: topics::VO_POSE.name,
+            hint: "a recording of gaze's has the VO's poses; was it reprocessed?",
+        });
+    }
+    let batch = recording.read_batch(&[topics::VO_POSE.name], 0..u64::MAX)?;
+    vo_poses_of(&path, batch.decode(topics::VO_POSE)?)
+}
+
+fn vo_poses_of(
+    path: &str,
+    messages: Vec<Stamped<PoseInFrame>>,
+) -> Result<Vec<(u64, Isometry3<f64>)>, AnalysisError> {
+    messages
+        .iter()
+        .map(|m| {
+            let pose = isometry_from_pose(&m.message).ok_or_else(|| AnalysisError::BadMessage {
+                path: path.to_string(),
+                topic: topics::VO_POSE.name,
+                stamp_ns: m.log_time_ns,
+                reason: "the pose is missing a part or is not finite".into(),
+            })?;
+            Ok((m.log_time_ns, pose))
+        })
+        .collect()
+}
+
 impl RunSeries {
     /// Reads a rail run's series. A recording that lacks what the analysis needs (a study
     /// recording, a run without servos or VO) is refused with the name of what is missing.
@@ -157,16 +191,7 @@ impl RunSeries {
         let tilt = batch.decode(topics::SERVO_TILT)?;
         let belt_status = batch.decode(topics::SERVO_BELT)?;
         let base = ground_truth::positions_from_statuses(&belt, &belt_status);
-        let mut vo_pose = Vec::new();
-        for m in batch.decode(topics::VO_POSE)? {
-            let pose = isometry_from_pose(&m.message).ok_or_else(|| AnalysisError::BadMessage {
-                path: path.clone(),
-                topic: topics::VO_POSE.name,
-                stamp_ns: m.log_time_ns,
-                reason: "the pose is missing a part or is not finite".into(),
-            })?;
-            vo_pose.push((m.log_time_ns, pose));
-        }
+        let vo_pose = vo_poses_of(&path, batch.decode(topics::VO_POSE)?)?;
         let vo_status = batch.decode(topics::VO_STATUS)?;
         let gaze = batch.decode(topics::GAZE_STATE)?;
         let rail = batch.decode(topics::RAIL_COMMAND)?;

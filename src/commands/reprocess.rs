@@ -1,7 +1,7 @@
 //! `gaze reprocess RUN.mcap --out NEW.mcap [--set tracker.KEY=VALUE …] [--experiment FILE]`:
 //! the image front end and the stereo VO again on a rail recording's images, open loop,
-//! into a new recording (`experiment::reprocess`). The input is only read; the output
-//! must not exist.
+//! into a new recording (`crate::reprocess`). The input is only read; the output must not
+//! exist. An MCAP file converted from a ROS 1 bag is reprocessed too, with `--experiment`.
 
 use std::path::PathBuf;
 
@@ -21,7 +21,8 @@ pub struct Args {
     /// (a TOML value; a bare word is a string). Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// The experiment file to use instead of the one attached to the recording.
+    /// The experiment file to use instead of the one attached to the recording (required
+    /// for a recording gaze did not write: an MCAP converted from a ROS 1 bag).
     #[arg(long)]
     pub experiment: Option<PathBuf>,
     /// Print one JSON document on stdout.
@@ -80,15 +81,26 @@ pub fn run(_ctx: &Context, args: Args) -> anyhow::Result<Outcome> {
                 .with_context(|| format!("{}: cannot reprocess", args.input.display()));
         }
     };
+    let (incomplete, without_images) = if report.foreign {
+        (
+            "it has no index (a truncated file?)",
+            "images lack their partner of the same stamp",
+        )
+    } else {
+        (
+            "its recorder did not close it (an interrupted run)",
+            "frames lack an image (dropped by the run's image budget)",
+        )
+    };
     if !report.input_complete {
         eprintln!(
-            "gaze: warning: {}: its recorder did not close it (an interrupted run): reprocessed what it holds",
+            "gaze: warning: {}: {incomplete}: reprocessed what it holds",
             args.input.display()
         );
     }
     if report.frames_without_images > 0 {
         eprintln!(
-            "gaze: warning: {}: {} frames lack an image (dropped by the run's image budget): not tracked",
+            "gaze: warning: {}: {} {without_images}: not tracked",
             args.input.display(),
             report.frames_without_images
         );

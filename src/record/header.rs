@@ -49,6 +49,9 @@ pub enum Backend {
     SimStudy,
     /// The Dynamixel servos of a real rig, or their emulator (`dynamixel`).
     Dynamixel,
+    /// A real rig's recording gaze did not write (an MCAP of a ROS 1 bag), reprocessed:
+    /// no rig and no ground truth in it (`recording`).
+    Recording,
 }
 
 impl Backend {
@@ -57,6 +60,7 @@ impl Backend {
             Backend::Sim => "sim",
             Backend::SimStudy => "sim-study",
             Backend::Dynamixel => "dynamixel",
+            Backend::Recording => "recording",
         }
     }
 }

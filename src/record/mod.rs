@@ -13,6 +13,8 @@
 //!   (crash, truncation). [`recover`] rewrites such a file with an index.
 //!   A [`Tap`] gets a copy of every message as it is logged (the live view,
 //!   `crate::live_view`, is one), never holding the loop or the file back.
+//! - [`ros1`] reads the ROS 1 images and IMU samples of a recording gaze did not write
+//!   (an MCAP converted from a ROS 1 bag), for `gaze reprocess`.
 //!
 //! Invariants: log times are nanoseconds since the start of the run (the run's clock, never
 //! the wall clock); a file is created with `create_new`, so an earlier recording is never
@@ -22,6 +24,7 @@ pub mod framing;
 pub mod header;
 pub mod messages;
 pub mod reader;
+pub mod ros1;
 pub mod stats;
 pub mod synthetic;
 pub mod topics;

@@ -31,7 +31,12 @@
 //! for byte; a frame whose image the run dropped (its image budget) is not tracked and is
 //! counted.
 //!
+//! A recording gaze did not write (an MCAP converted from a ROS 1 bag: no `gaze.config`)
+//! is reprocessed by [`foreign`] with `--experiment`'s configuration.
+//!
 //! Units: ns of the run's clock, SI.
+
+mod foreign;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -41,7 +46,7 @@ use serde::Serialize;
 
 use crate::config::ConfigError;
 use crate::controller::{Controller, FeatureInCamera};
-use crate::experiment::perceiver::{PredictedVo, tracking_event};
+use crate::experiment::perceiver::{PerceivedFrame, PredictedVo, tracking_event};
 use crate::experiment::recording::RailRecorder;
 use crate::experiment::run::ExperimentError;
 use crate::experiment::schedule::{FrameInput, GazeStep, Schedule};
@@ -131,6 +136,9 @@ pub enum ReprocessError {
         log_time_ns: u64,
         run_end_ns: u64,
     },
+    /// A recording gaze did not write that cannot be reprocessed as it is.
+    #[error("{path}: not a recording of gaze's (no {CONFIG_METADATA} metadata): {reason}")]
+    Foreign { path: String, reason: String },
     #[error("{path}: reprocessing failed at {t_ns} ns: {source}")]
     Perception {
         path: String,
@@ -162,13 +170,14 @@ pub struct ReprocessOptions {
 }
 
 /// What a reprocessing wrote.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct ReprocessReport {
     pub input: PathBuf,
     pub output: PathBuf,
     /// Frames tracked.
     pub frames: u64,
-    /// Frames with an image the recording lacks (the run's image budget dropped it).
+    /// Frames with an image the recording lacks (the run's image budget dropped it; in a
+    /// ROS recording, images without their partner of the same stamp).
     pub frames_without_images: u64,
     /// Frames the VO lost track at (transitions into lost).
     pub tracking_lost: u64,
@@ -179,8 +188,11 @@ pub struct ReprocessReport {
     pub topics_left_out: Vec<String>,
     /// The settings changed, `key = value`.
     pub settings: Vec<String>,
-    /// Whether the input was closed by its recorder (its end-of-run marker).
+    /// Whether the input was closed by its recorder (its end-of-run marker; for a
+    /// recording gaze did not write, whether it has its index).
     pub input_complete: bool,
+    /// Whether the input is a recording gaze did not write (a ROS 1 bag's MCAP).
+    pub foreign: bool,
 }
 
 /// Reprocesses `input` into `output` (which must not exist), this build's `tool_version`
@@ -205,6 +217,9 @@ pub fn reprocess(
             key: key.clone(),
             reason,
         });
+    }
+    if !recording.metadata().contains_key(CONFIG_METADATA) {
+        return foreign::reprocess(recording, input, output, options, tool);
     }
     let (exp, sources) = experiment(&mut recording, &path, options)?;
     let schedule = run::schedule(&exp);
@@ -255,18 +270,47 @@ pub fn reprocess(
     };
     let out = RailRecorder::create(output, options, &exp, true, live, &info)?;
     let truth = backend == Backend::Sim;
-    let mut walk = match Walk::new(&exp, schedule, out, truth, &path) {
-        Ok(walk) => walk,
-        Err(e) => {
-            // The recording just made goes (it was ours, and empty).
-            let _ = std::fs::remove_file(output);
-            return Err(e);
-        }
+    let walk = Walk::new(&exp, schedule, out, truth, &path);
+    let report = ReprocessReport {
+        input: input.to_path_buf(),
+        output: output.to_path_buf(),
+        settings,
+        input_complete: recording.complete(),
+        ..ReprocessReport::default()
     };
-    walk.report.input = input.to_path_buf();
-    walk.report.output = output.to_path_buf();
-    walk.report.settings = settings;
-    walk.report.input_complete = recording.complete();
+    walk_all(&mut recording, output, walk, report)
+}
+
+/// A walk through a recording's messages in log-time order: gaze's own ([`Walk`]), or a
+/// ROS recording's (`foreign`).
+trait Walker {
+    /// The message at `log_time_ns` (`publish_time_ns`) on `topic`.
+    fn message(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), ReprocessError>;
+    /// Closes the new recording after the last message.
+    fn finish(self) -> Result<ReprocessReport, ReprocessError>;
+    /// Where the walk's report is kept.
+    fn report(&mut self) -> &mut ReprocessReport;
+}
+
+/// Walks every message of `recording` through `walk` (the new recording at `output` just
+/// made, `report` what is known before the walk); when the walk cannot start or fails, the
+/// output goes (it was ours) and the input is never touched.
+fn walk_all<W: Walker>(
+    recording: &mut Recording,
+    output: &Path,
+    walk: Result<W, ReprocessError>,
+    report: ReprocessReport,
+) -> Result<ReprocessReport, ReprocessError> {
+    let mut walk = walk.inspect_err(|_| {
+        let _ = std::fs::remove_file(output);
+    })?;
+    *walk.report() = report;
     let mut failure: Option<ReprocessError> = None;
     let read = recording.for_each(&[], 0..u64::MAX, &mut |m| {
         if failure.is_none()
@@ -281,18 +325,12 @@ pub fn reprocess(
         }
         Ok(())
     });
-    let result = read
-        .map_err(ReprocessError::from)
+    read.map_err(ReprocessError::from)
         .and_then(|()| failure.map_or(Ok(()), Err))
-        .and_then(|()| walk.finish());
-    match result {
-        Ok(report) => Ok(report),
-        Err(e) => {
-            // The half-written copy goes (it was ours); the input is never touched.
+        .and_then(|()| walk.finish())
+        .inspect_err(|_| {
             let _ = std::fs::remove_file(output);
-            Err(e)
-        }
-    }
+        })
 }
 
 /// The experiment to reprocess with, and the file it came from: the run's, rebuilt from
@@ -344,6 +382,7 @@ fn provenance(
         .unwrap_or_default();
     let backend = match run_metadata.get("backend").map(String::as_str) {
         Some("dynamixel") => Backend::Dynamixel,
+        Some("recording") => Backend::Recording,
         _ => Backend::Sim,
     };
     let live = run_metadata.get("perception").is_some_and(|p| p == "ros");
@@ -578,12 +617,9 @@ struct Walk<'a> {
     exp: &'a RailExperiment,
     path: &'a str,
     schedule: Schedule,
-    out: RailRecorder,
+    writer: FrameWriter,
     tracker: PixelTracker,
     vo: PredictedVo,
-    gaze: GazeStep,
-    /// The next step the controller takes.
-    gaze_t_ns: u64,
     /// Since when a live run held the gaze (its `/events`).
     held_since: Option<u64>,
     pending: Option<PendingFrame>,
@@ -594,9 +630,88 @@ struct Walk<'a> {
     truth: Option<(u64, Isometry3<f64>)>,
     /// The camera pose last known, for a frame without a `/tf` of its instant.
     last_pose: Isometry3<f64>,
-    vo_state: TrackingState,
     left_out: std::collections::BTreeSet<String>,
+}
+
+/// What a walk writes each tracked frame with: the new recording, the controller on the
+/// run's clock (rebuilt from the configuration, open loop: its terms are recorded, its
+/// gaze is not applied), the VO's last state and the report.
+struct FrameWriter {
+    out: RailRecorder,
+    gaze: GazeStep,
+    /// The next step the controller takes.
+    gaze_t_ns: u64,
+    step_ns: u64,
+    /// Frames sampled as they come (a ROS recording's, as a live rig on gaze's own
+    /// perception samples them), not on the controller's clock (a run's).
+    on_arrival: bool,
+    vo_state: TrackingState,
     report: ReprocessReport,
+}
+
+impl FrameWriter {
+    fn new(
+        out: RailRecorder,
+        controller: Controller,
+        step_ns: u64,
+        on_arrival: bool,
+    ) -> FrameWriter {
+        FrameWriter {
+            out,
+            gaze: GazeStep::new(controller, true),
+            gaze_t_ns: 0,
+            step_ns,
+            on_arrival,
+            vo_state: TrackingState::Initialising,
+            report: ReprocessReport::default(),
+        }
+    }
+
+    /// Frame `index` at `t_ns` as perception `seen` it, the camera at `pose` (the truth, or
+    /// the pose last known): the VO's change of state said, the controller stepped up to
+    /// the frame (held from `held_since`) and then with its tracks, the frame recorded.
+    fn write(
+        &mut self,
+        t_ns: u64,
+        index: u64,
+        pose: Isometry3<f64>,
+        seen: &PerceivedFrame,
+        held_since: Option<u64>,
+    ) -> Result<(), ReprocessError> {
+        if seen.estimate.state != self.vo_state {
+            let (kind, message) = tracking_event(&seen.estimate, seen.tracked.len());
+            self.out.event(t_ns, kind, message)?;
+            if seen.estimate.state == TrackingState::Lost {
+                self.report.tracking_lost += 1;
+            }
+            self.vo_state = seen.estimate.state;
+        }
+        // The controller's steps up to the frame's, then the frame's with its tracks.
+        while self.gaze_t_ns < t_ns {
+            let holding = held_since.is_some_and(|since| since <= self.gaze_t_ns);
+            if self.on_arrival {
+                self.gaze.step_sampling(FrameInput::None, holding, false);
+            } else {
+                self.gaze.step(FrameInput::None, holding);
+            }
+            self.gaze_t_ns += self.step_ns;
+        }
+        let mut features = seen.tracked.iter().map(|f| FeatureInCamera {
+            id: f.id,
+            position: f.position_in_cam0_m,
+        });
+        let (frame, holding) = (FrameInput::New(&mut features), held_since.is_some());
+        if self.on_arrival {
+            self.gaze.step_sampling(frame, holding, true);
+        } else {
+            self.gaze.step(frame, holding);
+        }
+        self.gaze_t_ns = t_ns + self.step_ns;
+        let record = FrameRecord::new(t_ns, index, pose, seen, &self.gaze);
+        self.out.frame(&record)?;
+        self.report.frames += 1;
+        Ok(())
+    }
 }
 
 impl<'a> Walk<'a> {
@@ -639,110 +754,17 @@ impl<'a> Walk<'a> {
         Ok(Walk {
             exp,
             path,
+            writer: FrameWriter::new(out, controller, schedule.step_ns, false),
             schedule,
-            out,
             tracker,
             vo,
-            gaze: GazeStep::new(controller, true),
-            gaze_t_ns: 0,
             held_since: None,
             pending: None,
             deferred_imu: Vec::new(),
             truth: truth.then_some((0, start)),
             last_pose: start,
-            vo_state: TrackingState::Initialising,
             left_out: Default::default(),
-            report: ReprocessReport {
-                input: PathBuf::new(),
-                output: PathBuf::new(),
-                frames: 0,
-                frames_without_images: 0,
-                tracking_lost: 0,
-                messages_copied: 0,
-                messages_replaced: 0,
-                topics_left_out: Vec::new(),
-                settings: Vec::new(),
-                input_complete: false,
-            },
         })
-    }
-
-    fn message(
-        &mut self,
-        topic: &str,
-        log_time_ns: u64,
-        publish_time_ns: u64,
-        data: &[u8],
-    ) -> Result<(), ReprocessError> {
-        self.catch_up(log_time_ns)?;
-        let replaced = REPLACED.contains(&topic)
-            || (self.truth.is_some() && topic == topics::GROUND_TRUTH_PATH.name);
-        if replaced {
-            self.report.messages_replaced += 1;
-            return Ok(());
-        }
-        let path = Path::new(self.path);
-        match topic {
-            t if t == topics::EVENTS.name => {
-                let event = decode::<Event>(path, topic, log_time_ns, data)?.message;
-                if matches!(
-                    event.kind,
-                    EventKind::TrackingLost | EventKind::TrackingRegained
-                ) {
-                    self.report.messages_replaced += 1;
-                    return Ok(());
-                }
-                match crate::experiment::replay::hold_change(&event) {
-                    Some(true) => {
-                        self.held_since.get_or_insert(event.stamp_ns);
-                    }
-                    Some(false) => self.held_since = None,
-                    None => {}
-                }
-            }
-            t if t == topics::IMU.name => {
-                let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
-                let (w, a) = (imu.angular_velocity, imu.linear_acceleration);
-                let sample = ImuSample {
-                    angular_velocity_rad_s: Vector3::new(w.x, w.y, w.z),
-                    linear_acceleration_m_s2: Vector3::new(a.x, a.y, a.z),
-                };
-                if self.schedule.frame_due(log_time_ns) {
-                    self.deferred_imu.push((log_time_ns, sample));
-                } else {
-                    self.vo.imu(sample);
-                }
-            }
-            t if t == topics::TF.name => {
-                let tf = decode::<FrameTransforms>(path, topic, log_time_ns, data)?.message;
-                if let Some(pose) = world_from_cam0(&tf) {
-                    self.last_pose = pose;
-                    if self.truth.is_some() {
-                        self.truth = Some((log_time_ns, pose));
-                    }
-                }
-            }
-            t if t == topics::CAM0_IMAGE.name || t == topics::CAM1_IMAGE.name => {
-                let camera = usize::from(t == topics::CAM1_IMAGE.name);
-                let image = decode::<RawImage>(path, topic, log_time_ns, data)?.message;
-                let pixels = self.checked_pixels(camera, log_time_ns, image)?;
-                let pending = self.pending.get_or_insert(PendingFrame {
-                    t_ns: log_time_ns,
-                    images: [None, None],
-                });
-                pending.images[camera] = Some(pixels);
-            }
-            _ => {}
-        }
-        if !self.out.has_channel(topic) {
-            self.left_out.insert(topic.to_string());
-            return Ok(());
-        }
-        // A write that fails is the output's failure, never a topic left out.
-        self.out
-            .copy(topic, log_time_ns, publish_time_ns, data.to_vec())?;
-        self.report.messages_copied += 1;
-        Ok(())
     }
 
     /// Before a message logged at `log_time_ns`: the frame and the deferred IMU samples
@@ -800,7 +822,7 @@ impl<'a> Walk<'a> {
             return Ok(());
         };
         let [Some(left), Some(right)] = images else {
-            self.report.frames_without_images += 1;
+            self.writer.report.frames_without_images += 1;
             return Ok(());
         };
         let fail = |source: ExperimentError| ReprocessError::Perception {
@@ -818,40 +840,101 @@ impl<'a> Walk<'a> {
             .map_err(|e| fail(e.into()))?;
         let index = t_ns / self.schedule.frame_period_ns;
         let seen = self.vo.frame(index, tracked);
-        if seen.estimate.state != self.vo_state {
-            let (kind, message) = tracking_event(&seen.estimate, seen.tracked.len());
-            self.out.event(t_ns, kind, message)?;
-            if seen.estimate.state == TrackingState::Lost {
-                self.report.tracking_lost += 1;
-            }
-            self.vo_state = seen.estimate.state;
-        }
-        // The controller's steps up to the frame's, then the frame's with its tracks.
-        while self.gaze_t_ns < t_ns {
-            let holding = self.held_since.is_some_and(|since| since <= self.gaze_t_ns);
-            self.gaze.step(FrameInput::None, holding);
-            self.gaze_t_ns += self.schedule.step_ns;
-        }
-        let mut features = seen.tracked.iter().map(|f| FeatureInCamera {
-            id: f.id,
-            position: f.position_in_cam0_m,
-        });
-        let holding = self.held_since.is_some();
-        self.gaze.step(FrameInput::New(&mut features), holding);
-        self.gaze_t_ns = t_ns + self.schedule.step_ns;
         let pose = truth.unwrap_or(self.last_pose);
-        let record = FrameRecord::new(t_ns, index, pose, &seen, &self.gaze);
-        self.out.frame(&record)?;
-        self.report.frames += 1;
+        self.writer.write(t_ns, index, pose, &seen, self.held_since)
+    }
+}
+
+impl Walker for Walk<'_> {
+    fn message(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), ReprocessError> {
+        self.catch_up(log_time_ns)?;
+        let replaced = REPLACED.contains(&topic)
+            || (self.truth.is_some() && topic == topics::GROUND_TRUTH_PATH.name);
+        if replaced {
+            self.writer.report.messages_replaced += 1;
+            return Ok(());
+        }
+        let path = Path::new(self.path);
+        match topic {
+            t if t == topics::EVENTS.name => {
+                let event = decode::<Event>(path, topic, log_time_ns, data)?.message;
+                if matches!(
+                    event.kind,
+                    EventKind::TrackingLost | EventKind::TrackingRegained
+                ) {
+                    self.writer.report.messages_replaced += 1;
+                    return Ok(());
+                }
+                match crate::experiment::replay::hold_change(&event) {
+                    Some(true) => {
+                        self.held_since.get_or_insert(event.stamp_ns);
+                    }
+                    Some(false) => self.held_since = None,
+                    None => {}
+                }
+            }
+            t if t == topics::IMU.name => {
+                let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
+                let (w, a) = (imu.angular_velocity, imu.linear_acceleration);
+                let sample = ImuSample {
+                    angular_velocity_rad_s: Vector3::new(w.x, w.y, w.z),
+                    linear_acceleration_m_s2: Vector3::new(a.x, a.y, a.z),
+                };
+                if self.schedule.frame_due(log_time_ns) {
+                    self.deferred_imu.push((log_time_ns, sample));
+                } else {
+                    self.vo.imu(sample);
+                }
+            }
+            t if t == topics::TF.name => {
+                let tf = decode::<FrameTransforms>(path, topic, log_time_ns, data)?.message;
+                if let Some(pose) = world_from_cam0(&tf) {
+                    self.last_pose = pose;
+                    if self.truth.is_some() {
+                        self.truth = Some((log_time_ns, pose));
+                    }
+                }
+            }
+            t if t == topics::CAM0_IMAGE.name || t == topics::CAM1_IMAGE.name => {
+                let camera = usize::from(t == topics::CAM1_IMAGE.name);
+                let image = decode::<RawImage>(path, topic, log_time_ns, data)?.message;
+                let pixels = self.checked_pixels(camera, log_time_ns, image)?;
+                let pending = self.pending.get_or_insert(PendingFrame {
+                    t_ns: log_time_ns,
+                    images: [None, None],
+                });
+                pending.images[camera] = Some(pixels);
+            }
+            _ => {}
+        }
+        if !self.writer.out.has_channel(topic) {
+            self.left_out.insert(topic.to_string());
+            return Ok(());
+        }
+        // A write that fails is the output's failure, never a topic left out.
+        self.writer
+            .out
+            .copy(topic, log_time_ns, publish_time_ns, data.to_vec())?;
+        self.writer.report.messages_copied += 1;
         Ok(())
     }
 
     /// Tracks the last frame and closes the new recording.
     fn finish(mut self) -> Result<ReprocessReport, ReprocessError> {
         self.catch_up(u64::MAX)?;
-        self.out.finish()?;
-        self.report.topics_left_out = self.left_out.into_iter().collect();
-        Ok(self.report)
+        self.writer.out.finish()?;
+        self.writer.report.topics_left_out = self.left_out.into_iter().collect();
+        Ok(self.writer.report)
+    }
+
+    fn report(&mut self) -> &mut ReprocessReport {
+        &mut self.writer.report
     }
 }
 
