@@ -250,44 +250,12 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
     // axis left for a positive angle).
     let features = rec.read::<Features>("/gaze/features", 0..u64::MAX).unwrap();
     let states = rec.read::<GazeState>("/gaze/state", 0..u64::MAX).unwrap();
-    let (mut agree, mut disagree, mut left, mut right) = (0, 0, 0, 0);
-    for f in &features {
-        if f.message.features.is_empty() {
-            continue;
-        }
-        let n = f.message.features.len() as f64;
-        let x: f64 = f
-            .message
-            .features
-            .iter()
-            .map(|r| r.position_in_camera_m[0] / r.position_in_camera_m[2])
-            .sum::<f64>()
-            / n;
-        if x.abs() < 0.05 {
-            continue;
-        }
-        // The sample a little later (the controller's delay of one period).
-        let Some(s) = states
-            .iter()
-            .find(|s| s.log_time_ns >= f.log_time_ns + 60_000_000)
-        else {
-            continue;
-        };
-        let torque = s.message.sampled_torque_n_m[1];
-        if torque == 0.0 {
-            continue;
-        }
-        if (torque > 0.0) == (x > 0.0) {
-            agree += 1;
-        } else {
-            disagree += 1;
-        }
-        if x < 0.0 {
-            left += 1;
-        } else {
-            right += 1;
-        }
-    }
+    let Sides {
+        agree,
+        disagree,
+        left,
+        right,
+    } = torque_sides(&features, &states);
     eprintln!(
         "torque agrees with the cluster's side {agree}×, not {disagree}× (left {left}, right {right})"
     );
@@ -299,17 +267,7 @@ fn the_gaze_follows_a_live_rovio_stream_and_every_message_is_recorded() {
     // Until the cluster first crosses to the right, the pan goal has turned left (up).
     let crossed = features
         .iter()
-        .find(|f| {
-            let n = f.message.features.len() as f64;
-            n > 0.0
-                && f.message
-                    .features
-                    .iter()
-                    .map(|r| r.position_in_camera_m[0] / r.position_in_camera_m[2])
-                    .sum::<f64>()
-                    / n
-                    > 0.0
-        })
+        .find(|f| mean_x(&f.message).is_some_and(|x| x > 0.0))
         .expect("the cluster crossed the optical axis");
     let pan_at = |t_ns: u64| {
         states
@@ -356,6 +314,51 @@ fn mean_x(features: &Features) -> Option<f64> {
             .sum::<f64>()
             / n as f64
     })
+}
+
+/// How often the controller's sampled torque about the camera's y axis took the side of
+/// the frame's features (`agree`) or not, over the frames whose features sit off the optical
+/// axis (left or right of it by more than 0.05 in x / z).
+#[derive(Debug, Default)]
+struct Sides {
+    agree: u32,
+    disagree: u32,
+    left: u32,
+    right: u32,
+}
+
+fn torque_sides(
+    features: &[gaze::record::reader::Stamped<Features>],
+    states: &[gaze::record::reader::Stamped<GazeState>],
+) -> Sides {
+    let mut sides = Sides::default();
+    for f in features {
+        let Some(x) = mean_x(&f.message).filter(|x| x.abs() > 0.05) else {
+            continue;
+        };
+        // The sample a little later (the controller's delay of one period).
+        let Some(s) = states
+            .iter()
+            .find(|s| s.log_time_ns >= f.log_time_ns + 60_000_000)
+        else {
+            continue;
+        };
+        let torque = s.message.sampled_torque_n_m[1];
+        if torque == 0.0 {
+            continue;
+        }
+        if (torque > 0.0) == (x > 0.0) {
+            sides.agree += 1;
+        } else {
+            sides.disagree += 1;
+        }
+        if x < 0.0 {
+            sides.left += 1;
+        } else {
+            sides.right += 1;
+        }
+    }
+    sides
 }
 
 /// Writes `recording`'s stereo images and IMU samples in tests/ros/camera_stream.py's input
@@ -511,26 +514,9 @@ fn gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features() {
     );
     // The torque turns toward the features' side (this profile's pan turns the optical
     // axis left for a positive angle, as in the ROVIO test).
-    let (mut agree, mut disagree) = (0, 0);
-    for f in &features {
-        let Some(x) = mean_x(&f.message).filter(|x| x.abs() > 0.05) else {
-            continue;
-        };
-        let Some(s) = states
-            .iter()
-            .find(|s| s.log_time_ns >= f.log_time_ns + 60_000_000)
-        else {
-            continue;
-        };
-        let torque = s.message.sampled_torque_n_m[1];
-        if torque != 0.0 {
-            if (torque > 0.0) == (x > 0.0) {
-                agree += 1;
-            } else {
-                disagree += 1;
-            }
-        }
-    }
+    let Sides {
+        agree, disagree, ..
+    } = torque_sides(&features, &states);
     eprintln!("torque agrees with the features' side {agree}×, not {disagree}×");
     assert!(
         agree > 10 && agree > 4 * disagree,
@@ -561,7 +547,10 @@ fn gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features() {
     assert!(o.status.success(), "{}", stderr(&o));
     let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(doc["reproduced"], true, "{doc:#}");
-    assert_eq!(doc["replay"]["identical"], doc["replay"]["states"], "{doc:#}");
+    assert_eq!(
+        doc["replay"]["identical"], doc["replay"]["states"],
+        "{doc:#}"
+    );
 }
 
 /// The benchmark of scripts/bench-live-images.sh, not a test (ignored): the live run of
