@@ -237,15 +237,16 @@ impl OwnPerception {
         })
     }
 
-    /// A camera's image (mono8, `step` bytes a row): paired, or counted when it is not the
-    /// profile's size. Returns whether it completed a pair.
+    /// A camera's image (mono8, `step` bytes a row), taken as it is when its rows are
+    /// packed: paired, or counted when it is not the profile's size. Returns whether it
+    /// completed a pair.
     pub fn image(
         &mut self,
         camera: u8,
         stamp_ns: u64,
         arrived_ns: u64,
         (width, height, step): (u32, u32, u32),
-        data: &[u8],
+        mut data: Vec<u8>,
     ) -> bool {
         let (w, h, step) = (width as usize, height as usize, step as usize);
         if width != self.width || height != self.height || step < w || data.len() < step * h {
@@ -253,7 +254,8 @@ impl OwnPerception {
             return false;
         }
         let pixels = if step == w {
-            data[..w * h].to_vec()
+            data.truncate(w * h);
+            data
         } else {
             data.chunks(step)
                 .take(h)

@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::motion::Trapezoid;
-use super::schedule::{FrameInput, GazeStep, Schedule};
+use super::schedule::{FrameClock, FrameInput, GazeStep, Schedule};
 use crate::controller::{Controller, ControllerError, FeatureInCamera};
 use crate::record::messages::{Event, EventKind};
 use crate::record::topics;
@@ -234,10 +234,11 @@ pub fn replay(recording: &mut Recording) -> Result<ReplayReport, ReplayError> {
         let holding = held.iter().any(|(a, b)| (*a..*b).contains(&t_ns));
         let mut recorded_features = frames.get(&t_ns).map(|f| f.iter().copied());
         let stepped = if on_arrival {
-            match recorded_features.as_mut() {
-                Some(features) => gaze.step_sampling(FrameInput::New(features), holding, true),
-                None => gaze.step_sampling(FrameInput::None, holding, false),
-            }
+            let frame = match recorded_features.as_mut() {
+                Some(features) => FrameInput::New(features),
+                None => FrameInput::None,
+            };
+            gaze.step_on(FrameClock::Arrival, frame, holding)
         } else {
             // A frame the cut recording lacks perceives the held features, as the loop did.
             let frame = match (schedule.frame_due(t_ns), recorded_features.as_mut()) {

@@ -32,6 +32,7 @@ use super::RailExperiment;
 use super::perceiver::{
     PerceivedFrame, Perceiver, SimulatedPerceiver, StreamChange, tracking_event,
 };
+use super::schedule::FrameClock::Arrival;
 use super::schedule::{FrameInput, GazeStep, Schedule, Stepped};
 use super::sink::{BeltCommand, FrameRecord, RunSink};
 use super::summary::{RailSummary, RunStats};
@@ -285,7 +286,7 @@ impl<'a> RailLoop<'a> {
             .last_control_ns
             .is_none_or(|last| t_ns >= last + 2 * self.schedule.frame_period_ns);
         if !(arrived || fallback) {
-            return Ok(self.gaze.step_sampling(FrameInput::None, holding, false));
+            return Ok(self.gaze.step_on(Arrival, FrameInput::None, holding));
         }
         progress(t_ns as f64 / 1e9);
         let status = self.read_status(rig, sink)?;
@@ -300,9 +301,9 @@ impl<'a> RailLoop<'a> {
         let stepped = match &frame {
             Some((_, seen)) => {
                 self.gaze
-                    .step_sampling(FrameInput::New(&mut features_of(seen)), holding, true)
+                    .step_on(Arrival, FrameInput::New(&mut features_of(seen)), holding)
             }
-            None => self.gaze.step_sampling(FrameInput::None, holding, false),
+            None => self.gaze.step_on(Arrival, FrameInput::None, holding),
         };
         if stepped.perceived() {
             perception.perceived();

@@ -85,6 +85,14 @@ pub(crate) enum FrameInput<'a> {
     New(&'a mut dyn Iterator<Item = FeatureInCamera>),
 }
 
+/// When the virtual model samples: on its own clock (the schedule's frames), or at each
+/// frame as it arrives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum FrameClock {
+    Schedule,
+    Arrival,
+}
+
 /// What one step of the gaze did.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Stepped {
@@ -135,15 +143,18 @@ impl GazeStep {
     /// docs/architecture.md §3 (the loop did that at frames until the fix that came with
     /// this note).
     pub fn step(&mut self, frame: FrameInput<'_>, holding: bool) -> Stepped {
-        let sample = self.controller.sample_due();
-        self.step_sampling(frame, holding, sample)
+        self.step_on(FrameClock::Schedule, frame, holding)
     }
 
-    /// [`GazeStep::step`] with the sample taken when `sample` says, not on the model's own
-    /// clock: frames that come when a live camera's images do (`Perceiver::frame_arrived`)
-    /// are sampled as they come, so that the model perceives each frame once, without
-    /// waiting out a clock of its own.
-    pub fn step_sampling(&mut self, frame: FrameInput<'_>, holding: bool, sample: bool) -> Stepped {
+    /// [`GazeStep::step`] on `clock`: on the schedule's the model samples when its own
+    /// clock says; on arrival (frames that come when a live camera's images do,
+    /// `Perceiver::frame_arrived`) it samples each new frame as it comes and never between,
+    /// so that it perceives each frame once, without waiting out a clock of its own.
+    pub fn step_on(&mut self, clock: FrameClock, frame: FrameInput<'_>, holding: bool) -> Stepped {
+        let sample = match clock {
+            FrameClock::Schedule => self.controller.sample_due(),
+            FrameClock::Arrival => matches!(frame, FrameInput::New(_)),
+        };
         if let FrameInput::New(features) = frame {
             self.features.clear();
             self.features.extend(features);

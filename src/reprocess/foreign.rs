@@ -32,6 +32,7 @@ use crate::controller::Controller;
 use crate::experiment::own_perception::{self, OwnPerception};
 use crate::experiment::recording::RailRecorder;
 use crate::experiment::run::ExperimentError;
+use crate::experiment::schedule::FrameClock;
 use crate::experiment::sink::{CameraImage, RunSink};
 use crate::experiment::{FrontEndKind, RailExperiment, run};
 use crate::record::header::SourceFile;
@@ -164,7 +165,7 @@ impl<'a> ForeignWalk<'a> {
             origin_ns,
             own,
             start: run::camera_pose(exp, &rig),
-            writer: FrameWriter::new(out, controller, step_ns, true),
+            writer: FrameWriter::new(out, controller, step_ns, FrameClock::Arrival),
             left_out: BTreeSet::new(),
         })
     }
@@ -226,7 +227,7 @@ impl Walker for ForeignWalk<'_> {
             )?;
             self.writer.report.messages_copied += 1;
             let size = (image.width, image.height, image.step);
-            if self.own.image(camera, stamp_ns, t_ns, size, &image.data.0) {
+            if self.own.image(camera, stamp_ns, t_ns, size, image.data.0) {
                 self.frame(t_ns)?;
             }
         } else if topic == self.topics[2] {

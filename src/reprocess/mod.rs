@@ -49,7 +49,7 @@ use crate::controller::{Controller, FeatureInCamera};
 use crate::experiment::perceiver::{PerceivedFrame, PredictedVo, tracking_event};
 use crate::experiment::recording::RailRecorder;
 use crate::experiment::run::ExperimentError;
-use crate::experiment::schedule::{FrameInput, GazeStep, Schedule};
+use crate::experiment::schedule::{FrameClock, FrameInput, GazeStep, Schedule};
 use crate::experiment::sink::{FrameRecord, RunSink};
 use crate::experiment::{FrontEndKind, RailExperiment, run};
 use crate::perception::imu::ImuSample;
@@ -642,9 +642,9 @@ struct FrameWriter {
     /// The next step the controller takes.
     gaze_t_ns: u64,
     step_ns: u64,
-    /// Frames sampled as they come (a ROS recording's, as a live rig on gaze's own
-    /// perception samples them), not on the controller's clock (a run's).
-    on_arrival: bool,
+    /// When the controller samples: on its own clock (a run's frames), or as the frames
+    /// come (a ROS recording's, as a live rig on gaze's own perception samples them).
+    clock: FrameClock,
     vo_state: TrackingState,
     report: ReprocessReport,
 }
@@ -654,14 +654,14 @@ impl FrameWriter {
         out: RailRecorder,
         controller: Controller,
         step_ns: u64,
-        on_arrival: bool,
+        clock: FrameClock,
     ) -> FrameWriter {
         FrameWriter {
             out,
             gaze: GazeStep::new(controller, true),
             gaze_t_ns: 0,
             step_ns,
-            on_arrival,
+            clock,
             vo_state: TrackingState::Initialising,
             report: ReprocessReport::default(),
         }
@@ -689,23 +689,16 @@ impl FrameWriter {
         // The controller's steps up to the frame's, then the frame's with its tracks.
         while self.gaze_t_ns < t_ns {
             let holding = held_since.is_some_and(|since| since <= self.gaze_t_ns);
-            if self.on_arrival {
-                self.gaze.step_sampling(FrameInput::None, holding, false);
-            } else {
-                self.gaze.step(FrameInput::None, holding);
-            }
+            self.gaze.step_on(self.clock, FrameInput::None, holding);
             self.gaze_t_ns += self.step_ns;
         }
         let mut features = seen.tracked.iter().map(|f| FeatureInCamera {
             id: f.id,
             position: f.position_in_cam0_m,
         });
-        let (frame, holding) = (FrameInput::New(&mut features), held_since.is_some());
-        if self.on_arrival {
-            self.gaze.step_sampling(frame, holding, true);
-        } else {
-            self.gaze.step(frame, holding);
-        }
+        let holding = held_since.is_some();
+        self.gaze
+            .step_on(self.clock, FrameInput::New(&mut features), holding);
         self.gaze_t_ns = t_ns + self.step_ns;
         let record = FrameRecord::new(t_ns, index, pose, seen, &self.gaze);
         self.out.frame(&record)?;
@@ -754,7 +747,7 @@ impl<'a> Walk<'a> {
         Ok(Walk {
             exp,
             path,
-            writer: FrameWriter::new(out, controller, schedule.step_ns, false),
+            writer: FrameWriter::new(out, controller, schedule.step_ns, FrameClock::Schedule),
             schedule,
             tracker,
             vo,

@@ -158,7 +158,7 @@ impl LivePerceiver {
                     )?;
                     if let Some(own) = &mut self.own {
                         let size = (m.width, m.height, m.step);
-                        if own.image(m.camera, m.ros_stamp_ns, run_ns, size, &m.data) {
+                        if own.image(m.camera, m.ros_stamp_ns, run_ns, size, m.data) {
                             self.last_watched_run_ns = Some(run_ns);
                         }
                     }
