@@ -47,7 +47,7 @@ HOUSE = {
     "analysis": ("ground truth, trajectory metrics as evo, tables, plots, reports, comparisons", ["controller", "geometry", "plan", "profile", "record", "recorded"]),
     "config": ("files (TOML) into the validated types; no domain room imports it", ["controller", "experiment", "geometry", "perception", "profile", "record", "rig", "scene", "study"]),
     "reprocess": ("a recording's perception again (gaze's own, or a ROS 1 bag's): its configuration rebuilt with new settings, its images tracked open loop", ["config", "controller", "experiment", "perception", "profile", "record", "recorded"]),
-    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "plan", "record", "study", "text"]),
+    "sweep": ("a sweep's tasks: the plan, one task's run, the local pool, results and summary, Slurm arrays", ["analysis", "config", "experiment", "plan", "record", "reprocess", "study", "text"]),
     "commands": ("one file per subcommand: parse, call the library, print", None),
 }
 

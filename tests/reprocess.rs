@@ -299,3 +299,89 @@ fn a_ros1_recording_is_reprocessed_with_an_experiment_into_the_runs_vo() {
     eprintln!("the bag's VO against the run's: APE RMSE {ape:.6} m");
     assert!(ape < 0.005, "{ape} m");
 }
+
+/// A sweep over recordings (`recordings = [...]` in a sweep file): a baseline and an active
+/// run reprocessed with each of two corner spacings, as `gaze sweep` runs a sweep. The
+/// cell of the runs' own spacing (20 px) analyses as the runs do, to the bit; the other
+/// (80 px) tracks fewer corners; each task keeps its recording's seed and side, and the summary compares
+/// the sides per cell. A seed given with the recordings is exit 2, nothing planned.
+#[test]
+fn a_sweep_reprocesses_each_recording_with_each_cell_of_settings() {
+    let _cores = common::cores();
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    let off = record(
+        &runs,
+        "off.mcap",
+        &["--front-end", "image", "--gaze", "off"],
+    );
+    let on = record(&runs, "on.mcap", &["--front-end", "image", "--gaze", "on"]);
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let file = dir.path().join("spacing.toml");
+    let body = "[sweep]\nname = \"spacing\"\nrecordings = [\"runs\"]\n\
+                [sweep.grid]\n\"tracker.min_distance_px\" = [20, 80]\n";
+    std::fs::write(&file, body).unwrap();
+    let out = dir.path().join("sweep");
+    let o = gaze(&["sweep", &s(&file), "--out", &s(&out), "--workers", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("4 runs (2 cells × 2 recordings)"),
+        "{}",
+        stderr(&o)
+    );
+    let result = |cell: usize, name: &str| -> serde_json::Value {
+        let path = out.join(format!("runs/cell-{cell:03}/{name}.json"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+        serde_json::from_str(&text).unwrap()
+    };
+    let ape = |summary: &serde_json::Value| summary["trajectory"]["ape"]["rmse"].as_f64().unwrap();
+    let tracked = |summary: &serde_json::Value| summary["features"]["mean"].as_f64().unwrap();
+    for (run, name, side) in [(&off, "off", "baseline"), (&on, "on", "active")] {
+        let analysed = common::analyze_json(run, &dir.path().join(format!("{name}-report")));
+        let (own, coarse) = (result(0, name), result(1, name));
+        for r in [&own, &coarse] {
+            assert_eq!(r["status"], "ok", "{r}");
+            assert_eq!(r["side"], side, "{r}");
+            assert_eq!(r["seed"], 1, "{r}");
+        }
+        let (own, coarse) = (&own["summary"], &coarse["summary"]);
+        assert_eq!(ape(own), ape(&analysed), "{name}: the run's own settings");
+        assert_eq!(tracked(own), tracked(&analysed), "{name}");
+        assert!(
+            tracked(coarse) < tracked(own),
+            "{name}: 80 px apart {} tracks a frame, 20 px {}",
+            tracked(coarse),
+            tracked(own)
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let text = summary.to_string();
+    assert!(text.contains("tracker.min_distance_px"), "{text}");
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("2 cells × 2 recordings reprocessed"), "{md}");
+    // What a sweep over recordings does not take.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        body.replace("[sweep.grid]", "seeds = [1]\n[sweep.grid]"),
+    )
+    .unwrap();
+    let o = gaze(&["sweep", &s(&bad), "--out", &s(&dir.path().join("bad"))]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("sweep.seeds"), "{}", stderr(&o));
+    assert!(!dir.path().join("bad").exists());
+    std::fs::write(
+        &bad,
+        body.replace("tracker.min_distance_px", "rail.stroke_m"),
+    )
+    .unwrap();
+    let o = gaze(&["sweep", &s(&bad), "--out", &s(&dir.path().join("bad"))]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("perception settings only"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -149,12 +149,10 @@ fn sweep(ctx: &Context, args: &Args) -> anyhow::Result<Outcome> {
         .collect();
     let skipped = plan.tasks.len() - pending.len();
     eprintln!(
-        "gaze: sweep {}: {} runs ({} cells × {} seeds × {} sides) in {}; {} to run on {workers} workers{}",
+        "gaze: sweep {}: {} runs ({}) in {}; {} to run on {workers} workers{}",
         plan.info.name,
         plan.tasks.len(),
-        plan.info.cells.len(),
-        plan.info.seeds.len(),
-        plan.info.sides.len(),
+        plan.info.shape(),
         dir.display(),
         pending.len(),
         if skipped > 0 {

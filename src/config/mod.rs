@@ -24,7 +24,7 @@ pub use rail::{
     is_rail_experiment, load_rail_experiment, parse_rail_experiment, parse_rail_experiment_with,
 };
 pub(crate) use sweep::with_keys;
-pub use sweep::{Cell, MAX_RUNS, Sweep, load_sweep, parse_sweep};
+pub use sweep::{Cell, MAX_RUNS, Sweep, cell_settings, load_sweep, parse_sweep};
 
 use std::path::{Path, PathBuf};
 

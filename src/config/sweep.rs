@@ -22,6 +22,19 @@
 //! Each cell is the experiment's text with its values set, validated as `gaze run`
 //! validates a file — so a speed above the belt's v_max is an error naming the cell, the
 //! key and the value, before any run starts. Seeds and sides are each given once.
+//!
+//! A sweep over recordings (issue 26) names `recordings` in place of the seeds: files, or
+//! directories whose `.mcap` files are taken, each reprocessed (`gaze reprocess`) with each
+//! cell's perception settings, `tracker.KEY` and `vo.KEY` the only grid keys:
+//!
+//!     [sweep]
+//!     name = "corner-quality"
+//!     recordings = ["../../runs/rail-images"]   # relative to this file
+//!     experiment = "../rail.toml"   # optional: `gaze reprocess --experiment` (a ROS recording)
+//!     [sweep.grid]
+//!     "tracker.quality_level" = [0.01, 0.05]
+//!
+//! Its seeds and sides are the recordings' own; `seeds`, `gaze` and `images` are refused.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -44,12 +57,11 @@ struct RawSweepFile {
 #[serde(deny_unknown_fields)]
 struct RawSweep {
     name: String,
-    experiment: String,
-    seeds: RawSeeds,
-    #[serde(default = "both_sides")]
-    gaze: Vec<String>,
-    #[serde(default)]
-    images: bool,
+    experiment: Option<String>,
+    seeds: Option<RawSeeds>,
+    gaze: Option<Vec<String>>,
+    images: Option<bool>,
+    recordings: Option<Vec<String>>,
     #[serde(default)]
     grid: toml::Table,
 }
@@ -78,8 +90,12 @@ pub struct Sweep {
     /// The sweep file.
     pub path: PathBuf,
     pub name: String,
-    /// The experiment file the cells vary.
-    pub experiment: PathBuf,
+    /// The experiment file the cells vary; in a sweep over recordings the file to
+    /// reprocess them with (`gaze reprocess --experiment`), if given.
+    pub experiment: Option<PathBuf>,
+    /// The recordings a sweep over recordings reprocesses (each `.mcap` file of a directory
+    /// named, in name order); empty for a sweep of runs. Seeds and sides are then theirs.
+    pub recordings: Vec<PathBuf>,
     pub seeds: Vec<u64>,
     /// The gaze sides, `false` (baseline) before `true` when both are given.
     pub gaze: Vec<bool>,
@@ -96,7 +112,9 @@ pub struct Cell {
     /// The value of each grid key, in [`Sweep::keys`]' order, as the sweep file gives it.
     pub values: Vec<toml::Value>,
     /// The experiment file's text with the cell's values set (paths made absolute); it
-    /// validates (`parse_rail_experiment` or `parse_experiment`, by its kind).
+    /// validates (`parse_rail_experiment` or `parse_experiment`, by its kind). In a sweep
+    /// over recordings, the cell's settings alone, `"tracker.KEY" = value` a line
+    /// ([`cell_settings`] reads them back).
     pub text: String,
 }
 
@@ -143,13 +161,25 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
     if raw.name.trim().is_empty() {
         return Err(c.invalid("sweep.name", "\"\"", "must not be empty"));
     }
-    let seeds = seeds(&c, &raw.seeds)?;
-    let gaze = sides(&c, &raw.gaze)?;
-    let experiment = relative_to(path, &raw.experiment);
+    if raw.recordings.is_some() {
+        return parse_recordings_sweep(path, raw);
+    }
+    let Some(raw_experiment) = &raw.experiment else {
+        return Err(c.missing(
+            "sweep.experiment",
+            "the experiment file the grid varies (or recordings = [...] to reprocess)",
+        ));
+    };
+    let Some(raw_seeds) = &raw.seeds else {
+        return Err(c.missing("sweep.seeds", "the seeds to run each cell with"));
+    };
+    let seeds = seeds(&c, raw_seeds)?;
+    let gaze = sides(&c, raw.gaze.as_deref().unwrap_or(&both_sides()))?;
+    let experiment = relative_to(path, raw_experiment);
     let base_text = read(&experiment).map_err(|e| match e {
         ConfigError::Read { source, .. } => c.invalid(
             "sweep.experiment",
-            format!("{:?}", raw.experiment),
+            format!("{raw_experiment:?}"),
             &format!("cannot read {}: {source}", experiment.display()),
         ),
         other => other,
@@ -158,10 +188,7 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
     let mut keys = Vec::new();
     let mut axes = Vec::new();
     for (key, values) in &raw.grid {
-        let field = format!("sweep.grid.{key:?}");
-        let Some(values) = values.as_array().filter(|v| !v.is_empty()) else {
-            return Err(c.invalid(&field, values, "must be a non-empty list of values"));
-        };
+        let (field, values) = grid_values(&c, key, values)?;
         // A key the experiment leaves at its default (`controller.policy`,
         // `tracker.stereo.min_zncc`) may be set when its table is there, or that table's
         // parent (the missing table is made); the cell's validation refuses a name the
@@ -230,13 +257,148 @@ pub fn parse_sweep(path: &Path, text: &str) -> Result<Sweep, ConfigError> {
     Ok(Sweep {
         path: path.to_path_buf(),
         name: raw.name,
-        experiment,
+        experiment: Some(experiment),
+        recordings: Vec::new(),
         seeds,
         gaze,
-        images: raw.images,
+        images: raw.images.unwrap_or(false),
         keys,
         cells,
     })
+}
+
+/// A sweep over recordings (`recordings = [...]`): each cell a set of perception settings
+/// (`tracker.KEY`, `vo.KEY`) that `gaze reprocess --set` takes, each recording reprocessed
+/// with each cell's. Seeds and sides are the recordings' (no `seeds`, `gaze`, `images`).
+/// With `experiment`, each cell is validated against it here; without, against each
+/// recording's attached experiment when the sweep is planned.
+fn parse_recordings_sweep(path: &Path, raw: RawSweep) -> Result<Sweep, ConfigError> {
+    let c = super::Checker { file: path };
+    let reason = "a sweep over recordings takes each recording's seed and side (and its images)";
+    for (field, given) in [
+        ("sweep.seeds", raw.seeds.is_some()),
+        ("sweep.gaze", raw.gaze.is_some()),
+        ("sweep.images", raw.images.is_some()),
+    ] {
+        if given {
+            return Err(c.invalid(field, "(given)", reason));
+        }
+    }
+    let mut recordings = Vec::new();
+    for named in raw.recordings.as_deref().unwrap_or_default() {
+        let at = relative_to(path, named);
+        let bad = |why: String| c.invalid("sweep.recordings", format!("{named:?}"), &why);
+        let meta = std::fs::metadata(&at)
+            .map_err(|e| bad(format!("cannot read {}: {e}", at.display())))?;
+        let found = if meta.is_dir() {
+            let entries = std::fs::read_dir(&at)
+                .map_err(|e| bad(format!("cannot list {}: {e}", at.display())))?;
+            let mut found: Vec<PathBuf> = entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            found.sort();
+            if found.is_empty() {
+                return Err(bad(format!("{} holds no .mcap file", at.display())));
+            }
+            found
+        } else {
+            vec![at]
+        };
+        for file in found {
+            let file = std::fs::canonicalize(&file).unwrap_or(file);
+            if recordings.contains(&file) {
+                return Err(bad(format!("names {} a second time", file.display())));
+            }
+            recordings.push(file);
+        }
+    }
+    if recordings.is_empty() {
+        return Err(c.invalid("sweep.recordings", "[]", "must name at least one recording"));
+    }
+    let experiment = raw.experiment.as_ref().map(|e| relative_to(path, e));
+    let base_text = match (&experiment, &raw.experiment) {
+        (Some(file), Some(named)) => Some(read(file).map_err(|e| match e {
+            ConfigError::Read { source, .. } => c.invalid(
+                "sweep.experiment",
+                format!("{named:?}"),
+                &format!("cannot read {}: {source}", file.display()),
+            ),
+            other => other,
+        })?),
+        _ => None,
+    };
+    let mut keys = Vec::new();
+    let mut axes = Vec::new();
+    for (key, values) in &raw.grid {
+        let (_, values) = grid_values(&c, key, values)?;
+        if !(key.starts_with("tracker.") || key.starts_with("vo.")) || key == "tracker.front_end" {
+            let reason = "a sweep over recordings varies perception settings only \
+                          (tracker.KEY, vo.KEY; reprocessing is the image front end's): \
+                          the camera looked where it looked";
+            return Err(c.invalid("sweep.grid", format!("{key:?}"), reason));
+        }
+        keys.push(key.clone());
+        axes.push(values.clone());
+    }
+    let cell_count = axes.iter().map(Vec::len).product::<usize>();
+    let runs = cell_count.saturating_mul(recordings.len());
+    if runs > MAX_RUNS {
+        let reason = format!("at most {MAX_RUNS} runs (cells × recordings) in one sweep");
+        return Err(c.invalid("sweep", runs, &reason));
+    }
+    let mut cells = Vec::with_capacity(cell_count);
+    for index in 0..cell_count {
+        let values = cell_values(&axes, index);
+        let sets: Vec<(String, toml::Value)> = keys.iter().cloned().zip(values.clone()).collect();
+        if let (Some(file), Some(text)) = (&experiment, &base_text) {
+            let checked = with_keys(file, text, &sets)
+                .and_then(|text| super::parse_rail_experiment(file, &text).map(|_| ()));
+            if let Err(source) = checked {
+                return Err(ConfigError::Parse {
+                    file: path.to_path_buf(),
+                    message: format!("cell {index} ({}): {source}", describe(&keys, &values)),
+                });
+            }
+        }
+        let table: toml::Table = sets.into_iter().collect();
+        cells.push(Cell {
+            index,
+            values,
+            text: toml::to_string(&table).expect("a TOML table serialises"),
+        });
+    }
+    Ok(Sweep {
+        path: path.to_path_buf(),
+        name: raw.name,
+        experiment,
+        recordings,
+        seeds: Vec::new(),
+        gaze: Vec::new(),
+        images: true,
+        keys,
+        cells,
+    })
+}
+
+/// A grid key's field name (`sweep.grid."KEY"`) and its values: a non-empty list.
+fn grid_values<'v>(
+    c: &super::Checker<'_>,
+    key: &str,
+    values: &'v toml::Value,
+) -> Result<(String, &'v Vec<toml::Value>), ConfigError> {
+    let field = format!("sweep.grid.{key:?}");
+    match values.as_array().filter(|v| !v.is_empty()) {
+        Some(list) => Ok((field, list)),
+        None => Err(c.invalid(&field, values, "must be a non-empty list of values")),
+    }
+}
+
+/// A sweep over recordings' cell: its settings, as [`Cell::text`] holds them (in the
+/// grid's key order).
+pub fn cell_settings(file: &Path, text: &str) -> Result<Vec<(String, toml::Value)>, ConfigError> {
+    let table: toml::Table = parse_toml(file, text)?;
+    Ok(table.into_iter().collect())
 }
 
 fn seeds(c: &super::Checker<'_>, raw: &RawSeeds) -> Result<Vec<u64>, ConfigError> {
@@ -485,7 +647,9 @@ mod tests {
             )
         );
         // Each cell's text is an experiment with its values, the path made absolute.
-        let exp = crate::config::parse_rail_experiment(&s.experiment, &s.cells[9].text).unwrap();
+        let exp =
+            crate::config::parse_rail_experiment(s.experiment.as_ref().unwrap(), &s.cells[9].text)
+                .unwrap();
         assert_eq!(exp.motion.trapezoid().cruise_speed_m_s, 0.09);
         let profile = root().join("profiles/euroc-rail.toml");
         assert!(
@@ -519,6 +683,87 @@ mod tests {
             // The rest of [tracker] is the experiment's.
             assert_eq!(table["tracker"]["front_end"].as_str(), Some("image"));
         }
+    }
+
+    /// A sweep over recordings: files and directories (their `.mcap` files, in name
+    /// order), each once; perception keys only; its cells' settings read back.
+    #[test]
+    fn a_sweep_over_recordings_names_its_files_and_perception_settings_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let runs = dir.path().join("runs");
+        std::fs::create_dir(&runs).unwrap();
+        for name in ["b.mcap", "a.mcap", "notes.txt"] {
+            std::fs::write(runs.join(name), b"").unwrap();
+        }
+        let file = dir.path().join("s.toml");
+        let parse = |recordings: &str, grid: &str| {
+            let body =
+                format!("[sweep]\nname = \"s\"\nrecordings = {recordings}\n[sweep.grid]\n{grid}\n");
+            parse_sweep(&file, &body)
+        };
+        let grid = "\"tracker.min_distance_px\" = [10, 40]\n\"vo.min_inliers\" = [8]";
+        let s = parse(r#"["runs"]"#, grid).unwrap();
+        let names: Vec<_> = s
+            .recordings
+            .iter()
+            .map(|p| p.file_name().unwrap())
+            .collect();
+        assert_eq!(names, ["a.mcap", "b.mcap"]);
+        assert!((s.seeds.is_empty(), s.gaze.is_empty(), s.images) == (true, true, true));
+        assert_eq!(s.cells.len(), 2);
+        assert_eq!(
+            cell_settings(&file, &s.cells[1].text).unwrap(),
+            [
+                (
+                    "tracker.min_distance_px".to_string(),
+                    toml::Value::Integer(40)
+                ),
+                ("vo.min_inliers".to_string(), toml::Value::Integer(8)),
+            ]
+        );
+        for (recordings, grid, field, says) in [
+            (
+                r#"["runs", "runs/a.mcap"]"#,
+                grid,
+                "sweep.recordings",
+                "a second time",
+            ),
+            (r#"["nope"]"#, grid, "sweep.recordings", "cannot read"),
+            ("[]", grid, "sweep.recordings", "at least one"),
+            (
+                r#"["runs"]"#,
+                "\"rail.stroke_m\" = [0.5]",
+                "sweep.grid",
+                "perception settings only",
+            ),
+            (
+                r#"["runs"]"#,
+                "\"tracker.front_end\" = [\"model\"]",
+                "sweep.grid",
+                "perception",
+            ),
+            (
+                "[\"runs\"]\nseeds = [1]",
+                grid,
+                "sweep.seeds",
+                "each recording's seed",
+            ),
+            (
+                "[\"runs\"]\nimages = true",
+                grid,
+                "sweep.images",
+                "each recording's seed",
+            ),
+        ] {
+            let e = parse(recordings, grid).unwrap_err().to_string();
+            assert!(
+                e.contains(field) && e.contains(says),
+                "{recordings} {grid}: {e}"
+            );
+        }
+        // Without recordings, an experiment and seeds are required.
+        let e = parse_sweep(&file, "[sweep]\nname = \"s\"\nseeds = [1]\n").unwrap_err();
+        assert!(e.to_string().contains("sweep.experiment"), "{e}");
     }
 
     #[test]
@@ -596,7 +841,11 @@ mod tests {
             .cells
             .iter()
             .map(|cell| {
-                let e = crate::config::parse_rail_experiment(&s.experiment, &cell.text).unwrap();
+                let e = crate::config::parse_rail_experiment(
+                    s.experiment.as_ref().unwrap(),
+                    &cell.text,
+                )
+                .unwrap();
                 e.controller.policy.name()
             })
             .collect();

@@ -39,6 +39,31 @@ use crate::record::header::SourceFile;
 use crate::record::ros1;
 use crate::record::{RecorderOptions, Recording};
 
+/// The experiment a recording gaze did not write (at `path`) is reprocessed with:
+/// `--experiment`'s, with the settings set (required: nothing else names the camera).
+pub(super) fn experiment(
+    path: &str,
+    options: &ReprocessOptions,
+) -> Result<(RailExperiment, SourceFile), ReprocessError> {
+    let Some(file) = &options.experiment else {
+        return Err(ReprocessError::Foreign {
+            path: path.to_string(),
+            reason: "give --experiment FILE: its profile names the camera and the topics ([stereo], [ros.topics])"
+                .to_string(),
+        });
+    };
+    let sources = SourceFile {
+        path: file.clone(),
+        text: crate::config::read(file)?,
+    };
+    let mut exp = rebuild(&sources, None, &serde_json::Value::Null, &options.sets)?;
+    exp.front_end = FrontEndKind::Image;
+    // What runs is gaze's own perception on the images, its frames sampled as they come
+    // (the new recording's metadata says so).
+    exp.profile.live.perception = crate::profile::LivePerception::Images;
+    Ok((exp, sources))
+}
+
 /// Reprocesses `recording` (at `input`, not gaze's) into `output` (module doc).
 pub(super) fn reprocess(
     mut recording: Recording,
@@ -52,21 +77,7 @@ pub(super) fn reprocess(
         path: path.clone(),
         reason,
     };
-    let Some(file) = &options.experiment else {
-        return Err(foreign(
-            "give --experiment FILE: its profile names the camera and the topics ([stereo], [ros.topics])"
-                .to_string(),
-        ));
-    };
-    let sources = SourceFile {
-        path: file.clone(),
-        text: crate::config::read(file)?,
-    };
-    let mut exp = rebuild(&sources, None, &serde_json::Value::Null, &options.sets)?;
-    exp.front_end = FrontEndKind::Image;
-    // What runs is gaze's own perception on the images, its frames sampled as they come
-    // (the new recording's metadata says so).
-    exp.profile.live.perception = crate::profile::LivePerception::Images;
+    let (exp, sources) = experiment(&path, options)?;
     let topics = &exp.profile.ros.topics;
     let names = [topics.cam0.clone(), topics.cam1.clone(), topics.imu.clone()];
     for (k, topic) in names.iter().enumerate() {

@@ -205,23 +205,11 @@ pub fn reprocess(
 ) -> Result<ReprocessReport, ReprocessError> {
     let mut recording = Recording::open(input)?;
     let path = input.display().to_string();
-    for (key, _) in &options.sets {
-        let reason = if key == "tracker.front_end" {
-            "reprocessing always runs the image front end (on the recorded images)"
-        } else if key.starts_with("tracker.") || key.starts_with("vo.") {
-            continue;
-        } else {
-            "reprocessing changes perception only (tracker.KEY, vo.KEY): the camera looked where it looked"
-        };
-        return Err(ReprocessError::NotPerception {
-            key: key.clone(),
-            reason,
-        });
-    }
+    perception_only(options)?;
     if !recording.metadata().contains_key(CONFIG_METADATA) {
         return foreign::reprocess(recording, input, output, options, tool);
     }
-    let (exp, sources) = experiment(&mut recording, &path, options)?;
+    let (exp, sources) = prepare(&mut recording, &path, options)?;
     let schedule = run::schedule(&exp);
     let run_end_ns = schedule.duration_ns.saturating_add(schedule.step_ns);
     if let Some((_, last_ns)) = recording.time_range_ns()
@@ -234,14 +222,6 @@ pub fn reprocess(
             log_time_ns: last_ns,
             run_end_ns,
         });
-    }
-    for topic in [topics::CAM0_IMAGE.name, topics::CAM1_IMAGE.name] {
-        let count = recording
-            .channel(topic)
-            .map_or(0, |c| recording.message_count(c.id));
-        if count == 0 {
-            return Err(ReprocessError::NoImages { path, topic });
-        }
     }
     for (topic, check) in [
         (
@@ -279,6 +259,61 @@ pub fn reprocess(
         ..ReprocessReport::default()
     };
     walk_all(&mut recording, output, walk, report)
+}
+
+/// Refuses a setting that is not perception's: reprocessing changes how the images are
+/// tracked and estimated, never where the camera looked.
+fn perception_only(options: &ReprocessOptions) -> Result<(), ReprocessError> {
+    for (key, _) in &options.sets {
+        let reason = if key == "tracker.front_end" {
+            "reprocessing always runs the image front end (on the recorded images)"
+        } else if key.starts_with("tracker.") || key.starts_with("vo.") {
+            continue;
+        } else {
+            "reprocessing changes perception only (tracker.KEY, vo.KEY): the camera looked where it looked"
+        };
+        return Err(ReprocessError::NotPerception {
+            key: key.clone(),
+            reason,
+        });
+    }
+    Ok(())
+}
+
+/// A gaze recording's experiment as it is reprocessed ([`experiment`]), once the recording
+/// is known to hold stereo images.
+fn prepare(
+    recording: &mut Recording,
+    path: &str,
+    options: &ReprocessOptions,
+) -> Result<(RailExperiment, SourceFile), ReprocessError> {
+    let (exp, sources) = experiment(recording, path, options)?;
+    for topic in [topics::CAM0_IMAGE.name, topics::CAM1_IMAGE.name] {
+        let count = recording
+            .channel(topic)
+            .map_or(0, |c| recording.message_count(c.id));
+        if count == 0 {
+            return Err(ReprocessError::NoImages {
+                path: path.to_string(),
+                topic,
+            });
+        }
+    }
+    Ok((exp, sources))
+}
+
+/// What reprocessing `input` with `options` would run, without writing anything: the
+/// experiment as it runs (the settings set; the recording's seed and side, or for a
+/// recording gaze did not write `--experiment`'s), after the checks [`reprocess`] makes of
+/// the request and the configuration. A sweep over recordings plans with it.
+pub fn resolve(input: &Path, options: &ReprocessOptions) -> Result<RailExperiment, ReprocessError> {
+    let mut recording = Recording::open(input)?;
+    let path = input.display().to_string();
+    perception_only(options)?;
+    if !recording.metadata().contains_key(CONFIG_METADATA) {
+        return foreign::experiment(&path, options).map(|(exp, _)| exp);
+    }
+    prepare(&mut recording, &path, options).map(|(exp, _)| exp)
 }
 
 /// A walk through a recording's messages in log-time order: gaze's own ([`Walk`]), or a

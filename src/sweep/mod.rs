@@ -1,7 +1,8 @@
 //! Sweeps (`gaze sweep`, issue 16): a validated sweep file ([`crate::config::Sweep`]) planned
-//! into tasks — one per (cell, seed, gaze side) — written to a sweep directory, each task run
-//! on its own (by the local pool or by a Slurm array task, the same code), and the results
-//! collected into one table and a summary.
+//! into tasks — one per (cell, seed, gaze side), or in a sweep over recordings one per
+//! (cell, recording) that reprocesses it ([`Kind::Reprocess`]) — written to a sweep
+//! directory, each task run on its own (by the local pool or by a Slurm array task, the
+//! same code), and the results collected into one table and a summary.
 //!
 //! The sweep directory is the whole state; nothing else is needed to run a task or collect:
 //!
@@ -24,7 +25,9 @@
 //! without one has not finished; a killed task leaves at most a `.partial` file. A task's
 //! config hash is the SHA-256 of its resolved configuration (the experiment as validated,
 //! profile values included, with the task's seed and side), whether images are recorded,
-//! and the tool's version: `--resume` keeps a result only when its hash is the task's.
+//! and the tool's version: `--resume` keeps a result only when its hash is the task's. A
+//! reprocessing task's hash is its input recording's SHA-256, the experiment as reprocessed
+//! and the tool's version.
 //! Cells of one directory are named by their index in the grid, so `gaze compare
 //! DIR/runs/cell-NNN DIR/runs/cell-NNN` compares one cell's sides as the summary does.
 
@@ -83,6 +86,9 @@ pub enum SweepError {
     Exists { dir: PathBuf, existing: String },
     #[error(transparent)]
     Analysis(#[from] crate::analysis::AnalysisError),
+    /// A recording a sweep over recordings cannot reprocess (at planning: before any run).
+    #[error(transparent)]
+    Reprocess(#[from] crate::reprocess::ReprocessError),
 }
 
 impl SweepError {
@@ -96,6 +102,7 @@ impl SweepError {
             | SweepError::Changed { .. }
             | SweepError::Exists { .. } => true,
             SweepError::Analysis(e) => e.is_bad_input(),
+            SweepError::Reprocess(e) => e.is_bad_input(),
             SweepError::Io { .. } => false,
         }
     }
@@ -117,6 +124,17 @@ pub enum Kind {
     /// run` makes one recording per speed, is a task per speed), recorded as `gaze run`
     /// records a study; its result is the study's summary.
     Study,
+    /// A sweep over recordings: each task reprocesses one recording with its cell's
+    /// perception settings (`gaze reprocess`) and analyses the new recording; its result is
+    /// a rail run's.
+    Reprocess,
+}
+
+impl Kind {
+    /// Whether a task's result is a rail run's analysis (as against a study's summary).
+    pub fn rail_results(self) -> bool {
+        matches!(self, Kind::Rail | Kind::Reprocess)
+    }
 }
 
 /// The sweep as the directory keeps it.
@@ -127,8 +145,13 @@ pub struct SweepInfo {
     pub kind: Kind,
     /// The sweep file it was planned from, as it was named.
     pub sweep_file: PathBuf,
-    /// The experiment file the cells vary (absolute): relative paths in a cell are its.
-    pub experiment: PathBuf,
+    /// The experiment file the cells vary (absolute): relative paths in a cell are its. In
+    /// a sweep over recordings, the file they are reprocessed with, if the sweep file gives
+    /// one (else each recording's attached experiment).
+    pub experiment: Option<PathBuf>,
+    /// A sweep over recordings: the recordings (absolute), in the sweep file's order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recordings: Vec<PathBuf>,
     pub images: bool,
     /// The grid's keys, sorted (the table's columns; `config::sweep`).
     pub keys: Vec<String>,
@@ -146,6 +169,25 @@ pub struct SweepInfo {
     pub cpus_per_task: usize,
     /// The tool version that planned it (part of every config hash).
     pub tool_version: String,
+}
+
+impl SweepInfo {
+    /// `3 cells × 20 seeds × 2 sides`, or a sweep over recordings' `3 cells × 40 recordings`.
+    pub fn shape(&self) -> String {
+        match self.kind {
+            Kind::Reprocess => format!(
+                "{} cells × {} recordings",
+                self.cells.len(),
+                self.recordings.len()
+            ),
+            Kind::Rail | Kind::Study => format!(
+                "{} cells × {} seeds × {} sides",
+                self.cells.len(),
+                self.seeds.len(),
+                self.sides.len()
+            ),
+        }
+    }
 }
 
 fn one_cpu() -> usize {
@@ -177,6 +219,10 @@ pub struct Task {
     pub base_speed_m_s: Option<f64>,
     /// The recording, relative to the sweep directory; the result is beside it (`.json`).
     pub output: PathBuf,
+    /// In a sweep over recordings, the recording this task reprocesses (absolute); its seed
+    /// and side are the recording's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<PathBuf>,
     pub config_hash: String,
 }
 
@@ -226,6 +272,32 @@ fn json_value(value: &toml::Value) -> serde_json::Value {
     serde_json::to_value(value).unwrap_or(serde_json::Value::Null)
 }
 
+/// A cell's grid values by key, as the sweep file gives them.
+fn cell_parameters(
+    sweep: &Sweep,
+    cell: &crate::config::Cell,
+) -> BTreeMap<String, serde_json::Value> {
+    sweep
+        .keys
+        .iter()
+        .cloned()
+        .zip(cell.values.iter().map(json_value))
+        .collect()
+}
+
+/// Every cell as the directory keeps it, its file `cells/NNN.toml`.
+fn cell_infos(sweep: &Sweep) -> Vec<CellInfo> {
+    sweep
+        .cells
+        .iter()
+        .map(|c| CellInfo {
+            index: c.index,
+            parameters: cell_parameters(sweep, c),
+            experiment: PathBuf::from(format!("cells/{:03}.toml", c.index)),
+        })
+        .collect()
+}
+
 /// The SHA-256 of a run's resolved configuration (module doc), `sha256:` and hex.
 pub fn config_hash(exp: &RailExperiment, images: bool, tool_version: &str) -> String {
     hash(&serde_json::json!({
@@ -252,6 +324,63 @@ fn hash(resolved: &serde_json::Value) -> String {
     let digest = sha2::Sha256::digest(resolved.to_string().as_bytes());
     let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
     format!("sha256:{hex}")
+}
+
+/// A reprocessing task's config hash: the recording's bytes (their SHA-256), the
+/// experiment as it is reprocessed (settings set) and the tool's version.
+pub(crate) fn reprocess_config_hash(
+    recording_sha256: &str,
+    exp: &RailExperiment,
+    tool_version: &str,
+) -> String {
+    hash(&serde_json::json!({
+        "recording": recording_sha256,
+        "experiment": exp,
+        "tool_version": tool_version,
+    }))
+}
+
+/// The SHA-256 of a file's bytes, hex (read in pieces: a recording with images is large).
+pub(crate) fn file_sha256(path: &Path) -> Result<String, SweepError> {
+    use std::io::Read as _;
+    let mut file = std::fs::File::open(path).map_err(io(path))?;
+    let mut digest = sha2::Sha256::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buffer).map_err(io(path))?;
+        if n == 0 {
+            break;
+        }
+        digest.update(&buffer[..n]);
+    }
+    Ok(digest
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+/// The reprocessing a sweep over recordings' cell asks for: its settings (the cell's text)
+/// and the sweep's experiment file, if it names one.
+pub(crate) fn reprocess_options(
+    info: &SweepInfo,
+    cell_file: &Path,
+    cell_text: &str,
+) -> Result<crate::reprocess::ReprocessOptions, SweepError> {
+    Ok(crate::reprocess::ReprocessOptions {
+        sets: crate::config::cell_settings(cell_file, cell_text)?,
+        experiment: info.experiment.clone(),
+    })
+}
+
+/// The experiment file of a sweep of runs (rail or study): every such plan names one.
+pub(crate) fn experiment_file<'a>(dir: &Path, info: &'a SweepInfo) -> Result<&'a Path, SweepError> {
+    info.experiment
+        .as_deref()
+        .ok_or_else(|| SweepError::NotASweep {
+            dir: dir.to_path_buf(),
+            reason: format!("{SWEEP_FILE}: a sweep of runs without its experiment file"),
+        })
 }
 
 /// A cell's study with the task's seed and side.
@@ -293,6 +422,16 @@ pub(crate) fn task_experiment(
 /// Plans every task of a sweep (cells outermost, then seeds, then sides, as
 /// [`Sweep::runs`]; a study's speeds innermost).
 pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> {
+    if !sweep.recordings.is_empty() {
+        return plan_reprocessing(sweep, tool_version);
+    }
+    let Some(experiment) = &sweep.experiment else {
+        return Err(SweepError::Config(ConfigError::Missing {
+            file: sweep.path.clone(),
+            field: "sweep.experiment".to_string(),
+            reason: "the experiment file the grid varies".to_string(),
+        }));
+    };
     let kind = if sweep
         .cells
         .first()
@@ -303,23 +442,8 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
         Kind::Study
     };
     let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    let parameters = |cell: &crate::config::Cell| -> BTreeMap<String, serde_json::Value> {
-        sweep
-            .keys
-            .iter()
-            .cloned()
-            .zip(cell.values.iter().map(json_value))
-            .collect()
-    };
-    let cells: Vec<CellInfo> = sweep
-        .cells
-        .iter()
-        .map(|c| CellInfo {
-            index: c.index,
-            parameters: parameters(c),
-            experiment: PathBuf::from(format!("cells/{:03}.toml", c.index)),
-        })
-        .collect();
+    let parameters = |cell: &crate::config::Cell| cell_parameters(sweep, cell);
+    let cells = cell_infos(sweep);
     // Each cell's experiment is parsed once (its profile file read once); a task sets its
     // seed and side on a copy.
     enum Parsed {
@@ -331,13 +455,11 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
         .iter()
         .map(|c| {
             Ok(match kind {
-                Kind::Rail => Parsed::Rail(Box::new(crate::config::parse_rail_experiment(
-                    &sweep.experiment,
-                    &c.text,
-                )?)),
+                Kind::Rail | Kind::Reprocess => Parsed::Rail(Box::new(
+                    crate::config::parse_rail_experiment(experiment, &c.text)?,
+                )),
                 Kind::Study => Parsed::Study(Box::new(crate::config::parse_experiment(
-                    &sweep.experiment,
-                    &c.text,
+                    experiment, &c.text,
                 )?)),
             })
         })
@@ -381,6 +503,7 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
                 side: Side::from_gaze_on(gaze_on),
                 base_speed_m_s: speed,
                 output,
+                input: None,
                 config_hash,
             });
         }
@@ -400,7 +523,8 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
         name: sweep.name.clone(),
         kind,
         sweep_file: sweep.path.clone(),
-        experiment: absolute(&sweep.experiment),
+        experiment: Some(absolute(experiment)),
+        recordings: Vec::new(),
         images: sweep.images,
         keys: sweep.keys.clone(),
         seeds: sweep.seeds.clone(),
@@ -415,6 +539,92 @@ pub fn plan_sweep(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepE
         } else {
             1
         },
+        tool_version: tool_version.to_string(),
+    };
+    Ok(SweepPlan {
+        info,
+        cell_texts: sweep.cells.iter().map(|c| c.text.clone()).collect(),
+        tasks,
+    })
+}
+
+/// Plans a sweep over recordings: a task per (cell, recording), cells outermost, each
+/// recording resolved with each cell's settings as `gaze reprocess` would (a recording
+/// without images, or a setting its experiment refuses, is an error here, before any run),
+/// its seed and side the recording's. A task's recording is `runs/cell-NNN/STEM.mcap`, the
+/// input's file stem (`STEM-K`, K its place in the list, when two inputs share a stem).
+fn plan_reprocessing(sweep: &Sweep, tool_version: &str) -> Result<SweepPlan, SweepError> {
+    let parameters = |cell: &crate::config::Cell| cell_parameters(sweep, cell);
+    let stem = |p: &Path| {
+        p.file_stem()
+            .map_or(String::new(), |s| s.to_string_lossy().into_owned())
+    };
+    let stems: Vec<String> = sweep
+        .recordings
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let shared = sweep
+                .recordings
+                .iter()
+                .filter(|q| stem(q) == stem(p))
+                .count()
+                > 1;
+            if shared {
+                format!("{}-{k}", stem(p))
+            } else {
+                stem(p)
+            }
+        })
+        .collect();
+    let digests = sweep
+        .recordings
+        .iter()
+        .map(|p| file_sha256(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut tasks = Vec::new();
+    for cell in &sweep.cells {
+        let sets = crate::config::cell_settings(&sweep.path, &cell.text)?;
+        let options = crate::reprocess::ReprocessOptions {
+            sets,
+            experiment: sweep.experiment.clone(),
+        };
+        for ((input, name), digest) in sweep.recordings.iter().zip(&stems).zip(&digests) {
+            let exp = crate::reprocess::resolve(input, &options)?;
+            tasks.push(Task {
+                index: tasks.len(),
+                cell: cell.index,
+                parameters: parameters(cell),
+                seed: exp.seed,
+                side: Side::from_gaze_on(exp.controller.gaze_on),
+                base_speed_m_s: None,
+                output: PathBuf::from(format!("runs/cell-{:03}/{name}.mcap", cell.index)),
+                input: Some(input.clone()),
+                config_hash: reprocess_config_hash(digest, &exp, tool_version),
+            });
+        }
+    }
+    let mut seeds: Vec<u64> = tasks.iter().map(|t| t.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let mut sides: Vec<Side> = tasks.iter().map(|t| t.side).collect();
+    sides.sort();
+    sides.dedup();
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let info = SweepInfo {
+        name: sweep.name.clone(),
+        kind: Kind::Reprocess,
+        sweep_file: sweep.path.clone(),
+        experiment: sweep.experiment.as_deref().map(absolute),
+        recordings: sweep.recordings.clone(),
+        images: true,
+        keys: sweep.keys.clone(),
+        seeds,
+        sides,
+        cells: cell_infos(sweep),
+        tasks: tasks.len(),
+        // The front end tracks on the task's one thread; nothing renders.
+        cpus_per_task: 1,
         tool_version: tool_version.to_string(),
     };
     Ok(SweepPlan {
@@ -689,7 +899,8 @@ mod tests {
         let hashes: std::collections::BTreeSet<_> =
             plan.tasks.iter().map(|t| &t.config_hash).collect();
         assert_eq!(hashes.len(), 8, "seed, side and cell each change the hash");
-        let exp = task_experiment(&plan.info.experiment, &plan.cell_texts[0], 3, true).unwrap();
+        let experiment = plan.info.experiment.as_ref().unwrap();
+        let exp = task_experiment(experiment, &plan.cell_texts[0], 3, true).unwrap();
         assert_eq!(config_hash(&exp, false, "0.1.0"), plan.tasks[1].config_hash);
         assert_ne!(config_hash(&exp, true, "0.1.0"), plan.tasks[1].config_hash);
         assert_ne!(config_hash(&exp, false, "0.2.0"), plan.tasks[1].config_hash);

@@ -148,7 +148,7 @@ fn study_run(task: &Task, result: &TaskResult) -> Option<StudyRun> {
 /// The metric columns of a kind of sweep: (name, unit).
 fn metric_names(kind: Kind) -> Vec<(&'static str, &'static str)> {
     match kind {
-        Kind::Rail => METRICS.iter().map(|m| (m.name, m.unit)).collect(),
+        Kind::Rail | Kind::Reprocess => METRICS.iter().map(|m| (m.name, m.unit)).collect(),
         Kind::Study => STUDY_METRICS.iter().map(|m| (m.name, m.unit)).collect(),
     }
 }
@@ -156,7 +156,7 @@ fn metric_names(kind: Kind) -> Vec<(&'static str, &'static str)> {
 /// A finished task's value of the metric `name`.
 fn metric_value(kind: Kind, task: &Task, result: &TaskResult, name: &str) -> Option<f64> {
     match kind {
-        Kind::Rail => {
+        Kind::Rail | Kind::Reprocess => {
             let m = METRICS.iter().find(|m| m.name == name)?;
             (m.value)(result.summary.as_ref()?)
         }
@@ -396,7 +396,7 @@ pub fn comparisons(
             ]);
             let comparison =
                 (!baseline.is_empty() && !active.is_empty()).then(|| match plan.info.kind {
-                    Kind::Rail => {
+                    Kind::Rail | Kind::Reprocess => {
                         let side = |runs: &[(&Task, &TaskResult)]| -> Vec<RunSummary> {
                             runs.iter().filter_map(|(_, r)| r.summary.clone()).collect()
                         };
@@ -476,7 +476,7 @@ pub fn figures(
         })
         .collect();
     let plotted: &[&str] = match plan.info.kind {
-        Kind::Rail => &PLOTTED,
+        Kind::Rail | Kind::Reprocess => &PLOTTED,
         Kind::Study => &STUDY_PLOTTED,
     };
     let units_of = metric_names(plan.info.kind);
@@ -552,33 +552,52 @@ pub fn markdown(
     let mut md = String::new();
     let info = &plan.info;
     let _ = writeln!(md, "# Sweep {}\n", info.name);
-    let _ = writeln!(
-        md,
-        "{} cells × {} seeds × {}: {} runs; {} finished, {} failed, {} missing. \
-         Sweep file `{}` (experiment `{}`), images {}.\n",
-        info.cells.len(),
-        info.seeds.len(),
-        info.sides
-            .iter()
-            .map(|s| s.name())
-            .collect::<Vec<_>>()
-            .join(" and "),
+    let name = |p: &std::path::Path| {
+        p.file_name().map_or(p.display().to_string(), |n| {
+            n.to_string_lossy().into_owned()
+        })
+    };
+    let sides = info
+        .sides
+        .iter()
+        .map(|s| s.name())
+        .collect::<Vec<_>>()
+        .join(" and ");
+    let counts = format!(
+        "{} runs; {} finished, {} failed, {} missing",
         plan.tasks.len(),
         collected.ok(),
         collected.failed().len(),
-        collected.missing().len(),
-        info.sweep_file.display(),
-        info.experiment
-            .file_name()
-            .map_or(info.experiment.display().to_string(), |n| n
-                .to_string_lossy()
-                .into_owned()),
-        if info.images {
-            "recorded"
-        } else {
-            "not recorded"
-        },
+        collected.missing().len()
     );
+    if info.kind == Kind::Reprocess {
+        let _ = writeln!(
+            md,
+            "{} cells × {} recordings reprocessed ({} seeds, {sides}): {counts}. \
+             Sweep file `{}`{}.\n",
+            info.cells.len(),
+            info.recordings.len(),
+            info.seeds.len(),
+            info.sweep_file.display(),
+            info.experiment
+                .as_deref()
+                .map_or(String::new(), |e| format!(" (experiment `{}`)", name(e))),
+        );
+    } else {
+        let _ = writeln!(
+            md,
+            "{} cells × {} seeds × {sides}: {counts}. Sweep file `{}` (experiment `{}`), images {}.\n",
+            info.cells.len(),
+            info.seeds.len(),
+            info.sweep_file.display(),
+            info.experiment.as_deref().map_or(String::new(), name),
+            if info.images {
+                "recorded"
+            } else {
+                "not recorded"
+            },
+        );
+    }
     let failed = collected.failed();
     if !failed.is_empty() {
         let _ = writeln!(md, "## Failed runs\n");

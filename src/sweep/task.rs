@@ -1,6 +1,7 @@
 //! One task of a sweep: its cell's experiment with its seed and side, run on the simulated
-//! rig into its recording, analysed as `gaze analyze` analyses one, and its result written
-//! beside the recording. The local pool and a Slurm array task both run this (`gaze sweep
+//! rig into its recording (or, in a sweep over recordings, its input reprocessed with its
+//! cell's settings, as `gaze reprocess` does), analysed as `gaze analyze` analyses one, and
+//! its result written beside the recording. The local pool and a Slurm array task both run this (`gaze sweep
 //! run-task DIR --index I`), so a result is the same however it was run.
 //!
 //! Order of the files (module doc of [`super`]): the recording is written as
@@ -164,9 +165,9 @@ pub fn run_task(
         }
     };
     let text = &plan.cell_texts[task.cell];
-    let experiment = &plan.info.experiment;
     let (outcome, wall_time_s) = match plan.info.kind {
         super::Kind::Rail => {
+            let experiment = super::experiment_file(dir, &plan.info)?;
             let exp = super::task_experiment(experiment, text, task.seed, task.gaze_on())?;
             planned(super::config_hash(
                 &exp,
@@ -175,19 +176,33 @@ pub fn run_task(
             ))?;
             let outcome = catch(|| record(&exp, plan.info.images, &recording, info));
             let wall_time_s = elapsed();
-            let analysed = outcome.and_then(|()| {
-                let mut quiet = |_: &str| {};
-                crate::analysis::analyze_recording(
-                    &recording,
-                    &AnalyzeOptions::default(),
-                    &mut quiet,
-                )
-                .map(|a| Outcome::Rail(Box::new(named(a.summary, task))))
-                .map_err(|e| TaskError::Analysis(error_text(&e)))
-            });
-            (analysed, wall_time_s)
+            (
+                outcome.and_then(|()| analyse(&recording, task)),
+                wall_time_s,
+            )
+        }
+        super::Kind::Reprocess => {
+            let input = task.input.as_deref().ok_or_else(|| SweepError::NotASweep {
+                dir: dir.to_path_buf(),
+                reason: format!("task {index} of a sweep over recordings names no recording"),
+            })?;
+            let cell_file = dir.join(&plan.info.cells[task.cell].experiment);
+            let options = super::reprocess_options(&plan.info, &cell_file, text)?;
+            let exp = crate::reprocess::resolve(input, &options)?;
+            planned(super::reprocess_config_hash(
+                &super::file_sha256(input)?,
+                &exp,
+                &plan.info.tool_version,
+            ))?;
+            let outcome = catch(|| reprocessed(input, &options, &recording, info));
+            let wall_time_s = elapsed();
+            (
+                outcome.and_then(|()| analyse(&recording, task)),
+                wall_time_s,
+            )
         }
         super::Kind::Study => {
+            let experiment = super::experiment_file(dir, &plan.info)?;
             let study = super::task_study(experiment, text, task.seed, task.gaze_on())?;
             let speed = task.base_speed_m_s;
             planned(super::study_config_hash(
@@ -223,6 +238,15 @@ pub fn run_task(
 enum Outcome {
     Rail(Box<RunSummary>),
     Study(serde_json::Value),
+}
+
+/// A rail task's recording analysed as `gaze analyze` analyses it, its summary named as
+/// the task's.
+fn analyse(recording: &Path, task: &Task) -> Result<Outcome, TaskError> {
+    let mut quiet = |_: &str| {};
+    crate::analysis::analyze_recording(recording, &AnalyzeOptions::default(), &mut quiet)
+        .map(|a| Outcome::Rail(Box::new(named(a.summary, task))))
+        .map_err(|e| TaskError::Analysis(error_text(&e)))
 }
 
 /// A rail summary named relative to the sweep directory, wherever that is (a result is the
@@ -306,6 +330,20 @@ fn record_study(
 /// 1.27 cores (compression is about a fifth of its CPU), so that two workers on two cores
 /// could not reach twice one worker's throughput, and each hand-off cost context switches.
 const SWEEP_WRITER: WriterThread = WriterThread::Inline;
+
+/// `input` reprocessed (`gaze reprocess`) into `path`, through its `.partial` name.
+fn reprocessed(
+    input: &Path,
+    options: &crate::reprocess::ReprocessOptions,
+    path: &Path,
+    info: &Provenance,
+) -> Result<(), TaskError> {
+    let partial = prepare(path)?;
+    let tool = (info.tool_version.as_str(), info.git_revision.as_deref());
+    crate::reprocess::reprocess(input, &partial, options, tool)
+        .map_err(|e| TaskError::Run(error_text(&e)))?;
+    rename(&partial, path)
+}
 
 /// The run into `path` (through its `.partial` name), through the rail session `gaze run`
 /// records with (`experiment::session`); an error as text for the result.
