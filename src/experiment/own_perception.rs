@@ -418,6 +418,175 @@ pub(crate) fn report(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::perception::vo::TrackingState;
+    use nalgebra::Vector2;
+
+    /// Rendered images of a real-looking pair: each camera's view rendered as an ideal
+    /// pinhole wide enough for its lens, then resampled through the lens (radtan), so the
+    /// image is what that camera with that lens, at its pose, takes.
+    struct RawPair {
+        renderer: crate::perception::render::Renderer,
+        wide: crate::perception::camera::Pinhole,
+        calibration: crate::perception::calibration::StereoCalibration,
+    }
+
+    impl RawPair {
+        fn images(&self, world_from_cam0: &Isometry3<f64>, frame: u64) -> [Vec<u8>; 2] {
+            use crate::perception::render::Exposure;
+            let cal = &self.calibration;
+            let cam0_from_cam1 = cal.cam1_from_cam0.inverse();
+            [
+                (0u8, cal.cam0, Isometry3::identity()),
+                (1, cal.cam1, cam0_from_cam1),
+            ]
+            .map(|(k, lens, cam0_from_camk)| {
+                let world_from_camk = world_from_cam0 * cam0_from_camk;
+                let mut wide = Vec::new();
+                let exposure = Exposure::still(world_from_camk.inverse());
+                self.renderer.render(&exposure, frame, k, &mut wide);
+                let (w, h) = (self.wide.width as usize, self.wide.height as usize);
+                let at = |x: usize, y: usize| f64::from(wide[y * w + x]);
+                let mut raw = Vec::with_capacity((lens.width * lens.height) as usize);
+                for v in 0..lens.height {
+                    for u in 0..lens.width {
+                        let centre = Vector2::new(f64::from(u) + 0.5, f64::from(v) + 0.5);
+                        let n = lens.normalised_from_pixel(&centre);
+                        let x =
+                            (self.wide.fx * n.x + self.wide.cx - 0.5).clamp(0.0, (w - 2) as f64);
+                        let y =
+                            (self.wide.fy * n.y + self.wide.cy - 0.5).clamp(0.0, (h - 2) as f64);
+                        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+                        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+                        let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+                        let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+                        raw.push((top * (1.0 - fy) + bottom * fy).round() as u8);
+                    }
+                }
+                raw
+            })
+        }
+    }
+
+    /// The VO's final position error (m) following a camera moved 0.2 m along the rail and
+    /// panned 0.16 rad over 40 frames, on the raw images of `pair`, perceived by `exp`'s
+    /// own perception; and whether it kept track throughout.
+    fn follow(exp: &RailExperiment, pair: &RawPair) -> (f64, bool) {
+        let mut own = OwnPerception::new(exp, &Isometry3::identity()).unwrap();
+        let pose = |k: u64| {
+            crate::experiment::run::world_from_base(0.005 * k as f64, exp.rig.base_height_m)
+                * exp
+                    .pan_tilt
+                    .chain
+                    .base_from_camera(&[0.004 * k as f64, 0.0])
+        };
+        let mut kept = true;
+        let mut last = None;
+        for k in 0..40u64 {
+            let stamp_ns = 1_000_000_000 + k * 50_000_000;
+            let [left, right] = pair.images(&pose(k), k);
+            assert!(!own.image(0, stamp_ns, stamp_ns, (752, 480, 752), left));
+            assert!(own.image(1, stamp_ns, stamp_ns, (752, 480, 752), right));
+            let (stamp, seen) = own.frame(&pose(0)).unwrap();
+            assert_eq!(stamp, Some(stamp_ns));
+            if k > 0 && seen.estimate.state != TrackingState::Tracking {
+                kept = false;
+            }
+            last = Some(seen.estimate.world_from_cam0);
+        }
+        let error = last.unwrap().translation.vector - pose(39).translation.vector;
+        (error.norm(), kept)
+    }
+
+    /// `[stereo.calibration]` on images: a pair through radtan lenses (EuRoC-like), cam1
+    /// turned against cam0 by ~0.7° as a real rig's is, its raw images rendered. With the
+    /// calibration (the images rectified by its maps, the front end and VO in `rect0`, the
+    /// pose handed back in the physical cam0) the VO follows the camera; the same images
+    /// taken as the ideal side-by-side pair the simulated rig has (no calibration, no
+    /// distortion) are followed far worse — what the rectification is for. Measured: 5.6
+    /// mm after 0.2 m calibrated, 130 mm as the ideal pair; for scale, 2.2 mm on raw images
+    /// of an ideal pair (no distortion, no turn; the same with or without the calibration's
+    /// maps), 1.0 mm with the turn alone, 4.4 mm with the distortion alone (a barrel lens
+    /// has fewer pixels a radian at its edges, and the image is resampled twice).
+    #[test]
+    fn a_calibrated_pair_of_raw_images_is_rectified_and_followed() {
+        use crate::perception::calibration::{
+            Distortion, Lens, Rectification, RigCalibration, StereoCalibration,
+        };
+        use crate::perception::camera::{Pinhole, StereoCamera};
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut exp =
+            crate::config::load_rail_experiment(&root.join("experiments/rail.toml")).unwrap();
+        exp.front_end = crate::experiment::FrontEndKind::Image;
+        let lens = |fx: f64, cx: f64, k: [f64; 4]| Lens {
+            width: 752,
+            height: 480,
+            fx,
+            fy: fx * 1.002,
+            cx,
+            cy: 250.0,
+            distortion: Distortion::Radtan(k),
+        };
+        let calibration = StereoCalibration {
+            cam0: lens(458.0, 367.0, [-0.28, 0.07, 0.0002, 0.00002]),
+            cam1: lens(457.0, 379.0, [-0.283, 0.074, -0.0001, -0.00004]),
+            cam1_from_cam0: Isometry3::from_parts(
+                Translation3::new(-0.11, 0.0004, -0.0008),
+                UnitQuaternion::from_euler_angles(0.004, -0.012, 0.003),
+            ),
+        };
+        let wide = Pinhole {
+            width: 1200,
+            height: 800,
+            fx: 458.0,
+            fy: 458.0,
+            cx: 600.0,
+            cy: 400.0,
+            k1: 0.0,
+            k2: 0.0,
+        };
+        let scene = exp.scene.generate(exp.seed);
+        let pair = RawPair {
+            renderer: crate::perception::render::Renderer::new(
+                &wide,
+                &scene,
+                7,
+                crate::perception::render::RenderOptions::default(),
+            ),
+            wide,
+            calibration,
+        };
+        let rectification = Rectification::new(&calibration).unwrap();
+        let mut calibrated = exp.clone();
+        calibrated.rig.stereo.camera = rectification.camera;
+        calibrated.rig.stereo.calibration = Some(RigCalibration {
+            stereo: calibration,
+            cam0_from_imu: None,
+        });
+        let ideal = Pinhole {
+            width: 752,
+            height: 480,
+            fx: 458.0,
+            fy: 458.9,
+            cx: 367.0,
+            cy: 250.0,
+            k1: 0.0,
+            k2: 0.0,
+        };
+        let mut uncalibrated = exp.clone();
+        uncalibrated.rig.stereo.camera = StereoCamera::new(ideal, ideal, 0.11);
+        uncalibrated.rig.stereo.calibration = None;
+        let (error, kept) = follow(&calibrated, &pair);
+        let (error_ideal, kept_ideal) = follow(&uncalibrated, &pair);
+        eprintln!(
+            "calibrated: {error:.4} m, kept {kept}; as an ideal pair: {error_ideal:.4} m, kept {kept_ideal}"
+        );
+        assert!(kept, "the calibrated pair kept track");
+        assert!(error < 0.01, "{error} m after 0.2 m");
+        assert!(
+            error_ideal > 3.0 * error || !kept_ideal,
+            "{error_ideal} against {error}"
+        );
+    }
 
     fn image(tag: u8) -> Vec<u8> {
         vec![tag; 4]
