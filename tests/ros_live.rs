@@ -93,16 +93,18 @@ fn recorded_seqs(rec: &mut Recording, topic: &str) -> Vec<u64> {
 }
 
 fn run_live(master_uri: &str, link: &Path, out: &Path, master: Option<&ros::Master>) -> Output {
-    run_live_with(master_uri, link, out, master, "")
+    run_live_with(master_uri, link, out, master, "", false)
 }
 
-/// [`run_live`] with `profile_tail` appended to the profile (a `[live]` section).
+/// [`run_live`] with `profile_tail` appended to the profile (a `[live]` section), the
+/// camera images recorded if `images`.
 fn run_live_with(
     master_uri: &str,
     link: &Path,
     out: &Path,
     master: Option<&ros::Master>,
     profile_tail: &str,
+    images: bool,
 ) -> Output {
     // These tests are about the live stream, not the servos' reply timing: on a machine
     // busy with other builds the emulator (a process like any other) can answer late, so
@@ -115,6 +117,10 @@ fn run_live_with(
             "missed_replies = 10\nreply_timeout_ms = 200",
         ) + profile_tail
     });
+    if images {
+        let text = std::fs::read_to_string(&experiment).unwrap();
+        std::fs::write(&experiment, text.replace("images = false", "images = true")).unwrap();
+    }
     let mut command = Command::new(common::binary());
     command
         .args(["run"])
@@ -408,6 +414,7 @@ fn live_images_run(
     master: &ros::Master,
     dir: &Path,
     stream_args: &[&str],
+    images: bool,
 ) -> (Output, Value, Value, PathBuf) {
     // The images: the short hardware experiment on the simulated rig, recorded with them.
     let sim_dir = dir.join("sim");
@@ -435,7 +442,7 @@ fn live_images_run(
     let (emulator, link) = emulate(dir);
     let path = dir.join("live.mcap");
     let tail = "\n[live]\nperception = \"images\"\n";
-    let o = run_live_with(&master.uri, &link, &path, Some(master), tail);
+    let o = run_live_with(&master.uri, &link, &path, Some(master), tail, images);
     let report = stop(emulator);
     let doc = serde_json::from_slice(&o.stdout).unwrap_or(Value::Null);
     (o, doc, report, path)
@@ -460,7 +467,7 @@ fn gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features() {
     let dir = tempfile::tempdir().unwrap();
     let master = ros::Master::start();
     let faults = ["--duration", "60", "--drop-right", "30", "--burst", "50:8"];
-    let (o, doc, report, path) = live_images_run(&master, dir.path(), &faults);
+    let (o, doc, report, path) = live_images_run(&master, dir.path(), &faults, true);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let summary = &doc["summary"];
     let live = &summary["live"];
@@ -551,6 +558,63 @@ fn gaze_tracks_a_live_rigs_own_images_and_turns_toward_their_features() {
         doc["replay"]["identical"], doc["replay"]["states"],
         "{doc:#}"
     );
+    // Each frame's overlays and camera info carry its images' ROS stamp (a viewer draws
+    // them on those images).
+    let ns = |t: Option<foxglove::schemas::Timestamp>| {
+        t.map(|t| u64::from(t.sec()) * 1_000_000_000 + u64::from(t.nsec()))
+    };
+    let image_stamps: std::collections::BTreeSet<Option<u64>> = rec
+        .read::<RawImage>("/cam0/image_raw", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|m| ns(m.message.timestamp))
+        .collect();
+    let overlay_stamps: Vec<Option<u64>> = rec
+        .read::<foxglove::schemas::ImageAnnotations>("/cam0/features", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|m| ns(m.message.timestamp))
+        .collect();
+    let info_stamps: Vec<Option<u64>> = rec
+        .read::<foxglove::schemas::CameraCalibration>("/cam0/camera_info", 0..u64::MAX)
+        .unwrap()
+        .into_iter()
+        .map(|m| ns(m.message.timestamp))
+        .collect();
+    assert_eq!(overlay_stamps.len(), features.len());
+    assert!(
+        overlay_stamps.iter().all(|s| image_stamps.contains(s)),
+        "{overlay_stamps:?}"
+    );
+    assert_eq!(info_stamps, overlay_stamps);
+    // Reprocessed with the run's own settings: the same pairs taken at the same instants
+    // (the skipped skipped again, the unpaired counted), the same tracks and VO.
+    let again = dir.path().join("again.mcap");
+    let o = common::gaze(&[
+        "reprocess",
+        path.to_str().unwrap(),
+        "--out",
+        again.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap();
+    eprintln!("reprocessed: {report}");
+    assert_eq!(report["frames"], features.len(), "{report}");
+    assert_eq!(report["frames_without_images"], 1, "{report}");
+    for topic in ["/gaze/features", "/vo/pose", "/cam0/features"] {
+        let (run, reprocessed) = (common::payloads(&path), common::payloads(&again));
+        let of = |p: &[(String, u64, Vec<u8>)]| -> Vec<(u64, Vec<u8>)> {
+            p.iter()
+                .filter(|(t, _, _)| t == topic)
+                .map(|(_, time, data)| (*time, data.clone()))
+                .collect()
+        };
+        assert!(
+            of(&run) == of(&reprocessed),
+            "{topic}: the run's payloads and log times"
+        );
+    }
 }
 
 /// The benchmark of scripts/bench-live-images.sh, not a test (ignored): the live run of
@@ -566,7 +630,7 @@ fn live_images_latency() {
     let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let master = ros::Master::start();
-    let (o, doc, _, _) = live_images_run(&master, dir.path(), &["--duration", "60"]);
+    let (o, doc, _, _) = live_images_run(&master, dir.path(), &["--duration", "60"], false);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let live = &doc["summary"]["live"];
     println!(

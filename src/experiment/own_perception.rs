@@ -297,17 +297,17 @@ impl OwnPerception {
     pub fn frame(
         &mut self,
         world_from_cam0: &Isometry3<f64>,
-    ) -> Result<(Option<u64>, PerceivedFrame), ExperimentError> {
+    ) -> Result<PerceivedFrame, ExperimentError> {
         let Some(pair) = self.pairing.take() else {
             let estimate = self
                 .last_estimate
                 .unwrap_or_else(|| VoEstimate::initialising(*world_from_cam0));
-            let seen = PerceivedFrame {
+            return Ok(PerceivedFrame {
                 tracked: Vec::new(),
                 estimate,
                 vo_matches: Vec::new(),
-            };
-            return Ok((None, seen));
+                image_stamp_ns: None,
+            });
         };
         let [left, right] = &pair.images;
         let tracked = match &self.rectify {
@@ -358,7 +358,8 @@ impl OwnPerception {
         }
         self.tracked += 1;
         self.last_estimate = Some(seen.estimate);
-        Ok((Some(pair.stamp_ns), seen))
+        seen.image_stamp_ns = Some(pair.stamp_ns);
+        Ok(seen)
     }
 
     /// What the pairing and the front end counted.
@@ -486,8 +487,8 @@ mod tests {
             let [left, right] = pair.images(&pose(k), k);
             assert!(!own.image(0, stamp_ns, stamp_ns, (752, 480, 752), left));
             assert!(own.image(1, stamp_ns, stamp_ns, (752, 480, 752), right));
-            let (stamp, seen) = own.frame(&pose(0)).unwrap();
-            assert_eq!(stamp, Some(stamp_ns));
+            let seen = own.frame(&pose(0)).unwrap();
+            assert_eq!(seen.image_stamp_ns, Some(stamp_ns));
             if k > 0 && seen.estimate.state != TrackingState::Tracking {
                 kept = false;
             }

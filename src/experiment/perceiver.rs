@@ -57,6 +57,10 @@ pub struct PerceivedFrame {
     /// The VO's verdict on each feature it matched (id, inlier); empty when it gave none
     /// (initialising, lost, or an external VO).
     pub vo_matches: Vec<(u64, bool)>,
+    /// The stamp of the images it tracked (their camera's clock: a live rig's ROS stamp),
+    /// when that is not the frame's instant on the run's clock; the frame's overlays carry
+    /// it, so a viewer draws them on those images.
+    pub image_stamp_ns: Option<u64>,
 }
 
 /// The loop's source of features, VO poses, IMU samples and images (module doc).
@@ -262,6 +266,7 @@ impl PredictedVo {
             tracked,
             estimate,
             vo_matches: self.vo.last_matches().to_vec(),
+            image_stamp_ns: None,
         }
     }
 }

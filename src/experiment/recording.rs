@@ -238,8 +238,9 @@ fn calibration(c: &Pinhole, stamp: u64) -> CameraCalibration {
 impl RunSink for RailRecorder {
     fn frame(&mut self, f: &FrameRecord<'_>) -> Result<(), RecordError> {
         let t = f.stamp_ns;
-        // The calibration is the camera's; only its stamp changes.
-        self.reused.calibration.timestamp = Some(timestamp(t));
+        // The calibration is the camera's; only its stamp changes: its images' stamp, as the
+        // overlays', so a viewer draws both on the images they belong to.
+        self.reused.calibration.timestamp = Some(timestamp(f.image_stamp_ns));
         let channel = self.channels.camera_info;
         self.recorder.log(&channel, t, &self.reused.calibration)?;
         let records = f
@@ -278,7 +279,7 @@ impl RunSink for RailRecorder {
         if self.images {
             for (camera, channel) in self.channels.overlays.iter().enumerate() {
                 let overlay = crate::experiment::overlay::feature_annotations(
-                    t,
+                    f.image_stamp_ns,
                     camera as u8,
                     f.tracked,
                     f.vo_matches,

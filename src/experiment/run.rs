@@ -561,6 +561,7 @@ mod tests {
                 )],
                 estimate: VoEstimate::initialising(*world_from_cam0),
                 vo_matches: Vec::new(),
+                image_stamp_ns: None,
             })
         }
         fn perceived(&mut self) {

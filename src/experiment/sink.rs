@@ -16,6 +16,9 @@ use crate::record::messages::{EventKind, ServoStatus};
 /// What happened at one camera frame.
 pub struct FrameRecord<'a> {
     pub stamp_ns: u64,
+    /// The stamp of the images it tracked, their camera's clock (a live rig's ROS stamp;
+    /// `stamp_ns` when they were taken on the run's): the overlays' and the camera info's.
+    pub image_stamp_ns: u64,
     pub index: u64,
     pub world_from_cam0: Isometry3<f64>,
     pub tracked: &'a [TrackedFeature],
@@ -44,6 +47,7 @@ impl<'a> FrameRecord<'a> {
         let estimate = &seen.estimate;
         FrameRecord {
             stamp_ns,
+            image_stamp_ns: seen.image_stamp_ns.unwrap_or(stamp_ns),
             index,
             world_from_cam0,
             tracked: &seen.tracked,

@@ -189,6 +189,13 @@ pub fn timestamp(stamp_ns: u64) -> Timestamp {
     )
 }
 
+/// The nanoseconds a Foxglove timestamp holds (0 for none).
+pub fn timestamp_ns(t: Option<&Timestamp>) -> u64 {
+    t.map_or(0, |t| {
+        u64::from(t.sec()) * 1_000_000_000 + u64::from(t.nsec())
+    })
+}
+
 /// Nanoseconds of the run's clock from seconds (rounded to the nearest ns).
 pub fn stamp_ns(t_s: f64) -> u64 {
     (t_s * 1e9).round().max(0.0) as u64
@@ -289,6 +296,11 @@ pub struct Time {
 }
 
 impl Time {
+    /// The nanoseconds it holds.
+    pub fn ns(&self) -> u64 {
+        u64::from(self.sec) * 1_000_000_000 + u64::from(self.nsec)
+    }
+
     pub(crate) fn from_ns(stamp_ns: u64) -> Self {
         let t = timestamp(stamp_ns);
         Time {

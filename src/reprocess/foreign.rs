@@ -25,13 +25,11 @@ use std::path::Path;
 use nalgebra::{Isometry3, Vector3};
 
 use super::{
-    FrameWriter, ReprocessError, ReprocessOptions, ReprocessReport, Walker, provenance, rebuild,
-    walk_all,
+    FrameWriter, ReprocessError, ReprocessOptions, ReprocessReport, Walker, controller_and_start,
+    live_perception, provenance, rebuild, walk_all,
 };
-use crate::controller::Controller;
 use crate::experiment::own_perception::{self, OwnPerception};
 use crate::experiment::recording::RailRecorder;
-use crate::experiment::run::ExperimentError;
 use crate::experiment::schedule::FrameClock;
 use crate::experiment::sink::{CameraImage, RunSink};
 use crate::experiment::{FrontEndKind, RailExperiment, run};
@@ -153,29 +151,15 @@ impl<'a> ForeignWalk<'a> {
         origin_ns: u64,
         path: &'a str,
     ) -> Result<ForeignWalk<'a>, ReprocessError> {
-        let fail = |source: ExperimentError| ReprocessError::Perception {
-            path: path.to_string(),
-            t_ns: 0,
-            source,
-        };
-        let rig = exp
-            .simulated_rig()
-            .map_err(|e| fail(ExperimentError::Rig(e)))?;
-        let own =
-            OwnPerception::new(exp, &exp.profile.live.imu_from_cam0).map_err(|e| fail(e.into()))?;
-        let controller = Controller::new(
-            exp.controller.clone(),
-            exp.pan_tilt.clone(),
-            exp.inertia_kg_m2,
-        )
-        .map_err(|e| fail(e.into()))?;
+        let (controller, start) = controller_and_start(exp, path)?;
+        let own = live_perception(exp, path)?;
         let step_ns = run::schedule(exp).step_ns;
         Ok(ForeignWalk {
             path,
             topics,
             origin_ns,
             own,
-            start: run::camera_pose(exp, &rig),
+            start,
             writer: FrameWriter::new(out, controller, step_ns, FrameClock::Arrival),
             left_out: BTreeSet::new(),
         })
@@ -183,14 +167,14 @@ impl<'a> ForeignWalk<'a> {
 
     /// The pair just completed, tracked and written.
     fn frame(&mut self, t_ns: u64) -> Result<(), ReprocessError> {
-        let (_, seen) =
-            self.own
-                .frame(&self.start)
-                .map_err(|source| ReprocessError::Perception {
-                    path: self.path.to_string(),
-                    t_ns,
-                    source,
-                })?;
+        let seen = self
+            .own
+            .frame(&self.start)
+            .map_err(|source| ReprocessError::Perception {
+                path: self.path.to_string(),
+                t_ns,
+                source,
+            })?;
         let index = self.writer.report.frames;
         let pose = seen.estimate.world_from_cam0;
         self.writer.write(t_ns, index, pose, &seen, None)

@@ -37,6 +37,7 @@
 //! Units: ns of the run's clock, SI.
 
 mod foreign;
+mod live;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -46,6 +47,7 @@ use serde::Serialize;
 
 use crate::config::ConfigError;
 use crate::controller::{Controller, FeatureInCamera};
+use crate::experiment::own_perception::OwnPerception;
 use crate::experiment::perceiver::{PerceivedFrame, PredictedVo, tracking_event};
 use crate::experiment::recording::RailRecorder;
 use crate::experiment::run::ExperimentError;
@@ -250,7 +252,6 @@ pub fn reprocess(
     };
     let out = RailRecorder::create(output, options, &exp, true, live, &info)?;
     let truth = backend == Backend::Sim;
-    let walk = Walk::new(&exp, schedule, out, truth, &path);
     let report = ReprocessReport {
         input: input.to_path_buf(),
         output: output.to_path_buf(),
@@ -258,7 +259,24 @@ pub fn reprocess(
         input_complete: recording.complete(),
         ..ReprocessReport::default()
     };
+    if on_arrival(&recording) {
+        let taken = live::taken_pairs(&mut recording)?;
+        let walk = live::LiveWalk::new(&exp, out, taken, &path);
+        return walk_all(&mut recording, output, walk, report);
+    }
+    let walk = Walk::new(&exp, schedule, out, truth, &path);
     walk_all(&mut recording, output, walk, report)
+}
+
+/// Whether the recording is a live run's on gaze's own perception, its frames taken as
+/// their pairs arrived (gaze metadata `frames = "on arrival"`): it is reprocessed as it ran,
+/// by [`live`].
+fn on_arrival(recording: &Recording) -> bool {
+    recording
+        .metadata()
+        .get(RUN_METADATA)
+        .and_then(|m| m.get(crate::experiment::recording::FRAMES_KEY))
+        .is_some_and(|v| v == crate::experiment::recording::FRAMES_ON_ARRIVAL)
 }
 
 /// Refuses a setting that is not perception's: reprocessing changes how the images are
@@ -757,11 +775,7 @@ impl<'a> Walk<'a> {
         };
         let rail = &exp.rig;
         let camera = rail.stereo.camera;
-        // The run's start pose: the simulated rig's at the controller's initial angles.
-        let rig = exp
-            .simulated_rig()
-            .map_err(|e| fail(ExperimentError::Rig(e)))?;
-        let start = run::camera_pose(exp, &rig);
+        let (controller, start) = controller_and_start(exp, path)?;
         let scene = exp.scene.generate(exp.seed);
         let tracker = PixelTracker::new(
             camera,
@@ -773,12 +787,6 @@ impl<'a> Walk<'a> {
         )
         .map_err(|e| fail(e.into()))?;
         let vo = PredictedVo::new(exp, camera, &schedule, start).map_err(|e| fail(e.into()))?;
-        let controller = Controller::new(
-            exp.controller.clone(),
-            exp.pan_tilt.clone(),
-            exp.inertia_kg_m2,
-        )
-        .map_err(|e| fail(e.into()))?;
         Ok(Walk {
             exp,
             path,
@@ -882,30 +890,19 @@ impl Walker for Walk<'_> {
         data: &[u8],
     ) -> Result<(), ReprocessError> {
         self.catch_up(log_time_ns)?;
-        let replaced = REPLACED.contains(&topic)
-            || (self.truth.is_some() && topic == topics::GROUND_TRUTH_PATH.name);
-        if replaced {
-            self.writer.report.messages_replaced += 1;
+        let truth = self.truth.is_some();
+        if replaced(
+            self.path,
+            (topic, log_time_ns, data),
+            truth,
+            &mut self.writer.report,
+        )? {
             return Ok(());
         }
         let path = Path::new(self.path);
         match topic {
             t if t == topics::EVENTS.name => {
-                let event = decode::<Event>(path, topic, log_time_ns, data)?.message;
-                if matches!(
-                    event.kind,
-                    EventKind::TrackingLost | EventKind::TrackingRegained
-                ) {
-                    self.writer.report.messages_replaced += 1;
-                    return Ok(());
-                }
-                match crate::experiment::replay::hold_change(&event) {
-                    Some(true) => {
-                        self.held_since.get_or_insert(event.stamp_ns);
-                    }
-                    Some(false) => self.held_since = None,
-                    None => {}
-                }
+                hold(path, (topic, log_time_ns, data), &mut self.held_since)?;
             }
             t if t == topics::IMU.name => {
                 let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
@@ -941,16 +938,8 @@ impl Walker for Walk<'_> {
             }
             _ => {}
         }
-        if !self.writer.out.has_channel(topic) {
-            self.left_out.insert(topic.to_string());
-            return Ok(());
-        }
-        // A write that fails is the output's failure, never a topic left out.
-        self.writer
-            .out
-            .copy(topic, log_time_ns, publish_time_ns, data.to_vec())?;
-        self.writer.report.messages_copied += 1;
-        Ok(())
+        let message = (topic, log_time_ns, publish_time_ns, data);
+        copy_message(&mut self.writer, &mut self.left_out, message)
     }
 
     /// Tracks the last frame and closes the new recording.
@@ -964,6 +953,102 @@ impl Walker for Walk<'_> {
     fn report(&mut self) -> &mut ReprocessReport {
         &mut self.writer.report
     }
+}
+
+/// What every walk steps and starts from: the controller, rebuilt from the configuration,
+/// and the run's start pose, the simulated rig's camera at the controller's initial angles.
+fn controller_and_start(
+    exp: &RailExperiment,
+    path: &str,
+) -> Result<(Controller, Isometry3<f64>), ReprocessError> {
+    let fail = |source: ExperimentError| ReprocessError::Perception {
+        path: path.to_string(),
+        t_ns: 0,
+        source,
+    };
+    let rig = exp
+        .simulated_rig()
+        .map_err(|e| fail(ExperimentError::Rig(e)))?;
+    let controller = Controller::new(
+        exp.controller.clone(),
+        exp.pan_tilt.clone(),
+        exp.inertia_kg_m2,
+    )
+    .map_err(|e| fail(e.into()))?;
+    Ok((controller, run::camera_pose(exp, &rig)))
+}
+
+/// gaze's own perception of a live rig on `exp`'s cameras (`[live] perception =
+/// "images"`), for a walk of a recording of such images.
+fn live_perception(exp: &RailExperiment, path: &str) -> Result<OwnPerception, ReprocessError> {
+    OwnPerception::new(exp, &exp.profile.live.imu_from_cam0).map_err(|e| {
+        ReprocessError::Perception {
+            path: path.to_string(),
+            t_ns: 0,
+            source: e.into(),
+        }
+    })
+}
+
+/// Whether a message of gaze's own recording (topic, log time, data) is one reprocessing
+/// writes anew (module doc), counted as replaced: a perception topic, the simulation's
+/// ground-truth path when there is a truth, the VO's tracking events.
+fn replaced(
+    path: &str,
+    (topic, log_time_ns, data): (&str, u64, &[u8]),
+    truth: bool,
+    report: &mut ReprocessReport,
+) -> Result<bool, ReprocessError> {
+    let replaced = REPLACED.contains(&topic)
+        || (truth && topic == topics::GROUND_TRUTH_PATH.name)
+        || (topic == topics::EVENTS.name && {
+            let event = decode::<Event>(Path::new(path), topic, log_time_ns, data)?.message;
+            matches!(
+                event.kind,
+                EventKind::TrackingLost | EventKind::TrackingRegained
+            )
+        });
+    if replaced {
+        report.messages_replaced += 1;
+    }
+    Ok(replaced)
+}
+
+/// An `/events` entry's hold of the gaze (a live run's stale stream): since when the gaze
+/// is held, `None` once it resumes.
+fn hold(
+    path: &Path,
+    (topic, log_time_ns, data): (&str, u64, &[u8]),
+    held_since: &mut Option<u64>,
+) -> Result<(), ReprocessError> {
+    let event = decode::<Event>(path, topic, log_time_ns, data)?.message;
+    match crate::experiment::replay::hold_change(&event) {
+        Some(true) => {
+            held_since.get_or_insert(event.stamp_ns);
+        }
+        Some(false) => *held_since = None,
+        None => {}
+    }
+    Ok(())
+}
+
+/// A message (topic, log and publish time, data) copied into the new recording as it is,
+/// or its topic listed as left out when the new recording has no channel for it.
+fn copy_message(
+    writer: &mut FrameWriter,
+    left_out: &mut std::collections::BTreeSet<String>,
+    (topic, log_time_ns, publish_time_ns, data): (&str, u64, u64, &[u8]),
+) -> Result<(), ReprocessError> {
+    if !writer.out.has_channel(topic) {
+        left_out.insert(topic.to_string());
+        return Ok(());
+    }
+    // A write that fails is the output's failure, never a topic left out.
+    writer
+        .out
+        .copy(topic, log_time_ns, publish_time_ns, data.to_vec())?;
+    writer.report.messages_copied += 1;
+    Ok(())
 }
 
 /// The camera's pose from a `/tf` of the rail's links (world → base → joint → joint →

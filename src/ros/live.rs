@@ -304,8 +304,8 @@ impl Perceiver for LivePerceiver {
         _sink: &mut dyn RunSink,
     ) -> Result<PerceivedFrame, ExperimentError> {
         if let Some(own) = &mut self.own {
-            let (stamp_ns, seen) = own.frame(world_from_cam0)?;
-            self.latest_ros_stamp_ns = stamp_ns.or(self.latest_ros_stamp_ns);
+            let seen = own.frame(world_from_cam0)?;
+            self.latest_ros_stamp_ns = seen.image_stamp_ns.or(self.latest_ros_stamp_ns);
             return Ok(seen);
         }
         let tracked: Vec<TrackedFeature> = self
@@ -322,6 +322,7 @@ impl Perceiver for LivePerceiver {
             tracked,
             estimate,
             vo_matches: Vec::new(),
+            image_stamp_ns: None,
         })
     }
 
