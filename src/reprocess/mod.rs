@@ -213,18 +213,6 @@ pub fn reprocess(
     }
     let (exp, sources) = prepare(&mut recording, &path, options)?;
     let schedule = run::schedule(&exp);
-    let run_end_ns = schedule.duration_ns.saturating_add(schedule.step_ns);
-    if let Some((_, last_ns)) = recording.time_range_ns()
-        && last_ns > run_end_ns
-    {
-        let topic = latest_topic(&mut recording, run_end_ns)?;
-        return Err(ReprocessError::BeyondRun {
-            path,
-            topic,
-            log_time_ns: last_ns,
-            run_end_ns,
-        });
-    }
     for (topic, check) in [
         (
             topics::CAM0_IMAGE.name,
@@ -299,13 +287,26 @@ fn perception_only(options: &ReprocessOptions) -> Result<(), ReprocessError> {
 }
 
 /// A gaze recording's experiment as it is reprocessed ([`experiment`]), once the recording
-/// is known to hold stereo images.
+/// is known to keep to the run's clock and to hold stereo images.
 fn prepare(
     recording: &mut Recording,
     path: &str,
     options: &ReprocessOptions,
 ) -> Result<(RailExperiment, SourceFile), ReprocessError> {
     let (exp, sources) = experiment(recording, path, options)?;
+    let schedule = run::schedule(&exp);
+    let run_end_ns = schedule.duration_ns.saturating_add(schedule.step_ns);
+    if let Some((_, last_ns)) = recording.time_range_ns()
+        && last_ns > run_end_ns
+    {
+        let topic = latest_topic(recording, run_end_ns)?;
+        return Err(ReprocessError::BeyondRun {
+            path: path.to_string(),
+            topic,
+            log_time_ns: last_ns,
+            run_end_ns,
+        });
+    }
     for topic in [topics::CAM0_IMAGE.name, topics::CAM1_IMAGE.name] {
         let count = recording
             .channel(topic)
