@@ -3,7 +3,7 @@
 //! again as the run perceived them — by [`OwnPerception`], the two images of a pair joined
 //! by their camera stamp (each was logged when it arrived, often in different steps), the
 //! IMU by its sensor stamps, the images rectified by the profile's `[stereo.calibration]`
-//! if it has one — and each pair tracked in the step it completed in, after that step's
+//! if it has one — and each pair tracked at the instant the run took it, after that step's
 //! other arrivals, as the live loop took it. Its VO starts at the camera's pose of the last
 //! `/tf` before the first pair (the rig's measured pose, as the run's VO started at it);
 //! each frame is recorded with the `/tf` pose last known, and the controller samples the

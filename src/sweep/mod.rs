@@ -130,13 +130,6 @@ pub enum Kind {
     Reprocess,
 }
 
-impl Kind {
-    /// Whether a task's result is a rail run's analysis (as against a study's summary).
-    pub fn rail_results(self) -> bool {
-        matches!(self, Kind::Rail | Kind::Reprocess)
-    }
-}
-
 /// The sweep as the directory keeps it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -322,8 +315,7 @@ pub(crate) fn study_config_hash(
 
 fn hash(resolved: &serde_json::Value) -> String {
     let digest = sha2::Sha256::digest(resolved.to_string().as_bytes());
-    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
-    format!("sha256:{hex}")
+    format!("sha256:{}", hex(&digest))
 }
 
 /// A reprocessing task's config hash: the recording's bytes (their SHA-256), the
@@ -353,11 +345,12 @@ pub(crate) fn file_sha256(path: &Path) -> Result<String, SweepError> {
         }
         digest.update(&buffer[..n]);
     }
-    Ok(digest
-        .finalize()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
+    Ok(hex(&digest.finalize()))
+}
+
+/// Bytes as lowercase hex.
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// The reprocessing a sweep over recordings' cell asks for: its settings (the cell's text)
