@@ -26,7 +26,7 @@ use nalgebra::{Isometry3, Vector3};
 
 use super::{
     FrameWriter, ReprocessError, ReprocessOptions, ReprocessReport, Walker, controller_and_start,
-    live_perception, provenance, rebuild, walk_all,
+    live_perception, perceive, provenance, rebuild, walk_all,
 };
 use crate::experiment::own_perception::{self, OwnPerception};
 use crate::experiment::recording::RailRecorder;
@@ -167,14 +167,7 @@ impl<'a> ForeignWalk<'a> {
 
     /// The pair just completed, tracked and written.
     fn frame(&mut self, t_ns: u64) -> Result<(), ReprocessError> {
-        let seen = self
-            .own
-            .frame(&self.start)
-            .map_err(|source| ReprocessError::Perception {
-                path: self.path.to_string(),
-                t_ns,
-                source,
-            })?;
+        let seen = perceive(&mut self.own, self.path, t_ns, &self.start)?;
         let index = self.writer.report.frames;
         let pose = seen.estimate.world_from_cam0;
         self.writer.write(t_ns, index, pose, &seen, None)

@@ -25,18 +25,18 @@
 use std::collections::{BTreeSet, VecDeque};
 use std::path::Path;
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Isometry3;
 
 use super::{
-    FrameWriter, ReprocessError, ReprocessReport, Walker, controller_and_start, copy_message, hold,
-    live_perception, replaced, world_from_cam0,
+    FrameWriter, ReprocessError, ReprocessReport, Walker, controller_and_start, copy_message,
+    imu_sample, keep_event, live_perception, perceive, replaced, tf_pose,
 };
 use crate::experiment::RailExperiment;
 use crate::experiment::own_perception::OwnPerception;
 use crate::experiment::recording::RailRecorder;
 use crate::experiment::run;
 use crate::experiment::schedule::FrameClock;
-use crate::record::messages::{CameraCalibration, FrameTransforms, Imu, RawImage, timestamp_ns};
+use crate::record::messages::{CameraCalibration, RawImage, timestamp_ns};
 use crate::record::reader::decode;
 use crate::record::{Recording, topics};
 
@@ -106,14 +106,7 @@ impl<'a> LiveWalk<'a> {
 
     /// The pair that completed at `t_ns`, tracked and written.
     fn frame(&mut self, t_ns: u64) -> Result<(), ReprocessError> {
-        let seen =
-            self.own
-                .frame(&self.last_pose)
-                .map_err(|source| ReprocessError::Perception {
-                    path: self.path.to_string(),
-                    t_ns,
-                    source,
-                })?;
+        let seen = perceive(&mut self.own, self.path, t_ns, &self.last_pose)?;
         let index = self.writer.report.frames;
         self.writer
             .write(t_ns, index, self.last_pose, &seen, self.held_since)
@@ -163,28 +156,26 @@ impl Walker for LiveWalk<'_> {
         data: &[u8],
     ) -> Result<(), ReprocessError> {
         self.catch_up(log_time_ns)?;
-        let message = (topic, log_time_ns, data);
-        if replaced(self.path, message, false, &mut self.writer.report)? {
+        if replaced(topic, false, &mut self.writer.report) {
             return Ok(());
         }
         let path = Path::new(self.path);
+        let message = (topic, log_time_ns, data);
         match topic {
-            t if t == topics::EVENTS.name => hold(path, message, &mut self.held_since)?,
+            t if t == topics::EVENTS.name => {
+                let report = &mut self.writer.report;
+                if !keep_event(path, message, &mut self.held_since, report)? {
+                    return Ok(());
+                }
+            }
             t if t == topics::TF.name => {
-                let tf = decode::<FrameTransforms>(path, topic, log_time_ns, data)?.message;
-                if let Some(pose) = world_from_cam0(&tf) {
+                if let Some(pose) = tf_pose(path, message)? {
                     self.last_pose = pose;
                 }
             }
             t if t == topics::IMU.name => {
-                let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
-                let (w, a) = (imu.angular_velocity, imu.linear_acceleration);
-                let stamp_ns = imu.header.stamp.ns();
-                self.own.imu(
-                    stamp_ns,
-                    &Vector3::new(w.x, w.y, w.z),
-                    &Vector3::new(a.x, a.y, a.z),
-                );
+                let (stamp_ns, w, a) = imu_sample(path, message)?;
+                self.own.imu(stamp_ns, &w, &a);
             }
             t if t == topics::CAM0_IMAGE.name || t == topics::CAM1_IMAGE.name => {
                 let camera = u8::from(t == topics::CAM1_IMAGE.name);

@@ -891,26 +891,23 @@ impl Walker for Walk<'_> {
         data: &[u8],
     ) -> Result<(), ReprocessError> {
         self.catch_up(log_time_ns)?;
-        let truth = self.truth.is_some();
-        if replaced(
-            self.path,
-            (topic, log_time_ns, data),
-            truth,
-            &mut self.writer.report,
-        )? {
+        if replaced(topic, self.truth.is_some(), &mut self.writer.report) {
             return Ok(());
         }
         let path = Path::new(self.path);
+        let message = (topic, log_time_ns, data);
         match topic {
             t if t == topics::EVENTS.name => {
-                hold(path, (topic, log_time_ns, data), &mut self.held_since)?;
+                let report = &mut self.writer.report;
+                if !keep_event(path, message, &mut self.held_since, report)? {
+                    return Ok(());
+                }
             }
             t if t == topics::IMU.name => {
-                let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
-                let (w, a) = (imu.angular_velocity, imu.linear_acceleration);
+                let (_, w, a) = imu_sample(path, message)?;
                 let sample = ImuSample {
-                    angular_velocity_rad_s: Vector3::new(w.x, w.y, w.z),
-                    linear_acceleration_m_s2: Vector3::new(a.x, a.y, a.z),
+                    angular_velocity_rad_s: w,
+                    linear_acceleration_m_s2: a,
                 };
                 if self.schedule.frame_due(log_time_ns) {
                     self.deferred_imu.push((log_time_ns, sample));
@@ -919,8 +916,7 @@ impl Walker for Walk<'_> {
                 }
             }
             t if t == topics::TF.name => {
-                let tf = decode::<FrameTransforms>(path, topic, log_time_ns, data)?.message;
-                if let Some(pose) = world_from_cam0(&tf) {
+                if let Some(pose) = tf_pose(path, message)? {
                     self.last_pose = pose;
                     if self.truth.is_some() {
                         self.truth = Some((log_time_ns, pose));
@@ -991,38 +987,35 @@ fn live_perception(exp: &RailExperiment, path: &str) -> Result<OwnPerception, Re
     })
 }
 
-/// Whether a message of gaze's own recording (topic, log time, data) is one reprocessing
-/// writes anew (module doc), counted as replaced: a perception topic, the simulation's
-/// ground-truth path when there is a truth, the VO's tracking events.
-fn replaced(
-    path: &str,
-    (topic, log_time_ns, data): (&str, u64, &[u8]),
-    truth: bool,
-    report: &mut ReprocessReport,
-) -> Result<bool, ReprocessError> {
-    let replaced = REPLACED.contains(&topic)
-        || (truth && topic == topics::GROUND_TRUTH_PATH.name)
-        || (topic == topics::EVENTS.name && {
-            let event = decode::<Event>(Path::new(path), topic, log_time_ns, data)?.message;
-            matches!(
-                event.kind,
-                EventKind::TrackingLost | EventKind::TrackingRegained
-            )
-        });
+/// Whether a topic of gaze's own recording is one reprocessing writes anew (module doc),
+/// counted as replaced: a perception topic, or the simulation's ground-truth path when there
+/// is a truth. (The VO's tracking entries of `/events` too: [`keep_event`].)
+fn replaced(topic: &str, truth: bool, report: &mut ReprocessReport) -> bool {
+    let replaced = REPLACED.contains(&topic) || (truth && topic == topics::GROUND_TRUTH_PATH.name);
     if replaced {
         report.messages_replaced += 1;
     }
-    Ok(replaced)
+    replaced
 }
 
-/// An `/events` entry's hold of the gaze (a live run's stale stream): since when the gaze
-/// is held, `None` once it resumes.
-fn hold(
+/// An `/events` entry (topic, log time, data), read once: the VO's tracking entries are
+/// written anew (counted as replaced; `false`, not to be copied); any other is kept, and
+/// its hold of the gaze (a live run's stale stream) kept in `held_since`, `None` once the
+/// gaze resumes.
+fn keep_event(
     path: &Path,
     (topic, log_time_ns, data): (&str, u64, &[u8]),
     held_since: &mut Option<u64>,
-) -> Result<(), ReprocessError> {
+    report: &mut ReprocessReport,
+) -> Result<bool, ReprocessError> {
     let event = decode::<Event>(path, topic, log_time_ns, data)?.message;
+    if matches!(
+        event.kind,
+        EventKind::TrackingLost | EventKind::TrackingRegained
+    ) {
+        report.messages_replaced += 1;
+        return Ok(false);
+    }
     match crate::experiment::replay::hold_change(&event) {
         Some(true) => {
             held_since.get_or_insert(event.stamp_ns);
@@ -1030,7 +1023,47 @@ fn hold(
         Some(false) => *held_since = None,
         None => {}
     }
-    Ok(())
+    Ok(true)
+}
+
+/// The camera's pose a `/tf` message (topic, log time, data) holds ([`world_from_cam0`]).
+fn tf_pose(
+    path: &Path,
+    (topic, log_time_ns, data): (&str, u64, &[u8]),
+) -> Result<Option<Isometry3<f64>>, ReprocessError> {
+    let tf = decode::<FrameTransforms>(path, topic, log_time_ns, data)?.message;
+    Ok(world_from_cam0(&tf))
+}
+
+/// An `/imu0` message (topic, log time, data): its sensor stamp, angular velocity (rad/s)
+/// and specific force (m/s²).
+fn imu_sample(
+    path: &Path,
+    (topic, log_time_ns, data): (&str, u64, &[u8]),
+) -> Result<(u64, Vector3<f64>, Vector3<f64>), ReprocessError> {
+    let imu = decode::<Imu>(path, topic, log_time_ns, data)?.message;
+    let (w, a) = (imu.angular_velocity, imu.linear_acceleration);
+    Ok((
+        imu.header.stamp.ns(),
+        Vector3::new(w.x, w.y, w.z),
+        Vector3::new(a.x, a.y, a.z),
+    ))
+}
+
+/// The newest pair `own` holds, perceived from the camera at `world_from_cam0` (a walk's
+/// frame at `t_ns` of the recording at `path`).
+fn perceive(
+    own: &mut OwnPerception,
+    path: &str,
+    t_ns: u64,
+    world_from_cam0: &Isometry3<f64>,
+) -> Result<PerceivedFrame, ReprocessError> {
+    own.frame(world_from_cam0)
+        .map_err(|source| ReprocessError::Perception {
+            path: path.to_string(),
+            t_ns,
+            source,
+        })
 }
 
 /// A message (topic, log and publish time, data) copied into the new recording as it is,
