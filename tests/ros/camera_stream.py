@@ -19,10 +19,12 @@ Faults on purpose:
 --ready-file PATH: written when streaming starts. On exit a line "published {json}" is printed:
 per topic, how many messages were handed to rospy, and the frames dropped or bursted.
 """
-import argparse, json, os, struct, sys, threading, time
+import argparse, struct, time
 
 import rospy
 from sensor_msgs.msg import Image, Imu
+
+from streaming import publish_until, start_when_subscribed
 
 
 def read_frames(path):
@@ -50,22 +52,6 @@ def stamp_now():
     return rospy.Time(now_ns // 1_000_000_000, now_ns % 1_000_000_000)
 
 
-def periodic(rate, t_end, body):
-    """Calls body(n) at `rate` Hz on an absolute schedule until t_end; body returns how many
-    extra periods it spent (a burst), which the schedule skips."""
-    period, n = 1.0 / rate, 0
-    t_next = time.monotonic()
-    while not rospy.is_shutdown() and time.monotonic() < t_end:
-        body(n)
-        n += 1
-        t_next += period
-        delay = t_next - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -1.0:
-            t_next = time.monotonic()
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", required=True)
@@ -91,17 +77,7 @@ def main():
             rospy.Publisher("/cam1/image_raw", Image, queue_size=100)]
     pub_imu = rospy.Publisher("/imu0", Imu, queue_size=2000)
     pubs = cams + [pub_imu]
-    if args.wait_subscribers > 0:
-        t_wait = time.monotonic() + args.wait_timeout
-        while any(p.get_num_connections() < args.wait_subscribers for p in pubs):
-            if time.monotonic() > t_wait:
-                print("timed out waiting for subscribers", file=sys.stderr)
-                sys.exit(2)
-            time.sleep(0.02)
-    if args.ready_file:
-        with open(args.ready_file + ".tmp", "w") as f:
-            f.write(str(os.getpid()))
-        os.rename(args.ready_file + ".tmp", args.ready_file)
+    start_when_subscribed(pubs, args.wait_subscribers, args.wait_timeout, args.ready_file)
 
     t_end = time.monotonic() + args.duration
     published = {"/cam0/image_raw": 0, "/cam1/image_raw": 0, "/imu0": 0,
@@ -144,14 +120,7 @@ def main():
         pub_imu.publish(m)
         published["/imu0"] += 1
 
-    threads = [threading.Thread(target=periodic, args=(args.camera_rate, t_end, camera)),
-               threading.Thread(target=periodic, args=(args.imu_rate, t_end, imu))]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
-    print("published " + json.dumps(published), flush=True)
-    rospy.signal_shutdown("done")
+    publish_until(t_end, [(args.camera_rate, camera), (args.imu_rate, imu)], published)
 
 
 if __name__ == "__main__":

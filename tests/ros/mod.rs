@@ -261,6 +261,8 @@ impl Master {
             tag,
         ]);
         self.env(&mut command);
+        // The scripts import tests/ros/streaming.py: no bytecode cache is written beside it.
+        command.env("PYTHONDONTWRITEBYTECODE", "1");
         let mut process = Process::spawn(tag, command, self.home.path());
         if wait_ready {
             self.wait_ready(tag, &mut process, Duration::from_secs(30));

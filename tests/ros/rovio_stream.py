@@ -31,11 +31,13 @@ rospy drops a publisher's oldest message silently when its queue is full (a load
 a slow subscriber): the queues hold 10 s of IMU and 3 s of images, so that what was handed to
 rospy is what was sent, and a test can count what arrived against it.
 """
-import argparse, json, math, os, struct, sys, threading, time
+import argparse, math, struct, time
 
 import rospy
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, Imu, PointCloud2, PointField
+
+from streaming import publish_until, start_when_subscribed
 
 NAMES = ["id", "camId", "rgb", "status", "x", "y", "z", "b_x", "b_y", "b_z", "d",
          "c_00", "c_01", "c_02", "c_11", "c_12", "c_22", "c_d"]
@@ -94,21 +96,6 @@ class Stamper:
         return rospy.Time(now_ns // 1_000_000_000, now_ns % 1_000_000_000)
 
 
-def periodic(rate, t_end, body):
-    """Calls body(n) at `rate` Hz on an absolute schedule (no drift) until t_end."""
-    period, n = 1.0 / rate, 0
-    t_next = time.monotonic()
-    while not rospy.is_shutdown() and time.monotonic() < t_end:
-        body(n)
-        n += 1
-        t_next += period
-        delay = t_next - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -1.0:  # far behind (machine stalled): do not burst a whole second
-            t_next = time.monotonic()
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=10.0)
@@ -137,17 +124,7 @@ def main():
                 rospy.Publisher("/cam1/image_raw", Image, queue_size=60)]
         pubs += cams
 
-    if args.wait_subscribers > 0:
-        t_wait = time.monotonic() + args.wait_timeout
-        while any(p.get_num_connections() < args.wait_subscribers for p in pubs):
-            if time.monotonic() > t_wait:
-                print("timed out waiting for subscribers", file=sys.stderr)
-                sys.exit(2)
-            time.sleep(0.02)
-    if args.ready_file:
-        with open(args.ready_file + ".tmp", "w") as f:
-            f.write(str(os.getpid()))
-        os.rename(args.ready_file + ".tmp", args.ready_file)
+    start_when_subscribed(pubs, args.wait_subscribers, args.wait_timeout, args.ready_file)
 
     t_end = time.monotonic() + args.duration
     published = {"/imu0": 0, "/rovio/odometry": 0, "/rovio/pcl": 0, "/rovio/pcl bad": 0}
@@ -210,16 +187,10 @@ def main():
             name = "/cam%d/image_raw" % cam
             published[name] = published.get(name, 0) + 1
 
-    threads = [threading.Thread(target=periodic, args=(args.imu_rate, t_end, imu)),
-               threading.Thread(target=periodic, args=(args.rovio_rate, t_end, rovio))]
+    streams = [(args.imu_rate, imu), (args.rovio_rate, rovio)]
     if cams:
-        threads.append(threading.Thread(target=periodic, args=(args.camera_rate, t_end, camera)))
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
-    print("published " + json.dumps(published), flush=True)
-    rospy.signal_shutdown("done")
+        streams.append((args.camera_rate, camera))
+    publish_until(t_end, streams, published)
 
 
 if __name__ == "__main__":
